@@ -1,0 +1,81 @@
+"""Navigation errors against a reference trajectory and their summary statistics."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from aidnav import frames
+from aidnav.errors import DataError
+from aidnav.records import Trajectory
+
+
+@dataclass(frozen=True, eq=False)
+class NavErrors:
+    """Estimate minus reference at common epochs.
+
+    Attributes
+    ----------
+    t_s : (n,) epochs [s]
+    dr_n_m : (n, 3) position error in the reference's local NED frame [m]
+    dv_n_mps : (n, 3) velocity error in local NED [m/s]
+    dh_m : (n,) ellipsoidal height error [m] (estimate minus reference)
+    psi_n_rad : (n, 3) attitude error, rotation vector of ``C_nb_est C_nb_ref^T`` in NED [rad]
+    """
+
+    t_s: np.ndarray
+    dr_n_m: np.ndarray
+    dv_n_mps: np.ndarray
+    dh_m: np.ndarray
+    psi_n_rad: np.ndarray
+
+
+def nav_errors(estimate: Trajectory, reference: Trajectory) -> NavErrors:
+    """Errors of ``estimate`` against ``reference`` sampled at the same epochs.
+
+    Raises
+    ------
+    DataError
+        The two trajectories are not sampled at the same epochs.
+    """
+    if len(estimate) != len(reference) or not np.allclose(estimate.t_s, reference.t_s, rtol=0.0, atol=1e-9):
+        raise DataError(
+            f"nav_errors: expected the reference at the estimate's {len(estimate)} epochs, got {len(reference)} epochs"
+        )
+    lat, lon, h_ref = frames.ecef_to_geodetic(reference.r_e)
+    C_ne = np.swapaxes(frames.C_en(lat, lon), 1, 2)
+    _, _, h_est = frames.ecef_to_geodetic(estimate.r_e)
+    dr_n = np.einsum("nij,nj->ni", C_ne, estimate.r_e - reference.r_e)
+    dv_n = np.einsum("nij,nj->ni", C_ne, estimate.v_e - reference.v_e)
+    dC_e = estimate.C_eb @ np.swapaxes(reference.C_eb, 1, 2)
+    psi_n = np.einsum("nij,nj->ni", C_ne, frames.dcm_to_rotvec(dC_e))
+    return NavErrors(reference.t_s, dr_n, dv_n, h_est - h_ref, psi_n)
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+def error_summary(err: NavErrors) -> dict[str, float]:
+    """The ``summary.json`` error figures of one run.
+
+    Returns
+    -------
+    dict
+        ``pos_*`` from the 3-D position error, ``hpos_*`` from its horizontal (north, east) part,
+        ``h_*`` from the ellipsoidal height error; ``_rms`` over all epochs, ``_max`` of the
+        magnitude, ``_final`` at the last epoch [m].
+    """
+    pos = np.linalg.norm(err.dr_n_m, axis=1)
+    hpos = np.linalg.norm(err.dr_n_m[:, :2], axis=1)
+    h = np.abs(err.dh_m)
+    return {
+        "pos_rms_m": _rms(pos),
+        "pos_max_m": float(pos.max()),
+        "pos_final_m": float(pos[-1]),
+        "hpos_rms_m": _rms(hpos),
+        "hpos_max_m": float(hpos.max()),
+        "h_rms_m": _rms(h),
+        "h_max_m": float(h.max()),
+    }
