@@ -1,0 +1,132 @@
+"""The ``aidnav`` command line.
+
+::
+
+    aidnav run SCENARIO.toml --out DIR [--set KEY=VALUE ...]
+
+Each subcommand is one ``_add_<command>`` function that declares its arguments and sets its
+handler; the handler takes the parsed arguments and returns the exit status. Bad input
+(:class:`aidnav.errors.AidnavError`, or an unreadable file) ends the command with exactly one
+line ``aidnav: error: <message>`` on stderr and exit status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from aidnav import __version__
+from aidnav.errors import AidnavError
+from aidnav.io.results import RUN_METRICS
+from aidnav.io.scenario import load_scenario
+
+EXIT_OK = 0
+EXIT_ERROR = 2
+EXIT_INTERRUPTED = 130
+
+
+def _add_set_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a scenario key before validation, e.g. --set scenario.duration_s=600 "
+        "--set sensors.imu.preset=navigation-grade (repeatable; the value is read as TOML, "
+        "else taken as text)",
+    )
+
+
+def format_summary(summary: Mapping[str, Any]) -> str:
+    """A short fixed-width table of the run figures of a ``summary.json`` dict."""
+    runs = summary["runs"]
+    width = max(len("estimator"), *(len(name) for name in runs))
+    cols = [(m, max(len(m), 10)) for m in RUN_METRICS]
+    lines = [
+        f"scenario {summary['scenario']!r}, seed {summary['seed']}, {summary['duration_s']:g} s",
+        "  ".join([f"{'estimator':<{width}}", *(f"{m:>{w}}" for m, w in cols)]),
+    ]
+    for name, run in runs.items():
+        lines.append("  ".join([f"{name:<{width}}", *(f"{run[m]:>{w}.4g}" for m, w in cols)]))
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- aidnav run
+
+
+def _run(args: argparse.Namespace) -> int:
+    cfg = load_scenario(args.scenario, args.set)
+    from aidnav.pipeline import run_scenario  # the heavy stages load only when a run is due
+
+    summary = run_scenario(cfg, args.out)  # writes the bundle, FAILED.json if it fails
+    print(f"results: {args.out}")
+    print(format_summary(summary))
+    return EXIT_OK
+
+
+def _add_run(commands: argparse._SubParsersAction) -> None:
+    p = commands.add_parser(
+        "run",
+        help="simulate a scenario and run its estimators",
+        description="Simulate SCENARIO.toml, run every estimator of its [estimators] tables and write "
+        "the results bundle (config.json, arrays/<estimator>.npz, summary.json; FAILED.json if the run fails).",
+    )
+    p.add_argument("scenario", type=Path, metavar="SCENARIO.toml", help="scenario file")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="results folder (created if missing)")
+    _add_set_option(p)
+    p.set_defaults(handler=_run)
+
+
+_COMMANDS = (_add_run,)
+"""One entry per subcommand: a function adding its parser to the subparsers."""
+
+
+# --------------------------------------------------------------------------- entry point
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every subcommand."""
+    parser = argparse.ArgumentParser(
+        prog="aidnav", description="Gravity-aware aided inertial navigation: simulation, estimation, analysis."
+    )
+    parser.add_argument("--version", action="version", version=f"aidnav {__version__}")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in _COMMANDS:
+        add(commands)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the ``aidnav`` command and return its exit status.
+
+    Parameters
+    ----------
+    argv : sequence of str, optional
+        Arguments without the program name; ``sys.argv[1:]`` if None.
+
+    Returns
+    -------
+    int
+        0 on success, 2 on bad input or a failed run (one ``aidnav: error:`` line on stderr),
+        130 when interrupted.
+    """
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, or a usage error argparse has printed
+        return exc.code if isinstance(exc.code, int) else EXIT_ERROR
+    try:
+        return args.handler(args)
+    except (AidnavError, OSError) as exc:
+        print(f"aidnav: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print("aidnav: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

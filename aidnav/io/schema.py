@@ -1,0 +1,365 @@
+"""The scenario file schema: one pydantic model per TOML table, ``ScenarioConfig`` at the root.
+
+Values are in the units named by their keys (degrees, metres, seconds, kilograms): the
+datasheet-style units a scenario is written in. The conversion to SI and radians happens in
+the stages that consume the configuration, never here.
+
+A table that comes in several flavours (a trajectory segment, a gravity anomaly, an
+estimator) carries a ``kind`` key that selects its model (a pydantic discriminated union).
+Adding a flavour means writing one model class with ``kind: Literal["<name>"]`` and listing
+it in the matching ``*_KINDS`` tuple.
+"""
+
+from __future__ import annotations
+
+import re
+from typing import Annotated, Literal, Union
+
+from pydantic import ConfigDict, Field, model_validator
+
+from aidnav.errors import field_error
+from aidnav.io.base import StrictModel
+from aidnav.io.sensor_schema import SensorsConfig
+
+
+class _Section(StrictModel):
+    """A scenario table: unknown keys rejected, frozen, finite floats, strict types.
+
+    Types are taken as TOML delivers them: an int is a valid float; text or a bool is not a number.
+    """
+
+    model_config = ConfigDict(allow_inf_nan=False, strict=True)
+
+
+Latitude = Annotated[float, Field(ge=-90.0, le=90.0)]
+"""Geodetic latitude [deg]."""
+Longitude = Annotated[float, Field(ge=-180.0, le=180.0)]
+"""Longitude [deg]."""
+Duration = Annotated[float, Field(gt=0.0)]
+"""Length of a time span [s]."""
+
+
+# --------------------------------------------------------------------------- [scenario]
+
+
+class ScenarioSection(_Section):
+    """``[scenario]``: identity, length and random seed of a run.
+
+    Attributes
+    ----------
+    name : str
+        Short identifier, written into ``summary.json``.
+    duration_s : float
+        Length of the simulated run [s], > 0.
+    seed : int
+        Root seed of every random draw of the run (>= 0); the same seed gives the same
+        numbers bit for bit.
+    description : str
+        Free text.
+    """
+
+    name: str = Field(min_length=1)
+    duration_s: Duration
+    seed: int = Field(ge=0)
+    description: str = ""
+
+
+# --------------------------------------------------------------------------- [trajectory]
+
+
+class StartState(_Section):
+    """``trajectory.start``: position, heading and speed at t = 0 (level, unaccelerated flight).
+
+    Attributes
+    ----------
+    lat_deg, lon_deg : float
+        Geodetic latitude in [-90, 90] and longitude in [-180, 180] [deg], WGS84.
+    h_m : float
+        Ellipsoidal height in [-500, 50000] [m].
+    heading_deg : float
+        True heading, clockwise from north, in [-360, 360] [deg].
+    speed_mps : float
+        Speed over ground, >= 0 [m/s].
+    """
+
+    lat_deg: Latitude
+    lon_deg: Longitude
+    h_m: float = Field(ge=-500.0, le=50_000.0)
+    heading_deg: float = Field(ge=-360.0, le=360.0)
+    speed_mps: float = Field(ge=0.0)
+
+
+class LevelSegment(_Section):
+    """Straight, level flight at constant speed for ``duration_s`` [s]."""
+
+    kind: Literal["level"]
+    duration_s: Duration
+
+
+class TurnSegment(_Section):
+    """Coordinated (balanced) turn: heading changes by ``heading_change_deg`` at bank ``bank_deg``.
+
+    The duration follows from the turn rate ``g tan(bank) / speed``; the bank angle is rolled
+    in and out over ``transition_s`` each.
+
+    Attributes
+    ----------
+    heading_change_deg : float
+        Signed heading change [deg], non-zero: positive turns right (clockwise seen from
+        above), negative left; may exceed 360 for orbits.
+    bank_deg : float
+        Bank angle of the steady turn in (0, 80) [deg].
+    transition_s : float
+        Roll-in and roll-out time, > 0 [s].
+    """
+
+    kind: Literal["turn"]
+    heading_change_deg: float
+    bank_deg: float = Field(gt=0.0, lt=80.0)
+    transition_s: float = Field(5.0, gt=0.0)
+
+    @model_validator(mode="after")
+    def _nonzero_turn(self) -> TurnSegment:
+        if self.heading_change_deg == 0.0:
+            raise field_error("heading_change_deg", "a non-zero heading change", self.heading_change_deg)
+        return self
+
+
+class ClimbSegment(_Section):
+    """Climb (or descent, ``rate_mps`` < 0) at constant speed for ``duration_s`` [s].
+
+    The vertical rate ramps from 0 to ``rate_mps`` over ``transition_s`` at the start and back
+    to 0 over ``transition_s`` at the end, both inside ``duration_s``.
+
+    Attributes
+    ----------
+    duration_s : float
+        Length of the segment [s], at least ``2 * transition_s``.
+    rate_mps : float
+        Vertical rate of the steady part, positive up [m/s]; its magnitude must be below
+        the speed.
+    transition_s : float
+        Pull-up and push-over time, > 0 [s].
+    """
+
+    kind: Literal["climb"]
+    duration_s: Duration
+    rate_mps: float
+    transition_s: float = Field(10.0, gt=0.0)
+
+    @model_validator(mode="after")
+    def _transitions_fit(self) -> ClimbSegment:
+        if 2.0 * self.transition_s > self.duration_s:
+            raise field_error(
+                "transition_s", f"<= duration_s / 2 = {self.duration_s / 2.0!r}", self.transition_s
+            )
+        return self
+
+
+class AccelerateSegment(_Section):
+    """Straight, level flight with constant along-track acceleration for ``duration_s`` [s].
+
+    Attributes
+    ----------
+    duration_s : float
+        Length of the segment [s].
+    speed_change_mps : float
+        Speed at the end minus speed at the start [m/s]; negative decelerates.
+    """
+
+    kind: Literal["accelerate"]
+    duration_s: Duration
+    speed_change_mps: float
+
+
+SEGMENT_KINDS = (LevelSegment, TurnSegment, ClimbSegment, AccelerateSegment)
+"""Trajectory segment models, selected by their ``kind``."""
+Segment = Annotated[Union[SEGMENT_KINDS], Field(discriminator="kind")]
+
+
+class TrajectoryConfig(_Section):
+    """``[trajectory]``: a start state and the flight segments flown one after the other.
+
+    The segments are checked against the speed they are flown at: the speed stays >= 0, a
+    turn needs a speed > 0 and a climb a vertical rate below the speed.
+    """
+
+    start: StartState
+    segments: list[Segment] = Field(min_length=1)
+
+    @model_validator(mode="after")
+    def _feasible_speed_profile(self) -> TrajectoryConfig:
+        speed_mps = self.start.speed_mps
+        for i, seg in enumerate(self.segments):
+            where = f"segments[{i}]"
+            if isinstance(seg, AccelerateSegment):
+                if speed_mps + seg.speed_change_mps < 0.0:
+                    raise field_error(
+                        f"{where}.speed_change_mps", f">= {-speed_mps!r} (the speed stays >= 0)", seg.speed_change_mps
+                    )
+                speed_mps += seg.speed_change_mps
+            elif isinstance(seg, TurnSegment) and speed_mps <= 0.0:
+                raise field_error(where, "a speed > 0 m/s for a turn", speed_mps)
+            elif isinstance(seg, ClimbSegment) and abs(seg.rate_mps) >= speed_mps:
+                raise field_error(f"{where}.rate_mps", f"|rate_mps| < the speed {speed_mps!r} m/s", seg.rate_mps)
+        return self
+
+
+# --------------------------------------------------------------------------- [gravity]
+
+
+class PointMassAnomaly(_Section):
+    """Point mass below the ellipsoid: the anomalous field of a compact body.
+
+    Attributes
+    ----------
+    lat_deg, lon_deg : float
+        Position of the mass [deg].
+    depth_m : float
+        Depth below the ellipsoid (h = 0), >= 0 [m].
+    mass_kg : float
+        Anomalous mass [kg]; negative for a mass deficit.
+    """
+
+    kind: Literal["point_mass"]
+    lat_deg: Latitude
+    lon_deg: Longitude
+    depth_m: float = Field(ge=0.0)
+    mass_kg: float
+
+
+class PrismAnomaly(_Section):
+    """Right rectangular prism aligned with the local east and north at its centre.
+
+    Attributes
+    ----------
+    lat_deg, lon_deg : float
+        Horizontal centre of the prism [deg].
+    size_east_m, size_north_m : float
+        Horizontal edge lengths, > 0 [m].
+    depth_top_m, depth_bottom_m : float
+        Depths of the top (>= 0) and bottom (> top) faces below the ellipsoid [m].
+    density_kg_m3 : float
+        Density contrast [kg/m^3]; negative for a deficit.
+    """
+
+    kind: Literal["prism"]
+    lat_deg: Latitude
+    lon_deg: Longitude
+    size_east_m: float = Field(gt=0.0)
+    size_north_m: float = Field(gt=0.0)
+    depth_top_m: float = Field(ge=0.0)
+    depth_bottom_m: float
+    density_kg_m3: float
+
+    @model_validator(mode="after")
+    def _bottom_below_top(self) -> PrismAnomaly:
+        if not self.depth_bottom_m > self.depth_top_m:
+            raise field_error("depth_bottom_m", f"> depth_top_m = {self.depth_top_m!r}", self.depth_bottom_m)
+        return self
+
+
+ANOMALY_KINDS = (PointMassAnomaly, PrismAnomaly)
+"""Gravity anomaly models, selected by their ``kind``."""
+Anomaly = Annotated[Union[ANOMALY_KINDS], Field(discriminator="kind")]
+
+
+class GravityConfig(_Section):
+    """``[gravity]``: the true gravity field of the simulation.
+
+    Attributes
+    ----------
+    normal : bool
+        Include the WGS84 normal field (switch it off only for tests of the anomalies).
+    anomalies : list
+        Anomalous sources added to it.
+    """
+
+    normal: bool = True
+    anomalies: list[Anomaly] = []
+
+
+# --------------------------------------------------------------------------- [estimators]
+
+
+GravitySource = Literal["truth", "normal", "gradiometer"]
+"""Where an estimator takes gravity from: the true field (an oracle, for reference runs), the
+WGS84 normal field, or the integration of measured gradients along the estimated path."""
+
+
+class _EstimatorBase(_Section):
+    """Keys common to every estimator."""
+
+    gravity: GravitySource
+
+
+class InsEstimator(_EstimatorBase):
+    """Free (unaided) strapdown inertial navigation from the true initial state.
+
+    Attributes
+    ----------
+    gravity : {"truth", "normal", "gradiometer"}
+        Gravity model of the mechanization.
+    gradient_rule : {"trapezoid", "first-order"}
+        Integration rule of gradiometer-derived gravity: ``½(Γ_{i-1}+Γ_i)ΔR`` or the 1979
+        report's ``Γ_{i-1}ΔR`` (eq. 5.2.4). Used only with ``gravity = "gradiometer"``.
+    """
+
+    kind: Literal["ins"]
+    gradient_rule: Literal["trapezoid", "first-order"] = "trapezoid"
+
+
+ESTIMATOR_KINDS = (InsEstimator,)
+"""Estimator models, selected by their ``kind``."""
+Estimator = Annotated[Union[ESTIMATOR_KINDS], Field(discriminator="kind")]
+
+ESTIMATOR_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
+"""An estimator name: it names the table, the results file ``arrays/<name>.npz`` and a
+dotted ``--set`` key, so it has no dots, slashes or spaces."""
+RESERVED_NAMES = frozenset({"truth"})
+"""Names an estimator cannot take: ``arrays/truth.npz`` holds the reference trajectory."""
+
+
+# --------------------------------------------------------------------------- [output], root
+
+
+class OutputConfig(_Section):
+    """``[output]``: what the results bundle keeps.
+
+    Attributes
+    ----------
+    decimate_hz : float
+        Sampling rate of the saved arrays, > 0 and at most the IMU rate [Hz].
+    """
+
+    decimate_hz: float = Field(1.0, gt=0.0)
+
+
+class ScenarioConfig(_Section):
+    """A whole scenario file, validated (the root model)."""
+
+    scenario: ScenarioSection
+    trajectory: TrajectoryConfig
+    gravity: GravityConfig = GravityConfig()
+    sensors: SensorsConfig = SensorsConfig()
+    estimators: dict[str, Estimator] = Field(min_length=1)
+    output: OutputConfig = OutputConfig()
+
+    @model_validator(mode="after")
+    def _consistent(self) -> ScenarioConfig:
+        for name, est in self.estimators.items():
+            if not ESTIMATOR_NAME.fullmatch(name) or name in RESERVED_NAMES:
+                raise field_error(
+                    f"estimators.{name}", f"a name of letters, digits, '-' and '_' other than {sorted(RESERVED_NAMES)}", name
+                )
+            if est.gravity == "gradiometer" and not self.sensors.gradiometer.enabled:
+                raise field_error(
+                    f"estimators.{name}.gravity",
+                    "a source whose sensor is enabled (sensors.gradiometer.enabled = false)",
+                    est.gravity,
+                )
+        if self.output.decimate_hz > self.sensors.imu.rate_hz:
+            raise field_error(
+                "output.decimate_hz", f"<= sensors.imu.rate_hz = {self.sensors.imu.rate_hz!r}", self.output.decimate_hz
+            )
+        return self

@@ -1,0 +1,178 @@
+"""The aidnav command: one error line and exit status 2 for bad input, overrides reach the run."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from aidnav import cli
+from aidnav.errors import DataError
+from aidnav.io.results import RUN_METRICS, validate_summary
+from aidnav.io.scenario import load_scenario, scenario_to_dict
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT = REPO / "scenarios" / "free-inertial.toml"
+
+
+def run(capsys, *argv) -> tuple[int, str, str]:
+    code = cli.main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def assert_one_error_line(code: int, out: str, err: str, *fragments: str) -> None:
+    assert code == 2
+    assert out == ""
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("aidnav: error: ") and "Traceback" not in err
+    for f in fragments:
+        assert f in lines[0], lines[0]
+
+
+@pytest.fixture
+def fake_pipeline(monkeypatch):
+    """Stand-in for aidnav.pipeline that records the configuration it was given."""
+    calls = []
+
+    def run_scenario(cfg, out_dir):
+        calls.append((cfg, Path(out_dir)))
+        if cfg.scenario.name == "explode":
+            raise DataError("ImuSamples.t_s: expected strictly increasing time, got t[5]=0.04 after t[4]=0.04")
+        return {
+            "scenario": cfg.scenario.name,
+            "seed": cfg.scenario.seed,
+            "duration_s": cfg.scenario.duration_s,
+            "runs": {name: {m: 0.5 for m in RUN_METRICS} for name in cfg.estimators},
+        }
+
+    monkeypatch.setitem(sys.modules, "aidnav.pipeline", types.SimpleNamespace(run_scenario=run_scenario))
+    return calls
+
+
+def scenario_copy(tmp_path: Path, old: str = "", new: str = "") -> Path:
+    text = DEFAULT.read_text()
+    assert old in text
+    path = tmp_path / "s.toml"
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+def test_unknown_key(capsys, tmp_path):
+    path = scenario_copy(tmp_path, "seed = 42", "seed = 42\nsede = 43")
+    assert_one_error_line(*run(capsys, "run", path, "--out", tmp_path / "o"), "scenario.sede", "unknown key 'sede'")
+
+
+def test_negative_duration(capsys, tmp_path):
+    result = run(capsys, "run", DEFAULT, "--out", tmp_path / "o", "--set", "scenario.duration_s=-60")
+    assert_one_error_line(*result, "scenario.duration_s: expected > 0", "got -60")
+
+
+def test_latitude_95(capsys, tmp_path):
+    path = scenario_copy(tmp_path, "lat_deg = 48.08", "lat_deg = 95.0")
+    assert_one_error_line(*run(capsys, "run", path, "--out", tmp_path / "o"), "trajectory.start.lat_deg: expected <= 90", "got 95.0")
+
+
+def test_set_on_a_missing_key(capsys, tmp_path):
+    result = run(capsys, "run", DEFAULT, "--out", tmp_path / "o", "--set", "sensors.imu.gyro_drift=1")
+    assert_one_error_line(*result, "sensors.imu.gyro_drift: expected a key of [sensors.imu]", "unknown key 'gyro_drift'")
+
+
+def test_missing_file(capsys, tmp_path):
+    missing = tmp_path / "missing.toml"
+    assert_one_error_line(*run(capsys, "run", missing, "--out", tmp_path / "o"), str(missing), "no such file")
+
+
+def test_bad_toml(capsys, tmp_path):
+    path = scenario_copy(tmp_path, 'name = "free-inertial"', 'name = "free-inertial')
+    assert_one_error_line(*run(capsys, "run", path, "--out", tmp_path / "o"), f"{path}:", "TOML")
+
+
+def test_unknown_preset(capsys, tmp_path):
+    result = run(capsys, "run", DEFAULT, "--out", tmp_path / "o", "--set", "sensors.gradiometer.preset=superconducting")
+    assert_one_error_line(*result, "sensors.gradiometer.preset: expected one of [", "'perfect'", "got 'superconducting'")
+
+
+def test_output_folder_is_a_file(capsys, tmp_path):
+    target = tmp_path / "taken"
+    target.write_text("")
+    assert_one_error_line(*run(capsys, "run", DEFAULT, "--out", target), "out_dir: expected a writable folder", str(target))
+
+
+def test_error_through_a_real_process(tmp_path):
+    """The module entry point: exit status 2, one stderr line, no traceback."""
+    proc = subprocess.run(
+        [sys.executable, "-m", "aidnav.cli", "run", str(DEFAULT), "--out", str(tmp_path / "o"), "--set", "trajectory.start.lat_deg=95"],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    assert proc.stdout == ""
+    assert proc.stderr.splitlines() == ["aidnav: error: trajectory.start.lat_deg: expected <= 90.0, got 95"]
+    assert not (tmp_path / "o").exists()  # nothing is written for an invalid scenario
+
+
+def test_usage_errors_and_help(capsys):
+    assert cli.main([]) == 2
+    assert cli.main(["run", str(DEFAULT)]) == 2  # --out is required
+    assert "--out" in capsys.readouterr().err
+    assert cli.main(["run", "--help"]) == 0
+    assert "--set KEY=VALUE" in capsys.readouterr().out
+
+
+# --------------------------------------------------------------------------- runs
+
+
+def test_contract_overrides_reach_the_pipeline(capsys, tmp_path, fake_pipeline):
+    code, out, err = run(
+        capsys, "run", DEFAULT, "--out", tmp_path / "o",
+        "--set", "scenario.duration_s=600",
+        "--set", "scenario.seed=7",
+        "--set", "sensors.imu.preset=tactical-grade",
+        "--set", "estimators.ins-gradiometer.gravity=normal",
+    )  # fmt: skip
+    assert (code, err) == (0, "")
+    (cfg, out_dir), = fake_pipeline
+    assert out_dir == tmp_path / "o"
+    assert cfg.scenario.duration_s == 600.0 and cfg.scenario.seed == 7
+    assert cfg.sensors.imu.preset == "tactical-grade" and cfg.sensors.imu.gyro_bias_deg_per_h > 0.0
+    assert cfg.estimators["ins-gradiometer"].gravity == "normal"
+    assert f"results: {tmp_path / 'o'}" in out
+    table = out.splitlines()
+    assert table[2].split()[0] == "estimator" and table[2].split()[1:] == list(RUN_METRICS)
+    assert [row.split()[0] for row in table[3:]] == ["ins-truth-gravity", "ins-normal-gravity", "ins-gradiometer"]
+
+
+def test_failed_run_is_one_line(capsys, tmp_path, fake_pipeline):
+    result = run(capsys, "run", DEFAULT, "--out", tmp_path / "o", "--set", "scenario.name=explode")
+    assert_one_error_line(*result, "ImuSamples.t_s: expected strictly increasing time")
+
+
+def test_end_to_end_run_writes_the_bundle(capsys, tmp_path):
+    """The real pipeline on 20 s of the default scenario: bundle complete, perfect INS errors tiny."""
+    out_dir = tmp_path / "o"
+    overrides = ["--set", "scenario.duration_s=20"]
+    code, out, err = run(capsys, "run", DEFAULT, "--out", out_dir, *overrides)
+    assert code == 0, err
+    summary = json.loads((out_dir / "summary.json").read_text())
+    validate_summary(summary)
+    assert summary["duration_s"] == 20.0 and set(summary["runs"]) == {"ins-truth-gravity", "ins-normal-gravity", "ins-gradiometer"}
+    config = json.loads((out_dir / "config.json").read_text())
+    assert config == json.loads(json.dumps(scenario_to_dict(load_scenario(DEFAULT, ["scenario.duration_s=20"]))))
+    with np.load(out_dir / "arrays" / "ins-truth-gravity.npz") as z:
+        assert z["t_s"][0] == 0.0 and z["t_s"][-1] == pytest.approx(20.0)
+        assert np.all(np.diff(z["t_s"]) == pytest.approx(1.0))  # [output] decimate_hz = 1
+    # error-free IMU and the true field: only integration error, far below a millimetre in 20 s
+    assert summary["runs"]["ins-truth-gravity"]["pos_max_m"] < 1e-4
+    assert not (out_dir / "FAILED.json").exists()
