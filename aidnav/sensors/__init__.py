@@ -1,0 +1,1 @@
+"""Sensors: ideal outputs from truth and error models."""
