@@ -95,14 +95,27 @@ def C_en(lat_rad, lon_rad) -> np.ndarray:
 def C_nb_from_euler(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
     """Body-to-NED rotation from aerospace Euler angles (yaw, pitch, roll about z, y, x).
 
-    ``C_nb = R_z(yaw) R_y(pitch) R_x(roll)``.
+    ``C_nb = R_z(yaw) R_y(pitch) R_x(roll)``, in closed form.
 
     Returns
     -------
     (n, 3, 3) ndarray
     """
-    angles = np.column_stack([np.atleast_1d(yaw_rad), np.atleast_1d(pitch_rad), np.atleast_1d(roll_rad)])
-    return Rotation.from_euler("ZYX", angles).as_matrix()
+    sf, cf = np.sin(np.atleast_1d(roll_rad)), np.cos(np.atleast_1d(roll_rad))
+    st, ct = np.sin(np.atleast_1d(pitch_rad)), np.cos(np.atleast_1d(pitch_rad))
+    sp, cp = np.sin(np.atleast_1d(yaw_rad)), np.cos(np.atleast_1d(yaw_rad))
+    sf, cf, st, ct, sp, cp = np.broadcast_arrays(sf, cf, st, ct, sp, cp)
+    C = np.empty(sf.shape + (3, 3))
+    C[..., 0, 0] = ct * cp
+    C[..., 0, 1] = sf * st * cp - cf * sp
+    C[..., 0, 2] = cf * st * cp + sf * sp
+    C[..., 1, 0] = ct * sp
+    C[..., 1, 1] = sf * st * sp + cf * cp
+    C[..., 1, 2] = cf * st * sp - sf * cp
+    C[..., 2, 0] = -st
+    C[..., 2, 1] = sf * ct
+    C[..., 2, 2] = cf * ct
+    return C
 
 
 def euler_from_C_nb(C_nb) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

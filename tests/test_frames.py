@@ -95,3 +95,12 @@ def test_radii_of_curvature_match_numerical_geometry():
     arc_e = np.linalg.norm(frames.geodetic_to_ecef(lat, d, 0.0) - frames.geodetic_to_ecef(lat, -d, 0.0)) / (2 * d)
     assert arc_n == pytest.approx(M, rel=1e-8)
     assert arc_e == pytest.approx(N * np.cos(lat), rel=1e-8)
+
+
+def test_closed_form_euler_matches_scipy_rotation():
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(2)
+    ypr = rng.uniform(-np.pi / 2 + 0.01, np.pi / 2 - 0.01, size=(50, 3)) * [2.0, 1.0, 2.0]
+    expected = Rotation.from_euler("ZYX", ypr).as_matrix()
+    np.testing.assert_allclose(frames.C_nb_from_euler(ypr[:, 2], ypr[:, 1], ypr[:, 0]), expected, atol=1e-15)

@@ -352,16 +352,7 @@ class Profile:
         )
 
         C_en = frames.C_en(lat, lon)
-        C_nb = np.empty((t.size, 3, 3))  # R_z(psi) R_y(theta) R_x(phi), as frames.C_nb_from_euler
-        C_nb[:, 0, 0] = ct * cp
-        C_nb[:, 0, 1] = sf * st * cp - cf * sp
-        C_nb[:, 0, 2] = cf * st * cp + sf * sp
-        C_nb[:, 1, 0] = ct * sp
-        C_nb[:, 1, 1] = sf * st * sp + cf * cp
-        C_nb[:, 1, 2] = cf * st * sp - sf * cp
-        C_nb[:, 2, 0] = -st
-        C_nb[:, 2, 1] = sf * ct
-        C_nb[:, 2, 2] = cf * ct
+        C_nb = frames.C_nb_from_euler(ch.phi, np.arcsin(u), psi)
         omega_en_b = np.einsum("nji,nj->ni", C_nb, omega_en_n)
         return Motion(
             t_s=t,
