@@ -120,18 +120,18 @@ def C_nb_from_euler(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
 
 def euler_from_C_nb(C_nb) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Inverse of :func:`C_nb_from_euler`: roll, pitch, yaw [rad] (yaw in (-pi, pi])."""
-    ypr = Rotation.from_matrix(np.asarray(C_nb, dtype=float).reshape(-1, 3, 3)).as_euler("ZYX")
+    ypr = Rotation.from_matrix(np.array(C_nb, dtype=float).reshape(-1, 3, 3)).as_euler("ZYX")
     return ypr[:, 2], ypr[:, 1], ypr[:, 0]
 
 
 def rotvec_to_dcm(phi) -> np.ndarray:
     """Rotation vector [rad] to direction-cosine matrix (Rodrigues), ``(n, 3) -> (n, 3, 3)``."""
-    return Rotation.from_rotvec(np.atleast_2d(np.asarray(phi, dtype=float))).as_matrix()
+    return Rotation.from_rotvec(np.atleast_2d(np.array(phi, dtype=float))).as_matrix()
 
 
 def dcm_to_rotvec(C) -> np.ndarray:
     """Direction-cosine matrix to rotation vector [rad], ``(n, 3, 3) -> (n, 3)``."""
-    return Rotation.from_matrix(np.asarray(C, dtype=float).reshape(-1, 3, 3)).as_rotvec()
+    return Rotation.from_matrix(np.array(C, dtype=float).reshape(-1, 3, 3)).as_rotvec()
 
 
 def C_ie(t_s) -> np.ndarray:

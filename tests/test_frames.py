@@ -104,3 +104,12 @@ def test_closed_form_euler_matches_scipy_rotation():
     ypr = rng.uniform(-np.pi / 2 + 0.01, np.pi / 2 - 0.01, size=(50, 3)) * [2.0, 1.0, 2.0]
     expected = Rotation.from_euler("ZYX", ypr).as_matrix()
     np.testing.assert_allclose(frames.C_nb_from_euler(ypr[:, 2], ypr[:, 1], ypr[:, 0]), expected, atol=1e-15)
+
+
+def test_conversions_accept_read_only_record_arrays():
+    phi = np.array([[0.1, -0.2, 0.3]])
+    phi.setflags(write=False)
+    C = frames.rotvec_to_dcm(phi)
+    C.setflags(write=False)
+    np.testing.assert_allclose(frames.dcm_to_rotvec(C), phi, atol=1e-15)
+    assert len(frames.euler_from_C_nb(C)[0]) == 1

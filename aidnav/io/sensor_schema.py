@@ -14,7 +14,7 @@ from pathlib import Path
 
 from aidnav.errors import ConfigError
 from aidnav.io.base import StrictModel
-from aidnav.io.schema_aiding import GradiometerConfig
+from aidnav.io.schema_aiding import BaroConfig, ClockConfig, FixesConfig, GradiometerConfig
 from aidnav.io.schema_imu import ImuConfig
 
 REPO_PRESET_DIR = Path(__file__).resolve().parents[2] / "scenarios" / "sensors"
@@ -26,6 +26,9 @@ class SensorsConfig(StrictModel):
 
     imu: ImuConfig = ImuConfig()
     gradiometer: GradiometerConfig = GradiometerConfig()
+    baro: BaroConfig = BaroConfig()
+    fixes: FixesConfig = FixesConfig()
+    clock: ClockConfig = ClockConfig()
 
 
 def resolve_presets(sensors: dict, preset_dirs: Sequence[Path]) -> dict:
@@ -45,7 +48,7 @@ def resolve_presets(sensors: dict, preset_dirs: Sequence[Path]) -> dict:
     """
     out = {}
     for section, table in sensors.items():
-        if not isinstance(table, dict) or "preset" not in table:
+        if not isinstance(table, dict) or table.get("preset") is None:
             out[section] = table
             continue
         name = table["preset"]

@@ -1,0 +1,331 @@
+"""Sensor and truth records as CSV files: writers, readers and the folder manifest.
+
+File format (one file per record)
+---------------------------------
+UTF-8 text. Lines starting with ``#`` are comments; ``# @key=value`` comments are metadata
+(``@kind`` always; a gradiometer file also carries ``@mounting``, ``@C_bm`` and ``@C_im`` as
+nine row-major numbers). The first other line is the header of comma-separated column
+names, each carrying its unit; then one line per sample. Numbers are written with
+``%.17g``, so reading a file back gives the record bit for bit. All values are SI (the
+gradient columns are in 1/s^2, not Eotvos, because an Eotvos conversion cannot round-trip
+every double exactly).
+
+============  ===============  =========================================================================
+kind          file             columns
+============  ===============  =========================================================================
+truth         ``truth.csv``    ``t_s, x_e_m, y_e_m, z_e_m, vx_e_mps, vy_e_mps, vz_e_mps, qw_eb, qx_eb, qy_eb, qz_eb``
+imu           ``imu.csv``      ``t_s, f_x_mps2, f_y_mps2, f_z_mps2, omega_x_radps, omega_y_radps, omega_z_radps``
+gradiometer   ``gradiometer.csv``  ``t_s, G_xx_per_s2, G_xy_per_s2, ..., G_zz_per_s2`` (all nine, row major)
+baro          ``baro.csv``     ``t_s, h_m``
+fixes         ``fixes.csv``    ``t_s, x_e_m, y_e_m, z_e_m, sigma_n_m, sigma_e_m, sigma_d_m``
+============  ===============  =========================================================================
+
+The truth attitude is the unit quaternion of ``C_eb`` (scalar first, Hamilton,
+``v_e = q v_b q*``); reading rebuilds ``C_eb`` to machine precision (not bit for bit).
+:func:`write_sensor_csvs` adds ``manifest.json`` and ``README.txt`` listing the files and
+their columns. Every file is written to a temporary file in the target folder and moved
+into place with :func:`os.replace`, so a reader never sees a half-written file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from aidnav.errors import DataError
+from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory
+
+FORMAT_VERSION = 1
+
+_AXES = ("x", "y", "z")
+COLUMNS: dict[str, tuple[tuple[str, str, str], ...]] = {
+    "truth": (
+        ("t_s", "s", "time"),
+        *((f"{a}_e_m", "m", f"position, ECEF {a}") for a in _AXES),
+        *((f"v{a}_e_mps", "m/s", f"velocity relative to the Earth, ECEF {a}") for a in _AXES),
+        *((f"q{c}_eb", "-", f"attitude quaternion of C_eb (body to ECEF), component {c}, scalar first") for c in ("w", "x", "y", "z")),
+    ),
+    "imu": (
+        ("t_s", "s", "sample time"),
+        *((f"f_{a}_mps2", "m/s^2", f"specific force, body {a}") for a in _AXES),
+        *((f"omega_{a}_radps", "rad/s", f"angular rate of b relative to i, body {a}") for a in _AXES),
+    ),
+    "gradiometer": (
+        ("t_s", "s", "sample time"),
+        *((f"G_{a}{b}_per_s2", "1/s^2", f"sensed tensor G_m, instrument axes, element {a}{b}") for a in _AXES for b in _AXES),
+    ),
+    "baro": (("t_s", "s", "sample time"), ("h_m", "m", "barometric height above the WGS84 ellipsoid")),
+    "fixes": (
+        ("t_s", "s", "fix time"),
+        *((f"{a}_e_m", "m", f"measured position, ECEF {a}") for a in _AXES),
+        ("sigma_n_m", "m", "one-sigma error, north"),
+        ("sigma_e_m", "m", "one-sigma error, east"),
+        ("sigma_d_m", "m", "one-sigma error, down"),
+    ),
+}
+"""Columns of each file kind: ``(name, unit, description)``."""
+
+FILE_NAMES = {kind: f"{kind}.csv" for kind in COLUMNS}
+"""File name of each kind inside an export folder."""
+
+_RECORD_TYPES = (
+    ("imu", ImuSamples),
+    ("gradiometer", GradiometerSamples),
+    ("baro", BaroSamples),
+    ("fixes", PositionFixes),
+    ("truth", Trajectory),
+)
+
+
+def _kind_of(record) -> str:
+    for kind, cls in _RECORD_TYPES:
+        if isinstance(record, cls):
+            return kind
+    raise DataError(f"record: expected one of {[c.__name__ for _, c in _RECORD_TYPES]}, got {type(record).__name__}")
+
+
+def _fmt_numbers(a) -> str:
+    return " ".join("%.17g" % v for v in np.asarray(a, dtype=float).ravel())
+
+
+def _table(record, kind: str) -> tuple[np.ndarray, dict[str, str]]:
+    """Data matrix (n, columns) and metadata of a record."""
+    n = len(record)
+    meta = {"kind": kind, "version": str(FORMAT_VERSION)}
+    if kind == "truth":
+        q_xyzw = Rotation.from_matrix(record.C_eb).as_quat()
+        q = np.column_stack([q_xyzw[:, 3], q_xyzw[:, :3]])
+        q *= np.where(q[:, :1] < 0.0, -1.0, 1.0)
+        cols = [record.t_s[:, None], record.r_e, record.v_e, q]
+    elif kind == "imu":
+        cols = [record.t_s[:, None], record.f_b, record.omega_ib_b]
+    elif kind == "gradiometer":
+        cols = [record.t_s[:, None], record.G_m.reshape(n, 9)]
+        meta.update(mounting=record.mounting, C_bm=_fmt_numbers(record.C_bm), C_im=_fmt_numbers(record.C_im))
+    elif kind == "baro":
+        cols = [record.t_s[:, None], record.h_m[:, None]]
+    else:
+        cols = [record.t_s[:, None], record.r_e, record.sigma_n_m]
+    return np.hstack(cols), meta
+
+
+def _atomic_write_text(path: Path, write) -> None:
+    """Call ``write(fh)`` on a temporary file beside ``path``, then move it onto ``path``."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_sensor_csv(path, record) -> Path:
+    """Write one record (Trajectory/Motion, ImuSamples, GradiometerSamples, BaroSamples or PositionFixes) as CSV.
+
+    Parameters
+    ----------
+    path : str or Path
+        Target file; its folder must exist.
+    record
+        The record; a :class:`aidnav.records.Motion` is written as its trajectory.
+
+    Returns
+    -------
+    Path
+    """
+    path = Path(path)
+    kind = _kind_of(record)
+    data, meta = _table(record, kind)
+    columns = COLUMNS[kind]
+
+    def write(fh):
+        fh.write(f"# aidnav {kind} samples ({len(record)} rows); columns: name_unit, SI, see the manifest\n")
+        for key, value in meta.items():
+            fh.write(f"# @{key}={value}\n")
+        fh.write(",".join(c[0] for c in columns) + "\n")
+        if len(data):
+            np.savetxt(fh, data, fmt="%.17g", delimiter=",")
+
+    _atomic_write_text(path, write)
+    return path
+
+
+def write_sensor_csvs(out_dir, truth=None, imu=None, gradiometer=None, baro=None, fixes=None) -> dict[str, Path]:
+    """Write every given record into ``out_dir`` plus ``manifest.json`` and ``README.txt``.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        Output folder, created if missing.
+    truth : Trajectory, optional
+    imu : ImuSamples, optional
+    gradiometer : GradiometerSamples, optional
+    baro : BaroSamples, optional
+    fixes : PositionFixes, optional
+
+    Returns
+    -------
+    dict
+        ``kind -> path`` of each written CSV, plus ``"manifest"`` and ``"readme"``.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    given = {"truth": truth, "imu": imu, "gradiometer": gradiometer, "baro": baro, "fixes": fixes}
+    written: dict[str, Path] = {}
+    manifest = {"format": "aidnav-sensor-csv", "version": FORMAT_VERSION, "files": []}
+    for kind, record in given.items():
+        if record is None:
+            continue
+        if _kind_of(record) != kind:
+            raise DataError(f"{kind}: expected a {dict(_RECORD_TYPES)[kind].__name__}, got {type(record).__name__}")
+        written[kind] = write_sensor_csv(out / FILE_NAMES[kind], record)
+        entry = {
+            "file": FILE_NAMES[kind],
+            "kind": kind,
+            "rows": len(record),
+            "columns": [{"name": n, "unit": u, "description": d} for n, u, d in COLUMNS[kind]],
+        }
+        if kind == "gradiometer":
+            entry.update(mounting=record.mounting, C_bm=record.C_bm.tolist(), C_im=record.C_im.tolist())
+        manifest["files"].append(entry)
+    _atomic_write_text(out / "manifest.json", lambda fh: fh.write(json.dumps(manifest, indent=2) + "\n"))
+    written["manifest"] = out / "manifest.json"
+    lines = [
+        "aidnav sensor export",
+        "====================",
+        "One CSV per record; '#' lines are comments, '# @key=value' lines metadata; SI units;",
+        "numbers in %.17g (exact round trip). Read them with aidnav.io.export.read_sensor_csv.",
+        "",
+    ]
+    for entry in manifest["files"]:
+        lines.append(f"{entry['file']}  ({entry['kind']}, {entry['rows']} rows)")
+        lines.extend(f"  {c['name']:<16} [{c['unit']}]  {c['description']}" for c in entry["columns"])
+        lines.append("")
+    _atomic_write_text(out / "README.txt", lambda fh: fh.write("\n".join(lines)))
+    written["readme"] = out / "README.txt"
+    return written
+
+
+def _parse_header(path: Path) -> tuple[dict[str, str], list[str], int]:
+    """Metadata, column names and the 0-based line index of the header."""
+    meta: dict[str, str] = {}
+    with path.open("r", encoding="utf-8") as fh:
+        for i, line in enumerate(fh):
+            s = line.strip()
+            if s.startswith("#"):
+                body = s[1:].strip()
+                if body.startswith("@") and "=" in body:
+                    key, value = body[1:].split("=", 1)
+                    meta[key.strip()] = value.strip()
+                continue
+            if s:
+                return meta, [c.strip() for c in s.split(",")], i
+    raise DataError(f"{path}: expected a header line of column names, got none")
+
+
+def _infer_kind(path: Path, header: list[str]) -> str:
+    names = set(header)
+    matches = [k for k, cols in COLUMNS.items() if {c[0] for c in cols} <= names]
+    if len(matches) == 1:
+        return matches[0]
+    if not matches:
+        best = max(COLUMNS, key=lambda k: len({c[0] for c in COLUMNS[k]} & names))
+        missing = [c[0] for c in COLUMNS[best] if c[0] not in names]
+        raise DataError(f"{path}: expected the columns of a {best} file, got no column {missing[0]!r}")
+    raise DataError(f"{path}: expected the columns of exactly one kind, got those of {matches}")
+
+
+def _matrix(path: Path, meta: dict[str, str], key: str) -> np.ndarray:
+    if key not in meta:
+        return np.eye(3)
+    try:
+        return np.array([float(v) for v in meta[key].split()]).reshape(3, 3)
+    except ValueError:
+        raise DataError(f"{path}: @{key}: expected nine numbers, got {meta[key]!r}") from None
+
+
+def _line_number(path: Path, header_line: int, row: int) -> int:
+    """1-based file line of data row ``row`` (comment and blank lines skipped, as the parser does)."""
+    with path.open("r", encoding="utf-8") as fh:
+        k = -1
+        for i, line in enumerate(fh):
+            if i > header_line and line.strip() and not line.lstrip().startswith("#"):
+                k += 1
+                if k == row:
+                    return i + 1
+    return -1
+
+
+def read_sensor_csv(path, kind: str | None = None):
+    """Read a CSV written by :func:`write_sensor_csv` (or any CSV with the same columns).
+
+    Parameters
+    ----------
+    path : str or Path
+    kind : str, optional
+        ``truth``, ``imu``, ``gradiometer``, ``baro`` or ``fixes``; default: the file's
+        ``@kind`` metadata, else inferred from the columns. Extra columns are ignored.
+
+    Returns
+    -------
+    Trajectory, ImuSamples, GradiometerSamples, BaroSamples or PositionFixes
+
+    Raises
+    ------
+    DataError
+        Missing column, unparsable number, non-finite value or non-increasing time; the
+        message names the file, the column and the line number (1-based, in the file).
+    """
+    path = Path(path)
+    meta, header, header_line = _parse_header(path)
+    kind = kind or meta.get("kind") or _infer_kind(path, header)
+    if kind not in COLUMNS:
+        raise DataError(f"{path}: kind: expected one of {sorted(COLUMNS)}, got {kind!r}")
+    names = [c[0] for c in COLUMNS[kind]]
+    missing = [c for c in names if c not in header]
+    if missing:
+        raise DataError(f"{path}: expected a column {missing[0]!r} ({kind} file), got columns {header}")
+    index = [header.index(c) for c in names]
+    try:
+        raw = np.loadtxt(path, delimiter=",", comments="#", skiprows=header_line + 1, ndmin=2, usecols=index)
+    except ValueError as exc:
+        raise DataError(f"{path}: expected numbers, got {exc}") from None
+    data = raw.reshape(-1, len(names))
+    bad = ~np.isfinite(data)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise DataError(f"{path}: line {_line_number(path, header_line, r)}: expected a finite {names[c]}, got {float(data[r, c])!r}")
+    t = data[:, 0]
+    if len(t) >= 2 and (np.diff(t) <= 0).any():
+        r = int(np.argmax(np.diff(t) <= 0)) + 1
+        raise DataError(
+            f"{path}: line {_line_number(path, header_line, r)}: expected t_s > {float(t[r - 1])!r} (strictly increasing), got {float(t[r])!r}"
+        )
+    n = len(t)
+    if kind == "truth":
+        q = data[:, 7:11]
+        C_eb = Rotation.from_quat(np.column_stack([q[:, 1:], q[:, :1]])).as_matrix() if n else np.zeros((0, 3, 3))
+        return Trajectory(t_s=t, r_e=data[:, 1:4], v_e=data[:, 4:7], C_eb=C_eb)
+    if kind == "imu":
+        return ImuSamples(t_s=t, f_b=data[:, 1:4], omega_ib_b=data[:, 4:7])
+    if kind == "gradiometer":
+        return GradiometerSamples(
+            t_s=t,
+            G_m=data[:, 1:10].reshape(n, 3, 3),
+            mounting=meta.get("mounting", "body"),
+            C_bm=_matrix(path, meta, "C_bm"),
+            C_im=_matrix(path, meta, "C_im"),
+        )
+    if kind == "baro":
+        return BaroSamples(t_s=t, h_m=data[:, 1])
+    return PositionFixes(t_s=t, r_e=data[:, 1:4], sigma_n_m=data[:, 4:7])
