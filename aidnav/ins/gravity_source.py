@@ -1,0 +1,205 @@
+"""Gravity sources for the strapdown mechanization.
+
+A source tells the mechanization which gravitation ``gamma_e(r_e)`` to use:
+
+* :class:`FieldGravity` evaluates a field at the INS's own position: the true field
+  ("truth") or :class:`aidnav.gravity.NormalField` ("normal").
+* :class:`GradiometerGravity` integrates measured gravitation gradients along the INS's own
+  computed path from a known initial gravitation (the report's eq. 5.2.4, trapezoid rule by
+  default), so its gravity error grows with the INS position error (``delta gamma = Gamma delta r``).
+
+Both are frozen dataclasses. :meth:`bind` prepares the arrays the numba kernel needs for one
+IMU record; it is called by :class:`aidnav.ins.Strapdown`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from aidnav.errors import ConfigError, DataError
+from aidnav.frames import skew
+from aidnav.gravity import NormalField, PackedField, make_packed
+from aidnav.gravity.gradiometry import FIRST_ORDER, TRAPEZOID
+from aidnav.gravity.packed import gravitation_at
+from aidnav.ins import _kernel
+from aidnav.records import GradiometerSamples, ImuSamples
+
+RULES = {"trapezoid": TRAPEZOID, "first-order": FIRST_ORDER}
+"""Gradient integration rules by name (see :func:`aidnav.gravity.gradiometry.integrate_step`)."""
+
+
+class BoundGravity(NamedTuple):
+    """Kernel arguments of a gravity source bound to one IMU record."""
+
+    kind: int
+    packed: Any
+    grad_t_s: np.ndarray
+    grad_T: np.ndarray
+    grad_frame: int
+    rule_code: int
+
+
+_NO_TENSORS = (np.zeros(2), np.zeros((2, 3, 3)))
+
+
+@dataclass(frozen=True)
+class FieldGravity:
+    """Gravitation of ``field`` evaluated at the INS position.
+
+    Parameters
+    ----------
+    field : gravity field
+        Any :mod:`aidnav.gravity` field (``gravitation``, ``gradient``, ``packed``), e.g. the
+        true field or ``NormalField()``.
+    """
+
+    field: Any
+
+    def bind(self, imu: ImuSamples) -> BoundGravity:
+        """Kernel arguments for ``imu`` (the field does not depend on the record)."""
+        return BoundGravity(_kernel.KIND_FIELD, _writable(self.field.packed()), *_NO_TENSORS, _kernel.FRAME_BODY, TRAPEZOID)
+
+    def initial(self, r_e: np.ndarray, t_s: float, C_eb: np.ndarray, bound: BoundGravity) -> tuple[np.ndarray, np.ndarray]:
+        """Gravitation [m/s^2] at ``r_e`` and the tensor carried in the state (zeros: unused)."""
+        return gravitation_at(np.ascontiguousarray(r_e, dtype=float), bound.packed), np.zeros((3, 3))
+
+
+@dataclass(frozen=True)
+class GradiometerGravity:
+    """Gravitation integrated from gradiometer tensors along the INS's own path.
+
+    At each IMU step the sensed tensors are turned into the gravitation tensor ``Gamma_e`` at
+    the IMU time and ``gamma`` is advanced with
+    :func:`aidnav.gravity.gradiometry.integrate_step` over the INS position increment.
+
+    * ``mounting == "stabilised"``: ``Gamma_e = C_ie(t)^T C_im sym(G_m) C_mi C_ie(t)``.
+    * ``mounting == "body"``: the sensed tensor is ``Gamma_m - (dOmega_im/dt + Omega_im^2)``
+      (:class:`aidnav.records.GradiometerSamples`). ``dOmega_im/dt`` is antisymmetric and
+      ``Gamma_m`` symmetric, so the symmetric part removes it exactly (a difference of gyro
+      samples would add ``h^2/6 d3omega/dt3``, hundreds of E in a roll manoeuvre);
+      ``Omega_im^2`` is restored from the gyro rates at the gradiometer instants (cubic
+      Lagrange interpolation of the IMU samples, exact at common instants):
+      ``Gamma_b = C_bm sym(G_m) C_mb + Omega_ib_b^2``, rotated with the INS attitude
+      ``C_eb`` at the IMU time. The rates are those of the record given to :meth:`bind`
+      (``Strapdown(imu, ...)``): with large gyro biases bind the source to compensated samples
+      (``2 omega delta_omega`` is ~1000 E for 1 deg/h in a 0.1 rad/s turn).
+
+    The compensated tensors are interpolated linearly in time in the body frame (body) or ECI
+    (stabilised) frame: the rotation terms (up to ~1e7 E in a turn) are removed before the
+    interpolation, so the gradiometer may run slower than the IMU (e.g. 10 Hz).
+
+    Parameters
+    ----------
+    samples : GradiometerSamples
+        Must span the IMU record.
+    gamma0_e : (3,) array_like
+        Known gravitation [m/s^2], ECEF, at the initial INS position and time.
+    rule : {"trapezoid", "first-order"}
+        ``"first-order"`` is the report's ``Gamma_{i-1} dR`` (biased), for report studies.
+    """
+
+    samples: GradiometerSamples
+    gamma0_e: np.ndarray
+    rule: str = "trapezoid"
+
+    def __post_init__(self):
+        g = np.asarray(self.gamma0_e, dtype=float)
+        if g.shape != (3,) or not np.isfinite(g).all():
+            raise DataError(f"GradiometerGravity.gamma0_e: expected a finite (3,) vector [m/s^2], got {self.gamma0_e!r}")
+        g = g.copy()
+        g.setflags(write=False)
+        object.__setattr__(self, "gamma0_e", g)
+        if self.rule not in RULES:
+            raise ConfigError(f"GradiometerGravity.rule: expected one of {sorted(RULES)}, got {self.rule!r}")
+        if len(self.samples) < 2:
+            raise DataError(f"GradiometerGravity.samples: expected at least 2 samples, got {len(self.samples)}")
+
+    def bind(self, imu: ImuSamples) -> BoundGravity:
+        """Compensate, symmetrise and rotate the tensors for the kernel; check the time span."""
+        s = self.samples
+        t_g = s.t_s
+        if t_g[0] > imu.t_s[0] or t_g[-1] < imu.t_s[-1]:
+            raise DataError(
+                f"GradiometerGravity.samples.t_s: expected to span the IMU record [{float(imu.t_s[0])!r}, {float(imu.t_s[-1])!r}] s, "
+                f"got [{float(t_g[0])!r}, {float(t_g[-1])!r}] s"
+            )
+        # keep the samples that bracket the IMU record
+        j0 = int(np.searchsorted(t_g, imu.t_s[0], side="right")) - 1
+        j1 = max(int(np.searchsorted(t_g, imu.t_s[-1], side="left")) + 1, j0 + 2)
+        t_g = t_g[j0:j1]
+        G_sym = 0.5 * (s.G_m[j0:j1] + np.swapaxes(s.G_m[j0:j1], 1, 2))
+        if s.mounting == "body":
+            W = skew(_lagrange_cubic(imu.t_s, imu.omega_ib_b, t_g))
+            T = s.C_bm @ G_sym @ s.C_bm.T + W @ W
+            frame = _kernel.FRAME_BODY
+        else:
+            T = s.C_im @ G_sym @ s.C_im.T
+            frame = _kernel.FRAME_INERTIAL
+        packed = _writable(NormalField().packed())  # unused by the gradiometer branch
+        return BoundGravity(_kernel.KIND_GRADIOMETER, packed, np.array(t_g), np.array(T, order="C"), frame, RULES[self.rule])
+
+    def initial(self, r_e: np.ndarray, t_s: float, C_eb: np.ndarray, bound: BoundGravity) -> tuple[np.ndarray, np.ndarray]:
+        """The known initial gravitation and the gravitation tensor at ``t_s`` in ECEF."""
+        Gamma = _kernel.gradient_e(float(t_s), np.ascontiguousarray(C_eb, dtype=float), bound.grad_t_s, bound.grad_T, bound.grad_frame)
+        return np.array(self.gamma0_e), Gamma
+
+
+GravitySource = FieldGravity | GradiometerGravity
+
+
+def make_gravity_source(
+    kind: str,
+    *,
+    field: Any = None,
+    samples: GradiometerSamples | None = None,
+    gamma0_e: np.ndarray | None = None,
+    rule: str = "trapezoid",
+) -> GravitySource:
+    """Build a gravity source by name.
+
+    Parameters
+    ----------
+    kind : {"truth", "normal", "gradiometer"}
+        ``"truth"`` needs ``field`` (the true field); ``"normal"`` uses ``NormalField()``;
+        ``"gradiometer"`` needs ``samples`` and ``gamma0_e`` (and takes ``rule``).
+    """
+    if kind == "truth":
+        if field is None:
+            raise ConfigError("gravity.field: expected the true field for kind 'truth', got None")
+        return FieldGravity(field)
+    if kind == "normal":
+        return FieldGravity(NormalField())
+    if kind == "gradiometer":
+        if samples is None or gamma0_e is None:
+            raise ConfigError(
+                f"gravity: expected samples and gamma0_e for kind 'gradiometer', got samples={type(samples).__name__}, gamma0_e={gamma0_e!r}"
+            )
+        return GradiometerGravity(samples, gamma0_e, rule)
+    raise ConfigError(f"gravity.kind: expected 'truth', 'normal' or 'gradiometer', got {kind!r}")
+
+
+def _writable(p: PackedField) -> PackedField:
+    """Writable C-contiguous copies, so that every source reaches the kernel with one numba signature."""
+    return make_packed(p.normal, np.array(p.point_masses), np.array(p.prisms))
+
+
+def _lagrange_cubic(t_s: np.ndarray, y: np.ndarray, t_q: np.ndarray) -> np.ndarray:
+    """Cubic Lagrange interpolation of samples ``y (n, 3)`` at ``t_q``: 4 nodes around each point.
+
+    Exact at the nodes; at most one node interval of extrapolation is expected at the ends.
+    """
+    n = len(t_s)
+    if n < 4:
+        return np.stack([np.interp(t_q, t_s, y[:, i]) for i in range(3)], axis=1)
+    i0 = np.clip(np.searchsorted(t_s, t_q) - 2, 0, n - 4)
+    nodes = i0[:, None] + np.arange(4)
+    tn = t_s[nodes]  # (m, 4)
+    w = np.ones_like(tn)
+    for a in range(4):
+        for b in range(4):
+            if a != b:
+                w[:, a] *= (t_q - tn[:, b]) / (tn[:, a] - tn[:, b])
+    return np.einsum("ma,mai->mi", w, y[nodes])
