@@ -3,6 +3,8 @@
 ::
 
     aidnav run SCENARIO.toml --out DIR [--set KEY=VALUE ...]
+    aidnav simulate SCENARIO.toml --out DIR [--set KEY=VALUE ...]
+    aidnav allan IMU.csv [--out DIR]
 
 Each subcommand is one ``_add_<command>`` function that declares its arguments and sets its
 handler; the handler takes the parsed arguments and returns the exit status. Bad input
@@ -80,7 +82,57 @@ def _add_run(commands: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=_run)
 
 
-_COMMANDS = (_add_run,)
+# --------------------------------------------------------------------------- aidnav simulate
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    cfg = load_scenario(args.scenario, args.set)
+    from aidnav.pipeline import simulate_scenario
+
+    written = simulate_scenario(cfg, args.out)
+    print(f"sensor data: {args.out}")
+    for kind, path in written.items():
+        print(f"  {kind:<12} {path}")
+    return EXIT_OK
+
+
+def _add_simulate(commands: argparse._SubParsersAction) -> None:
+    p = commands.add_parser(
+        "simulate",
+        help="simulate a scenario's sensors and write them as CSV files",
+        description="Simulate the sensors of SCENARIO.toml and write one documented CSV per sensor plus the "
+        "truth, a manifest.json and a README.txt naming every column and its unit.",
+    )
+    p.add_argument("scenario", type=Path, metavar="SCENARIO.toml", help="scenario file")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (created if missing)")
+    _add_set_option(p)
+    p.set_defaults(handler=_simulate)
+
+
+# --------------------------------------------------------------------------- aidnav allan
+
+
+def _allan(args: argparse.Namespace) -> int:
+    from aidnav.analysis.allan import allan_command
+
+    allan_command(args.csv, args.out if args.out is not None else args.csv.parent)
+    return EXIT_OK
+
+
+def _add_allan(commands: argparse._SubParsersAction) -> None:
+    p = commands.add_parser(
+        "allan",
+        help="Allan-variance analysis of a static IMU log",
+        description="Read a static IMU CSV log (as written by `aidnav simulate`), print ARW/VRW, bias "
+        "instability and rate random walk per axis, draw the Allan-deviation plot and write a sensor "
+        "TOML snippet with the fitted [sensors.imu] keys.",
+    )
+    p.add_argument("csv", type=Path, metavar="IMU.csv", help="IMU log: t_s and specific force / rate columns")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output folder (default: beside the log)")
+    p.set_defaults(handler=_allan)
+
+
+_COMMANDS = (_add_run, _add_simulate, _add_allan)
 """One entry per subcommand: a function adding its parser to the subparsers."""
 
 

@@ -22,7 +22,7 @@ def _freeze(obj, name: str, shape_tail: tuple[int, ...], n: int | None) -> int:
         raise DataError(f"{type(obj).__name__}.{name}: expected shape (n, {', '.join(map(str, shape_tail))}), got {a.shape}")
     if n is not None and a.shape[0] != n:
         raise DataError(f"{type(obj).__name__}.{name}: expected {n} samples (as t_s), got {a.shape[0]}")
-    bad = ~np.isfinite(a.reshape(a.shape[0], -1)).all(axis=1)
+    bad = ~np.isfinite(a.reshape(a.shape[0], int(np.prod(shape_tail)))).all(axis=1)
     if bad.any():
         raise DataError(f"{type(obj).__name__}.{name}: expected finite values, got a non-finite sample at index {int(np.argmax(bad))}")
     a = np.array(a, copy=True)

@@ -77,8 +77,9 @@ def test_outputs_are_the_report_combinations():
     np.testing.assert_allclose(y, expected, rtol=0, atol=1e-22)
 
 
-def test_perfect_body_unit_returns_the_ideal_non_symmetric_tensor():
-    """G_m = C Gamma C^T - (dOmega + Omega Omega) (eq. 4.8) passes a perfect unit unchanged."""
+def test_perfect_body_unit_returns_the_symmetric_part_of_the_sensed_tensor():
+    """G_m = C Gamma C^T - (dOmega + Omega Omega) (eq. 4.8): a perfect unit returns its symmetric
+    part Gamma - Omega Omega exactly; the antisymmetric -dOmega is not sensed by the floats."""
     rng = np.random.default_rng(3)
     n = 40
     Gamma = earth_like_tensors(n)
@@ -88,7 +89,7 @@ def test_perfect_body_unit_returns_the_ideal_non_symmetric_tensor():
     G = Gamma - (skew(omega_dot) + W @ W)
     ideal = GradiometerSamples(t_s=np.arange(n) / 10.0, G_m=G, mounting="body")
     meas, err = corrupt_gradients(ideal, config(mounting="body"), np.random.default_rng(0))
-    assert np.max(np.abs(meas.G_m - G)) < 1e-15 * np.max(np.abs(G))
+    assert np.max(np.abs(meas.G_m - (Gamma - W @ W))) < 1e-15 * np.max(np.abs(G))
     np.testing.assert_allclose(err.trace_per_s2, 2.0 * np.sum(omega**2, axis=1), rtol=1e-12)
 
 

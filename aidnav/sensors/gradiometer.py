@@ -64,8 +64,9 @@ Trace (eq. 7.2.15, written for the sensed tensor of :class:`aidnav.records.Gradi
     ideal samples (an error-free rate). The report's ``2 omega^2`` with the Earth rate belongs to
     its Earth-fixed gravity tensor; a stabilised unit does not see it.
 Antisymmetric part
-    The floats respond to the symmetric part of ``G_m`` only; the antisymmetric part
-    ``-dOmega_im/dt`` of a body-fixed unit (eq. 4.8) is passed through unchanged.
+    The floats respond to the symmetric part of ``G_m`` only, so the measured record is the
+    symmetric rebuilt tensor: the antisymmetric part ``-dOmega_im/dt`` of a body-fixed unit
+    (eq. 4.8) is not sensed (the gravitation tensor, being symmetric, does not need it).
 """
 
 from __future__ import annotations
@@ -277,7 +278,7 @@ def corrupt_gradients(
     Returns
     -------
     samples : GradiometerSamples
-        Rebuilt symmetric tensor plus the ideal antisymmetric part, same times and mounting.
+        Rebuilt symmetric tensor, same times and mounting.
     errors : GradiometerErrors
     """
     if params.mounting != ideal.mounting:
@@ -300,10 +301,9 @@ def corrupt_gradients(
     bias = np.asarray(params.bias_E) * units.EOTVOS + gm
     y = (1.0 + np.asarray(params.scale_factor_ppm) * units.PPM) * y_e + bias + white
     trace = laplace_trace(ideal, params.medium_density_kg_per_m3, omega_im_m)
-    antisym = 0.5 * (ideal.G_m - np.swapaxes(ideal.G_m, 1, 2))
     samples = GradiometerSamples(
         t_s=ideal.t_s,
-        G_m=tensor_from_float_outputs(y, trace) + antisym,
+        G_m=tensor_from_float_outputs(y, trace),
         mounting=ideal.mounting,
         C_bm=ideal.C_bm,
         C_im=ideal.C_im,
