@@ -69,17 +69,24 @@ def _run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _add_scenario_command(commands: argparse._SubParsersAction, name: str, handler, help: str, description: str) -> None:
+    """A subcommand reading ``SCENARIO.toml --out DIR [--set KEY=VALUE ...]``."""
+    p = commands.add_parser(name, help=help, description=description)
+    p.add_argument("scenario", type=Path, metavar="SCENARIO.toml", help="scenario file")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (created if missing)")
+    _add_set_option(p)
+    p.set_defaults(handler=handler)
+
+
 def _add_run(commands: argparse._SubParsersAction) -> None:
-    p = commands.add_parser(
+    _add_scenario_command(
+        commands,
         "run",
+        _run,
         help="simulate a scenario and run its estimators",
         description="Simulate SCENARIO.toml, run every estimator of its [estimators] tables and write "
         "the results bundle (config.json, arrays/<estimator>.npz, summary.json; FAILED.json if the run fails).",
     )
-    p.add_argument("scenario", type=Path, metavar="SCENARIO.toml", help="scenario file")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="results folder (created if missing)")
-    _add_set_option(p)
-    p.set_defaults(handler=_run)
 
 
 # --------------------------------------------------------------------------- aidnav simulate
@@ -97,16 +104,14 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _add_simulate(commands: argparse._SubParsersAction) -> None:
-    p = commands.add_parser(
+    _add_scenario_command(
+        commands,
         "simulate",
+        _simulate,
         help="simulate a scenario's sensors and write them as CSV files",
         description="Simulate the sensors of SCENARIO.toml and write one documented CSV per sensor plus the "
         "truth, a manifest.json and a README.txt naming every column and its unit.",
     )
-    p.add_argument("scenario", type=Path, metavar="SCENARIO.toml", help="scenario file")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (created if missing)")
-    _add_set_option(p)
-    p.set_defaults(handler=_simulate)
 
 
 # --------------------------------------------------------------------------- aidnav allan

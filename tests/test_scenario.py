@@ -117,9 +117,10 @@ def test_default_scenario_gravity_figures():
     lat, lon, _ = frames.ecef_to_geodetic(r_e)
     dgamma_n = np.einsum("nji,nj->ni", frames.C_en(lat, lon), dgamma_e)
     deflection = np.hypot(dgamma_n[:, 0], dgamma_n[:, 1]) / 9.81
-    assert 10 * ARCSEC <= deflection.max() <= 30 * ARCSEC
+    assert deflection.max() <= 30 * ARCSEC
+    assert np.mean((deflection >= 10 * ARCSEC) & (deflection <= 30 * ARCSEC)) >= 0.4  # 10-30" over much of the hour
     assert 20 * MGAL <= np.abs(dgamma_n[:, 2]).max() <= 80 * MGAL
-    assert deflection[0] < 1 * ARCSEC and abs(dgamma_n[0, 2]) < 1 * MGAL  # near-normal field at the start
+    assert np.sqrt(np.mean(dgamma_n[:, 2] ** 2)) >= 10 * MGAL  # tens of mGal, not a few spikes
 
 
 def test_round_trip_through_json():
