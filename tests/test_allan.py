@@ -164,7 +164,11 @@ def test_bad_rows_are_named(tmp_path, row, edit, match):
         allan_command(_csv(tmp_path, edit, row), tmp_path / "out")
 
 
-@pytest.mark.xfail(strict=True, reason="aidnav.io.export.read_sensor_csv cites numpy's 0-based row, not the file line")
 def test_unparsable_number_names_the_line(tmp_path):
-    with pytest.raises(DataError, match=r"line 4\b"):
+    with pytest.raises(DataError, match=r"line 4, column f_z_mps2: expected a number, got 'abc'"):
         allan_command(_csv(tmp_path, lambda s: s.replace("-9.81", "abc"), 2), tmp_path / "out")
+
+
+def test_a_row_with_too_many_fields_names_the_line(tmp_path):
+    with pytest.raises(DataError, match=r"line 4: expected 7 fields .*, got 8"):
+        allan_command(_csv(tmp_path, lambda s: s + ",1.0", 2), tmp_path / "out")

@@ -115,7 +115,7 @@ def test_reader_rejects_backwards_time_with_the_line_number(tmp_path):
 
 
 def test_reader_rejects_text_and_unknown_files(tmp_path):
-    with pytest.raises(DataError, match="expected numbers"):
+    with pytest.raises(DataError, match=r"line 4, column h_m: expected a number, got .abc."):
         read_sensor_csv(baro_file(tmp_path, "0,1\n1,abc\n"))
     p = tmp_path / "other.csv"
     p.write_text("t_s,speed_mps\n0,1\n")

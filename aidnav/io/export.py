@@ -266,6 +266,24 @@ def _line_number(path: Path, header_line: int, row: int) -> int:
     return -1
 
 
+def _locate_bad_field(path: Path, header: list[str], header_line: int) -> DataError:
+    """The error for the first data line with a wrong field count or a field that is no number."""
+    with path.open("r", encoding="utf-8") as fh:
+        for i, line in enumerate(fh):
+            s = line.strip()
+            if i <= header_line or not s or s.startswith("#"):
+                continue
+            fields = s.split(",")
+            if len(fields) != len(header):
+                return DataError(f"{path}: line {i + 1}: expected {len(header)} fields ({', '.join(header)}), got {len(fields)}")
+            for name, field in zip(header, fields):
+                try:
+                    float(field)
+                except ValueError:
+                    return DataError(f"{path}: line {i + 1}, column {name}: expected a number, got {field.strip()!r}")
+    return DataError(f"{path}: expected a table of numbers, got a file numpy cannot parse")
+
+
 def read_sensor_csv(path, kind: str | None = None):
     """Read a CSV written by :func:`write_sensor_csv` (or any CSV with the same columns).
 
@@ -297,10 +315,10 @@ def read_sensor_csv(path, kind: str | None = None):
         raise DataError(f"{path}: expected a column {missing[0]!r} ({kind} file), got columns {header}")
     index = [header.index(c) for c in names]
     try:
-        raw = np.loadtxt(path, delimiter=",", comments="#", skiprows=header_line + 1, ndmin=2, usecols=index)
-    except ValueError as exc:
-        raise DataError(f"{path}: expected numbers, got {exc}") from None
-    data = raw.reshape(-1, len(names))
+        raw = np.loadtxt(path, delimiter=",", comments="#", skiprows=header_line + 1, ndmin=2)
+    except ValueError:
+        raise _locate_bad_field(path, header, header_line) from None
+    data = raw.reshape(-1, len(header))[:, index]
     bad = ~np.isfinite(data)
     if bad.any():
         r, c = np.argwhere(bad)[0]
