@@ -43,6 +43,17 @@ def _check_time(obj) -> int:
     return n
 
 
+class FrozenArrays:
+    """Mixin for frozen dataclasses whose every field is an array: each is stored as a
+    read-only float copy (realised sensor errors, sample-time pairs, ...)."""
+
+    def __post_init__(self):
+        for f in fields(self):
+            a = np.array(getattr(self, f.name), dtype=float)
+            a.setflags(write=False)
+            object.__setattr__(self, f.name, a)
+
+
 class _Record:
     """Mixin: validate every array field declared in ``_shapes`` after construction."""
 

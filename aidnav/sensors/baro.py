@@ -28,7 +28,7 @@ import numpy as np
 from aidnav import units
 from aidnav.errors import DataError
 from aidnav.io.schema_aiding import BaroConfig
-from aidnav.records import BaroSamples
+from aidnav.records import BaroSamples, FrozenArrays
 from aidnav.sensors.processes import gauss_markov, white_noise
 
 ISA_P0_PA = 101325.0
@@ -48,7 +48,7 @@ _EXPONENT = units.G0 * ISA_M_KG_PER_MOL / (ISA_R_J_PER_MOL_K * ISA_LAPSE_K_PER_M
 
 
 @dataclass(frozen=True, eq=False)
-class BaroErrors:
+class BaroErrors(FrozenArrays):
     """Realised barometer errors of one run.
 
     Attributes
@@ -63,12 +63,6 @@ class BaroErrors:
     bias_m: np.ndarray
     white_m: np.ndarray
     scale_m: np.ndarray
-
-    def __post_init__(self):
-        for name in self.__dataclass_fields__:
-            a = np.array(getattr(self, name), dtype=float)
-            a.setflags(write=False)
-            object.__setattr__(self, name, a)
 
 
 def corrupt_baro(ideal: BaroSamples, params: BaroConfig, rng: np.random.Generator) -> tuple[BaroSamples, BaroErrors]:

@@ -34,13 +34,14 @@ import numpy as np
 
 from aidnav.errors import ConfigError, DataError
 from aidnav.io.schema_aiding import ClockConfig
+from aidnav.records import FrozenArrays
 
 _MIN_SIGMAS = 6.0
 _FLOOR = 1e-3
 
 
 @dataclass(frozen=True, eq=False)
-class SampleTimes:
+class SampleTimes(FrozenArrays):
     """Sample instants of one sensor.
 
     Attributes
@@ -51,12 +52,6 @@ class SampleTimes:
 
     t_tag_s: np.ndarray
     t_true_s: np.ndarray
-
-    def __post_init__(self):
-        for name in ("t_tag_s", "t_true_s"):
-            a = np.array(getattr(self, name), dtype=float)
-            a.setflags(write=False)
-            object.__setattr__(self, name, a)
 
     @property
     def error_s(self) -> np.ndarray:

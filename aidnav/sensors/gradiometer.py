@@ -80,7 +80,7 @@ from aidnav.earth import G_NEWTON
 from aidnav.errors import DataError
 from aidnav.frames import rotvec_to_dcm
 from aidnav.io.schema_aiding import GradiometerConfig
-from aidnav.records import GradiometerSamples
+from aidnav.records import FrozenArrays, GradiometerSamples
 from aidnav.sensors.processes import gauss_markov, white_noise
 
 OUTPUT_NAMES = ("XY.x", "XY.z", "YZ.x", "YZ.y", "ZX.x", "ZX.y")
@@ -91,7 +91,7 @@ _USED_CHANNELS = ((0, 2), (0, 1), (0, 1))
 
 
 @dataclass(frozen=True, eq=False)
-class GradiometerErrors:
+class GradiometerErrors(FrozenArrays):
     """Realised gradiometer errors of one run (for error budgets and filter evaluation).
 
     Attributes
@@ -112,12 +112,6 @@ class GradiometerErrors:
     white_per_s2: np.ndarray
     trace_per_s2: np.ndarray
     closure_per_s2: np.ndarray
-
-    def __post_init__(self):
-        for name in self.__dataclass_fields__:
-            a = np.array(getattr(self, name), dtype=float)
-            a.setflags(write=False)
-            object.__setattr__(self, name, a)
 
 
 def _float_torques(G: np.ndarray, k: int) -> np.ndarray:

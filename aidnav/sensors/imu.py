@@ -70,7 +70,7 @@ from scipy.spatial.transform import Rotation
 from aidnav import units
 from aidnav.errors import DataError
 from aidnav.io.schema_imu import ImuConfig
-from aidnav.records import ImuSamples
+from aidnav.records import FrozenArrays, ImuSamples
 from aidnav.sensors.processes import gauss_markov, quantize, random_walk, white_noise
 
 
@@ -179,7 +179,7 @@ def nonorthogonality_matrix(angles_rad) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False)
-class TriadErrors:
+class TriadErrors(FrozenArrays):
     """Realised errors of one triad in one run; ``u`` is m/s² or rad/s.
 
     Attributes
@@ -196,12 +196,6 @@ class TriadErrors:
     scale_factor: np.ndarray
     nonorthogonality_rad: np.ndarray
     M: np.ndarray
-
-    def __post_init__(self):
-        for name in self.__dataclass_fields__:
-            a = np.array(getattr(self, name), dtype=float)
-            a.setflags(write=False)
-            object.__setattr__(self, name, a)
 
 
 @dataclass(frozen=True, eq=False)
