@@ -1,0 +1,530 @@
+r"""Continuous-time error model of the ECEF strapdown INS and its discretisation.
+
+Mechanization (the nominal, "hat" quantities are what the INS integrates)
+-------------------------------------------------------------------------
+::
+
+    r_e'  = v_e
+    v_e'  = C_eb f_b + gamma(r_e) - 2 Omega v_e - Omega Omega r_e
+    C_eb' = C_eb [omega_ib_b x] - Omega C_eb
+
+with ``Omega = [omega_ie_e x]`` (constant Earth rate), ``gamma`` the gravitation the INS
+uses and ``f_b``, ``omega_ib_b`` the compensated IMU outputs.
+
+Error conventions
+-----------------
+``dr = r_hat - r``, ``dv = v_hat - v``, and the attitude error ``psi`` (ECEF axes) with
+``C_hat_eb = (I - [psi x]) C_eb``. The IMU measures ``y_tilde = (I + K) y + b + w``
+(:mod:`aidnav.estimation.states`); the INS compensates
+``y_hat = (I + K_hat)^-1 (y_tilde - b_hat)``, so to first order in the residuals
+``x_b = b - b_hat``, ``x_K = K - K_hat`` (and in ``K_hat``)::
+
+    df_b = f_hat_b - f_b         = x_ba + diag(f_b) x_sa + M(x_ma) f_b + w_a
+    dw_b = w_hat_ib_b - w_ib_b   = x_bg + diag(w_ib_b) x_sg + M(x_mg) w_ib_b + w_g
+
+(``x_b`` is the sum of the ``*_bias`` and ``*_bias_instability`` blocks present.)
+
+Derivation
+----------
+*Position.* ``dr' = dv`` exactly.
+
+*Velocity.* ``C_hat f_hat = (I - [psi x]) C (f + df) = C f + [f_e x] psi + C df`` to first
+order, because ``-[psi x] f_e = f_e x psi``. The Coriolis and centrifugal terms are linear:
+``-2 Omega dv - Omega Omega dr``. With ``dgamma = gamma_hat(r_hat) - gamma(r)``::
+
+    dv' = [f_e x] psi + C_eb df_b + dgamma - Omega Omega dr - 2 Omega dv,   f_e = C_eb f_b
+
+*Attitude.* Differentiate ``C_hat = (I - Psi) C``, ``Psi = [psi x]``, and equate it with the
+mechanization of ``C_hat`` driven by ``w_hat = w + dw``::
+
+    -Psi' C + (I - Psi)(C [w x] - Omega C) = (I - Psi) C [w_hat x] - Omega (I - Psi) C
+    -Psi' = C [dw x] C^T + Omega Psi - Psi Omega = [(C dw) x] + [(omega_ie x psi) x]
+
+so ``psi' = -Omega psi - C_eb dw_b``. (With the opposite convention
+``C_hat = (I + [psi x]) C`` both signs flip: ``dv' = -[f_e x] psi``, ``psi' = -Omega psi + C dw``.)
+
+*Gravity.* ``dgamma = Gamma dr + x_g`` with ``Gamma = d gamma / d r`` the gravitation tensor
+passed as ``Gamma_e``, so ``dv'`` gets ``(Gamma - Omega Omega) dr + x_g``. The meaning of
+the ``gravity`` state ``x_g`` depends on the INS gravity source:
+
+``truth``
+    The INS evaluates the true field at ``r_hat``: ``dgamma = Gamma dr`` exactly to first
+    order; a ``gravity`` block is refused.
+``normal``
+    ``gamma_hat = gamma_normal(r_hat)`` while the truth has the anomaly ``dg(r)``:
+    ``dgamma = Gamma_normal dr - dg(r)``. The unmodelled anomaly seen along the track is a
+    Gauss-Markov ``x_g`` (sigma tens of mGal, ``tau = correlation length / speed``; give the
+    block ``correlation_length_m`` to have ``tau`` follow the speed).
+``gradiometer``
+    ``gamma_hat`` is integrated along the INS path from the measured tensor
+    ``Gamma_tilde = Gamma + dGamma`` (noise ``n`` and bias ``B``):
+    ``gamma_hat' = Gamma_tilde v_hat``. Along that same path ``d gamma(r_hat)/dt =
+    Gamma(r_hat) v_hat``, so ``eps = gamma_hat - gamma(r_hat)`` obeys ``eps' = dGamma v_hat``
+    and ``dgamma = gamma(r_hat) - gamma(r) + eps = Gamma dr + eps``. The position coupling
+    is therefore the same ``Gamma dr`` as for the true field: integrated gravity does not
+    stabilise the vertical channel (the report's ``dG = Gamma dR``). (Taking the
+    gradiometer at the true position instead gives ``dgamma' = Gamma dv + dGamma v_hat``,
+    which differs from the above by ``(dGamma/dt) dr``, the change of the tensor along
+    the track times the position error: second order for a slowly varying field.)
+    Hence ``x_g = eps`` with
+    ``eps' = C_em (B_m + n_m) C_me v_hat``; ``B_m`` is the ``gradiometer_bias`` block
+    and ``n_m = S w`` the white noise of the independent trace-free components
+    ``xx, xy, xz, yy, yz`` (``zz = -xx - yy``), instrument axes m, with ``w`` unit white
+    noise and ``S`` from ``gradiometer_noise_density``.
+    ``sigma0`` of ``gravity`` is the error of the initial gravity vector.
+
+*Sensor blocks* follow their own process models (constant, random walk, Gauss-Markov).
+
+The model neglects products of residuals with each other, with ``K_hat`` and with
+``psi`` (first-order EKF), and the time derivative of ``Gamma`` along the track.
+
+Discretisation
+--------------
+:func:`discretize` computes ``Phi = exp(F dt)`` and
+``Qd = integral_0^dt Phi(s) G Qc G^T Phi(s)^T ds`` either exactly by Van Loan's
+method (``scipy.linalg.expm`` of the block matrix ``[[-F, G Qc G^T], [0, F^T]] dt``)
+or by its Taylor series to a chosen order, which is several times faster; see
+:func:`discretize` for the accuracy of each.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numba
+import numpy as np
+import scipy.linalg
+
+from aidnav.earth import OMEGA_IE_E
+from aidnav.errors import ConfigError, DataError, field_error
+from aidnav.estimation.states import GRADIENT_COMPONENTS, MISALIGNMENT_PAIRS, StateLayout, per_component
+from aidnav.frames import skew
+
+GravitySource = Literal["truth", "normal", "gradiometer"]
+_SOURCES = ("truth", "normal", "gradiometer")
+
+_OMEGA = skew(OMEGA_IE_E)
+_OMEGA2 = _OMEGA @ _OMEGA
+_MIS_ROWS = np.array([i for i, _ in MISALIGNMENT_PAIRS])
+_MIS_COLS = np.array([j for _, j in MISALIGNMENT_PAIRS])
+_GRAD_ROWS = np.array([i for i, _ in GRADIENT_COMPONENTS])
+_GRAD_COLS = np.array([j for _, j in GRADIENT_COMPONENTS])
+
+
+@dataclass(frozen=True, eq=False)
+class ErrorModelParams:
+    """Sensor white noises and the INS gravity source of the error model.
+
+    Parameters
+    ----------
+    gravity : {"truth", "normal", "gradiometer"}
+        Gravity source of the INS; fixes the meaning of the ``gravity`` block.
+    acc_noise_density : float or (3,) array_like
+        Accelerometer white noise (velocity random walk) [m/s/sqrt(s)], body axes.
+    gyro_noise_density : float or (3,) array_like
+        Gyro white noise (angle random walk) [rad/sqrt(s)], body axes.
+    gradiometer_noise_density : float, (5,) or (5, k) array_like
+        Gradiometer white noise of the independent trace-free components
+        ``n = (xx, xy, xz, yy, yz)`` [1/s^2 * sqrt(s)] (1 E/sqrt(Hz) = 1e-9), instrument
+        axes: a density per component (independent components), or a matrix ``S`` with
+        ``n = S w`` for ``k`` independent unit-density inputs ``w``. For an instrument
+        that rebuilds the tensor from ``k`` outputs of density ``q`` each with the linear
+        map ``A`` (5 x k), ``S = q A``: correlated components in one matrix. Stored as
+        the ``(5, k)`` matrix.
+    """
+
+    gravity: GravitySource = "normal"
+    acc_noise_density: np.ndarray = 0.0
+    gyro_noise_density: np.ndarray = 0.0
+    gradiometer_noise_density: np.ndarray = 0.0
+
+    def __post_init__(self):
+        if self.gravity not in _SOURCES:
+            raise field_error("ErrorModelParams.gravity", f"one of {list(_SOURCES)}", self.gravity)
+        for name in ("acc_noise_density", "gyro_noise_density"):
+            object.__setattr__(self, name, per_component(f"ErrorModelParams.{name}", getattr(self, name), 3))
+        S = np.asarray(self.gradiometer_noise_density, dtype=float)
+        if S.ndim == 2:
+            if S.shape[0] != 5 or S.shape[1] < 1 or not np.isfinite(S).all():
+                raise field_error("ErrorModelParams.gradiometer_noise_density", "a finite (5, k) matrix", S.shape)
+            S = S.copy()
+        else:
+            S = np.diag(per_component("ErrorModelParams.gradiometer_noise_density", S, 5))
+        S.setflags(write=False)
+        object.__setattr__(self, "gradiometer_noise_density", S)
+
+
+class ErrorModel:
+    """The error model of one layout and parameter set; evaluate it with :meth:`continuous`.
+
+    Construction validates the combination and precomputes the constant parts of
+    ``F``, ``G`` and ``Qc``, so that :meth:`continuous` only fills in what depends on
+    the nominal state.
+
+    Parameters
+    ----------
+    layout : StateLayout
+    params : ErrorModelParams
+
+    Attributes
+    ----------
+    noise_labels : tuple of str
+        Names of the white-noise inputs ``w`` (columns of ``G``): ``acc.x..z``,
+        ``gyro.x..z``, then ``gradiometer.w0..`` (the unit inputs ``w`` of
+        ``n = S w``, for gradiometer gravity with a ``gravity`` block), then ``<block>.<component>`` of every driven block.
+
+    Raises
+    ------
+    ConfigError
+        A ``gravity`` block with ``gravity="truth"``, or ``gradiometer_bias`` without
+        ``gravity="gradiometer"``.
+    """
+
+    def __init__(self, layout: StateLayout, params: ErrorModelParams):
+        if "gravity" in layout and params.gravity == "truth":
+            raise field_error("states.gravity", "gravity source 'normal' or 'gradiometer' (the true field has no error)", params.gravity)
+        if "gradiometer_bias" in layout and params.gravity != "gradiometer":
+            raise field_error("states.gradiometer_bias", "gravity source 'gradiometer'", params.gravity)
+        self.layout = layout
+        self.params = params
+        s = layout.slice
+        self._p, self._v, self._a = s("pos"), s("vel"), s("att")
+        self._gradiometer = "gravity" in layout and params.gravity == "gradiometer"
+
+        labels = [f"acc.{c}" for c in "xyz"] + [f"gyro.{c}" for c in "xyz"]
+        qc = [params.acc_noise_density**2, params.gyro_noise_density**2]
+        if self._gradiometer:
+            k = params.gradiometer_noise_density.shape[1]
+            labels += [f"gradiometer.w{j}" for j in range(k)]
+            qc.append(np.ones(k))
+        drives: list[tuple[slice, slice]] = []  # (state slice, noise slice) per driven block
+        spatial: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []  # state, noise, sigma, length
+        for b in layout.blocks:
+            if not b.driven:
+                continue
+            w = slice(len(labels), len(labels) + b.size)
+            labels += list(layout.labels[s(b.name)])
+            drives.append((s(b.name), w))
+            if b.process == "random_walk":
+                qc.append(b.density**2)
+            elif b.tau_s is not None:
+                qc.append(2.0 * b.sigma**2 / b.tau_s)
+            else:
+                qc.append(np.zeros(b.size))
+                rows = s(b.name)
+                spatial.append((np.arange(rows.start, rows.stop), np.arange(w.start, w.stop), b.sigma, b.correlation_length_m))
+        self.noise_labels = tuple(labels)
+        self._spatial = tuple(
+            np.concatenate([sp[i] for sp in spatial]) if spatial else np.zeros(0, dtype=np.int64 if i < 2 else float)
+            for i in range(4)
+        )
+        names = ("acc_bias", "gyro_bias", "acc_scale", "gyro_scale", "acc_misalignment", "gyro_misalignment")
+        self._offsets = np.array(
+            [self._p.start, self._v.start, self._a.start]
+            + [s(b).start if b in layout else -1 for b in names]
+            + [s("gravity").start if self.needs_C_em else -1]
+            + [s("gradiometer_bias").start if "gradiometer_bias" in layout else -1]
+            + [s(b).start if b in layout else -1 for b in ("acc_bias_instability", "gyro_bias_instability")],
+            dtype=np.int64,
+        )
+        self._qc = np.concatenate(qc)
+
+        n, m = layout.size, len(labels)
+        F0 = np.zeros((n, n))
+        F0[self._p, self._v] = np.eye(3)
+        F0[self._v, self._p] = -_OMEGA2
+        F0[self._v, self._v] = -2.0 * _OMEGA
+        F0[self._a, self._a] = -_OMEGA
+        if "gravity" in layout:
+            F0[self._v, s("gravity")] = np.eye(3)
+        for b in layout.blocks:
+            if b.process == "gauss_markov" and b.tau_s is not None:
+                i = np.arange(s(b.name).start, s(b.name).stop)
+                F0[i, i] = -1.0 / b.tau_s
+        G0 = np.zeros((n, m))
+        for rows, cols in drives:
+            G0[rows, cols] = np.eye(rows.stop - rows.start)
+        self._F0, self._G0 = F0, G0
+
+    @property
+    def needs_C_em(self) -> bool:
+        """Whether :meth:`continuous` needs the instrument attitude ``C_em``."""
+        return self._gradiometer and (
+            "gradiometer_bias" in self.layout or bool((self.params.gradiometer_noise_density != 0).any())
+        )
+
+    def continuous(self, v_e, C_eb, f_b, omega_ib_b, Gamma_e, C_em=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``x' = F x + G w`` with ``E[w(t) w(s)^T] = Qc delta(t - s)`` at a nominal state.
+
+        Every input may carry leading (time) axes, which broadcast; a single state
+        gives ``(n, n)`` matrices, ``k`` states ``(k, n, n)``.
+
+        Parameters
+        ----------
+        v_e : (..., 3) array_like
+            Nominal velocity relative to the Earth [m/s], ECEF.
+        C_eb : (..., 3, 3) array_like
+            Nominal body-to-ECEF rotation.
+        f_b : (..., 3) array_like
+            Compensated specific force [m/s^2], body axes.
+        omega_ib_b : (..., 3) array_like
+            Compensated inertial angular rate [rad/s], body axes.
+        Gamma_e : (..., 3, 3) array_like
+            Gravitation tensor ``d gamma / d r`` the INS gravity follows [1/s^2], ECEF
+            (normal tensor, field tensor, or the measured tensor in ECEF). The position
+            enters the model only through it.
+        C_em : (..., 3, 3) array_like, optional
+            Gradiometer instrument-to-ECEF rotation; required when :attr:`needs_C_em`.
+
+        Returns
+        -------
+        F : (..., n, n) ndarray
+        G : (..., n, m) ndarray
+        Qc : (..., m, m) ndarray
+            Diagonal white-noise densities squared, in the order of :attr:`noise_labels`.
+
+        Raises
+        ------
+        DataError
+            Non-finite or wrongly shaped input, or ``C_em`` missing when needed.
+        """
+        v_e, f_b, w_b = (np.asarray(a, dtype=float) for a in (v_e, f_b, omega_ib_b))
+        C_eb, Gamma_e = np.asarray(C_eb, dtype=float), np.asarray(Gamma_e, dtype=float)
+        arrays = {"v_e": (v_e, 1), "C_eb": (C_eb, 2), "f_b": (f_b, 1), "omega_ib_b": (w_b, 1), "Gamma_e": (Gamma_e, 2)}
+        if self.needs_C_em:
+            if C_em is None:
+                raise DataError("continuous.C_em: expected the gradiometer attitude (3, 3), got None")
+            arrays["C_em"] = (np.asarray(C_em, dtype=float), 2)
+        batch = self._batch_shape(arrays)
+        k = math.prod(batch)
+        flat = [_flat(arr, batch, k, core) for arr, core in arrays.values()]
+        C_em_flat = flat[5] if self.needs_C_em else np.zeros((k, 3, 3))
+        F = np.empty((k,) + self._F0.shape)
+        G = np.empty((k,) + self._G0.shape)
+        qc = np.empty((k,) + self._qc.shape)
+        F[:] = self._F0
+        G[:] = self._G0
+        qc[:] = self._qc
+        S = self.params.gradiometer_noise_density
+        if not _fill_model(F, G, qc, *flat[:5], C_em_flat, S, self._offsets, *self._spatial):
+            bad = next(name for name, (arr, _) in arrays.items() if not np.isfinite(arr).all())
+            raise DataError(f"continuous.{bad}: expected finite values, got a non-finite entry")
+        m = qc.shape[-1]
+        Qc = np.zeros((k, m, m))
+        Qc.reshape(k, m * m)[:, :: m + 1] = qc
+        n = F.shape[-1]
+        return F.reshape(batch + (n, n)), G.reshape(batch + (n, m)), Qc.reshape(batch + (m, m))
+
+    @staticmethod
+    def _batch_shape(arrays: dict) -> tuple[int, ...]:
+        shapes = []
+        for name, (arr, core) in arrays.items():
+            if arr.ndim < core or arr.shape[-core:] != (3,) * core:
+                raise DataError(f"continuous.{name}: expected shape (..., {', '.join(['3'] * core)}), got {arr.shape}")
+            shapes.append(arr.shape[:-core])
+        try:
+            return np.broadcast_shapes(*shapes)
+        except ValueError:
+            raise DataError(f"continuous: expected broadcastable leading axes, got {dict(zip(arrays, shapes))}") from None
+
+
+@numba.njit(cache=True)
+def _fill_model(F, G, qc, v_e, C_eb, f_b, w_b, Gamma_e, C_em, S_grad, off, sp_state, sp_noise, sp_sigma, sp_length):
+    """Fill the state-dependent entries of ``F``, ``G`` and ``qc`` (diagonal of ``Qc``) in place.
+
+    ``off`` holds the first index of pos, vel, att, acc_bias, gyro_bias, acc_scale,
+    gyro_scale, acc_misalignment, gyro_misalignment, gravity (when driven by the
+    gradiometer), gradiometer_bias, acc_bias_instability and gyro_bias_instability;
+    -1 for an absent block. Noise columns: 0-2
+    accelerometer, 3-5 gyro, then the ``S_grad.shape[1]`` gradiometer inputs (whose
+    components are ``S_grad w``). Returns False (and stops) at a non-finite input.
+    """
+    p, v, a = off[0], off[1], off[2]
+    for k in range(F.shape[0]):
+        if not (
+            np.isfinite(v_e[k]).all()
+            and np.isfinite(C_eb[k]).all()
+            and np.isfinite(f_b[k]).all()
+            and np.isfinite(w_b[k]).all()
+            and np.isfinite(Gamma_e[k]).all()
+            and np.isfinite(C_em[k]).all()
+        ):
+            return False
+        C = C_eb[k]
+        f_e = C @ f_b[k]
+        for i in range(3):
+            for j in range(3):
+                F[k, v + i, p + j] += Gamma_e[k, i, j]
+                G[k, v + i, j] = C[i, j]
+                G[k, a + i, 3 + j] = -C[i, j]
+        F[k, v + 0, a + 1] = -f_e[2]
+        F[k, v + 0, a + 2] = f_e[1]
+        F[k, v + 1, a + 0] = f_e[2]
+        F[k, v + 1, a + 2] = -f_e[0]
+        F[k, v + 2, a + 0] = -f_e[1]
+        F[k, v + 2, a + 1] = f_e[0]
+        for triad in range(2):
+            rows, sign = (v, 1.0) if triad == 0 else (a, -1.0)
+            y = f_b[k] if triad == 0 else w_b[k]
+            bias, scale, mis, bias2 = off[3 + triad], off[5 + triad], off[7 + triad], off[11 + triad]
+            for i in range(3):
+                for j in range(3):
+                    if bias >= 0:
+                        F[k, rows + i, bias + j] = sign * C[i, j]
+                    if bias2 >= 0:
+                        F[k, rows + i, bias2 + j] = sign * C[i, j]
+                    if scale >= 0:
+                        F[k, rows + i, scale + j] = sign * C[i, j] * y[j]
+                if mis >= 0:
+                    for c in range(6):
+                        r, col = _MIS_ROWS[c], _MIS_COLS[c]
+                        F[k, rows + i, mis + c] = sign * C[i, r] * y[col]
+        g, gb = off[9], off[10]
+        if g >= 0:
+            R = C_em[k]
+            u = R.T @ v_e[k]
+            E = np.zeros((3, 5))
+            for c in range(5):
+                r, col = _GRAD_ROWS[c], _GRAD_COLS[c]
+                if r == col:
+                    E[r, c] = u[r]
+                    E[2, c] = -u[2]
+                else:
+                    E[r, c] = u[col]
+                    E[col, c] = u[r]
+            T = R @ E
+            TS = T @ S_grad
+            for i in range(3):
+                for c in range(S_grad.shape[1]):
+                    G[k, g + i, 6 + c] = TS[i, c]
+                if gb >= 0:
+                    for c in range(5):
+                        F[k, g + i, gb + c] = T[i, c]
+        if sp_state.shape[0] > 0:
+            speed = np.sqrt(v_e[k, 0] ** 2 + v_e[k, 1] ** 2 + v_e[k, 2] ** 2)
+            for c in range(sp_state.shape[0]):
+                rate = speed / sp_length[c]
+                F[k, sp_state[c], sp_state[c]] = -rate
+                qc[k, sp_noise[c]] = 2.0 * sp_sigma[c] ** 2 * rate
+    return True
+
+
+@numba.njit(cache=True)
+def _taylor(F, G, Qc, dt_s, order):
+    """Taylor series of ``Phi`` and ``Qd`` to ``order`` for each of the ``k`` steps ``(k, n, n)``.
+
+    Also returns ``max |F_ii|``, the fastest decay rate, for the validity check.
+    """
+    k, n = F.shape[0], F.shape[1]
+    Phi = np.empty_like(F)
+    Qd = np.empty_like(F)
+    rate = 0.0
+    for s in range(k):
+        for i in range(n):
+            rate = max(rate, abs(F[s, i, i]))
+        A = F[s] * dt_s
+        term_phi = np.eye(n)
+        phi = np.eye(n)
+        term_q = (G[s] @ Qc[s] @ G[s].T) * dt_s
+        qd = term_q.copy()
+        for j in range(1, order + 1):
+            term_phi = (A @ term_phi) / j
+            phi += term_phi
+            if j < order:
+                aq = A @ term_q
+                term_q = (aq + aq.T) / (j + 1)
+                qd += term_q
+        Phi[s] = phi
+        Qd[s] = 0.5 * (qd + qd.T)
+    return Phi, Qd, rate
+
+
+def continuous_model(layout, v_e, C_eb, f_b, omega_ib_b, Gamma_e, params, C_em=None):
+    """One-shot :meth:`ErrorModel.continuous` (build an :class:`ErrorModel` to evaluate it often).
+
+    Returns
+    -------
+    F, G, Qc : ndarray
+    """
+    return ErrorModel(layout, params).continuous(v_e, C_eb, f_b, omega_ib_b, Gamma_e, C_em)
+
+
+def discretize(F, G, Qc, dt_s: float, method: Literal["van-loan", "taylor"] = "van-loan", order: int = 3):
+    """Transition matrix and process-noise covariance of one step ``dt_s``.
+
+    ``Phi = exp(F dt)`` and ``Qd = integral_0^dt exp(F s) G Qc G^T exp(F s)^T ds``
+    for ``F`` held constant over the step. Leading (time) axes broadcast.
+
+    Parameters
+    ----------
+    F : (..., n, n) array_like
+    G : (..., n, m) array_like
+    Qc : (..., m, m) array_like
+    dt_s : float
+        Step [s], > 0.
+    method : {"van-loan", "taylor"}
+        ``"van-loan"``: exact, ``scipy.linalg.expm`` of the ``2n x 2n`` block matrix
+        ``[[-F, Q], [0, F^T]] dt`` with ``Q = G Qc G^T``: ``Phi = B22^T``,
+        ``Qd = Phi B12`` (about 200 us for ``n = 33`` here, single-threaded BLAS).
+        ``"taylor"``: ``Phi = sum_k (F dt)^k / k!`` and ``Qd = sum_k dt^k/k! M_k`` with
+        ``M_1 = Q``, ``M_{k+1} = F M_k + M_k F^T`` (the Taylor series of the Lyapunov
+        solution), ``k <= order`` (``2 order`` matrix products). The navigation part of
+        ``F`` is nearly nilpotent (sensor -> psi -> dv -> dr), so order 3 captures every
+        chain term and leaves only products with the small loop terms
+        (``Gamma - Omega^2``, Coriolis, ``1/tau``); it requires ``dt / tau <= 0.1``.
+        For the 42-state model of a banked aircraft at 0.1 s, order 3 reproduces the
+        Van Loan sigmas after 1 h of chained steps to 2e-12 (order 2: 3e-8) at about
+        30 us per step (compiled; a stack of steps costs one call).
+    order : int
+        Series order for ``"taylor"`` (>= 1).
+
+    Returns
+    -------
+    Phi : (..., n, n) ndarray
+    Qd : (..., n, n) ndarray
+        Symmetrised.
+
+    Raises
+    ------
+    ConfigError
+        Bad ``dt_s``, ``method`` or ``order``; ``"taylor"`` with ``dt_s * max|F_ii| > 0.1``.
+    """
+    if not (np.isfinite(dt_s) and dt_s > 0):
+        raise field_error("discretize.dt_s", "a finite step > 0 [s]", dt_s)
+    F, G, Qc = (np.asarray(a, dtype=float) for a in (F, G, Qc))
+    n, m = G.shape[-2:]
+    if F.shape[-2:] != (n, n) or Qc.shape[-2:] != (m, m):
+        raise DataError(f"discretize: expected F (..., n, n), G (..., n, m), Qc (..., m, m), got {F.shape}, {G.shape}, {Qc.shape}")
+    batch = np.broadcast_shapes(F.shape[:-2], G.shape[:-2], Qc.shape[:-2])
+    if method == "van-loan":
+        Q = G @ Qc @ np.swapaxes(G, -1, -2)
+        A = np.zeros(batch + (2 * n, 2 * n))
+        A[..., :n, :n] = -F * dt_s
+        A[..., :n, n:] = Q * dt_s
+        A[..., n:, n:] = np.swapaxes(F, -1, -2) * dt_s
+        B = scipy.linalg.expm(A)
+        Phi = np.swapaxes(B[..., n:, n:], -1, -2)
+        Qd = Phi @ B[..., :n, n:]
+        return Phi, 0.5 * (Qd + np.swapaxes(Qd, -1, -2))
+    if method == "taylor":
+        if not (isinstance(order, int) and order >= 1):
+            raise field_error("discretize.order", "an integer >= 1", order)
+        k = math.prod(batch)
+        Phi, Qd, rate = _taylor(_flat(F, batch, k), _flat(G, batch, k), _flat(Qc, batch, k), float(dt_s), order)
+        if rate * dt_s > 0.1:
+            raise ConfigError(
+                f"discretize.dt_s: expected dt_s * max|F_ii| <= 0.1 for the Taylor series (use 'van-loan'), got {rate * dt_s!r}"
+            )
+        return Phi.reshape(batch + (n, n)), Qd.reshape(batch + (n, n))
+    raise field_error("discretize.method", "'van-loan' or 'taylor'", method)
+
+
+def _flat(a: np.ndarray, batch: tuple[int, ...], k: int, core: int = 2) -> np.ndarray:
+    """``a`` broadcast to ``batch + core shape`` and reshaped to ``(k, *core shape)``, C-contiguous."""
+    shape = batch + a.shape[a.ndim - core :]
+    if a.shape != shape:
+        a = np.broadcast_to(a, shape)
+    return np.ascontiguousarray(a).reshape((k,) + shape[len(batch) :])
+

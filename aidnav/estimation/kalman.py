@@ -1,0 +1,215 @@
+"""Kalman core of the error-state EKF: predict, Joseph-form update, chi-square gate, NIS.
+
+This module is the package's only import of filterpy: the correction is
+:func:`filterpy.kalman.update` (Joseph form ``P = (I - K H) P (I - K H)^T + K R K^T``,
+which stays symmetric positive semi-definite for any gain). The covariance propagation
+``Phi P Phi^T + Qd`` is filterpy's ``predict`` without the (zero) state, compiled with
+numba so that a stack of steps costs one call. The gate and the NIS are computed here, before the update,
+so a rejected measurement costs no correction.
+
+Measurement convention
+----------------------
+``z`` is the *error measurement* ``predicted - measured`` (the nominal state's prediction
+of the measurement minus the measurement), so that ``z = H x + v`` with the error state
+``x`` of :mod:`aidnav.estimation.states` and ``v ~ N(0, R)``.
+
+Closed loop
+-----------
+The EKF keeps the error state at zero between measurements: after each accepted update
+it applies ``dx`` to the nominal state with the signs of :mod:`aidnav.estimation.states`
+(navigation blocks subtracted, sensor blocks added) and sets the error state back to
+zero; ``P`` is kept (the reset Jacobian is the identity to first order). With ``x = 0``
+the innovation is ``z`` itself and ``predict`` needs no state, only ``P``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numba
+import numpy as np
+from filterpy.kalman import update as _filterpy_update
+from scipy.stats import chi2 as _chi2
+
+from aidnav.errors import DataError, field_error
+
+DEFAULT_GATE_PROBABILITY = 0.999
+"""Default acceptance probability of the chi-square gate."""
+
+
+@lru_cache(maxsize=64)
+def _chi2_quantile(probability: float, dof: int) -> float:
+    return float(_chi2.ppf(probability, dof))
+
+
+@dataclass(frozen=True)
+class ChiSquareGate:
+    """Chi-square innovation gate: accept when ``NIS <= threshold``.
+
+    Give the threshold as an acceptance probability (the chi-square quantile for the
+    measurement dimension) or as a fixed chi-square value; neither means
+    ``probability = 0.999``.
+
+    Parameters
+    ----------
+    probability : float, optional
+        Acceptance probability of a consistent measurement, in (0, 1).
+    chi2 : float, optional
+        Fixed threshold on the NIS, > 0, for every measurement dimension.
+
+    Raises
+    ------
+    ConfigError
+        Both given, or a value out of range.
+    """
+
+    probability: float | None = None
+    chi2: float | None = None
+
+    def __post_init__(self):
+        if self.probability is not None and self.chi2 is not None:
+            raise field_error("gate", "either probability or chi2", (self.probability, self.chi2))
+        if self.probability is not None and not (0.0 < self.probability < 1.0):
+            raise field_error("gate.probability", "a probability in (0, 1)", self.probability)
+        if self.chi2 is not None and not (np.isfinite(self.chi2) and self.chi2 > 0.0):
+            raise field_error("gate.chi2", "a finite threshold > 0", self.chi2)
+
+    def threshold(self, dof: int) -> float:
+        """NIS threshold for a measurement of dimension ``dof``."""
+        if self.chi2 is not None:
+            return float(self.chi2)
+        p = DEFAULT_GATE_PROBABILITY if self.probability is None else self.probability
+        return _chi2_quantile(float(p), int(dof))
+
+
+@dataclass(frozen=True, eq=False)
+class UpdateResult:
+    """Outcome of one measurement update.
+
+    Attributes
+    ----------
+    dx : (n,) ndarray
+        Correction of the error state, ``x_post = x + dx`` (zeros when rejected).
+    P : (n, n) ndarray
+        Posterior covariance (Joseph form); the prior when rejected.
+    innovation : (m,) ndarray
+        ``y = z - H x``.
+    S : (m, m) ndarray
+        Innovation covariance ``H P H^T + R``.
+    nis : float
+        Normalised innovation squared ``y^T S^-1 y`` (chi-square with m degrees of
+        freedom for a consistent filter).
+    accepted : bool
+        Whether the gate let the measurement through.
+    threshold : float
+        Gate threshold used (``inf`` without a gate).
+    """
+
+    dx: np.ndarray
+    P: np.ndarray
+    innovation: np.ndarray
+    S: np.ndarray
+    nis: float
+    accepted: bool
+    threshold: float
+
+
+def predict(P, Phi, Qd) -> np.ndarray:
+    """Propagate the covariance: ``P = Phi P Phi^T + Qd`` (symmetrised), over one or more steps.
+
+    ``Phi`` and ``Qd`` may be stacks ``(k, n, n)`` of consecutive steps (from a vectorised
+    :func:`aidnav.estimation.error_model.discretize`), applied in order. This is the
+    covariance half of :func:`filterpy.kalman.predict`, compiled, because the closed-loop
+    filter has no state to predict (it is zero).
+
+    Parameters
+    ----------
+    P : (n, n) array_like
+    Phi, Qd : (n, n) or (k, n, n) array_like
+
+    Returns
+    -------
+    (n, n) ndarray
+        Covariance after the last step.
+    """
+    P = np.asarray(P, dtype=float)
+    n = _square("P", P)
+    Phi = np.asarray(Phi, dtype=float)
+    Qd = np.asarray(Qd, dtype=float)
+    for name, a in (("Phi", Phi), ("Qd", Qd)):
+        if a.ndim not in (2, 3) or a.shape[-2:] != (n, n):
+            raise DataError(f"predict.{name}: expected shape ({n}, {n}) or (k, {n}, {n}), got {a.shape}")
+    Phi, Qd = Phi.reshape(-1, n, n), Qd.reshape(-1, n, n)
+    if Phi.shape[0] != Qd.shape[0]:
+        raise DataError(f"predict.Qd: expected {Phi.shape[0]} steps (as Phi), got {Qd.shape[0]}")
+    return _propagate(P, np.ascontiguousarray(Phi), np.ascontiguousarray(Qd))
+
+
+@numba.njit(cache=True)
+def _propagate(P, Phi, Qd):
+    for k in range(Phi.shape[0]):
+        P = Phi[k] @ P @ Phi[k].T + Qd[k]
+        P = 0.5 * (P + P.T)
+    return P
+
+
+def update(x, P, z, H, R, gate: ChiSquareGate | None = ChiSquareGate()) -> UpdateResult:
+    """Gate and apply one measurement ``z = H x + v``, ``v ~ N(0, R)``.
+
+    Parameters
+    ----------
+    x : (n,) array_like
+        Prior error state (zeros in the closed loop).
+    P : (n, n) array_like
+        Prior covariance.
+    z : (m,) array_like
+        Error measurement (predicted minus measured).
+    H : (m, n) array_like
+    R : (m, m) array_like
+        Measurement noise covariance, positive definite.
+    gate : ChiSquareGate or None
+        Innovation gate (default: 99.9 %); ``None`` accepts every measurement.
+
+    Returns
+    -------
+    UpdateResult
+
+    Raises
+    ------
+    DataError
+        Wrong shapes, non-finite values, or an innovation covariance that is not
+        positive definite.
+    """
+    x, P, z, H, R = (np.asarray(a, dtype=float) for a in (x, P, z, H, R))
+    n = _square("P", P)
+    z = np.atleast_1d(z)
+    m = z.shape[0]
+    for name, a, shape in (("x", x, (n,)), ("z", z, (m,)), ("H", H, (m, n)), ("R", R, (m, m))):
+        if a.shape != shape:
+            raise DataError(f"update.{name}: expected shape {shape}, got {a.shape}")
+        if not np.isfinite(a).all():
+            raise DataError(f"update.{name}: expected finite values, got {a!r}")
+    y = z - H @ x
+    PHt = P @ H.T
+    S = H @ PHt + R
+    S = 0.5 * (S + S.T)
+    try:
+        L = np.linalg.cholesky(S)
+    except np.linalg.LinAlgError:
+        raise DataError(f"update.S: expected a positive-definite innovation covariance, got {S!r}") from None
+    u = np.linalg.solve(L, y)
+    nis = float(u @ u)
+    threshold = np.inf if gate is None else gate.threshold(m)
+    if nis > threshold:
+        return UpdateResult(np.zeros(n), P, y, S, nis, False, threshold)
+    x_post, P_post = _filterpy_update(x, P, z, R, H)
+    return UpdateResult(x_post - x, 0.5 * (P_post + P_post.T), y, S, nis, True, threshold)
+
+
+def _square(name: str, P: np.ndarray) -> int:
+    if P.ndim != 2 or P.shape[0] != P.shape[1]:
+        raise DataError(f"kalman.{name}: expected a square matrix, got shape {P.shape}")
+    if not np.isfinite(P).all():
+        raise DataError(f"kalman.{name}: expected finite values, got a non-finite entry")
+    return P.shape[0]
