@@ -9,8 +9,9 @@ Prints one JSON object:
 ``jit_s``
     First call on a short record (numba compilation, or loading it from the cache).
 ``wall_s``
-    Median of three whole-record mechanizations (truth gravity: normal field plus point
-    masses) after the warm-up; ``wall_runs_s`` lists the three.
+    Median of three whole-record mechanizations (truth gravity: the normal field plus the 72
+    point masses of ``scenarios/free-inertial.toml``) after the warm-up; ``wall_runs_s``
+    lists the three.
 ``wall_gradiometer_s``
     One whole-record mechanization with gravitation integrated from 10 Hz stabilised
     gradiometer data.
@@ -34,39 +35,21 @@ import tracemalloc
 import numpy as np
 
 from aidnav import frames
-from aidnav.gravity import NormalField, PointMasses
 from aidnav.ins import FieldGravity, GradiometerGravity, mechanize
+from aidnav.io.scenario import load_scenario
+from aidnav.pipeline import build_truth, simulate_sensors
 from aidnav.records import ImuSamples, Trajectory
-from aidnav.sensors.ideal import ideal_gradients, ideal_imu
-from aidnav.truth import Climb, Level, Start, Turn, build_profile
-from aidnav.units import DEG
 
-DURATION_S = 3600.0
-RATE_HZ = 100.0
-GRADIOMETER_DECIMATION = 10  # 10 Hz
+SCENARIO = "scenarios/free-inertial.toml"
+"""The default scenario: 1 h at 100 Hz, turns and climbs, 72 buried point masses."""
 
 
 def scenario():
-    """1 h cruise at 250 m/s, 3000 m, with banked turns and climbs, over three point masses."""
-    start = Start(lat_rad=48.08 * DEG, lon_rad=11.64 * DEG, h_m=3000.0, heading_rad=90.0 * DEG, speed_mps=250.0)
-    segments = (
-        Level(300.0),
-        Turn(heading_change_rad=180.0 * DEG, bank_rad=25.0 * DEG),
-        Climb(duration_s=300.0, rate_mps=5.0),
-        Level(600.0),
-        Turn(heading_change_rad=-90.0 * DEG, bank_rad=30.0 * DEG),
-        Climb(duration_s=200.0, rate_mps=-5.0),
-        Level(600.0),
-        Turn(heading_change_rad=270.0 * DEG, bank_rad=20.0 * DEG),
-        Level(3600.0),
-    )
-    profile = build_profile(start, segments)
-    lat, lon, _ = profile.geodetic(np.array([100.0, 900.0, 2000.0]))
-    field = NormalField() + PointMasses(lat, lon, np.full(3, -5000.0), np.array([3e14, -2e14, 2.5e14]))
-    t = np.arange(int(round(DURATION_S * RATE_HZ)) + 1) / RATE_HZ
-    motion = profile.motion(t)
-    grads = ideal_gradients(profile.motion(t[::GRADIOMETER_DECIMATION]), field, "stabilised")
-    return field, motion, ideal_imu(motion, field), grads
+    """Truth field, truth motion at the IMU instants, ideal IMU and 10 Hz stabilised gradients."""
+    cfg = load_scenario(SCENARIO, ["sensors.imu.preset=perfect", "sensors.gradiometer.preset=perfect"])
+    truth = build_truth(cfg)
+    data = simulate_sensors(cfg, truth)
+    return truth.field, data.truth_at_imu, data.imu, data.gradiometer, cfg.sensors.imu.rate_hz
 
 
 def first(tr: Trajectory) -> Trajectory:
@@ -75,7 +58,7 @@ def first(tr: Trajectory) -> Trajectory:
 
 def main() -> None:
     t0 = time.perf_counter()
-    field, motion, imu, grads = scenario()
+    field, motion, imu, grads, rate_hz = scenario()
     build_s = time.perf_counter() - t0
     initial = first(motion)
     gravity = FieldGravity(field)
@@ -107,7 +90,7 @@ def main() -> None:
         json.dumps(
             {
                 "samples": len(imu),
-                "rate_hz": RATE_HZ,
+                "rate_hz": rate_hz,
                 "build_truth_s": round(build_s, 3),
                 "jit_s": round(jit_s, 3),
                 "wall_s": round(statistics.median(runs), 3),

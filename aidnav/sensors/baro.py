@@ -29,7 +29,7 @@ from aidnav import units
 from aidnav.errors import DataError
 from aidnav.io.schema_aiding import BaroConfig
 from aidnav.records import BaroSamples, FrozenArrays
-from aidnav.sensors.processes import gauss_markov, white_noise
+from aidnav.sensors.processes import gauss_markov, sample_interval_s, white_noise
 
 ISA_P0_PA = 101325.0
 """Sea-level standard pressure [Pa]."""
@@ -84,11 +84,7 @@ def corrupt_baro(ideal: BaroSamples, params: BaroConfig, rng: np.random.Generato
     errors : BaroErrors
     """
     n = len(ideal)
-    dt_s = 1.0 / params.rate_hz
-    if n >= 2:
-        dt_median = float(np.median(np.diff(ideal.t_s)))
-        if abs(dt_median / dt_s - 1.0) > 0.01:
-            raise DataError(f"BaroSamples.t_s: expected a sample interval of {dt_s!r} s (rate_hz), got {dt_median!r} s")
+    dt_s = sample_interval_s(ideal.t_s, params.rate_hz, "BaroSamples")
     white = white_noise(rng, n, params.noise_m * np.sqrt(dt_s), dt_s, shape=())
     bias = params.bias_m + gauss_markov(rng, n, params.bias_sigma_m, params.bias_tau_s, dt_s, shape=())
     scale = params.scale_factor_ppm * units.PPM * ideal.h_m

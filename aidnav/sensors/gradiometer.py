@@ -81,7 +81,7 @@ from aidnav.errors import DataError
 from aidnav.frames import rotvec_to_dcm
 from aidnav.io.schema_aiding import GradiometerConfig
 from aidnav.records import FrozenArrays, GradiometerSamples
-from aidnav.sensors.processes import gauss_markov, white_noise
+from aidnav.sensors.processes import gauss_markov, sample_interval_s, white_noise
 
 OUTPUT_NAMES = ("XY.x", "XY.z", "YZ.x", "YZ.y", "ZX.x", "ZX.y")
 """Float outputs, ``<float>.<channel>``: ``G_zx+G_zy, G_yy-G_xx, G_zz-G_yy, G_xy+G_xz, -(G_yx+G_yz), G_xx-G_zz``."""
@@ -278,11 +278,7 @@ def corrupt_gradients(
     if params.mounting != ideal.mounting:
         raise DataError(f"GradiometerSamples.mounting: expected {params.mounting!r} (sensors.gradiometer.mounting), got {ideal.mounting!r}")
     n = len(ideal)
-    dt_s = 1.0 / params.rate_hz
-    if n >= 2:
-        dt_median = float(np.median(np.diff(ideal.t_s)))
-        if abs(dt_median / dt_s - 1.0) > 0.01:
-            raise DataError(f"GradiometerSamples.t_s: expected a sample interval of {dt_s!r} s (rate_hz), got {dt_median!r} s")
+    dt_s = sample_interval_s(ideal.t_s, params.rate_hz, "GradiometerSamples")
     y_ideal = float_outputs(ideal.G_m)
     y_e = float_outputs(
         ideal.G_m,

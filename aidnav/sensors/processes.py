@@ -11,7 +11,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from aidnav.errors import ConfigError
+from aidnav.errors import ConfigError, DataError
 
 
 def _non_negative(name: str, value) -> np.ndarray:
@@ -26,6 +26,22 @@ def _positive(name: str, value) -> np.ndarray:
     if not np.isfinite(a).all() or (a <= 0).any():
         raise ConfigError(f"{name}: expected finite values > 0, got {value!r}")
     return a
+
+
+def sample_interval_s(t_s: np.ndarray, rate_hz: float, record: str) -> float:
+    """The interval ``1 / rate_hz`` [s] the error processes use, checked against the samples.
+
+    Raises
+    ------
+    DataError
+        The median interval of ``t_s`` differs from ``1 / rate_hz`` by more than 1 %.
+    """
+    dt_s = 1.0 / rate_hz
+    if len(t_s) >= 2:
+        dt_median = float(np.median(np.diff(t_s)))
+        if abs(dt_median / dt_s - 1.0) > 0.01:
+            raise DataError(f"{record}.t_s: expected a sample interval of {dt_s!r} s (rate_hz), got {dt_median!r} s")
+    return dt_s
 
 
 def white_noise(rng: np.random.Generator, n: int, density, dt_s: float, shape=(3,)) -> np.ndarray:
