@@ -296,8 +296,11 @@ def test_bad_input_is_rejected_naming_the_field():
     with pytest.raises(ConfigError, match=r"gravity\.kind: expected 'truth', 'normal' or 'gradiometer', got 'moon'"):
         make_gravity_source("moon")
     grads = GradiometerSamples(imu.t_s[:50], np.zeros((50, 3, 3)), mounting="stabilised")
-    with pytest.raises(DataError, match=r"GradiometerGravity\.samples\.t_s: expected to span the IMU record \[0\.0, 1\.0\] s, got \[0\.0, 0\.49\] s"):
+    with pytest.raises(DataError, match=r"GradiometerGravity\.samples\.t_s: expected to span the IMU record \[0\.0, 1\.0\] s to within one sample interval \(0\.01 s\), got \[0\.0, 0\.49\] s"):
         mechanize(imu, initial, GradiometerGravity(grads, np.zeros(3)))
+    # a record one sample short of the IMU's end (a sampling clock dropped it) is extrapolated
+    short = GradiometerSamples(imu.t_s[:-1], np.zeros((len(imu) - 1, 3, 3)), mounting="stabilised")
+    assert len(mechanize(imu, initial, GradiometerGravity(short, np.zeros(3)))) == len(imu)
     with pytest.raises(ConfigError, match=r"GradiometerGravity\.rule: expected one of \['first-order', 'trapezoid'\], got 'simpson'"):
         GradiometerGravity(grads, np.zeros(3), rule="simpson")
     with pytest.raises(DataError, match=r"GradiometerGravity\.gamma0_e: expected a finite \(3,\) vector"):

@@ -94,7 +94,8 @@ class GradiometerGravity:
     Parameters
     ----------
     samples : GradiometerSamples
-        Must span the IMU record.
+        Must span the IMU record to within one sample interval at either end (a sampling
+        clock can drop the last sample); that last interval is extrapolated linearly.
     gamma0_e : (3,) array_like
         Known gravitation [m/s^2], ECEF, at the initial INS position and time.
     rule : {"trapezoid", "first-order"}
@@ -121,13 +122,14 @@ class GradiometerGravity:
         """Compensate, symmetrise and rotate the tensors for the kernel; check the time span."""
         s = self.samples
         t_g = s.t_s
-        if t_g[0] > imu.t_s[0] or t_g[-1] < imu.t_s[-1]:
+        dt_g = float(np.median(np.diff(t_g)))
+        if t_g[0] > imu.t_s[0] + dt_g or t_g[-1] < imu.t_s[-1] - dt_g:
             raise DataError(
-                f"GradiometerGravity.samples.t_s: expected to span the IMU record [{float(imu.t_s[0])!r}, {float(imu.t_s[-1])!r}] s, "
-                f"got [{float(t_g[0])!r}, {float(t_g[-1])!r}] s"
+                f"GradiometerGravity.samples.t_s: expected to span the IMU record [{float(imu.t_s[0])!r}, {float(imu.t_s[-1])!r}] s "
+                f"to within one sample interval ({dt_g:.6g} s), got [{float(t_g[0])!r}, {float(t_g[-1])!r}] s"
             )
-        # keep the samples that bracket the IMU record
-        j0 = int(np.searchsorted(t_g, imu.t_s[0], side="right")) - 1
+        # keep the samples that bracket the IMU record (at most one interval is extrapolated linearly)
+        j0 = max(int(np.searchsorted(t_g, imu.t_s[0], side="right")) - 1, 0)
         j1 = max(int(np.searchsorted(t_g, imu.t_s[-1], side="left")) + 1, j0 + 2)
         t_g = t_g[j0:j1]
         G_sym = 0.5 * (s.G_m[j0:j1] + np.swapaxes(s.G_m[j0:j1], 1, 2))
