@@ -5,6 +5,7 @@
     aidnav run SCENARIO.toml --out DIR [--set KEY=VALUE ...]
     aidnav simulate SCENARIO.toml --out DIR [--set KEY=VALUE ...]
     aidnav allan IMU.csv [--out DIR]
+    aidnav studies grafarend1979 --out DIR [--no-modern]
 
 Each subcommand is one ``_add_<command>`` function that declares its arguments and sets its
 handler; the handler takes the parsed arguments and returns the exit status. Bad input
@@ -137,7 +138,33 @@ def _add_allan(commands: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=_allan)
 
 
-_COMMANDS = (_add_run, _add_simulate, _add_allan)
+# --------------------------------------------------------------------------- aidnav studies
+
+
+def _studies_grafarend1979(args: argparse.Namespace) -> int:
+    from aidnav.analysis.studies.grafarend1979 import studies_grafarend1979_command
+
+    studies_grafarend1979_command(args.out, modern=not args.no_modern)
+    print(f"study: {args.out / 'grafarend1979.json'}")
+    return EXIT_OK
+
+
+def _add_studies(commands: argparse._SubParsersAction) -> None:
+    p = commands.add_parser("studies", help="studies: the 1979 report's, reproduced and corrected")
+    studies = p.add_subparsers(dest="study", required=True, metavar="STUDY")
+    g = studies.add_parser(
+        "grafarend1979",
+        help="the 1979 report's Simulation I, quantization and Simulation II, in report and correct modes",
+        description="Reproduce the numerical studies of Grafarend (1979) in two modes, 'report' (its own "
+        "procedure, printed numbers included) and 'correct' (exact propagation with all covariances), and "
+        "answer the same questions with aidnav's models; writes DIR/grafarend1979.json and the figures.",
+    )
+    g.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (created if missing)")
+    g.add_argument("--no-modern", action="store_true", help="skip the 1 h pipeline runs of the 'modern' part (about a minute)")
+    g.set_defaults(handler=_studies_grafarend1979)
+
+
+_COMMANDS = (_add_run, _add_simulate, _add_allan, _add_studies)
 """One entry per subcommand: a function adding its parser to the subparsers."""
 
 

@@ -176,3 +176,15 @@ def test_end_to_end_run_writes_the_bundle(capsys, tmp_path):
     # error-free IMU and the true field: only integration error, far below a millimetre in 20 s
     assert summary["runs"]["ins-truth-gravity"]["pos_max_m"] < 1e-4
     assert not (out_dir / "FAILED.json").exists()
+
+
+def test_studies_grafarend1979_writes_the_contract_json(tmp_path):
+    from aidnav.cli import main as aidnav_main
+
+    assert aidnav_main(["studies", "grafarend1979", "--out", str(tmp_path), "--no-modern"]) == 0
+    d = json.loads((tmp_path / "grafarend1979.json").read_text())
+    assert set(d) >= {"sim1", "quantization", "sim2", "modern"}
+    for part in ("table3", "acc_only", "grad_only"):
+        rows = d["sim1"][part]["report"]
+        assert [r[0] for r in rows][:2] == [3, 4] and all(len(r) == 4 for r in rows)
+    assert (tmp_path / "sim1_traverses.png").stat().st_size > 10_000
