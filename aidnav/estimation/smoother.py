@@ -1,0 +1,961 @@
+r"""Post-mission factor-graph smoother in ECEF (GTSAM 4.3): the boundary-value problem of inertial navigation.
+
+Given the whole IMU record, aiding where it exists (position fixes, for instance only at the
+start and the end; barometric height; gravity gradients) and an initial trajectory from any
+source (free INS, EKF), estimate the trajectory, the sensor biases and the gravitation along
+the track, with covariances for every node. This module is the package's only gtsam import.
+
+Graph
+-----
+Nodes every ``node_interval_s`` (at IMU sample instants; a fix time moves the nearest node onto
+the IMU sample nearest to it). Variables of node ``k``: pose ``X_k`` (``C_eb``, ``r_e``: a
+``Pose3`` in ECEF), Earth-relative velocity ``V_k`` (ECEF), IMU bias ``B_k`` (accelerometer,
+gyro; body axes) and, with a barometer, its height bias ``H_k`` [m]. Interval ``k`` between
+nodes ``k`` and ``k + 1`` carries a gravitation variable ``G_k`` [m/s^2], ECEF, the
+gravitation at the interval midpoint.
+
+* IMU: ``CombinedImuFactorWithGravityVector(X_k, V_k, X_{k+1}, V_{k+1}, B_k, B_{k+1}, G_k)``
+  with ``omegaCoriolis`` = Earth rate; gtsam then applies ``-2 Omega v`` and ``-Omega Omega r``,
+  so ``G_k`` is the *gravitation* (not the plumb-line gravity). The bias random walk of the
+  combined factor is the IMU noise model's: random-walk density plus the Gauss-Markov
+  instability as its short-term random walk ``2 sigma^2 / tau``. Instantaneous samples are
+  turned into piecewise-constant steps by the mean of consecutive samples, the accelerometer
+  mean rotated by half the step's rotation ``exp([omega dt / 2 x])`` (gtsam rotates it with the
+  attitude at the start of the step; without this a stationary 100 Hz IMU on the rotating
+  Earth gains about 0.25 mGal, and on the manoeuvring free-inertial track the one-interval
+  velocity error of 1 s nodes is 4e-4 m/s instead of 7e-7 m/s). The gravitation enters
+  through ``G_k`` only (the factor ignores ``n_gravity`` of the params), so one params
+  object serves all intervals.
+* Gravitation, field mode: ``G_k = gamma(r_mid,k)``, ``r_mid,k = (r_k + r_{k+1}) / 2``,
+  linearized with the field's tensor (tie of sigma ``gravity_sigma_mps2``): a gravitation held
+  fixed per interval would drop the coupling ``delta gamma = Gamma delta r``, hence the
+  Schuler and vertical-channel error dynamics and the covariances; this tie keeps them.
+* Gravitation, gradiometer mode: ``G_{k+1} - G_k = Gamma_{k+1} (r_mid,k+1 - r_mid,k)`` with the
+  measured tensor at node ``k + 1`` (the report's eq. 5.2.4 in its central form); the
+  midpoint difference is evaluated from the current positions and linearized through
+  ``(r_mid,k+1 - r_mid,k) ~ v_{k+1} (t_mid,k+1 - t_mid,k)`` (three variables per factor). Its
+  sigma combines the white gradient noise over the link and a floor. Gravitation known at
+  some instants (:class:`KnownGravity`, e.g. at the start and the end) is tied to the
+  adjacent interval.
+* Fixes: ``r_fix = r_k + v_k dt + a_k dt^2 / 2`` at the node nearest the fix (``dt`` within
+  half an IMU step when fixes are node anchors), full NED covariance.
+* Baro: ``h_baro = h(r_k + v_k dt + a_k dt^2 / 2) + b_k``: only the local up direction (the
+  ellipsoid normal) is constrained; the bias is a Gauss-Markov chain over the nodes.
+* Priors (:class:`StatePrior`) at any node (the start, the end): position, velocity and
+  attitude with NED sigmas; the IMU bias prior at the first node from the IMU noise model.
+
+Accuracy: with ideal data on the manoeuvring free-inertial track the solution equals the truth
+within 5 mm over 10 min with 1 s nodes (25 mm with 2 s, 0.16 m with 5 s) and 0.6 m over 1 h
+(the position sigma is then 180 m), a small part of the noise at any IMU grade.
+
+Solver
+------
+An own Gauss-Newton loop (no Python factor inside gtsam's optimizers): gtsam linearizes the
+IMU factors, the linear factors above are appended as ``JacobianFactor`` s and the system is
+solved by multifrontal QR (``EliminateQR``: navigation-grade noise spans about 1e17 in the
+Hessian, where Cholesky fails); a step that raises the cost is halved (up to 8 times). Covariances come from ISAM2 with QR factorization on the
+converged graph (the linear factors frozen in ``LinearContainerFactor`` s).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Sequence
+
+import gtsam
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from aidnav import frames
+from aidnav.earth import OMEGA_IE_E
+from aidnav.errors import AidnavError, ConfigError, DataError
+from aidnav.gravity import NormalField, gravity, integrate_gradients
+from aidnav.ins import GradiometerGravity, check_imu_steps
+from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory
+
+_X, _V, _B, _G, _H = (gtsam.symbol_shorthand.X, gtsam.symbol_shorthand.V, gtsam.symbol_shorthand.B,
+                      gtsam.symbol_shorthand.G, gtsam.symbol_shorthand.H)  # fmt: skip
+
+
+class SmootherError(AidnavError):
+    """The smoother could not produce a trustworthy solution (no convergence, contradictory input)."""
+
+
+# --------------------------------------------------------------------------------------------
+# inputs
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class ImuNoise:
+    """Stochastic IMU model used by the smoother, SI.
+
+    Attributes
+    ----------
+    accel_white_mps2_sqrt_s, gyro_white_rad_sqrt_s : float
+        White-noise densities (VRW [m/s/sqrt(s)], ARW [rad/sqrt(s)]).
+    accel_bias_mps2, gyro_bias_radps : float
+        Prior sigma of the bias at the first node (turn-on plus instability).
+    accel_bias_rw_mps2_sqrt_s, gyro_bias_rw_radps_sqrt_s : float
+        Bias random-walk densities (random walk plus ``sqrt(2/tau)`` times the Gauss-Markov sigma).
+    """
+
+    accel_white_mps2_sqrt_s: float
+    gyro_white_rad_sqrt_s: float
+    accel_bias_mps2: float
+    gyro_bias_radps: float
+    accel_bias_rw_mps2_sqrt_s: float
+    gyro_bias_rw_radps_sqrt_s: float
+
+    def __post_init__(self):
+        for name in self.__dataclass_fields__:
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ConfigError(f"ImuNoise.{name}: expected a finite value >= 0, got {value!r}")
+        for name in ("accel_white_mps2_sqrt_s", "gyro_white_rad_sqrt_s"):
+            if getattr(self, name) <= 0.0:
+                raise ConfigError(f"ImuNoise.{name}: expected > 0 (the preintegrated covariance must be regular), got {getattr(self, name)!r}")
+
+    @classmethod
+    def from_imu_params(cls, p: Any) -> ImuNoise:
+        """From :class:`aidnav.sensors.imu.ImuParams` (or anything with its ``accel``/``gyro`` triads).
+
+        The largest axis of each figure is used; the scale-factor, non-orthogonality and
+        misalignment terms are not states of the smoother.
+        """
+
+        def rw(t):
+            return float(np.sqrt(np.max(np.asarray(t.bias_random_walk) ** 2 + 2.0 * np.asarray(t.bias_instability) ** 2 / np.asarray(t.bias_instability_tau_s))))
+
+        def b0(t):
+            return float(np.sqrt(np.max(np.asarray(t.bias) ** 2 + np.asarray(t.bias_instability) ** 2)))
+
+        return cls(
+            float(np.max(p.accel.white_noise)), float(np.max(p.gyro.white_noise)), b0(p.accel), b0(p.gyro), rw(p.accel), rw(p.gyro)
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class StatePrior:
+    """Prior knowledge of the state at one instant (e.g. the known start or end point).
+
+    Attributes
+    ----------
+    t_s : float
+        Time [s]; attached to the nearest node (which must be within half an IMU step when
+        the prior is used as a node anchor).
+    r_e : (3,) position [m], ECEF; ``sigma_r_n_m`` (3,) its NED sigma [m]
+    v_e, sigma_v_n_mps : optional velocity [m/s], ECEF, and NED sigma [m/s]
+    C_eb, sigma_psi_n_rad : optional attitude and NED sigma of the attitude error [rad]
+    """
+
+    t_s: float
+    r_e: np.ndarray
+    sigma_r_n_m: np.ndarray
+    v_e: np.ndarray | None = None
+    sigma_v_n_mps: np.ndarray | None = None
+    C_eb: np.ndarray | None = None
+    sigma_psi_n_rad: np.ndarray | None = None
+
+    def __post_init__(self):
+        pairs = (("r_e", "sigma_r_n_m"), ("v_e", "sigma_v_n_mps"), ("C_eb", "sigma_psi_n_rad"))
+        for value_name, sigma_name in pairs:
+            value, sigma = getattr(self, value_name), getattr(self, sigma_name)
+            if (value is None) != (sigma is None):
+                raise ConfigError(f"StatePrior.{sigma_name}: expected it together with {value_name}, got {sigma!r}")
+            if value is None:
+                continue
+            shape = (3, 3) if value_name == "C_eb" else (3,)
+            a = np.array(value, dtype=float)
+            s = np.array(sigma, dtype=float)
+            if a.shape != shape or not np.isfinite(a).all():
+                raise DataError(f"StatePrior.{value_name}: expected a finite array of shape {shape}, got {value!r}")
+            if s.shape != (3,) or not (np.isfinite(s).all() and (s > 0).all()):
+                raise ConfigError(f"StatePrior.{sigma_name}: expected 3 finite sigmas > 0, got {sigma!r}")
+            a.setflags(write=False)
+            s.setflags(write=False)
+            object.__setattr__(self, value_name, a)
+            object.__setattr__(self, sigma_name, s)
+
+
+@dataclass(frozen=True, eq=False)
+class KnownGravity:
+    """Gravitation known at some instants (gradiometer mode: at least one, e.g. start and end).
+
+    Attributes
+    ----------
+    t_s : (m,) times [s], each attached to its nearest node
+    gamma_e : (m, 3) gravitation [m/s^2], ECEF, at the vehicle's position at ``t_s``
+    sigma_mps2 : (m,) sigma per component [m/s^2]
+    """
+
+    t_s: np.ndarray
+    gamma_e: np.ndarray
+    sigma_mps2: np.ndarray
+
+    def __post_init__(self):
+        t = np.atleast_1d(np.array(self.t_s, dtype=float))
+        g = np.atleast_2d(np.array(self.gamma_e, dtype=float))
+        s = np.broadcast_to(np.array(self.sigma_mps2, dtype=float), t.shape).copy()
+        if g.shape != (len(t), 3) or not (np.isfinite(t).all() and np.isfinite(g).all()):
+            raise DataError(f"KnownGravity.gamma_e: expected a finite array of shape ({len(t)}, 3), got shape {g.shape}")
+        if not (np.isfinite(s).all() and (s > 0).all()):
+            raise ConfigError(f"KnownGravity.sigma_mps2: expected sigmas > 0, got {self.sigma_mps2!r}")
+        for name, a in (("t_s", t), ("gamma_e", g), ("sigma_mps2", s)):
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
+
+@dataclass(frozen=True, eq=False)
+class SmootherParams:
+    """Settings of :func:`smooth`.
+
+    Attributes
+    ----------
+    imu : ImuNoise
+        Stochastic IMU model (``ImuNoise.from_imu_params(imu_params(cfg))``).
+    priors : sequence of StatePrior
+        At least one; the first fixes the state at the start.
+    node_interval_s : float
+        Nominal node spacing [s] (1-2 s: 60 s intervals are metres off).
+    gravity_field : Field, optional
+        Field mode (no gradiometer): the gravitation model tied to each interval, e.g.
+        ``NormalField()`` or the true field.
+    gravity_sigma_mps2 : float
+        Field mode: sigma of each interval's tie to the model [m/s^2] (the model's error;
+        ``1e-8`` for an exact field).
+    gradient_noise_density : float
+        Gradiometer mode: white noise of the gravitation tensor [1/s^2 * sqrt(s)] (``q`` in E/sqrt(Hz) times 1e-9).
+    gravity_link_sigma_mps2 : float
+        Gradiometer mode: floor of each link's sigma [m/s^2] (discretization).
+    baro_noise_m, baro_bias_sigma_m, baro_bias_tau_s : float
+        Baro white noise [m], Gauss-Markov bias sigma [m] and correlation time [s].
+    integration_noise_m2_per_s : float
+        gtsam's integration covariance density [m^2/s] (position discretization of the preintegration).
+    max_iterations : int
+        Gauss-Newton iterations before :class:`SmootherError`.
+    tolerance_m : float
+        Convergence: the largest position step [m] (and velocity step [m/s]) of the last
+        iteration; Gauss-Newton converges quadratically here, so the solution is then much
+        better than that (on the 1 h benchmark a 7 mm step was followed by one of 0.01 mm).
+    contradiction_chi2 : float
+        Two position priors/fixes at one node whose difference exceeds this chi-square (3 dof) raise.
+    covariances : bool
+        Compute the per-node covariances (ISAM2, QR).
+    """
+
+    imu: ImuNoise
+    priors: Sequence[StatePrior]
+    node_interval_s: float = 1.0
+    gravity_field: Any = None
+    gravity_sigma_mps2: float = 1e-8
+    gradient_noise_density: float = 0.0
+    gravity_link_sigma_mps2: float = 1e-8
+    baro_noise_m: float = 0.1
+    baro_bias_sigma_m: float = 2.0
+    baro_bias_tau_s: float = 3600.0
+    integration_noise_m2_per_s: float = 1e-10
+    max_iterations: int = 20
+    tolerance_m: float = 1e-2
+    contradiction_chi2: float = 30.0
+    covariances: bool = True
+
+    def __post_init__(self):
+        object.__setattr__(self, "priors", tuple(self.priors))
+        if not self.priors:
+            raise ConfigError("SmootherParams.priors: expected at least one StatePrior (the start), got none")
+        positive = ("node_interval_s", "gravity_sigma_mps2", "gravity_link_sigma_mps2", "baro_noise_m", "baro_bias_sigma_m",
+                    "baro_bias_tau_s", "integration_noise_m2_per_s", "tolerance_m", "contradiction_chi2")  # fmt: skip
+        for name in positive:
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"SmootherParams.{name}: expected a finite value > 0, got {value!r}")
+        if not (math.isfinite(self.gradient_noise_density) and self.gradient_noise_density >= 0):
+            raise ConfigError(f"SmootherParams.gradient_noise_density: expected a finite value >= 0, got {self.gradient_noise_density!r}")
+        if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
+            raise ConfigError(f"SmootherParams.max_iterations: expected an integer >= 1, got {self.max_iterations!r}")
+
+
+# --------------------------------------------------------------------------------------------
+# result
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class SmootherResult:
+    """Output of :func:`smooth` (arrays read-only).
+
+    Attributes
+    ----------
+    trajectory : Trajectory
+        Estimated states at the node times.
+    acc_bias_b : (n, 3) accelerometer bias [m/s^2], body axes (the IMU reads ``f + b``)
+    gyro_bias_b : (n, 3) gyro bias [rad/s], body axes
+    baro_bias_m : (n,) barometer bias [m] (``h_baro = h + b``), or None without baro
+    t_gravity_s : (n - 1,) interval midpoint times [s]
+    r_gravity_e : (n - 1, 3) estimated midpoint positions [m], ECEF
+    gamma_e : (n - 1, 3) estimated gravitation at the midpoints [m/s^2], ECEF
+    P_r_n_m2 : (n, 3, 3) position covariance, local NED [m^2] (None without covariances)
+    sigma_r_n_m : (n, 3) position sigma, NED [m]
+    sigma_v_n_mps : (n, 3) velocity sigma, NED [m/s]
+    sigma_psi_n_rad : (n, 3) attitude-error sigma, NED [rad]
+    sigma_gamma_n_mps2 : (n - 1, 3) gravitation sigma, NED at the midpoints [m/s^2] (gradiometer mode)
+    iterations : int
+        Gauss-Newton iterations done.
+    chi2 : float
+        Sum of squared whitened residuals at the solution.
+    dof : int
+        Residual rows minus unknowns (``chi2 / dof`` near 1 for a consistent model).
+    timings_s : dict
+        ``preintegration_s``, ``build_s``, ``optimize_s``, ``covariance_s`` [s].
+    """
+
+    trajectory: Trajectory
+    acc_bias_b: np.ndarray
+    gyro_bias_b: np.ndarray
+    baro_bias_m: np.ndarray | None
+    t_gravity_s: np.ndarray
+    r_gravity_e: np.ndarray
+    gamma_e: np.ndarray
+    P_r_n_m2: np.ndarray | None
+    sigma_r_n_m: np.ndarray | None
+    sigma_v_n_mps: np.ndarray | None
+    sigma_psi_n_rad: np.ndarray | None
+    sigma_gamma_n_mps2: np.ndarray | None
+    iterations: int
+    chi2: float
+    dof: int
+    timings_s: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        for name in self.__dataclass_fields__:
+            value = getattr(self, name)
+            if isinstance(value, np.ndarray):
+                value.setflags(write=False)
+
+
+def estimated_disturbance(result: SmootherResult) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Deflections of the vertical and gravity disturbance of the estimated gravitation.
+
+    The anomalous gravitation ``gamma_est - gamma_normal`` at the estimated midpoints, with the
+    sign conventions of :func:`aidnav.gravity.disturbance`.
+
+    Returns
+    -------
+    xi_rad, eta_rad : (n - 1,) north and east deflections [rad]
+    dg_mps2 : (n - 1,) gravity disturbance, positive down [m/s^2]
+    """
+    r = result.r_gravity_e
+    lat, lon, _ = frames.ecef_to_geodetic(r)
+    normal = NormalField()
+    d_n = np.einsum("nji,nj->ni", frames.C_en(lat, lon), result.gamma_e - normal.gravitation(r))
+    g = np.linalg.norm(gravity(normal, r), axis=1)
+    return -d_n[:, 0] / g, -d_n[:, 1] / g, d_n[:, 2]
+
+
+# --------------------------------------------------------------------------------------------
+# node layout and the initial trajectory
+# --------------------------------------------------------------------------------------------
+
+
+def node_indices(imu_t_s: np.ndarray, interval_s: float, anchors_s: np.ndarray) -> np.ndarray:
+    """IMU sample indices of the nodes: a regular grid plus the samples nearest ``anchors_s``.
+
+    Grid nodes closer than half an interval to an anchor node are dropped, so the spacing
+    stays within about ``[interval/2, 3 interval/2]``; the first and the last samples are nodes.
+    """
+    dt = float(np.median(np.diff(imu_t_s)))
+    step = max(1, int(round(interval_s / dt)))
+    n = len(imu_t_s)
+    grid = np.arange(0, n, step)
+    if grid[-1] != n - 1:
+        grid = np.append(grid, n - 1)
+    if len(anchors_s) == 0:
+        return grid
+    anchor = _nearest(imu_t_s, anchors_s)
+    anchor = np.unique(anchor)
+    keep = np.abs(grid[:, None] - anchor[None, :]).min(axis=1) >= 0.5 * step
+    keep[0] = keep[-1] = True
+    return np.unique(np.concatenate([grid[keep], anchor]))
+
+
+def _nearest(t_s: np.ndarray, t_query: np.ndarray) -> np.ndarray:
+    j = np.clip(np.searchsorted(t_s, t_query), 1, len(t_s) - 1)
+    return np.where(np.abs(t_s[j - 1] - t_query) <= np.abs(t_s[j] - t_query), j - 1, j)
+
+
+def interpolate_trajectory(traj: Trajectory, t_s: np.ndarray) -> Trajectory:
+    """``traj`` at ``t_s`` (inside its span): cubic Hermite position, linear velocity, slerp attitude.
+
+    Exact at the samples of ``traj``.
+    """
+    t = traj.t_s
+    if t_s[0] < t[0] - 1e-9 or t_s[-1] > t[-1] + 1e-9:
+        raise DataError(f"initial.t_s: expected to span [{float(t_s[0])!r}, {float(t_s[-1])!r}] s, got [{float(t[0])!r}, {float(t[-1])!r}] s")
+    j = np.clip(np.searchsorted(t, t_s, side="right") - 1, 0, len(t) - 2)
+    h = t[j + 1] - t[j]
+    s = ((t_s - t[j]) / h)[:, None]
+    h = h[:, None]
+    h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+    r = h00 * traj.r_e[j] + h10 * h * traj.v_e[j] + h01 * traj.r_e[j + 1] + h11 * h * traj.v_e[j + 1]
+    v = (1 - s) * traj.v_e[j] + s * traj.v_e[j + 1]
+    used = np.unique(np.concatenate([j, j + 1]))  # slerp over the bracketing samples only
+    C = Slerp(t[used], Rotation.from_matrix(traj.C_eb[used]))(np.clip(t_s, t[0], t[-1])).as_matrix()
+    return Trajectory(np.array(t_s), r, v, C)
+
+
+def node_gradients(imu: ImuSamples, gradiometer: GradiometerSamples, t_s: np.ndarray, C_eb: np.ndarray) -> np.ndarray:
+    """Gravitation tensor [1/s^2], ECEF, at the node times.
+
+    The sensed tensors are compensated as :class:`aidnav.ins.GradiometerGravity` does
+    (symmetric part; ``+ Omega_ib^2`` for a body-fixed unit), interpolated linearly in time in
+    the body (body-fixed) or inertial (stabilised) frame, and rotated to ECEF with the
+    attitude ``C_eb`` at the nodes or the Earth rotation angle.
+    """
+    bound = GradiometerGravity(gradiometer, np.zeros(3)).bind(imu)
+    T = np.stack([np.interp(t_s, bound.grad_t_s, bound.grad_T[:, i, j]) for i in range(3) for j in range(3)], axis=1).reshape(-1, 3, 3)
+    R = C_eb if gradiometer.mounting == "body" else np.swapaxes(frames.C_ie(t_s), 1, 2)
+    return R @ T @ np.swapaxes(R, 1, 2)
+
+
+# --------------------------------------------------------------------------------------------
+# preintegration
+# --------------------------------------------------------------------------------------------
+
+
+def _preintegration_params(noise: ImuNoise, integration: float) -> gtsam.PreintegrationCombinedParams:
+    p = gtsam.PreintegrationCombinedParams.MakeSharedU(0.0)  # gravity comes from the G variables
+    p.setAccelerometerCovariance(np.eye(3) * noise.accel_white_mps2_sqrt_s**2)
+    p.setGyroscopeCovariance(np.eye(3) * noise.gyro_white_rad_sqrt_s**2)
+    p.setIntegrationCovariance(np.eye(3) * integration)
+    # a tiny floor keeps the 15 x 15 covariance regular when a random walk is zero
+    p.setBiasAccCovariance(np.eye(3) * max(noise.accel_bias_rw_mps2_sqrt_s**2, 1e-30))
+    p.setBiasOmegaCovariance(np.eye(3) * max(noise.gyro_bias_rw_radps_sqrt_s**2, 1e-34))
+    p.setOmegaCoriolis(np.array(OMEGA_IE_E))
+    return p
+
+
+def step_samples(imu: ImuSamples) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Piecewise-constant steps from instantaneous samples: means of consecutive samples, the
+    accelerometer mean rotated by half the step's rotation (gtsam applies each step's specific
+    force in the attitude at the start of the step).
+
+    Returns
+    -------
+    f_b, omega_ib_b : (n - 1, 3) step values [m/s^2], [rad/s]
+    dt_s : (n - 1,) step lengths [s]
+    """
+    dt = np.diff(imu.t_s)
+    w = 0.5 * (imu.omega_ib_b[1:] + imu.omega_ib_b[:-1])
+    f = 0.5 * (imu.f_b[1:] + imu.f_b[:-1])
+    f = Rotation.from_rotvec(w * (0.5 * dt)[:, None]).apply(f)
+    return f, w, dt
+
+
+def preintegrate(imu: ImuSamples, nodes: np.ndarray, noise: ImuNoise, integration: float) -> list:
+    """One ``PreintegratedCombinedMeasurements`` per node interval (zero bias linearization point)."""
+    f, w, dt = step_samples(imu)
+    params = _preintegration_params(noise, integration)
+    zero = gtsam.imuBias.ConstantBias()
+    pims = []
+    dt = dt.tolist()
+    for k0, k1 in zip(nodes[:-1], nodes[1:]):
+        pim = gtsam.PreintegratedCombinedMeasurements(params, zero)
+        integrate = pim.integrateMeasurement
+        for fi, wi, di in zip(f[k0:k1], w[k0:k1], dt[k0:k1]):
+            integrate(fi, wi, di)
+        pims.append(pim)
+    return pims
+
+
+# --------------------------------------------------------------------------------------------
+# linear factors (relinearized in the Gauss-Newton loop)
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass
+class _Linear:
+    """A batch of whitened linear factors ``|| sum_j A_j dx_j - b ||^2`` of identical structure."""
+
+    keys: list  # list of arrays of keys, one per term
+    A: list  # list of (m, rows, dim) arrays
+    b: np.ndarray  # (m, rows)
+
+    def add_to(self, gfg: gtsam.GaussianFactorGraph) -> None:
+        unit = gtsam.noiseModel.Unit.Create(self.b.shape[1])
+        nterm = len(self.keys)
+        for i in range(self.b.shape[0]):
+            if nterm == 1:
+                gfg.add(int(self.keys[0][i]), self.A[0][i], self.b[i], unit)
+            elif nterm == 2:
+                gfg.add(int(self.keys[0][i]), self.A[0][i], int(self.keys[1][i]), self.A[1][i], self.b[i], unit)
+            else:
+                gfg.add(int(self.keys[0][i]), self.A[0][i], int(self.keys[1][i]), self.A[1][i], int(self.keys[2][i]), self.A[2][i], self.b[i], unit)
+
+    def factors(self) -> list:
+        out = gtsam.GaussianFactorGraph()
+        self.add_to(out)
+        return [out.at(i) for i in range(out.size())]
+
+    @property
+    def chi2(self) -> float:
+        return float(np.sum(self.b**2))
+
+
+def _pose_jac_position(C: np.ndarray) -> np.ndarray:
+    """d r_e / d xi of a Pose3 retraction ``xi = (rotation, translation)``: ``[0, C_eb]``, (n, 3, 6)."""
+    J = np.zeros((len(C), 3, 6))
+    J[:, :, 3:] = C
+    return J
+
+
+def _pose_jac_rotation(C: np.ndarray) -> np.ndarray:
+    """d psi_e / d xi: ``[C_eb, 0]``, (n, 3, 6) (psi_e the ECEF rotation vector of ``C_est C_ref^T``)."""
+    J = np.zeros((len(C), 3, 6))
+    J[:, :, :3] = C
+    return J
+
+
+@dataclass
+class _State:
+    """The current estimate as arrays (node-wise), extracted from gtsam Values."""
+
+    r: np.ndarray
+    v: np.ndarray
+    C: np.ndarray
+    bias: np.ndarray  # (n, 6) acc, gyro
+    gamma: np.ndarray  # (n - 1, 3)
+    baro_bias: np.ndarray | None
+
+
+class _Problem:
+    """The graph of one smoothing run: nonlinear IMU factors and the relinearized linear factors."""
+
+    def __init__(self, imu, init: Trajectory, nodes, fixes, baro, gradiometer, known_gravity, params: SmootherParams):
+        self.p = params
+        self.t = np.array(imu.t_s[nodes])
+        self.n = n = len(nodes)
+        self.kX, self.kV, self.kH = (np.array([sym(k) for k in range(n)], dtype=np.int64) for sym in (_X, _V, _H))
+        self.kG = np.array([_G(k) for k in range(n - 1)], dtype=np.int64)
+        self.t_mid = 0.5 * (self.t[1:] + self.t[:-1])
+        self.fixes = fixes
+        self.baro = baro
+        self.gradiometer = gradiometer is not None
+        imu_dt = float(np.median(np.diff(imu.t_s)))
+        # measurement -> node attachments
+        self.fix_node = _nearest(self.t, fixes.t_s) if fixes is not None else np.zeros(0, int)
+        self.baro_node = _nearest(self.t, baro.t_s) if baro is not None else np.zeros(0, int)
+        self.prior_node = self._anchored("StatePrior.t_s", np.array([pr.t_s for pr in params.priors]), imu_dt)
+        # gravity model of each interval
+        if self.gradiometer:
+            if known_gravity is None:
+                raise ConfigError("known_gravity: expected the gravitation known at some instants for the gradiometer mode, got None")
+            self.Gamma_node = node_gradients(imu, gradiometer, self.t, init.C_eb)
+            self.known_node = self._anchored("KnownGravity.t_s", known_gravity.t_s, imu_dt)
+            self.known = known_gravity
+        elif params.gravity_field is None:
+            raise ConfigError("SmootherParams.gravity_field: expected a gravitation field without a gradiometer, got None")
+        elif known_gravity is not None:
+            raise ConfigError("known_gravity: expected None without a gradiometer (the field gives the gravitation), got KnownGravity")
+        self._check_contradictions()
+
+    # ---- checks
+    def _anchored(self, name: str, t_s: np.ndarray, imu_dt: float) -> np.ndarray:
+        """Nodes of instants that must fall on a node (within half an IMU step)."""
+        j = _nearest(self.t, t_s)
+        off = np.abs(self.t[j] - t_s)
+        if (off > 0.51 * imu_dt).any():
+            i = int(np.argmax(off))
+            raise DataError(f"{name}: expected within half an IMU step of a node, got {float(t_s[i])!r} s (nearest node {float(self.t[j[i]])!r} s)")
+        return j
+
+    def _check_contradictions(self) -> None:
+        """Raise when two position priors/fixes attached to one node disagree beyond ``contradiction_chi2``."""
+        items = [(j, pr.r_e, pr.sigma_r_n_m, f"prior at t={pr.t_s!r}") for pr, j in zip(self.p.priors, self.prior_node)]
+        if self.fixes is not None:
+            items += [(j, self.fixes.r_e[i], self.fixes.sigma_n_m[i], f"fix at t={float(self.fixes.t_s[i])!r}") for i, j in enumerate(self.fix_node)]
+        by_node: dict[int, list] = {}
+        for item in items:
+            by_node.setdefault(int(item[0]), []).append(item)
+        for group in by_node.values():
+            for a in range(len(group)):
+                for b in range(a + 1, len(group)):
+                    _, ra, sa, na = group[a]
+                    _, rb, sb, nb = group[b]
+                    lat, lon, _ = frames.ecef_to_geodetic(ra[None])
+                    d_n = frames.C_en(lat, lon)[0].T @ (ra - rb)
+                    chi2 = float(np.sum(d_n**2 / (sa**2 + sb**2)))
+                    if chi2 > self.p.contradiction_chi2:
+                        raise SmootherError(
+                            f"priors: expected the {na} and the {nb} to agree within chi2 {self.p.contradiction_chi2:g}, got chi2 {chi2:.4g} ({np.linalg.norm(d_n):.4g} m apart)"
+                        )
+
+    # ---- values
+    def values(self, s: _State) -> gtsam.Values:
+        vals = gtsam.Values()
+        for k in range(self.n):
+            vals.insert(_X(k), gtsam.Pose3(gtsam.Rot3(s.C[k]), s.r[k]))
+            vals.insert(_V(k), s.v[k])
+            vals.insert(_B(k), gtsam.imuBias.ConstantBias(s.bias[k, :3], s.bias[k, 3:]))
+            if s.baro_bias is not None:
+                vals.insert(_H(k), np.array([s.baro_bias[k]]))
+        for k in range(self.n - 1):
+            vals.insert(_G(k), s.gamma[k])
+        return vals
+
+    def state(self, vals: gtsam.Values) -> _State:
+        poses = [vals.atPose3(_X(k)) for k in range(self.n)]
+        r = np.array([p.translation() for p in poses])
+        C = np.array([p.rotation().matrix() for p in poses])
+        v = np.array([vals.atVector(_V(k)) for k in range(self.n)])
+        bias = np.array([vals.atConstantBias(_B(k)).vector() for k in range(self.n)])
+        gamma = np.array([vals.atVector(_G(k)) for k in range(self.n - 1)])
+        hb = np.array([vals.atVector(_H(k))[0] for k in range(self.n)]) if self.baro is not None else None
+        return _State(r, v, C, bias, gamma, hb)
+
+    # ---- nonlinear part
+    def imu_graph(self, pims) -> gtsam.NonlinearFactorGraph:
+        g = gtsam.NonlinearFactorGraph()
+        for k, pim in enumerate(pims):
+            g.add(gtsam.CombinedImuFactorWithGravityVector(_X(k), _V(k), _X(k + 1), _V(k + 1), _B(k), _B(k + 1), _G(k), pim))
+        return g
+
+    # ---- linear part
+    def linear(self, s: _State) -> list[_Linear]:
+        out = [*self._priors(s), self._bias_prior(s), *self._gravity(s)]
+        if self.fixes is not None and len(self.fixes):
+            out.append(self._fixes(s))
+        if self.baro is not None and len(self.baro):
+            out += self._baro(s)
+        return out
+
+    def _accel(self, s: _State) -> np.ndarray:
+        """Node accelerations [m/s^2] from the current velocities (central differences)."""
+        return np.gradient(s.v, self.t, axis=0)
+
+    def _shifted(self, s: _State, node: np.ndarray, t_meas: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        dt = t_meas - self.t[node]
+        r = s.r[node] + s.v[node] * dt[:, None] + 0.5 * self._accel(s)[node] * (dt**2)[:, None]
+        return r, dt
+
+    def _priors(self, s: _State) -> list[_Linear]:
+        """One factor per prior on ``X_j`` and ``V_j``: position, velocity and attitude rows present."""
+        out = []
+        for pr, j in zip(self.p.priors, self.prior_node):
+            lat, lon, _ = frames.ecef_to_geodetic(pr.r_e[None])
+            C_ne = frames.C_en(lat, lon)[0].T
+            W = C_ne / pr.sigma_r_n_m[:, None]
+            A_pose, A_vel, b = [W @ _pose_jac_position(s.C[j : j + 1])[0]], [np.zeros((3, 3))], [-W @ (s.r[j] - pr.r_e)]
+            if pr.v_e is not None:
+                W = C_ne / pr.sigma_v_n_mps[:, None]
+                A_pose.append(np.zeros((3, 6)))
+                A_vel.append(W)
+                b.append(-W @ (s.v[j] - pr.v_e))
+            if pr.C_eb is not None:
+                W = C_ne / pr.sigma_psi_n_rad[:, None]
+                A_pose.append(W @ _pose_jac_rotation(s.C[j : j + 1])[0])
+                A_vel.append(np.zeros((3, 3)))
+                b.append(-W @ frames.dcm_to_rotvec(s.C[j] @ pr.C_eb.T)[0])
+            out.append(_Linear([self.kX[j : j + 1], self.kV[j : j + 1]], [np.vstack(A_pose)[None], np.vstack(A_vel)[None]], np.concatenate(b)[None]))
+        return out
+
+    def _bias_prior(self, s: _State) -> _Linear:
+        n = self.p.imu
+        sig = np.r_[np.full(3, max(n.accel_bias_mps2, 1e-12)), np.full(3, max(n.gyro_bias_radps, 1e-15))]
+        return _Linear([np.array([_B(0)])], [np.diag(1.0 / sig)[None]], (-s.bias[0] / sig)[None])
+
+    def _fixes(self, s: _State) -> _Linear:
+        fx = self.fixes
+        node = self.fix_node
+        r, dt = self._shifted(s, node, fx.t_s)
+        lat, lon, _ = frames.ecef_to_geodetic(fx.r_e)
+        W = np.swapaxes(frames.C_en(lat, lon), 1, 2) / fx.sigma_n_m[:, :, None]
+        A_pose = W @ _pose_jac_position(s.C[node])
+        A_vel = W * dt[:, None, None]
+        b = -np.einsum("nij,nj->ni", W, r - fx.r_e)
+        return _Linear([self.kX[node], self.kV[node]], [A_pose, A_vel], b)
+
+    def _baro(self, s: _State) -> list[_Linear]:
+        p, bs = self.p, self.baro
+        node = self.baro_node
+        r, dt = self._shifted(s, node, bs.t_s)
+        lat, lon, h = frames.ecef_to_geodetic(r)
+        up = -frames.C_en(lat, lon)[:, :, 2]  # ellipsoid normal = d h / d r_e
+        w = 1.0 / p.baro_noise_m
+        A_pose = w * np.einsum("ni,nij->nj", up, _pose_jac_position(s.C[node]))[:, None, :]
+        A_vel = (w * up * dt[:, None])[:, None, :]
+        A_hb = np.full((len(node), 1, 1), w)
+        b = (-w * (h + s.baro_bias[node] - bs.h_m))[:, None]
+        meas = _Linear([self.kX[node], self.kV[node], self.kH[node]],
+                       [A_pose, A_vel, A_hb], b)  # fmt: skip
+        # Gauss-Markov bias chain b_{k+1} = phi b_k + w, and the prior of b_0
+        phi = np.exp(-np.diff(self.t) / p.baro_bias_tau_s)
+        q = p.baro_bias_sigma_m * np.sqrt(1.0 - phi**2)
+        k = np.arange(self.n - 1)
+        chain = _Linear(
+            [self.kH[k], self.kH[k + 1]],
+            [(-phi / q)[:, None, None], (1.0 / q)[:, None, None]],
+            (-(s.baro_bias[1:] - phi * s.baro_bias[:-1]) / q)[:, None],
+        )
+        prior = _Linear([np.array([_H(0)])], [np.array([[[1.0 / p.baro_bias_sigma_m]]])], np.array([[-s.baro_bias[0] / p.baro_bias_sigma_m]]))
+        return [meas, chain, prior]
+
+    def _gravity(self, s: _State) -> list[_Linear]:
+        n = self.n
+        k = np.arange(n - 1)
+        r_mid = 0.5 * (s.r[1:] + s.r[:-1])
+        I3 = np.broadcast_to(np.eye(3), (n - 1, 3, 3))
+        if not self.gradiometer:
+            f = self.p.gravity_field
+            w = 1.0 / self.p.gravity_sigma_mps2
+            Gamma = f.gradient(r_mid)
+            A0 = -0.5 * w * Gamma @ _pose_jac_position(s.C[:-1])
+            A1 = -0.5 * w * Gamma @ _pose_jac_position(s.C[1:])
+            b = -w * (s.gamma - f.gravitation(r_mid))
+            return [_Linear([self.kG[k], self.kX[k], self.kX[k + 1]],
+                            [w * I3, A0, A1], b)]  # fmt: skip
+        out = []
+        if n > 2:
+            # links G_{k+1} - G_k = Gamma_{k+1} (r_mid,k+1 - r_mid,k), through v_{k+1} for the Jacobian
+            j = np.arange(n - 2)
+            dt_mid = self.t_mid[1:] - self.t_mid[:-1]
+            dr_mid = r_mid[1:] - r_mid[:-1]
+            Gamma = self.Gamma_node[1:-1]
+            sig = np.sqrt(self.p.gravity_link_sigma_mps2**2 + (self.p.gradient_noise_density**2 / dt_mid) * np.sum(dr_mid**2, axis=1) / 3.0)
+            w = (1.0 / sig)[:, None, None]
+            res = s.gamma[1:] - s.gamma[:-1] - np.einsum("nij,nj->ni", Gamma, dr_mid)
+            out.append(
+                _Linear(
+                    [self.kG[j], self.kG[j + 1], self.kV[j + 1]],
+                    [-w * I3[:-1], w * I3[:-1], -w * Gamma * dt_mid[:, None, None]],
+                    -res / sig[:, None],
+                )
+            )
+        # known gravitation at nodes: tied to the adjacent interval, G_k = gamma_known + Gamma (r_mid,k - r_j)
+        kg = self.known
+        j = self.known_node
+        kk = np.minimum(j, n - 2)  # the interval starting at the node, the last one at the end
+        sign = np.where(kk == j, 0.5, -0.5)  # r_mid - r_j = +-(r_{k+1} - r_k) / 2
+        Gamma = self.Gamma_node[j]
+        w = (1.0 / kg.sigma_mps2)[:, None, None]
+        dr = sign[:, None] * (s.r[kk + 1] - s.r[kk])
+        res = s.gamma[kk] - kg.gamma_e - np.einsum("nij,nj->ni", Gamma, dr)
+        A_k = w * sign[:, None, None] * Gamma @ _pose_jac_position(s.C[kk])
+        A_k1 = -w * sign[:, None, None] * Gamma @ _pose_jac_position(s.C[kk + 1])
+        out.append(
+            _Linear(
+                [self.kG[kk], self.kX[kk], self.kX[kk + 1]],
+                [w * np.broadcast_to(np.eye(3), (len(kk), 3, 3)), A_k, A_k1],
+                -res / kg.sigma_mps2[:, None],
+            )
+        )
+        return out
+
+    def unknowns(self) -> int:
+        return self.n * (15 + (1 if self.baro is not None else 0)) + 3 * (self.n - 1)
+
+
+def _initial_gravity(problem: _Problem, init: Trajectory, known: KnownGravity | None) -> np.ndarray:
+    """Gravitation at the interval midpoints of the initial trajectory (field, or gradients integrated)."""
+    r_mid = 0.5 * (init.r_e[1:] + init.r_e[:-1])
+    if not problem.gradiometer:
+        return problem.p.gravity_field.gravitation(r_mid)
+    Gm = 0.5 * (problem.Gamma_node[1:] + problem.Gamma_node[:-1])
+    j0 = int(problem.known_node[0])
+    k0 = min(j0, problem.n - 2)
+    start = known.gamma_e[0] + Gm[k0] @ (r_mid[k0] - init.r_e[j0])
+    fwd = integrate_gradients(r_mid[k0:], Gm[k0:], start)
+    if k0 == 0:
+        return fwd
+    back = integrate_gradients(r_mid[: k0 + 1][::-1], Gm[: k0 + 1][::-1], start)[::-1]
+    return np.concatenate([back[:-1], fwd])
+
+
+# --------------------------------------------------------------------------------------------
+# the smoother
+# --------------------------------------------------------------------------------------------
+
+
+def smooth(
+    imu: ImuSamples,
+    initial: Trajectory,
+    fixes: PositionFixes | None,
+    baro: BaroSamples | None = None,
+    gradiometer: GradiometerSamples | None = None,
+    params: SmootherParams | None = None,
+    known_gravity: KnownGravity | None = None,
+) -> SmootherResult:
+    """Smooth a whole record: the boundary-value problem of inertial navigation as a factor graph.
+
+    Parameters
+    ----------
+    imu : ImuSamples
+        Raw (uncompensated) instantaneous samples; no gaps (steps <= 1.5 x nominal).
+    initial : Trajectory
+        Initial guess spanning the IMU record (free INS, EKF ...), interpolated to the nodes.
+    fixes : PositionFixes or None
+        Position fixes inside the IMU record.
+    baro : BaroSamples, optional
+        Barometric heights inside the IMU record (constrain only the local up direction).
+    gradiometer : GradiometerSamples, optional
+        Gradiometer mode (needs ``known_gravity``); else ``params.gravity_field`` is used.
+    params : SmootherParams
+        Noise models, priors, solver settings.
+    known_gravity : KnownGravity, optional
+        Gradiometer mode: gravitation known at some instants (e.g. the start and the end).
+
+    Returns
+    -------
+    SmootherResult
+
+    Raises
+    ------
+    DataError
+        IMU gap (naming a fix inside it), a measurement outside the record, an initial
+        trajectory not spanning it.
+    SmootherError
+        Contradictory priors/fixes, or no convergence within ``params.max_iterations``.
+    """
+    if params is None:
+        raise ConfigError("params: expected SmootherParams, got None")
+    _check_span(imu, fixes, baro)
+    t_start = time.perf_counter()
+    anchors = np.concatenate([
+        np.array([pr.t_s for pr in params.priors]),
+        fixes.t_s if fixes is not None else np.zeros(0),
+        known_gravity.t_s if known_gravity is not None else np.zeros(0),
+    ])  # fmt: skip
+    nodes = node_indices(imu.t_s, params.node_interval_s, anchors)
+    init = interpolate_trajectory(initial, imu.t_s[nodes])
+    problem = _Problem(imu, init, nodes, fixes, baro, gradiometer, known_gravity, params)
+    t_pre = time.perf_counter()
+    pims = preintegrate(imu, nodes, params.imu, params.integration_noise_m2_per_s)
+    t_build = time.perf_counter()
+    graph = problem.imu_graph(pims)
+    gamma0 = _initial_gravity(problem, init, known_gravity)
+    state = _State(init.r_e.copy(), init.v_e.copy(), init.C_eb.copy(), np.zeros((problem.n, 6)), gamma0,
+                   np.zeros(problem.n) if baro is not None else None)  # fmt: skip
+    values = problem.values(state)
+    t_opt = time.perf_counter()
+    values, state, linear, iterations = _gauss_newton(problem, graph, values, state)
+    chi2 = 2.0 * graph.error(values) + sum(x.chi2 for x in linear)
+    rows = 15 * len(pims) + sum(x.b.size for x in linear)
+    t_cov = time.perf_counter()
+    cov = _covariances(problem, graph, linear, values, state) if params.covariances else (None,) * 5
+    t_end = time.perf_counter()
+    timings = {
+        "preintegration_s": t_build - t_pre,
+        "build_s": (t_pre - t_start) + (t_opt - t_build),
+        "optimize_s": t_cov - t_opt,
+        "covariance_s": t_end - t_cov,
+    }
+    traj = Trajectory(problem.t, state.r, state.v, _orthonormal(state.C))
+    return SmootherResult(
+        traj, state.bias[:, :3].copy(), state.bias[:, 3:].copy(), state.baro_bias, problem.t_mid.copy(),
+        0.5 * (state.r[1:] + state.r[:-1]), state.gamma, *cov, iterations, float(chi2), int(rows - problem.unknowns()), timings,
+    )  # fmt: skip
+
+
+def _check_span(imu: ImuSamples, fixes, baro) -> None:
+    dt = np.diff(imu.t_s)
+    nominal = float(np.median(dt)) if len(dt) else 0.0
+    gaps = np.flatnonzero(dt > 1.5 * nominal) if len(dt) else np.zeros(0, int)
+    for name, rec in (("fixes", fixes), ("baro", baro)):
+        if rec is None or len(rec) == 0:
+            continue
+        for g in gaps:
+            inside = (rec.t_s > imu.t_s[g]) & (rec.t_s < imu.t_s[g + 1])
+            if inside.any():
+                t_bad = float(rec.t_s[np.argmax(inside)])
+                raise DataError(f"{name}.t_s: expected times covered by IMU samples, got t={t_bad!r} s inside the IMU gap ({float(imu.t_s[g])!r}, {float(imu.t_s[g + 1])!r}) s")
+        outside = (rec.t_s < imu.t_s[0]) | (rec.t_s > imu.t_s[-1])
+        if outside.any():
+            raise DataError(f"{name}.t_s: expected times inside the IMU record [{float(imu.t_s[0])!r}, {float(imu.t_s[-1])!r}] s, got {float(rec.t_s[np.argmax(outside)])!r} s")
+    check_imu_steps(imu)
+
+
+def _solve(graph, values, linear: list[_Linear], ordering):
+    """One Gauss-Newton step: gtsam's linearized IMU factors plus the linear factors, by multifrontal QR."""
+    gfg = graph.linearize(values)
+    for x in linear:
+        x.add_to(gfg)
+    if ordering is None:
+        ordering = gtsam.Ordering.ColamdGaussianFactorGraph(gfg)
+    return gfg.optimize(ordering, gtsam.EliminateQR), ordering
+
+
+def _cost(problem, graph, values, state) -> tuple[float, list]:
+    """Sum of squared whitened residuals and the linear factors at ``values``."""
+    linear = problem.linear(state)
+    return 2.0 * graph.error(values) + sum(x.chi2 for x in linear), linear
+
+
+def _gauss_newton(problem: _Problem, graph, values, state):
+    """Gauss-Newton with step halving; raise :class:`SmootherError` when it does not converge.
+
+    Converged when the largest position [m] and velocity [m/s] step is below ``tolerance_m``.
+    """
+    p = problem.p
+    cost, linear = _cost(problem, graph, values, state)
+    ordering = None
+    keys = [(_X(k), _V(k)) for k in range(problem.n)]
+    for it in range(1, p.max_iterations + 1):
+        delta, ordering = _solve(graph, values, linear, ordering)
+        step = max(max(np.abs(delta.at(kx)[3:]).max(), np.abs(delta.at(kv)).max()) for kx, kv in keys)
+        scale = 1.0
+        for _ in range(8):
+            trial = values.retract(delta if scale == 1.0 else _scaled(delta, scale))
+            trial_state = problem.state(trial)
+            trial_cost, trial_linear = _cost(problem, graph, trial, trial_state)
+            if trial_cost <= cost * (1.0 + 1e-9) or step * scale < p.tolerance_m:
+                break
+            scale *= 0.5
+        else:
+            raise SmootherError(f"smoother: expected the cost to decrease, got {trial_cost:.6g} >= {cost:.6g} after 8 step halvings at iteration {it}")
+        values, state, cost, linear = trial, trial_state, trial_cost, trial_linear
+        if step * scale < p.tolerance_m:
+            return values, state, linear, it
+    raise SmootherError(f"smoother: expected convergence (step < {p.tolerance_m:g} m) within {p.max_iterations} iterations, got a last step of {step * scale:.4g} m")
+
+
+def _scaled(delta: gtsam.VectorValues, scale: float) -> gtsam.VectorValues:
+    out = gtsam.VectorValues(delta)
+    out.scaleInPlace(scale)
+    return out
+
+
+def _covariances(problem: _Problem, graph, linear, values, state):
+    """Per-node covariances from ISAM2 (QR factorization) on the converged graph."""
+    prm = gtsam.ISAM2Params()
+    prm.setFactorization("QR")
+    isam = gtsam.ISAM2(prm)
+    full = gtsam.NonlinearFactorGraph(graph)
+    for x in linear:
+        for f in x.factors():
+            full.add(gtsam.LinearContainerFactor(f, values))
+    isam.update(full, values)
+    n = problem.n
+    lat, lon, _ = frames.ecef_to_geodetic(state.r)
+    C_ne = np.swapaxes(frames.C_en(lat, lon), 1, 2)
+    lat_m, lon_m, _ = frames.ecef_to_geodetic(0.5 * (state.r[1:] + state.r[:-1]))
+    C_ne_mid = np.swapaxes(frames.C_en(lat_m, lon_m), 1, 2)
+    P_r, P_psi, P_v = np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty((n, 3, 3))
+    sig_gamma = np.empty((n - 1, 3)) if problem.gradiometer else None
+    for k in range(n):
+        # separate marginals: on a 3600-node chain they are faster than one joint query per node
+        P = isam.marginalCovariance(_X(k))
+        T = C_ne[k] @ state.C[k]
+        P_r[k] = T @ P[3:, 3:] @ T.T
+        P_psi[k] = T @ P[:3, :3] @ T.T
+        P_v[k] = C_ne[k] @ isam.marginalCovariance(_V(k)) @ C_ne[k].T
+        if sig_gamma is not None and k < n - 1:
+            sig_gamma[k] = np.sqrt(np.diag(C_ne_mid[k] @ isam.marginalCovariance(_G(k)) @ C_ne_mid[k].T))
+    diag = lambda P: np.sqrt(np.einsum("nii->ni", P))  # noqa: E731
+    return P_r, diag(P_r), diag(P_v), diag(P_psi), sig_gamma
+
+
+def _orthonormal(C: np.ndarray) -> np.ndarray:
+    u, _, vt = np.linalg.svd(C)
+    return u @ vt

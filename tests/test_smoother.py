@@ -1,0 +1,225 @@
+"""Physics tests of the GTSAM factor-graph smoother (boundary-value problem in ECEF)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from aidnav import frames
+from aidnav.analysis.metrics import nav_errors
+from aidnav.errors import DataError
+from aidnav.estimation.smoother import (
+    ImuNoise,
+    KnownGravity,
+    SmootherError,
+    SmootherParams,
+    StatePrior,
+    estimated_disturbance,
+    smooth,
+)
+from aidnav.gravity import FieldSum, disturbance
+from aidnav.ins import make_gravity_source, mechanize
+from aidnav.io.scenario import load_scenario
+from aidnav.pipeline import build_truth, initial_state, simulate_sensors
+from aidnav.records import ImuSamples, PositionFixes, Trajectory
+from aidnav.sensors.imu import imu_params
+from aidnav.units import ARCSEC, MGAL
+
+SCENARIO = "scenarios/free-inertial.toml"
+# the smoother's stochastic model: biases (turn-on, Gauss-Markov, random walk) and white noise;
+# the error terms it does not estimate are switched off so that its covariance can be checked
+MODELLED_ONLY = [
+    "sensors.imu.preset=navigation-grade",
+    "sensors.imu.accel_scale_factor_ppm=0",
+    "sensors.imu.gyro_scale_factor_ppm=0",
+    "sensors.imu.accel_nonorthogonality_arcsec=0",
+    "sensors.imu.gyro_nonorthogonality_arcsec=0",
+    "sensors.imu.mounting_misalignment_arcsec=0",
+    "sensors.baro.enabled=true",
+    "sensors.baro.bias_sigma_m=2.0",
+    "sensors.baro.bias_tau_s=3600",
+    "sensors.baro.noise_m=0.1",
+]
+SIGMA_FIX_M, SIGMA_V_MPS, SIGMA_PSI_RAD = 0.5, 0.01, 20e-6
+
+
+def _at_nodes(traj: Trajectory, t_s: np.ndarray) -> Trajectory:
+    idx = np.searchsorted(traj.t_s, t_s)
+    assert np.allclose(traj.t_s[idx], t_s)
+    return Trajectory(traj.t_s[idx], traj.r_e[idx], traj.v_e[idx], traj.C_eb[idx])
+
+
+def _mission(duration_s: float, seed: int):
+    """Noisy navigation-grade data, fixes at the start and the end only, a perturbed start state."""
+    cfg = load_scenario(SCENARIO, [f"scenario.duration_s={duration_s}", f"scenario.seed={seed}", *MODELLED_ONLY])
+    truth = build_truth(cfg)
+    data = simulate_sensors(cfg, truth)
+    ref = data.truth_at_imu
+    rng = np.random.default_rng(seed + 7919)
+    lat, lon, _ = frames.ecef_to_geodetic(ref.r_e[[0, -1]])
+    C_en = frames.C_en(lat, lon)
+    r_fix = ref.r_e[[0, -1]] + np.einsum("nij,nj->ni", C_en, rng.normal(0.0, SIGMA_FIX_M, (2, 3)))
+    fixes = PositionFixes(ref.t_s[[0, -1]], r_fix, np.full((2, 3), SIGMA_FIX_M))
+    v0 = ref.v_e[0] + C_en[0] @ rng.normal(0.0, SIGMA_V_MPS, 3)
+    C0 = frames.rotvec_to_dcm(C_en[0] @ rng.normal(0.0, SIGMA_PSI_RAD, 3))[0] @ ref.C_eb[0]
+    start = StatePrior(float(ref.t_s[0]), r_fix[0], np.full(3, SIGMA_FIX_M), v0, np.full(3, SIGMA_V_MPS), C0, np.full(3, SIGMA_PSI_RAD))
+    ins = mechanize(data.imu, Trajectory(ref.t_s[:1], r_fix[:1], v0[None], C0[None]), make_gravity_source("normal"))
+    noise = ImuNoise.from_imu_params(imu_params(cfg.sensors.imu))
+    return cfg, truth, data, fixes, start, ins, noise
+
+
+def _nees(result, ref: Trajectory) -> np.ndarray:
+    e = nav_errors(result.trajectory, _at_nodes(ref, result.trajectory.t_s)).dr_n_m
+    return np.einsum("ni,nij,nj->n", e, np.linalg.inv(result.P_r_n_m2), e)
+
+
+@pytest.fixture(scope="module")
+def mission():
+    return _mission(1200.0, 3)
+
+
+@pytest.fixture(scope="module")
+def field_runs(mission):
+    cfg, truth, data, fixes, start, ins, noise = mission
+    prm = SmootherParams(noise, [start], gravity_field=truth.field, baro_noise_m=0.1, baro_bias_sigma_m=2.0)
+    return smooth(data.imu, ins, fixes, data.baro, params=prm), smooth(data.imu, ins, fixes, None, params=prm)
+
+
+@pytest.mark.parametrize("node_interval_s, tol_m", [(1.0, 0.01), (2.0, 0.05)])
+def test_noise_free_smoother_equals_truth(node_interval_s, tol_m):
+    """Perfect IMU, exact field, state known at both ends: the smoother recovers the truth to
+    the discretization error of the preintegration (5 mm over 10 min with 1 s nodes, 25 mm
+    with 2 s), even from a free INS in the normal field that is metres off."""
+    cfg = load_scenario(SCENARIO, ["scenario.duration_s=600"])
+    truth = build_truth(cfg)
+    data = simulate_sensors(cfg, truth)
+    ref = data.truth_at_imu
+    ins = mechanize(data.imu, initial_state(ref), make_gravity_source("normal"))
+    noise = ImuNoise(5e-5, 6e-7, 2.5e-4, 2e-8, 1e-6, 2e-10)
+    priors = [
+        StatePrior(float(ref.t_s[0]), ref.r_e[0], np.full(3, 0.01), ref.v_e[0], np.full(3, 1e-3), ref.C_eb[0], np.full(3, 1e-6)),
+        StatePrior(float(ref.t_s[-1]), ref.r_e[-1], np.full(3, 0.01)),
+    ]
+    res = smooth(data.imu, ins, None, params=SmootherParams(noise, priors, node_interval_s=node_interval_s, gravity_field=truth.field))
+    assert np.allclose(np.diff(res.trajectory.t_s), node_interval_s)
+    err = nav_errors(res.trajectory, _at_nodes(ref, res.trajectory.t_s))
+    err_ins = nav_errors(_at_nodes(ins, res.trajectory.t_s), _at_nodes(ref, res.trajectory.t_s))
+    assert np.abs(err_ins.dr_n_m).max() > 5.0  # the initial guess is far off
+    assert np.abs(err.dr_n_m).max() < tol_m
+    assert np.abs(err.dv_n_mps).max() < 1e-3
+    assert np.abs(err.psi_n_rad).max() < 0.5 * ARCSEC
+    assert np.abs(res.acc_bias_b).max() < 1e-6 and np.abs(res.gyro_bias_b).max() < 1e-10
+    # the known gravitation along the track is the field's at the estimated midpoints
+    assert np.abs(res.gamma_e - truth.field.gravitation(res.r_gravity_e)).max() < 1e-9
+    assert 0.0 <= res.chi2 < 1e-2 and res.dof == 3
+
+
+def test_boundary_value_smoother_beats_free_ins(mission, field_runs):
+    """Fixes at the start and end only: RMS position error below the free INS's, sigma peaks
+    inside the mission and collapses to the fix sigma at both ends, NEES plausible."""
+    cfg, truth, data, fixes, start, ins, noise = mission
+    res, _ = field_runs
+    ref = _at_nodes(data.truth_at_imu, res.trajectory.t_s)
+    e_sm = nav_errors(res.trajectory, ref).dr_n_m
+    e_ins = nav_errors(_at_nodes(ins, res.trajectory.t_s), ref).dr_n_m
+    rms_sm, rms_ins = np.sqrt(np.mean(np.sum(e_sm**2, 1))), np.sqrt(np.mean(np.sum(e_ins**2, 1)))
+    assert rms_sm < 0.5 * rms_ins
+    s_h = np.hypot(res.sigma_r_n_m[:, 0], res.sigma_r_n_m[:, 1])
+    k_peak = int(np.argmax(s_h))
+    assert 0.25 < k_peak / len(s_h) < 0.75
+    assert s_h[k_peak] > 10 * s_h[0] and s_h[k_peak] > 10 * s_h[-1]
+    assert np.all(res.sigma_r_n_m[[0, -1]] < SIGMA_FIX_M)
+    # the errors of one run are strongly correlated in time: a loose bound on the mean NEES
+    assert 0.3 < _nees(res, data.truth_at_imu).mean() < 9.0
+    # whitened residuals: chi2 ~ dof (a chi-square with dof ~ 1200 has a sd of about 50)
+    assert abs(res.chi2 - res.dof) < 6 * np.sqrt(2 * res.dof)
+
+
+def test_baro_constrains_only_up(mission, field_runs):
+    """The baro factor informs only the local up direction.
+
+    On a short level leg (60 s, where the couplings of the vertical channel into the
+    horizontal -- Coriolis, the body-z accelerometer bias in banked turns -- are negligible) the
+    horizontal sigma is the same with and without baro while the vertical one shrinks. Over the
+    20 min mission those couplings make the baro help the horizontal too, a little."""
+    cfg, truth, data, fixes, start, ins, noise = mission
+    n = int(np.searchsorted(data.imu.t_s, 60.0)) + 1
+    imu = ImuSamples(data.imu.t_s[:n], data.imu.f_b[:n], data.imu.omega_ib_b[:n])
+    baro = type(data.baro)(data.baro.t_s[data.baro.t_s <= imu.t_s[-1]], data.baro.h_m[data.baro.t_s <= imu.t_s[-1]])
+    first = PositionFixes(fixes.t_s[:1], fixes.r_e[:1], fixes.sigma_n_m[:1])
+    prm = SmootherParams(noise, [start], gravity_field=truth.field, baro_noise_m=0.1, baro_bias_sigma_m=2.0)
+    s1 = smooth(imu, ins, first, baro, params=prm).sigma_r_n_m
+    s0 = smooth(imu, ins, first, None, params=prm).sigma_r_n_m
+    np.testing.assert_allclose(s1[:, :2], s0[:, :2], rtol=1e-3)
+    assert s1[-1, 2] < 0.8 * s0[-1, 2]
+    with_baro, without = field_runs
+    k = len(with_baro.sigma_r_n_m) // 2
+    assert with_baro.sigma_r_n_m[k, 2] < 0.5 * without.sigma_r_n_m[k, 2]
+    assert with_baro.sigma_r_n_m[k, 2] < 2.0 * 1.1  # about the baro bias sigma
+    assert np.all(with_baro.sigma_r_n_m[:, :2] <= without.sigma_r_n_m[:, :2] * (1 + 1e-6))
+    assert with_baro.baro_bias_m is not None and without.baro_bias_m is None
+
+
+def test_gradiometer_mode_recovers_gravity_along_track(mission):
+    """Gravity variables linked by the measured gradients, known at both ends: the gravity
+    disturbance and the deflections of the vertical along the track are recovered."""
+    cfg, truth, data, fixes, start, ins, noise = mission
+    ref = data.truth_at_imu
+    known = KnownGravity(ref.t_s[[0, -1]], truth.field.gravitation(ref.r_e[[0, -1]]), np.full(2, 0.1 * MGAL))
+    prm = SmootherParams(noise, [start], baro_noise_m=0.1, baro_bias_sigma_m=2.0, gradient_noise_density=1e-12)
+    res = smooth(data.imu, ins, fixes, data.baro, data.gradiometer, prm, known)
+    anomaly = FieldSum(*truth.field.fields[1:])
+    xi, eta, dg = disturbance(anomaly, res.r_gravity_e)
+    xi_est, eta_est, dg_est = estimated_disturbance(res)
+    assert np.ptp(dg) > 20 * MGAL  # the track crosses real anomalies
+    rms = lambda x: float(np.sqrt(np.mean(x**2)))  # noqa: E731
+    dg_rms, xi_rms, eta_rms = rms(dg_est - dg), rms(xi_est - xi), rms(eta_est - eta)
+    print(f"gradiometer mode: disturbance RMS error {dg_rms / MGAL:.3f} mGal, deflections {xi_rms / ARCSEC:.3f}'' / {eta_rms / ARCSEC:.3f}''")
+    assert dg_rms < 1.0 * MGAL
+    assert xi_rms < 0.5 * ARCSEC and eta_rms < 0.5 * ARCSEC
+    assert res.sigma_gamma_n_mps2 is not None and np.all(res.sigma_gamma_n_mps2 > 0)
+
+
+def test_fix_inside_imu_gap_is_an_error(mission):
+    cfg, truth, data, fixes, start, ins, noise = mission
+    keep = (data.imu.t_s < 300.0) | (data.imu.t_s > 310.0)
+    imu = ImuSamples(data.imu.t_s[keep], data.imu.f_b[keep], data.imu.omega_ib_b[keep])
+    bad = PositionFixes(np.array([0.0, 305.0]), fixes.r_e, fixes.sigma_n_m)
+    prm = SmootherParams(noise, [start], gravity_field=truth.field)
+    with pytest.raises(DataError, match="inside the IMU gap"):
+        smooth(imu, ins, bad, params=prm)
+    with pytest.raises(DataError, match="gap"):
+        smooth(imu, ins, None, params=prm)
+
+
+def test_contradictory_priors_raise(mission):
+    cfg, truth, data, fixes, start, ins, noise = mission
+    far = PositionFixes(fixes.t_s, fixes.r_e + np.array([[50.0, 0, 0], [0, 0, 0]]), fixes.sigma_n_m)
+    with pytest.raises(SmootherError, match="agree"):
+        smooth(data.imu, ins, far, params=SmootherParams(noise, [start], gravity_field=truth.field))
+
+
+def test_non_convergence_is_reported(mission):
+    cfg, truth, data, fixes, start, ins, noise = mission
+    prm = SmootherParams(noise, [start], gravity_field=truth.field, max_iterations=1, tolerance_m=1e-9)
+    with pytest.raises(SmootherError, match="convergence"):
+        smooth(data.imu, ins, fixes, params=prm)
+
+
+@pytest.mark.slow
+def test_nees_consistent_over_monte_carlo():
+    """20 seeds: at a mid-mission and a late epoch the summed position NEES is chi-square
+    with 3 x 20 degrees of freedom (99.9 % two-sided bounds)."""
+    seeds = range(100, 120)
+    nees = []
+    for seed in seeds:
+        cfg, truth, data, fixes, start, ins, noise = _mission(1200.0, seed)
+        res = smooth(data.imu, ins, fixes, data.baro, params=SmootherParams(noise, [start], gravity_field=truth.field, baro_bias_sigma_m=2.0))
+        q = _nees(res, data.truth_at_imu)
+        nees.append(q[[len(q) // 2, (3 * len(q)) // 4]])
+    total = np.sum(nees, axis=0)
+    dof = 3 * len(seeds)
+    lo, hi = stats.chi2.ppf([0.0005, 0.9995], dof)
+    print(f"summed NEES over {len(seeds)} seeds at mid and 3/4 mission: {total}, 99.9 % bounds ({lo:.1f}, {hi:.1f})")
+    assert np.all((total > lo) & (total < hi)), (total, lo, hi)
