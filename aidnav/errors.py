@@ -15,6 +15,10 @@ class DataError(AidnavError):
     """Input samples are unusable (non-finite values, time gaps, non-monotonic time)."""
 
 
+class EstimationError(AidnavError):
+    """An estimator could not produce a trustworthy solution (no convergence, contradictory input)."""
+
+
 def field_error(field: str, expected: str, actual: object, cls: type[AidnavError] = ConfigError) -> AidnavError:
     """Build an error whose message names the field, the expected and the actual value.
 

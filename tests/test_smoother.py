@@ -8,11 +8,10 @@ from scipy import stats
 
 from aidnav import frames
 from aidnav.analysis.metrics import nav_errors
-from aidnav.errors import DataError
+from aidnav.errors import DataError, EstimationError
 from aidnav.estimation.smoother import (
     ImuNoise,
     KnownGravity,
-    SmootherError,
     SmootherParams,
     StatePrior,
     estimated_disturbance,
@@ -196,14 +195,14 @@ def test_fix_inside_imu_gap_is_an_error(mission):
 def test_contradictory_priors_raise(mission):
     cfg, truth, data, fixes, start, ins, noise = mission
     far = PositionFixes(fixes.t_s, fixes.r_e + np.array([[50.0, 0, 0], [0, 0, 0]]), fixes.sigma_n_m)
-    with pytest.raises(SmootherError, match="agree"):
+    with pytest.raises(EstimationError, match="agree"):
         smooth(data.imu, ins, far, params=SmootherParams(noise, [start], gravity_field=truth.field))
 
 
 def test_non_convergence_is_reported(mission):
     cfg, truth, data, fixes, start, ins, noise = mission
     prm = SmootherParams(noise, [start], gravity_field=truth.field, max_iterations=1, tolerance_m=1e-9)
-    with pytest.raises(SmootherError, match="convergence"):
+    with pytest.raises(EstimationError, match="convergence"):
         smooth(data.imu, ins, fixes, params=prm)
 
 

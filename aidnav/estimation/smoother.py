@@ -70,17 +70,13 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from aidnav import frames
 from aidnav.earth import OMEGA_IE_E
-from aidnav.errors import AidnavError, ConfigError, DataError
+from aidnav.errors import ConfigError, DataError, EstimationError
 from aidnav.gravity import NormalField, gravity, integrate_gradients
 from aidnav.ins import GradiometerGravity, check_imu_steps
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory
 
 _X, _V, _B, _G, _H = (gtsam.symbol_shorthand.X, gtsam.symbol_shorthand.V, gtsam.symbol_shorthand.B,
                       gtsam.symbol_shorthand.G, gtsam.symbol_shorthand.H)  # fmt: skip
-
-
-class SmootherError(AidnavError):
-    """The smoother could not produce a trustworthy solution (no convergence, contradictory input)."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -235,7 +231,7 @@ class SmootherParams:
     integration_noise_m2_per_s : float
         gtsam's integration covariance density [m^2/s] (position discretization of the preintegration).
     max_iterations : int
-        Gauss-Newton iterations before :class:`SmootherError`.
+        Gauss-Newton iterations before :class:`EstimationError`.
     tolerance_m : float
         Convergence: the largest position step [m] (and velocity step [m/s]) of the last
         iteration; Gauss-Newton converges quadratically here, so the solution is then much
@@ -588,7 +584,7 @@ class _Problem:
                     d_n = frames.C_en(lat, lon)[0].T @ (ra - rb)
                     chi2 = float(np.sum(d_n**2 / (sa**2 + sb**2)))
                     if chi2 > self.p.contradiction_chi2:
-                        raise SmootherError(
+                        raise EstimationError(
                             f"priors: expected the {na} and the {nb} to agree within chi2 {self.p.contradiction_chi2:g}, got chi2 {chi2:.4g} ({np.linalg.norm(d_n):.4g} m apart)"
                         )
 
@@ -815,7 +811,7 @@ def smooth(
     DataError
         IMU gap (naming a fix inside it), a measurement outside the record, an initial
         trajectory not spanning it.
-    SmootherError
+    EstimationError
         Contradictory priors/fixes, or no convergence within ``params.max_iterations``.
     """
     if params is None:
@@ -893,7 +889,7 @@ def _cost(problem, graph, values, state) -> tuple[float, list]:
 
 
 def _gauss_newton(problem: _Problem, graph, values, state):
-    """Gauss-Newton with step halving; raise :class:`SmootherError` when it does not converge.
+    """Gauss-Newton with step halving; raise :class:`EstimationError` when it does not converge.
 
     Converged when the largest position [m] and velocity [m/s] step is below ``tolerance_m``.
     """
@@ -913,11 +909,11 @@ def _gauss_newton(problem: _Problem, graph, values, state):
                 break
             scale *= 0.5
         else:
-            raise SmootherError(f"smoother: expected the cost to decrease, got {trial_cost:.6g} >= {cost:.6g} after 8 step halvings at iteration {it}")
+            raise EstimationError(f"smoother: expected the cost to decrease, got {trial_cost:.6g} >= {cost:.6g} after 8 step halvings at iteration {it}")
         values, state, cost, linear = trial, trial_state, trial_cost, trial_linear
         if step * scale < p.tolerance_m:
             return values, state, linear, it
-    raise SmootherError(f"smoother: expected convergence (step < {p.tolerance_m:g} m) within {p.max_iterations} iterations, got a last step of {step * scale:.4g} m")
+    raise EstimationError(f"smoother: expected convergence (step < {p.tolerance_m:g} m) within {p.max_iterations} iterations, got a last step of {step * scale:.4g} m")
 
 
 def _scaled(delta: gtsam.VectorValues, scale: float) -> gtsam.VectorValues:
