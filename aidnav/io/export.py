@@ -29,15 +29,13 @@ into place with :func:`os.replace`, so a reader never sees a half-written file.
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from aidnav.errors import DataError
+from aidnav.io.results import write_json_atomic, write_text_atomic
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory
 
 FORMAT_VERSION = 1
@@ -114,21 +112,6 @@ def _table(record, kind: str) -> tuple[np.ndarray, dict[str, str]]:
     return np.hstack(cols), meta
 
 
-def _atomic_write_text(path: Path, write) -> None:
-    """Call ``write(fh)`` on a temporary file beside ``path``, then move it onto ``path``."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def write_sensor_csv(path, record) -> Path:
     """Write one record (Trajectory/Motion, ImuSamples, GradiometerSamples, BaroSamples or PositionFixes) as CSV.
 
@@ -156,7 +139,7 @@ def write_sensor_csv(path, record) -> Path:
         if len(data):
             np.savetxt(fh, data, fmt="%.17g", delimiter=",")
 
-    _atomic_write_text(path, write)
+    write_text_atomic(path, write)
     return path
 
 
@@ -198,7 +181,7 @@ def write_sensor_csvs(out_dir, truth=None, imu=None, gradiometer=None, baro=None
         if kind == "gradiometer":
             entry.update(mounting=record.mounting, C_bm=record.C_bm.tolist(), C_im=record.C_im.tolist())
         manifest["files"].append(entry)
-    _atomic_write_text(out / "manifest.json", lambda fh: fh.write(json.dumps(manifest, indent=2) + "\n"))
+    write_json_atomic(out / "manifest.json", manifest)
     written["manifest"] = out / "manifest.json"
     lines = [
         "aidnav sensor export",
@@ -211,7 +194,7 @@ def write_sensor_csvs(out_dir, truth=None, imu=None, gradiometer=None, baro=None
         lines.append(f"{entry['file']}  ({entry['kind']}, {entry['rows']} rows)")
         lines.extend(f"  {c['name']:<16} [{c['unit']}]  {c['description']}" for c in entry["columns"])
         lines.append("")
-    _atomic_write_text(out / "README.txt", lambda fh: fh.write("\n".join(lines)))
+    write_text_atomic(out / "README.txt", lambda fh: fh.write("\n".join(lines)))
     written["readme"] = out / "README.txt"
     return written
 

@@ -15,6 +15,7 @@ serialisation leaves the previous file (or none) in place.
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
@@ -34,7 +35,9 @@ __all__ = [
     "RUN_METRICS",
     "ResultsBundle",
     "validate_summary",
+    "write_atomic",
     "write_json_atomic",
+    "write_text_atomic",
     "write_npz_atomic",
 ]
 
@@ -57,7 +60,7 @@ _FILE_STEM = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
 # --------------------------------------------------------------------------- atomic writes
 
 
-def _write_atomic(path: Path, write: Callable[[IO[bytes]], None]) -> None:
+def write_atomic(path: Path, write: Callable[[IO[bytes]], None]) -> None:
     """Write through ``write(fh)`` into a temporary sibling of ``path``, fsync, rename over ``path``."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{secrets.token_hex(8)}.tmp")
@@ -81,6 +84,18 @@ def _write_atomic(path: Path, write: Callable[[IO[bytes]], None]) -> None:
     finally:
         os.close(dir_fd)
 
+
+
+def write_text_atomic(path: Path, write: Callable[[IO[str]], None]) -> None:
+    """:func:`write_atomic` for text: ``write(fh)`` gets a UTF-8 text handle with ``\\n`` line ends."""
+
+    def write_bytes(fh: IO[bytes]) -> None:
+        text = io.TextIOWrapper(fh, encoding="utf-8", newline="\n")
+        write(text)
+        text.flush()
+        text.detach()
+
+    write_atomic(path, write_bytes)
 
 def _jsonable(obj: Any, key: str) -> Any:
     """Plain JSON value of ``obj`` (numpy scalars and arrays, tuples, paths converted).
@@ -132,7 +147,7 @@ def write_json_atomic(path: str | Path, obj: Any) -> None:
         dotted key. Nothing is written then.
     """
     text = json.dumps(_jsonable(obj, ""), indent=2, allow_nan=False) + "\n"
-    _write_atomic(Path(path), lambda fh: fh.write(text.encode("utf-8")))
+    write_atomic(Path(path), lambda fh: fh.write(text.encode("utf-8")))
 
 
 def write_npz_atomic(path: str | Path, **arrays: Any) -> None:
@@ -163,7 +178,7 @@ def write_npz_atomic(path: str | Path, **arrays: Any) -> None:
             first = np.unravel_index(int(np.argmin(np.isfinite(a).ravel())), a.shape)
             raise DataError(f"{key}: expected finite values, got {a[first].item()!r} at index {tuple(int(i) for i in first)}")
         clean[key] = a
-    _write_atomic(Path(path), lambda fh: np.savez(fh, allow_pickle=False, **clean))
+    write_atomic(Path(path), lambda fh: np.savez(fh, allow_pickle=False, **clean))
 
 
 # --------------------------------------------------------------------------- summary contract
