@@ -199,7 +199,7 @@ def write_sensor_csvs(out_dir, truth=None, imu=None, gradiometer=None, baro=None
     return written
 
 
-def _parse_header(path: Path) -> tuple[dict[str, str], list[str], int]:
+def parse_header(path: Path) -> tuple[dict[str, str], list[str], int]:
     """Metadata, column names and the 0-based line index of the header."""
     meta: dict[str, str] = {}
     with path.open("r", encoding="utf-8") as fh:
@@ -237,7 +237,7 @@ def _matrix(path: Path, meta: dict[str, str], key: str) -> np.ndarray:
         raise DataError(f"{path}: @{key}: expected nine numbers, got {meta[key]!r}") from None
 
 
-def _line_number(path: Path, header_line: int, row: int) -> int:
+def line_number(path: Path, header_line: int, row: int) -> int:
     """1-based file line of data row ``row`` (comment and blank lines skipped, as the parser does)."""
     with path.open("r", encoding="utf-8") as fh:
         k = -1
@@ -249,7 +249,7 @@ def _line_number(path: Path, header_line: int, row: int) -> int:
     return -1
 
 
-def _locate_bad_field(path: Path, header: list[str], header_line: int) -> DataError:
+def locate_bad_field(path: Path, header: list[str], header_line: int) -> DataError:
     """The error for the first data line with a wrong field count or a field that is no number."""
     with path.open("r", encoding="utf-8") as fh:
         for i, line in enumerate(fh):
@@ -288,7 +288,7 @@ def read_sensor_csv(path, kind: str | None = None):
         message names the file, the column and the line number (1-based, in the file).
     """
     path = Path(path)
-    meta, header, header_line = _parse_header(path)
+    meta, header, header_line = parse_header(path)
     kind = kind or meta.get("kind") or _infer_kind(path, header)
     if kind not in COLUMNS:
         raise DataError(f"{path}: kind: expected one of {sorted(COLUMNS)}, got {kind!r}")
@@ -300,17 +300,17 @@ def read_sensor_csv(path, kind: str | None = None):
     try:
         raw = np.loadtxt(path, delimiter=",", comments="#", skiprows=header_line + 1, ndmin=2)
     except ValueError:
-        raise _locate_bad_field(path, header, header_line) from None
+        raise locate_bad_field(path, header, header_line) from None
     data = raw.reshape(-1, len(header))[:, index]
     bad = ~np.isfinite(data)
     if bad.any():
         r, c = np.argwhere(bad)[0]
-        raise DataError(f"{path}: line {_line_number(path, header_line, r)}: expected a finite {names[c]}, got {float(data[r, c])!r}")
+        raise DataError(f"{path}: line {line_number(path, header_line, r)}: expected a finite {names[c]}, got {float(data[r, c])!r}")
     t = data[:, 0]
     if len(t) >= 2 and (np.diff(t) <= 0).any():
         r = int(np.argmax(np.diff(t) <= 0)) + 1
         raise DataError(
-            f"{path}: line {_line_number(path, header_line, r)}: expected t_s > {float(t[r - 1])!r} (strictly increasing), got {float(t[r])!r}"
+            f"{path}: line {line_number(path, header_line, r)}: expected t_s > {float(t[r - 1])!r} (strictly increasing), got {float(t[r])!r}"
         )
     n = len(t)
     if kind == "truth":
