@@ -1,0 +1,306 @@
+"""The run report: figures and the self-contained HTML page of a real results bundle,
+rendered in headless Chromium."""
+
+from __future__ import annotations
+
+import base64
+import json
+import re
+import shutil
+import struct
+import subprocess
+import sys
+from html.parser import HTMLParser
+from pathlib import Path
+
+import numpy as np
+import pytest
+from matplotlib.collections import PolyCollection
+from matplotlib.image import imread
+
+from aidnav.errors import DataError
+from aidnav.io.results import RUN_METRICS
+from aidnav.report import write_report
+from aidnav.report.plots import Series, chi2_band, innovations_figure, position_errors_figure
+
+REPO = Path(__file__).resolve().parents[1]
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+CHROMIUM = shutil.which("chromium")
+needs_chromium = pytest.mark.skipif(
+    CHROMIUM is None, reason="chromium is not on PATH (`make test` installs Debian's chromium package)"
+)
+
+
+def _run(scenario: str, out: Path, duration_s: float) -> Path:
+    cmd = [sys.executable, "-m", "aidnav.cli", "run", f"scenarios/{scenario}.toml", "--out", str(out),
+           "--set", f"scenario.duration_s={duration_s}"]  # fmt: skip
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, f"{' '.join(cmd)} failed:\n{proc.stderr[-3000:]}"
+    return out
+
+
+@pytest.fixture(scope="module")
+def bundles(tmp_path_factory) -> dict[str, Path]:
+    """Real bundles, made by the CLI: free inertial (three INS runs) and the aided cruise (two EKFs)."""
+    root = tmp_path_factory.mktemp("report")
+    out = {"free": _run("free-inertial", root / "free", 120.0), "ekf": _run("cruise-fixes", root / "ekf", 150.0)}
+    for path in out.values():
+        write_report(path)
+    return out
+
+
+# --------------------------------------------------------------------------- reading the page
+
+
+class _Page(HTMLParser):
+    """The structure the tests look at: images and their figures, table cells, links, scripts."""
+
+    def __init__(self):
+        super().__init__()
+        self.images: list[dict] = []
+        self.figure_depth = 0
+        self.figures = 0
+        self.captions = 0
+        self.rows: list[list[str]] = []
+        self._cell: list[str] | None = None
+        self.tags: set[str] = set()
+        self.urls: list[str] = []
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        self.tags.add(tag)
+        self.urls += [v for k, v in attrs if k in ("src", "href") and v]
+        if tag == "figure":
+            self.figure_depth += 1
+            self.figures += 1
+        elif tag == "figcaption" and self.figure_depth:
+            self.captions += 1
+        elif tag == "img":
+            self.images.append({**a, "in_figure": self.figure_depth > 0})
+        elif tag == "tr":
+            self.rows.append([])
+        elif tag in ("td", "th"):
+            self._cell = []
+
+    def handle_endtag(self, tag):
+        if tag == "figure":
+            self.figure_depth -= 1
+        elif tag in ("td", "th") and self._cell is not None:
+            self.rows[-1].append("".join(self._cell).strip())
+            self._cell = None
+
+    def handle_data(self, data):
+        if self._cell is not None:
+            self._cell.append(data)
+
+
+def _page(out: Path) -> tuple[str, _Page]:
+    text = (out / "report.html").read_text(encoding="utf-8")
+    page = _Page()
+    page.feed(text)
+    return text, page
+
+
+def _png_size(data: bytes) -> tuple[int, int]:
+    """Width and height from the IHDR chunk (PNG specification, section 11.2.2)."""
+    assert data[:8] == PNG_SIGNATURE, "not a PNG signature"
+    length, kind = struct.unpack(">I4s", data[8:16])
+    assert kind == b"IHDR" and length == 13, f"first chunk {kind!r} of length {length}, expected IHDR of 13"
+    return struct.unpack(">II", data[16:24])
+
+
+def _flatten(run: dict, prefix: str = "") -> dict[str, float]:
+    out = {}
+    for k, v in run.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def _expected_figures(out: Path) -> set[str]:
+    """What the bundle calls for, from its own files: the map, the vertical channel, errors of
+    every run, innovations of every run that processed measurements."""
+    runs = json.loads((out / "summary.json").read_text())["runs"]
+    names = {"track.png", "vertical.png"} | {f"errors-{n}.png" for n in runs}
+    for n in runs:
+        with np.load(out / "arrays" / f"{n}.npz") as z:
+            if "innov_t_s" in z.files and len(z["innov_t_s"]):
+                names.add(f"innovations-{n}.png")
+    return names
+
+
+# --------------------------------------------------------------------------- files and page
+
+
+@pytest.mark.parametrize("kind", ["free", "ekf"])
+def test_every_figure_is_a_png_embedded_in_its_own_figure(bundles, kind):
+    out = bundles[kind]
+    files = {p.name for p in (out / "figures").glob("*.png")}
+    assert files == _expected_figures(out)
+    text, page = _page(out)
+    embedded = {}
+    for img in page.images:
+        assert img["in_figure"], f"<img> {img.get('data-file')} outside a <figure>"
+        prefix = "data:image/png;base64,"
+        assert img["src"].startswith(prefix)
+        embedded[Path(img["data-file"]).name] = base64.b64decode(img["src"][len(prefix):], validate=True)
+    assert set(embedded) == files
+    assert page.figures == page.captions == len(files)
+    for name in files:
+        data = (out / "figures" / name).read_bytes()
+        assert embedded[name] == data, f"{name}: embedded image differs from the file"
+        width, height = _png_size(data)
+        assert width >= 600 and height >= 400, f"{name}: {width}x{height} px is too small to read"
+        assert imread(out / "figures" / name).shape[:2] == (height, width)
+
+
+@pytest.mark.parametrize("kind", ["free", "ekf"])
+def test_the_page_is_self_contained_and_names_the_run(bundles, kind):
+    out = bundles[kind]
+    text, page = _page(out)
+    assert all(u.startswith("data:image/png;base64,") for u in page.urls), [u[:40] for u in page.urls]
+    assert not page.tags & {"script", "link", "iframe", "object", "embed"}
+    assert not re.search(r"https?://|url\(|@import", text)
+    config = json.loads((out / "config.json").read_text())
+    summary = json.loads((out / "summary.json").read_text())
+    assert f"<h1>aidnav run report: {summary['scenario']}</h1>" in text
+    assert f"seed {summary['seed']} " in text
+    assert f"duration {summary['duration_s']:g} s" in text
+    assert config["scenario"]["description"] in text
+
+
+@pytest.mark.parametrize("kind", ["free", "ekf"])
+def test_the_summary_table_shows_every_number_of_every_run(bundles, kind):
+    out = bundles[kind]
+    runs = json.loads((out / "summary.json").read_text())["runs"]
+    _, page = _page(out)
+    header = next(r for r in page.rows if r and r[0] == "field")
+    cols = {name: header.index(name) for name in runs}
+    table = {r[0]: r for r in page.rows if r and r[0] != "field"}
+    for name, run in runs.items():
+        fields = _flatten(run)
+        assert set(RUN_METRICS) <= set(fields)
+        for key, value in fields.items():
+            shown = float(table[key][cols[name]])
+            # four significant digits: a relative rounding error of at most 5e-4
+            assert shown == pytest.approx(value, rel=5.01e-4, abs=1e-300), f"{name}.{key}"
+    if kind == "ekf":
+        assert {"nees_mean", "nis_mean", "measurements.fix", "measurements.baro"} <= set(table)
+
+
+def test_rewriting_removes_stale_figures_and_a_missing_summary_is_an_error(bundles, tmp_path):
+    out = tmp_path / "copy"
+    shutil.copytree(bundles["free"], out)
+    (out / "figures" / "errors-old-estimator.png").write_bytes(PNG_SIGNATURE)
+    write_report(out)
+    assert {p.name for p in (out / "figures").glob("*.png")} == _expected_figures(out)
+    (out / "summary.json").unlink()
+    with pytest.raises(DataError, match="summary.json"):
+        write_report(out)
+
+
+# --------------------------------------------------------------------------- figure content
+
+
+def test_the_error_envelope_is_three_sigma_of_the_bundle(bundles):
+    with np.load(bundles["ekf"] / "arrays" / "ekf-gradiometer.npz") as z:
+        series = Series("ekf-gradiometer", {k: z[k] for k in z.files})
+    fig = position_errors_figure(series)
+    sigma = series.arrays["sigma_r_n_m"]
+    for i, ax in enumerate(fig.axes):
+        (band,) = [c for c in ax.collections if isinstance(c, PolyCollection)]
+        y = np.concatenate([p.vertices[:, 1] for p in band.get_paths()])
+        assert y.max() == pytest.approx(3.0 * sigma[:, i].max(), rel=1e-12)
+        assert y.min() == pytest.approx(-3.0 * sigma[:, i].max(), rel=1e-12)
+
+
+def test_chi2_band_matches_the_tables():
+    # chi-square quantiles, 2.5 % and 97.5 %, 1 and 3 degrees of freedom (Abramowitz & Stegun, table 26.8)
+    lo, hi = chi2_band(np.array([1, 3]))
+    np.testing.assert_allclose(lo, [0.000982, 0.2158], rtol=2e-3)
+    np.testing.assert_allclose(hi, [5.024, 9.348], rtol=1e-3)
+
+
+def test_a_filter_without_measurements_has_no_innovation_figure():
+    assert innovations_figure(Series("ekf", {"t_s": np.arange(3.0), "innov_t_s": np.empty(0)})) is None
+    assert innovations_figure(Series("ins", {"t_s": np.arange(3.0)})) is None
+
+
+def test_malformed_arrays_are_rejected_naming_the_key():
+    series = Series("ekf", {"t_s": np.arange(4.0), "dr_n_m": np.zeros((4, 2))})
+    with pytest.raises(DataError, match=r"arrays/ekf.npz:dr_n_m: expected shape \(4, 3\), got \(4, 2\)"):
+        position_errors_figure(series)
+
+
+# --------------------------------------------------------------------------- headless Chromium
+
+_PROBE = (
+    "<script>var errs=[];window.addEventListener('error',function(e){errs.push(String(e.message||e.type))},true);"
+    "window.addEventListener('load',function(){var r=[];for(var i=0;i<document.images.length;i++){"
+    "var m=document.images[i];r.push([m.getAttribute('data-file'),m.complete,m.naturalWidth,m.naturalHeight,"
+    "m.getBoundingClientRect().width])}var p=document.createElement('pre');p.id='probe';"
+    "p.textContent=JSON.stringify({images:r,errors:errs});document.body.appendChild(p)});</script>"
+)
+"""Appended to a copy of the page: after ``load`` it writes every image's decoded size and every
+error event into the DOM, which ``--dump-dom`` returns. The report itself has no script."""
+
+
+def _chromium(url: str, user_dir: Path, *extra: str) -> subprocess.CompletedProcess:
+    cmd = [CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+           "--disable-background-networking", "--disable-component-update", "--disable-sync", "--disable-dev-shm-usage",
+           f"--user-data-dir={user_dir}", "--enable-logging=stderr", "--v=0", "--window-size=1280,900",
+           "--virtual-time-budget=10000", *extra, url]  # fmt: skip
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+
+
+def _console(stderr: str) -> list[str]:
+    """Lines of the page's console (``CONSOLE`` in Chromium's log) and uncaught errors."""
+    return [line for line in stderr.splitlines() if ":CONSOLE" in line or "Uncaught" in line]
+
+
+def _probe(html_path: Path, tmp_path: Path) -> dict:
+    probed = tmp_path / f"probe-{html_path.parent.name}.html"
+    probed.write_text(html_path.read_text(encoding="utf-8").replace("</body>", _PROBE + "</body>"), encoding="utf-8")
+    proc = _chromium(probed.as_uri(), tmp_path / "chromium-probe", "--dump-dom")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert not _console(proc.stderr), _console(proc.stderr)
+    m = re.search(r'<pre id="probe">(.*?)</pre>', proc.stdout, re.S)
+    assert m, "the probe did not run: the page did not finish loading"
+    return json.loads(m.group(1).replace("&quot;", '"').replace("&amp;", "&"))
+
+
+@needs_chromium
+@pytest.mark.parametrize("kind", ["free", "ekf"])
+def test_chromium_loads_the_page_without_console_errors_and_shows_every_figure(bundles, kind, tmp_path):
+    out = bundles[kind]
+    report = out / "report.html"
+    shot = tmp_path / "screenshot.png"
+    proc = _chromium(report.as_uri(), tmp_path / "chromium", f"--screenshot={shot}")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert not _console(proc.stderr), _console(proc.stderr)
+    assert _png_size(shot.read_bytes()) == (1280, 900)
+    result = _probe(report, tmp_path)
+    assert result["errors"] == []
+    shown = {Path(f).name: (w, h, css_w) for f, complete, w, h, css_w in result["images"] if complete}
+    assert set(shown) == _expected_figures(out)
+    for name, (w, h, css_w) in shown.items():
+        assert (w, h) == _png_size((out / "figures" / name).read_bytes()), f"{name} decoded at {w}x{h}"
+        assert css_w > 0, f"{name} laid out with no width"
+
+
+@needs_chromium
+def test_the_chromium_checks_see_a_broken_image_and_a_console_error(bundles, tmp_path):
+    """The checks above can fail: a corrupted data URI decodes to nothing, and a page's console
+    error reaches the log."""
+    noisy = tmp_path / "noisy.html"
+    noisy.write_text("<!DOCTYPE html><html><body><script>console.error('deliberate');</script></body></html>")
+    proc = _chromium(noisy.as_uri(), tmp_path / "chromium-noisy", "--dump-dom")
+    assert any("deliberate" in line for line in _console(proc.stderr)), proc.stderr[-3000:]
+    broken = tmp_path / "broken" / "report.html"
+    broken.parent.mkdir()
+    text = (bundles["free"] / "report.html").read_text(encoding="utf-8")
+    broken.write_text(text.replace("data:image/png;base64,iVBOR", "data:image/png;base64,AAAAA", 1), encoding="utf-8")
+    widths = [w for _, _, w, _, _ in _probe(broken, tmp_path)["images"]]
+    assert widths.count(0) == 1 and len(widths) == len(_expected_figures(bundles["free"]))
