@@ -18,7 +18,7 @@ run: $(STAMP)
 
 # headless Chromium renders the run report in tests/test_report.py (Debian's package; we are root)
 chromium:
-	command -v chromium >/dev/null || (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends chromium)
+	command -v chromium >/dev/null || (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium)
 
 test: $(STAMP) chromium
 	$(BIN)/python -m pytest -m "not slow" -q
