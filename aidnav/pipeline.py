@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from aidnav import frames
+from aidnav.analysis.consistency import nees
 from aidnav.analysis.metrics import error_summary, nav_errors
 from aidnav.gravity import FieldSum, NormalField, PointMasses, Prisms
 from aidnav.ins import make_gravity_source, mechanize
@@ -29,10 +30,12 @@ from aidnav.sensors.imu import corrupt_imu, imu_params
 from aidnav.truth import Accelerate, Climb, Level, Start, Turn, build_profile
 from aidnav.units import DEG
 
-STREAMS = ("clock", "imu", "gradiometer", "baro", "fixes")
+STREAMS = ("clock", "imu", "gradiometer", "baro", "fixes", "init")
 """Random streams, one per stage, spawned in this order from the scenario seed.
 
-New stages are appended, so adding one never changes the numbers of the others.
+New stages are appended, so adding one never changes the numbers of the others. ``init``
+draws the standard-normal vector that scales every EKF's initial navigation error (the
+same draw for every estimator of a run, so that they start from comparable errors).
 """
 
 
@@ -154,13 +157,15 @@ def initial_state(motion: Motion) -> Trajectory:
     return Trajectory(motion.t_s[:1], motion.r_e[:1], motion.v_e[:1], motion.C_eb[:1])
 
 
-def gravity_source(est_cfg, truth: Truth, data: SensorData):
+def gravity_source(est_cfg, truth: Truth, data: SensorData, r0_e: np.ndarray | None = None):
     """The INS gravity model an estimator asked for.
 
     ``truth`` is the true field; ``normal`` the WGS84 normal field; ``gradiometer``
-    integrates the measured gradients from the gravitation known at the start point.
+    integrates the measured gradients from the gravitation known at the start point
+    ``r0_e`` (the INS's initial position; the true one by default).
     """
-    gamma0_e = truth.field.gravitation(data.truth_at_imu.r_e[:1])[0] if est_cfg.gravity == "gradiometer" else None
+    r0 = data.truth_at_imu.r_e[:1] if r0_e is None else np.reshape(r0_e, (1, 3))
+    gamma0_e = truth.field.gravitation(r0)[0] if est_cfg.gravity == "gradiometer" else None
     return make_gravity_source(est_cfg.gravity, field=truth.field, samples=data.gradiometer, gamma0_e=gamma0_e, rule=est_cfg.gradient_rule)
 
 
@@ -169,6 +174,108 @@ def decimate(n: int, rate_hz: float, t_s: np.ndarray) -> np.ndarray:
     step = max(1, int(round(1.0 / (rate_hz * np.median(np.diff(t_s)))))) if n > 1 else 1
     idx = np.arange(0, n, step)
     return idx if idx[-1] == n - 1 else np.append(idx, n - 1)
+
+
+def _ned(r_e: np.ndarray) -> np.ndarray:
+    """``C_en`` (n, 3, 3) at the positions ``r_e`` (n, 3)."""
+    lat, lon, _ = frames.ecef_to_geodetic(r_e)
+    return frames.C_en(lat, lon)
+
+
+def perturbed_initial(ref: Motion, P_nav: np.ndarray, z: np.ndarray) -> Trajectory:
+    """The truth at the first IMU instant with a navigation error drawn from ``P_nav``.
+
+    ``(dr, dv, psi) = sqrt(P_nav) z`` (symmetric square root, so zero variances stay zero),
+    ``r_hat = r + dr``, ``v_hat = v + dv``, ``C_hat_eb = Exp(-psi) C_eb`` (the error
+    convention ``C_hat = (I - [psi x]) C`` of :mod:`aidnav.estimation.error_model`).
+    """
+    w, V = np.linalg.eigh(0.5 * (P_nav + P_nav.T))
+    d = V @ (np.sqrt(np.maximum(w, 0.0)) * (V.T @ z))
+    C = frames.rotvec_to_dcm(-d[6:9])[0] @ ref.C_eb[0]
+    return Trajectory(ref.t_s[:1], ref.r_e[:1] + d[0:3], ref.v_e[:1] + d[3:6], C[None])
+
+
+MAX_REPORTED_REJECTIONS = 100
+"""Rejected measurements listed one by one in ``summary.json`` (all are in the arrays)."""
+
+
+def run_ins_estimator(est_cfg, truth: Truth, data: SensorData, idx: np.ndarray) -> tuple[dict, dict]:
+    """Free inertial navigation; returns (arrays, summary figures)."""
+    ref = data.truth_at_imu
+    t0 = time.perf_counter()
+    est = mechanize(data.imu, initial_state(ref), gravity_source(est_cfg, truth, data))
+    wall = time.perf_counter() - t0
+    err = nav_errors(est, ref)
+    arrays = dict(
+        t_s=est.t_s[idx], r_e=est.r_e[idx], v_e=est.v_e[idx], C_eb=est.C_eb[idx],
+        dr_n_m=err.dr_n_m[idx], dv_n_mps=err.dv_n_mps[idx], dh_m=err.dh_m[idx], psi_n_rad=err.psi_n_rad[idx],
+    )  # fmt: skip
+    return arrays, {**error_summary(err), "wall_s": wall}
+
+
+def run_ekf_estimator(est_cfg, cfg, truth: Truth, data: SensorData, z_init: np.ndarray) -> tuple[dict, dict]:
+    """The error-state EKF of one ``[estimators.<name>]`` table; returns (arrays, summary figures).
+
+    Aids whose sensor is disabled are skipped. The filter starts from the truth perturbed
+    by :func:`perturbed_initial` and is scored against the truth at its covariance nodes:
+    errors, NEES of the nine navigation states (``dr, dv, psi`` in ECEF) and the NIS of
+    every measurement.
+    """
+    from aidnav.estimation.ekf import run_ekf, settings_from_config
+    from aidnav.estimation.measurements import AID_CODES
+
+    use_baro = "baro" in est_cfg.aids and data.baro is not None
+    use_fixes = "fixes" in est_cfg.aids and data.fixes is not None
+    settings = settings_from_config(est_cfg, cfg.sensors, baro=use_baro)
+    ref = data.truth_at_imu
+    initial = perturbed_initial(ref, settings.initial_covariance[:9, :9], est_cfg.initial_error_scale * z_init)
+    t0 = time.perf_counter()
+    res = run_ekf(
+        data.imu, initial, gravity_source(est_cfg, truth, data, initial.r_e[0]), settings,
+        fixes=data.fixes if use_fixes else None, baro=data.baro if use_baro else None, gradiometer=data.gradiometer,
+    )  # fmt: skip
+    wall = time.perf_counter() - t0
+    est = res.trajectory
+    k = res.k
+    ref_n = Trajectory(ref.t_s[k], ref.r_e[k], ref.v_e[k], ref.C_eb[k])
+    err = nav_errors(est, ref_n)
+    psi_e = -frames.dcm_to_rotvec(est.C_eb @ np.swapaxes(ref_n.C_eb, 1, 2))
+    e_nav = np.hstack([est.r_e - ref_n.r_e, est.v_e - ref_n.v_e, psi_e])
+    nees_k = nees(e_nav, res.P_nav)
+    C_en = _ned(ref_n.r_e)
+
+    def sigma_ned(block: slice) -> np.ndarray:
+        P_n = np.swapaxes(C_en, 1, 2) @ res.P_nav[:, block, block] @ C_en
+        return np.sqrt(np.maximum(np.einsum("nii->ni", P_n), 0.0))
+
+    sig_r, sig_v, sig_psi = sigma_ned(slice(0, 3)), sigma_ned(slice(3, 6)), sigma_ned(slice(6, 9))
+    idx = decimate(len(est), cfg.output.decimate_hz, est.t_s)
+    inn = res.innovations
+    arrays = dict(
+        t_s=est.t_s[idx], r_e=est.r_e[idx], v_e=est.v_e[idx], C_eb=est.C_eb[idx],
+        dr_n_m=err.dr_n_m[idx], dv_n_mps=err.dv_n_mps[idx], dh_m=err.dh_m[idx], psi_n_rad=err.psi_n_rad[idx],
+        sigma_r_n_m=sig_r[idx], sigma_h_m=sig_r[idx, 2], sigma_v_n_mps=sig_v[idx], sigma_psi_n_rad=sig_psi[idx],
+        x_hat=res.estimate[idx], sigma_x=res.sigma[idx], nees=nees_k[idx],
+        innov_t_s=inn.t_s, innov_aid=inn.aid, innov_dim=inn.dim, innovation=inn.innovation,
+        innov_sigma=inn.sigma, nis=inn.nis, nis_threshold=inn.threshold, accepted=inn.accepted,
+    )  # fmt: skip
+    names = {code: kind for kind, code in AID_CODES.items()}
+    rejected = np.flatnonzero(~inn.accepted)
+    figures = {
+        **error_summary(err),
+        "wall_s": wall,
+        "nees_mean": float(nees_k.mean()),
+        "nees_dof": 9,
+        "nis_mean": float(inn.nis.mean()) if len(inn.nis) else 0.0,
+        "measurements": {kind: int(np.sum(inn.aid == code)) for kind, code in AID_CODES.items()},
+        "rejected": {kind: int(np.sum(~inn.accepted & (inn.aid == code))) for kind, code in AID_CODES.items()},
+        "rejected_list": [
+            {"t_s": float(inn.t_s[j]), "aid": names[int(inn.aid[j])], "nis": float(inn.nis[j]), "threshold": float(inn.threshold[j])}
+            for j in rejected[:MAX_REPORTED_REJECTIONS]
+        ],
+        "states": list(res.labels),
+    }
+    return arrays, figures
 
 
 def run_scenario(cfg, out_dir: Path) -> dict:
@@ -188,24 +295,14 @@ def run_scenario(cfg, out_dir: Path) -> dict:
         idx = decimate(len(ref), cfg.output.decimate_hz, ref.t_s)
         lat, lon, h = frames.ecef_to_geodetic(ref.r_e[idx])
         bundle.write_arrays("truth", t_s=ref.t_s[idx], r_e=ref.r_e[idx], v_e=ref.v_e[idx], lat_rad=lat, lon_rad=lon, h_m=h)
+        z_init = rngs(cfg.scenario.seed)["init"].standard_normal(9)
         runs = {}
         for name, est_cfg in cfg.estimators.items():
-            t0 = time.perf_counter()
-            est = mechanize(data.imu, initial_state(ref), gravity_source(est_cfg, truth, data))
-            wall = time.perf_counter() - t0
-            err = nav_errors(est, ref)
-            runs[name] = {**error_summary(err), "wall_s": wall}
-            bundle.write_arrays(
-                name,
-                t_s=est.t_s[idx],
-                r_e=est.r_e[idx],
-                v_e=est.v_e[idx],
-                C_eb=est.C_eb[idx],
-                dr_n_m=err.dr_n_m[idx],
-                dv_n_mps=err.dv_n_mps[idx],
-                dh_m=err.dh_m[idx],
-                psi_n_rad=err.psi_n_rad[idx],
-            )
+            if est_cfg.kind == "ekf":
+                arrays, runs[name] = run_ekf_estimator(est_cfg, cfg, truth, data, z_init)
+            else:
+                arrays, runs[name] = run_ins_estimator(est_cfg, truth, data, idx)
+            bundle.write_arrays(name, **arrays)
         summary = {"scenario": cfg.scenario.name, "seed": cfg.scenario.seed, "duration_s": float(cfg.scenario.duration_s), "runs": runs}
         bundle.write_summary(summary)
         return summary

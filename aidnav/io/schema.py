@@ -309,7 +309,77 @@ class InsEstimator(_EstimatorBase):
     gradient_rule: Literal["trapezoid", "first-order"] = "trapezoid"
 
 
-ESTIMATOR_KINDS = (InsEstimator,)
+Components = Union[float, list[float]]
+"""One value for every component of a state block, or one per component."""
+
+
+class StateBlockConfig(_Section):
+    """One entry of ``states``: a block name with overrides of its default process model.
+
+    Values are in the SI block units of :mod:`aidnav.estimation.states` (m, m/s, rad,
+    m/s^2, rad/s, 1/s^2, ...). Keys left out keep the defaults derived from the sensor
+    sections (see :func:`aidnav.estimation.ekf.default_block`).
+    """
+
+    name: str
+    sigma0: Components | None = None
+    process: Literal["constant", "random_walk", "gauss_markov"] | None = None
+    density: Components | None = None
+    sigma: Components | None = None
+    tau_s: Components | None = None
+    correlation_length_m: Components | None = None
+
+
+class EkfEstimator(_EstimatorBase):
+    """Closed-loop error-state extended Kalman filter (:mod:`aidnav.estimation.ekf`).
+
+    Attributes
+    ----------
+    gravity : {"truth", "normal", "gradiometer"}
+        Gravity source of the mechanization (and meaning of the ``gravity`` block).
+    gradient_rule : {"trapezoid", "first-order"}
+        Integration rule of gradiometer-derived gravity (``gravity = "gradiometer"``).
+    aids : list of {"baro", "fixes"}
+        Measurements used. An aid whose sensor section is disabled is skipped (and the
+        ``baro_bias`` block dropped without baro), so ``--set sensors.baro.enabled=false``
+        runs the same estimator unaided in height.
+    states : list of str or table
+        Error-state blocks in order, ``pos``, ``vel``, ``att`` first; a table
+        ``{name = "...", sigma0 = ..., process = ..., ...}`` overrides the defaults.
+    covariance_step_s : float
+        Covariance (and error-model) step, > 0 [s]; the mechanization runs at the IMU rate.
+    gate_probability : float
+        Acceptance probability of the chi-square innovation gate, in (0, 1).
+    initial_error_scale : float
+        The run starts from the truth plus ``initial_error_scale`` times an error drawn from
+        the ``pos``, ``vel``, ``att`` sigma0 (the filter's ``P0`` is not changed); 0 starts
+        from the truth, for studies in which one error source alone is to act.
+    """
+
+    kind: Literal["ekf"]
+    gradient_rule: Literal["trapezoid", "first-order"] = "trapezoid"
+    aids: list[Literal["baro", "fixes"]] = ["baro", "fixes"]
+    states: list[Union[str, StateBlockConfig]] = ["pos", "vel", "att", "acc_bias", "gyro_bias"]
+    covariance_step_s: float = Field(0.1, gt=0.0, le=10.0)
+    gate_probability: float = Field(0.999, gt=0.0, lt=1.0)
+    initial_error_scale: float = Field(1.0, ge=0.0, le=10.0)
+
+    @model_validator(mode="after")
+    def _known_blocks(self) -> EkfEstimator:
+        from aidnav.estimation.states import BLOCK_COMPONENTS  # lazy: the estimation package loads numba
+
+        names = [b if isinstance(b, str) else b.name for b in self.states]
+        for name in names:
+            if name not in BLOCK_COMPONENTS:
+                raise field_error("states", f"block names among {sorted(BLOCK_COMPONENTS)}", name)
+        if len(set(names)) != len(names):
+            raise field_error("states", "each block once", names)
+        if names[:3] != ["pos", "vel", "att"]:
+            raise field_error("states", "['pos', 'vel', 'att'] first", names)
+        return self
+
+
+ESTIMATOR_KINDS = (InsEstimator, EkfEstimator)
 """Estimator models, selected by their ``kind``."""
 Estimator = Annotated[Union[ESTIMATOR_KINDS], Field(discriminator="kind")]
 

@@ -1,0 +1,649 @@
+r"""Closed-loop error-state EKF on the ECEF strapdown mechanization.
+
+The INS (:class:`aidnav.ins.Strapdown`) runs at the IMU rate on compensated samples
+``(I + K_hat)^-1 (y_tilde - b_hat)``; the error state of :mod:`aidnav.estimation.states`
+is propagated with the model of :mod:`aidnav.estimation.error_model`, discretised (third-order
+Taylor series, checked against Van Loan) at the covariance step, and corrected by position
+fixes and barometric heights (:mod:`aidnav.estimation.measurements`) through the gated
+Joseph-form update of :mod:`aidnav.estimation.kalman`.
+
+Cycle
+-----
+1. *Nodes.* The covariance epochs are every ``round(covariance_step_s / dt_imu)`` IMU
+   samples, plus the sample nearest to each measurement (a measurement is processed at the
+   IMU sample closest to its time, see :mod:`~aidnav.estimation.measurements`).
+2. *Propagation.* The INS runs from one measurement node to the next in one call. Each
+   covariance step between nodes uses ``F, G, Qc`` at its middle IMU sample (nominal
+   ``v_e, C_eb``, compensated ``f_b, omega_ib_b``, the WGS84 normal gravitation tensor at
+   the nominal position: the anomalous gradients, some hundred E against the normal 3000 E,
+   change the ``Gamma dr`` coupling by a few per cent), ``Phi`` and ``Qd`` by
+   :func:`~aidnav.estimation.error_model.discretize`; then ``x = Phi x``,
+   ``P = Phi P Phi^T + Qd``.
+3. *Update.* Each measurement is gated (chi-square, ``gate``) and, if accepted, applied;
+   innovation, ``S``, NIS and the decision are kept for every measurement.
+4. *Closed-loop reset.* The correction of every block the INS can absorb is fed back and
+   zeroed (signs of :mod:`aidnav.estimation.states`): ``r_hat -= dr``, ``v_hat -= dv``,
+   ``C_hat = Exp(psi) C_hat``; the IMU compensation takes the bias, scale and misalignment
+   corrections; ``b_hat_baro += db``. With gradiometer gravity the integrated gravitation
+   is corrected by ``gamma_hat -= Gamma dr + d gamma`` (moving ``r_hat`` by ``-dr`` moves the
+   gravitation it stands for by ``-Gamma dr``); a field source is re-evaluated at the
+   corrected position. The compensated samples ``k - 1`` and ``k`` the next INS step
+   starts from are recompensated.
+
+   Two blocks have no nominal quantity in the INS to absorb them and are kept in the
+   error state (open loop) instead: ``gravity`` with normal gravity (the anomaly along
+   the track; the normal-field mechanization cannot add it) and ``gradiometer_bias`` (the
+   gravity source integrates the recorded tensors). Their estimates stay in ``x``, are
+   propagated with ``Phi`` and feed the navigation part of ``x`` through ``F``; the
+   reported estimate is the nominal state corrected by the navigation part of ``x``.
+
+The nominal compensation of a Gauss-Markov sensor block decays as
+``exp(-(t - t_c) / tau)`` from its last correction ``t_c`` (see
+:mod:`aidnav.estimation.states`); random-walk and constant compensations are held.
+
+The estimator never sees the truth: it gets the sensor records, the initial nominal state
+(with its covariance) and the error-model parameters derived from the sensor datasheets
+(:func:`settings_from_config`). Scoring (NEES) is done by the caller with
+:mod:`aidnav.analysis.consistency`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from aidnav import frames, units
+from aidnav.errors import DataError, field_error
+from aidnav.estimation.error_model import ErrorModel, ErrorModelParams, discretize
+from aidnav.estimation.kalman import ChiSquareGate, predict, update
+from aidnav.estimation.measurements import AID_CODES, Measurement, baro_height, position_fix
+from aidnav.estimation.states import MISALIGNMENT_PAIRS, BlockSpec, StateLayout
+from aidnav.gravity import NormalField
+from aidnav.ins import GradiometerGravity, Strapdown, check_imu_steps
+from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory
+
+MAX_CHUNK_STEPS = 100
+"""Most covariance steps propagated per INS call between measurement nodes."""
+
+DEFAULT_NAV_SIGMA0 = {"pos": 1.0, "vel": 0.01, "att": 1.0e-5}
+"""Default initial sigmas of the navigation blocks: 1 m, 0.01 m/s, 10 urad (2 arcsec) per ECEF axis."""
+
+DEFAULT_NORMAL_GRAVITY_SIGMA = 30.0 * units.MGAL
+"""Default sigma of the gravity anomaly seen by a normal-gravity INS, per ECEF axis [m/s^2]."""
+DEFAULT_NORMAL_GRAVITY_LENGTH_M = 20.0e3
+"""Default correlation length of that anomaly along the track [m]."""
+DEFAULT_GRADIOMETER_GAMMA0_SIGMA = 0.1 * units.MGAL
+"""Default error of the known initial gravitation of gradiometer-derived gravity [m/s^2]."""
+TYPICAL_GRADIENT_PER_S2 = 3000.0 * units.EOTVOS
+"""Gradient magnitude that scale-factor and angle errors of a gradiometer act on [1/s^2]."""
+
+GRADIENT_REBUILD = np.array(
+    [
+        [0.0, -1 / 3, 0.0, 0.0, 0.0, 1 / 3],  # xx = T/3 + (y5 - y1)/3
+        [-0.5, 0.0, 0.0, 0.5, -0.5, 0.0],  # xy = (y3 - y4 - y0)/2
+        [0.5, 0.0, 0.0, 0.5, 0.5, 0.0],  # xz = (y0 + y3 + y4)/2
+        [0.0, 1 / 3, -1 / 3, 0.0, 0.0, 0.0],  # yy = T/3 + (y1 - y2)/3
+        [0.5, 0.0, 0.0, -0.5, -0.5, 0.0],  # yz = (y0 - y3 - y4)/2
+    ]
+)
+"""Map from the six float outputs to the trace-free components ``xx, xy, xz, yy, yz``
+(:func:`aidnav.sensors.gradiometer.tensor_from_float_outputs`)."""
+
+_IMU_BLOCKS = {  # block -> (triad, role)
+    "acc_bias": ("acc", "bias"),
+    "acc_bias_instability": ("acc", "bias"),
+    "gyro_bias": ("gyro", "bias"),
+    "gyro_bias_instability": ("gyro", "bias"),
+    "acc_scale": ("acc", "scale"),
+    "gyro_scale": ("gyro", "scale"),
+    "acc_misalignment": ("acc", "misalignment"),
+    "gyro_misalignment": ("gyro", "misalignment"),
+}
+
+
+# --------------------------------------------------------------------------- settings
+
+
+@dataclass(frozen=True, eq=False)
+class EkfSettings:
+    """Everything the filter needs besides the data.
+
+    Parameters
+    ----------
+    layout : StateLayout
+    model : ErrorModelParams
+        White noises and gravity source of the error model.
+    initial_covariance : (n, n) array_like
+        ``P0`` (symmetric positive semi-definite) [block units squared].
+    covariance_step_s : float
+        Covariance step [s], > 0; rounded to a whole number of IMU samples.
+    gate : ChiSquareGate
+        Innovation gate of every measurement.
+    baro_sigma_m : float
+        White-noise sigma of one baro sample [m].
+    """
+
+    layout: StateLayout
+    model: ErrorModelParams
+    initial_covariance: np.ndarray
+    covariance_step_s: float = 0.1
+    gate: ChiSquareGate = ChiSquareGate()
+    baro_sigma_m: float = 0.1
+
+    def __post_init__(self):
+        P0 = np.array(self.initial_covariance, dtype=float)
+        n = self.layout.size
+        if P0.shape != (n, n) or not np.isfinite(P0).all() or not np.allclose(P0, P0.T, rtol=0, atol=1e-30 + 1e-12 * np.abs(P0).max()):
+            raise field_error("initial_covariance", f"a finite symmetric ({n}, {n}) matrix", P0.shape)
+        if np.linalg.eigvalsh(P0).min() < -1e-9 * max(np.abs(P0).max(), 1e-300):
+            raise field_error("initial_covariance", "a positive semi-definite matrix", "a negative eigenvalue")
+        P0.setflags(write=False)
+        object.__setattr__(self, "initial_covariance", P0)
+        if not (np.isfinite(self.covariance_step_s) and self.covariance_step_s > 0):
+            raise field_error("covariance_step_s", "> 0 [s]", self.covariance_step_s)
+        if not (np.isfinite(self.baro_sigma_m) and self.baro_sigma_m >= 0):
+            raise field_error("baro_sigma_m", ">= 0 [m]", self.baro_sigma_m)
+
+
+def _mis_axis(i: int, j: int) -> tuple[int, float]:
+    """Axis ``k`` and sign of the entry ``(i, j)`` of ``[m x]`` (``[m x]_ij = sign * m_k``)."""
+    k = 3 - i - j
+    sign = 1.0 if (i, j) in ((1, 0), (0, 2), (2, 1)) else -1.0
+    return k, sign
+
+
+def mounting_cross_covariance(layout: StateLayout, mounting_sigma_rad) -> np.ndarray:
+    """Initial covariance terms of a misalignment shared by both triads.
+
+    The IMU case is misaligned from the body by one small rotation ``m`` for both triads,
+    ``K = S + N + [m x]`` to first order, so each off-diagonal entry ``(i, j)`` of either
+    triad carries ``[m x]_ij = +-m_k``: the entries ``(i, j)`` of the two triads are
+    correlated with covariance ``sigma_mk^2``, and ``(i, j)`` with ``(j, i)`` (within and
+    across the triads) with ``-sigma_mk^2``. The diagonal terms (``sigma_mk^2``, added to
+    the non-orthogonality variance) are included.
+
+    Parameters
+    ----------
+    layout : StateLayout
+    mounting_sigma_rad : (3,) array_like
+        Sigma of ``m`` per body axis [rad].
+
+    Returns
+    -------
+    (n, n) ndarray
+        To be added to ``layout.initial_covariance()`` built without the mounting part.
+    """
+    m2 = np.broadcast_to(np.asarray(mounting_sigma_rad, dtype=float), (3,)) ** 2
+    n = layout.size
+    out = np.zeros((n, n))
+    blocks = [b for b in ("acc_misalignment", "gyro_misalignment") if b in layout]
+    entries = []  # (state index, axis, sign)
+    for b in blocks:
+        start = layout.slice(b).start
+        for c, (i, j) in enumerate(MISALIGNMENT_PAIRS):
+            k, sign = _mis_axis(i, j)
+            entries.append((start + c, k, sign))
+    for p, kp, sp in entries:
+        for q, kq, sq in entries:
+            if kp == kq:
+                out[p, q] += sp * sq * m2[kp]
+    return out
+
+
+def _block(name: str, sigma0, **process) -> BlockSpec:
+    return BlockSpec(name, sigma0, **process)
+
+
+def default_block(name: str, gravity: str, sensors) -> BlockSpec:
+    """The default process model of block ``name`` for a gravity source and the sensor sections.
+
+    IMU blocks take the 1-sigma datasheet values of ``sensors.imu`` (turn-on bias with its
+    random walk, Gauss-Markov instability, scale factors, non-orthogonality plus mounting
+    misalignment); ``baro_bias`` the Gauss-Markov bias of ``sensors.baro`` (plus its
+    constant part as a sigma); ``gravity`` a Gauss-Markov anomaly of
+    :data:`DEFAULT_NORMAL_GRAVITY_SIGMA` over :data:`DEFAULT_NORMAL_GRAVITY_LENGTH_M`
+    (normal gravity) or the error of the initial gravitation (gradiometer gravity, whose
+    growth comes from the gradiometer noise and bias); ``gradiometer_bias`` the constant
+    plus Gauss-Markov output biases of ``sensors.gradiometer`` (their configured values
+    taken as sigmas), with scale-factor and angle errors acting on
+    :data:`TYPICAL_GRADIENT_PER_S2`, mapped to the trace-free components.
+    """
+    from aidnav.sensors.imu import imu_params  # the sensor stage is only needed to derive defaults
+
+    if name in DEFAULT_NAV_SIGMA0:
+        return _block(name, DEFAULT_NAV_SIGMA0[name])
+    p = imu_params(sensors.imu)
+    triad = p.accel if name.startswith("acc") else p.gyro
+    if name in ("acc_bias", "gyro_bias"):
+        return _block(name, triad.bias, process="random_walk", density=triad.bias_random_walk)
+    if name in ("acc_bias_instability", "gyro_bias_instability"):
+        return _block(name, triad.bias_instability, process="gauss_markov", sigma=triad.bias_instability, tau_s=triad.bias_instability_tau_s)
+    if name in ("acc_scale", "gyro_scale"):
+        return _block(name, triad.scale_factor)
+    if name in ("acc_misalignment", "gyro_misalignment"):
+        return _block(name, triad.nonorthogonality_rad)  # the shared mounting part: mounting_cross_covariance
+    if name == "baro_bias":
+        b = sensors.baro
+        sigma = float(b.bias_sigma_m)
+        return _block(name, np.hypot(sigma, b.bias_m), process="gauss_markov", sigma=sigma, tau_s=b.bias_tau_s)
+    if name == "gravity":
+        if gravity == "normal":
+            s = DEFAULT_NORMAL_GRAVITY_SIGMA
+            return _block(name, s, process="gauss_markov", sigma=s, correlation_length_m=DEFAULT_NORMAL_GRAVITY_LENGTH_M)
+        return _block(name, DEFAULT_GRADIOMETER_GAMMA0_SIGMA)
+    if name == "gradiometer_bias":
+        g = sensors.gradiometer
+        E = units.EOTVOS
+        angles = np.concatenate([np.ravel(g.theta_arcsec), np.ravel(g.psi_arcsec), np.ravel(g.xi_arcsec)]) * units.ARCSEC
+        other = np.asarray(g.scale_factor_ppm) * units.PPM * TYPICAL_GRADIENT_PER_S2
+        const = np.sqrt(np.square(np.asarray(g.bias_E) * E) + other**2 + np.sum(angles**2) * TYPICAL_GRADIENT_PER_S2**2)
+        gm = np.asarray(g.gm_sigma_E) * E
+        sigma0 = np.sqrt(GRADIENT_REBUILD**2 @ (const**2 + gm**2))
+        sigma_gm = np.sqrt(GRADIENT_REBUILD**2 @ gm**2)
+        if not sigma_gm.any():
+            return _block(name, sigma0)
+        return _block(name, sigma0, process="gauss_markov", sigma=sigma_gm, tau_s=g.gm_tau_s)
+    raise field_error("states", "a known block", name)
+
+
+def settings_from_config(est_cfg, sensors, *, baro: bool = True) -> EkfSettings:
+    """:class:`EkfSettings` of an ``[estimators.<name>]`` table of kind ``"ekf"``.
+
+    Parameters
+    ----------
+    est_cfg : aidnav.io.schema.EkfEstimator
+    sensors : aidnav.io.sensor_schema.SensorsConfig
+        The datasheets the defaults are derived from (:func:`default_block`).
+    baro : bool
+        Whether baro data will be used; without it a ``baro_bias`` block is dropped.
+    """
+    from aidnav.sensors.imu import imu_params
+
+    blocks = []
+    for entry in est_cfg.states:
+        name = entry if isinstance(entry, str) else entry.name
+        if name == "baro_bias" and not baro:
+            continue
+        spec = default_block(name, est_cfg.gravity, sensors)
+        if not isinstance(entry, str):
+            given = {k: v for k, v in entry.model_dump().items() if k != "name" and v is not None}
+            if "process" in given and given["process"] != spec.process:  # a new process starts from no parameters
+                keep = {"sigma0": spec.sigma0}
+            else:
+                keep = {k: getattr(spec, k) for k in ("sigma0", "process", "density", "sigma", "tau_s", "correlation_length_m") if getattr(spec, k) is not None}
+                if "tau_s" in given:
+                    keep.pop("correlation_length_m", None)
+                if "correlation_length_m" in given:
+                    keep.pop("tau_s", None)
+            spec = BlockSpec(name, **{**keep, **given})
+        blocks.append(spec)
+    layout = StateLayout(tuple(blocks))
+    p = imu_params(sensors.imu)
+    P0 = layout.initial_covariance() + mounting_cross_covariance(layout, p.mounting_misalignment_rad)
+    grad_noise = 0.0
+    if est_cfg.gravity == "gradiometer":
+        grad_noise = GRADIENT_REBUILD * (np.asarray(sensors.gradiometer.noise_E_per_sqrt_Hz) * units.EOTVOS)
+    model = ErrorModelParams(
+        gravity=est_cfg.gravity,
+        acc_noise_density=p.accel.white_noise,
+        gyro_noise_density=p.gyro.white_noise,
+        gradiometer_noise_density=grad_noise,
+    )
+    return EkfSettings(
+        layout=layout,
+        model=model,
+        initial_covariance=P0,
+        covariance_step_s=est_cfg.covariance_step_s,
+        gate=ChiSquareGate(probability=est_cfg.gate_probability),
+        baro_sigma_m=float(sensors.baro.noise_m),
+    )
+
+
+# --------------------------------------------------------------------------- result
+
+
+@dataclass(frozen=True, eq=False)
+class Innovations:
+    """Every measurement the filter processed, in processing order.
+
+    Attributes
+    ----------
+    t_s : (m,) measurement times [s]
+    aid : (m,) int, :data:`aidnav.estimation.measurements.AID_CODES`
+    dim : (m,) int, measurement dimension
+    innovation : (m, 3) innovation ``z - H x``, zero-padded beyond ``dim`` [m]
+    sigma : (m, 3) sqrt of the diagonal of ``S``, zero-padded [m]
+    nis : (m,) normalised innovation squared
+    threshold : (m,) gate threshold on the NIS
+    accepted : (m,) bool
+    """
+
+    t_s: np.ndarray
+    aid: np.ndarray
+    dim: np.ndarray
+    innovation: np.ndarray
+    sigma: np.ndarray
+    nis: np.ndarray
+    threshold: np.ndarray
+    accepted: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class EkfResult:
+    """Filter output at the covariance nodes.
+
+    Attributes
+    ----------
+    trajectory : Trajectory
+        Best estimate at the nodes: the nominal state corrected by the navigation part
+        of the error state (``r_hat - dr``, ``v_hat - dv``, ``Exp(psi) C_hat``).
+    k : (N,) int
+        IMU sample index of each node.
+    P_nav : (N, 9, 9) covariance of ``(dr, dv, psi)`` [m, m/s, rad], ECEF
+    sigma : (N, n) sqrt of the diagonal of ``P`` [block units]
+    estimate : (N, n) estimate of every state [block units]: for the sensor blocks the
+        accumulated compensation plus the error state (the estimated sensor error), for the
+        open-loop blocks the error state; the navigation part is the error state left after
+        the last reset (zero unless an open-loop block drives it), already applied in
+        ``trajectory``.
+    labels : tuple of str
+        State labels (columns of ``sigma``).
+    innovations : Innovations
+    """
+
+    trajectory: Trajectory
+    k: np.ndarray
+    P_nav: np.ndarray
+    sigma: np.ndarray
+    estimate: np.ndarray
+    labels: tuple[str, ...]
+    innovations: Innovations
+
+
+# --------------------------------------------------------------------------- compensation
+
+
+class _Compensation:
+    """The nominal sensor-error estimates the INS applies (closed-loop corrections)."""
+
+    def __init__(self, layout: StateLayout):
+        self.layout = layout
+        self.value = {b.name: np.zeros(b.size) for b in layout.blocks if b.name in _IMU_BLOCKS or b.name == "baro_bias"}
+        self.t_ref = {name: 0.0 for name in self.value}
+        self.tau = {
+            name: (layout[name].tau_s if layout[name].process == "gauss_markov" and layout[name].tau_s is not None else None)
+            for name in self.value
+        }
+        self._K = {"acc": np.zeros((3, 3)), "gyro": np.zeros((3, 3))}
+        self.history = [(dict(self.value), dict(self.t_ref))]  # one entry per correction
+
+    def estimates(self, version: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+        """The compensation of every block at times ``t_s`` (N,), each under its history ``version``, as (N, n)."""
+        out = np.zeros((len(t_s), self.layout.size))
+        for ver in np.unique(version):
+            rows = np.flatnonzero(version == ver)
+            value, t_ref = self.history[ver]
+            for name, v in value.items():
+                s = self.layout.slice(name)
+                decay = 1.0 if self.tau[name] is None else np.exp(-(t_s[rows, None] - t_ref[name]) / self.tau[name])
+                out[rows, s] = v * decay
+        return out
+
+    def current(self, name: str, t_s) -> np.ndarray:
+        """Compensation of block ``name`` at times ``t_s`` (m,) -> (m, size)."""
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        v = self.value[name]
+        if self.tau[name] is None:
+            return np.broadcast_to(v, (len(t), v.size))
+        return v * np.exp(-(t[:, None] - self.t_ref[name]) / self.tau[name])
+
+    def baro_bias(self, t_s: float) -> float:
+        return float(self.current("baro_bias", t_s)[0, 0]) if "baro_bias" in self.value else 0.0
+
+    def apply(self, triad: str, raw: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+        """``(I + K_hat)^-1 (y_tilde - b_hat)`` for samples ``raw`` (m, 3) at ``t_s`` (m,)."""
+        y = np.array(raw, dtype=float)
+        for name in (f"{triad}_bias", f"{triad}_bias_instability"):
+            if name in self.value:
+                y -= self.current(name, t_s)
+        K = self._K[triad]
+        if K.any():
+            y = np.linalg.solve(np.eye(3) + K, y.T).T
+        return y
+
+    def absorb(self, x: np.ndarray, t_s: float) -> None:
+        """Add the corrections of the compensation blocks in ``x`` and zero them in ``x``."""
+        for name in self.value:
+            s = self.layout.slice(name)
+            self.value[name] = self.current(name, t_s)[0] + x[s]
+            self.t_ref[name] = t_s
+            x[s] = 0.0
+        for triad in ("acc", "gyro"):
+            K = np.zeros((3, 3))
+            if f"{triad}_scale" in self.value:
+                K[np.diag_indices(3)] = self.value[f"{triad}_scale"]
+            if f"{triad}_misalignment" in self.value:
+                for c, (i, j) in enumerate(MISALIGNMENT_PAIRS):
+                    K[i, j] = self.value[f"{triad}_misalignment"][c]
+            self._K[triad] = K
+        self.history.append((dict(self.value), dict(self.t_ref)))
+
+
+# --------------------------------------------------------------------------- the filter
+
+
+def _events(imu: ImuSamples, fixes: PositionFixes | None, baro: BaroSamples | None):
+    """Measurements as (IMU index, order, kind, record index), inside the IMU span, sorted."""
+    out = []
+    t = imu.t_s
+    for kind, rec in (("fix", fixes), ("baro", baro)):
+        if rec is None:
+            continue
+        inside = (rec.t_s >= t[0] - 1e-9) & (rec.t_s <= t[-1] + 1e-9)
+        idx = np.flatnonzero(inside)
+        k = np.clip(np.searchsorted(t, rec.t_s[idx]), 1, len(t) - 1)
+        k = np.where(np.abs(t[k - 1] - rec.t_s[idx]) <= np.abs(t[k] - rec.t_s[idx]), k - 1, k)
+        out += [(int(kk), AID_CODES[kind], kind, int(i)) for kk, i in zip(k, idx)]
+    out.sort()
+    return out
+
+
+def run_ekf(
+    imu: ImuSamples,
+    initial: Trajectory,
+    gravity,
+    settings: EkfSettings,
+    *,
+    fixes: PositionFixes | None = None,
+    baro: BaroSamples | None = None,
+    gradiometer: GradiometerSamples | None = None,
+) -> EkfResult:
+    """Run the closed-loop EKF over the IMU record.
+
+    Parameters
+    ----------
+    imu : ImuSamples
+        Raw (uncompensated) IMU samples; finite and strictly increasing (the record checks
+        that), no step above 1.5 times the nominal one (:func:`aidnav.ins.check_imu_steps`).
+    initial : Trajectory
+        One record at ``imu.t_s[0]``: the initial nominal state, whose error has the
+        covariance ``settings.initial_covariance``.
+    gravity : FieldGravity or GradiometerGravity
+        Gravity source of the mechanization; must match ``settings.model.gravity``.
+    settings : EkfSettings
+    fixes, baro : optional
+        Aiding records; measurements outside the IMU span are not used.
+    gradiometer : GradiometerSamples, optional
+        The gradiometer record (its mounting gives ``C_em``); required with gradiometer gravity.
+
+    Returns
+    -------
+    EkfResult
+
+    Raises
+    ------
+    DataError
+        A gap in the IMU record, a mismatch between gravity source and settings, or a
+        covariance that stops being finite.
+    """
+    layout = settings.layout
+    model = ErrorModel(layout, settings.model)
+    is_grad = isinstance(gravity, GradiometerGravity)
+    if is_grad != (settings.model.gravity == "gradiometer"):
+        raise field_error("gravity", f"a source matching settings.model.gravity={settings.model.gravity!r}", type(gravity).__name__, DataError)
+    if is_grad and gradiometer is None:
+        raise DataError("gradiometer: expected the GradiometerSamples of the gradiometer gravity source, got None")
+    dt_imu = check_imu_steps(imu)
+    strap = Strapdown(imu, gravity)
+    normal = NormalField()
+    n_imu, n = len(imu), layout.size
+    t_imu = imu.t_s
+    step = max(1, int(round(settings.covariance_step_s / dt_imu)))
+    events = _events(imu, fixes, baro)
+    event_k = np.array(sorted({e[0] for e in events}), dtype=np.int64)
+    nodes = np.union1d(np.append(np.arange(0, n_imu, step), n_imu - 1), event_k)
+    by_k: dict[int, list] = {}
+    for e in events:
+        by_k.setdefault(e[0], []).append(e)
+    sp, sv, sa = layout.slice("pos"), layout.slice("vel"), layout.slice("att")
+
+    comp = _Compensation(layout)
+    state = strap.initial_state(initial)
+    x = np.zeros(n)
+    P = np.array(settings.initial_covariance)
+    rec = {"k": [], "r": [], "v": [], "C": [], "x": [], "P_nav": [], "var": [], "version": []}
+    inn = {"t": [], "aid": [], "dim": [], "y": [], "s": [], "nis": [], "thr": [], "acc": []}
+
+    def C_em_at(t_s, C_eb):
+        if gradiometer.mounting == "body":
+            return C_eb @ gradiometer.C_bm
+        return np.swapaxes(frames.C_ie(t_s), -1, -2) @ gradiometer.C_im
+
+    def record(k, r, v, C):
+        rec["k"].append(k)
+        rec["r"].append(r)
+        rec["v"].append(v)
+        rec["C"].append(C)
+        rec["x"].append(x.copy())
+        rec["P_nav"].append(P[:9, :9].copy())
+        rec["var"].append(np.diag(P).copy())
+        rec["version"].append(len(comp.history) - 1)
+
+    def recompensate(k):
+        for attr, triad, raw in (("f_b", "acc", imu.f_b), ("omega_ib_b", "gyro", imu.omega_ib_b)):
+            setattr(state, attr, comp.apply(triad, raw[k : k + 1], t_imu[k : k + 1])[0])
+            if k > 0:
+                setattr(state, attr + "_km1", comp.apply(triad, raw[k - 1 : k], t_imu[k - 1 : k])[0])
+
+    def feed_back(k):
+        """Closed-loop reset; the open-loop blocks (normal-gravity ``gravity``, ``gradiometer_bias``) stay in ``x``."""
+        dr = x[sp].copy()
+        state.r_e = state.r_e - dr
+        state.v_e = state.v_e - x[sv]
+        state.C_eb = frames.rotvec_to_dcm(x[sa])[0] @ state.C_eb
+        if is_grad:
+            dgamma = state.Gamma_e @ dr
+            if "gravity" in layout:
+                dgamma = dgamma + x[layout.slice("gravity")]
+                x[layout.slice("gravity")] = 0.0
+            state.gamma_e = state.gamma_e - dgamma
+        else:
+            strap.refresh_gravity(state)
+        x[sp], x[sv], x[sa] = 0.0, 0.0, 0.0
+        comp.absorb(x, float(t_imu[k]))
+        recompensate(k)
+
+    def measure(e, k) -> Measurement:
+        _, _, kind, i = e
+        if kind == "fix":
+            dt = float(fixes.t_s[i] - t_imu[k])
+            return position_fix(layout, fixes.t_s[i], state.r_e, state.v_e, dt, fixes.r_e[i], fixes.sigma_n_m[i])
+        dt = float(baro.t_s[i] - t_imu[k])
+        return baro_height(layout, baro.t_s[i], state.r_e, state.v_e, dt, baro.h_m[i], settings.baro_sigma_m, comp.baro_bias(baro.t_s[i]))
+
+    def process_events(k):
+        nonlocal x, P
+        for e in by_k.get(k, ()):
+            m = measure(e, k)
+            res = update(x, P, m.z, m.H, m.R, settings.gate)
+            dim = len(m.z)
+            inn["t"].append(m.t_s)
+            inn["aid"].append(AID_CODES[m.kind])
+            inn["dim"].append(dim)
+            inn["y"].append(np.pad(res.innovation, (0, 3 - dim)))
+            inn["s"].append(np.pad(np.sqrt(np.diag(res.S)), (0, 3 - dim)))
+            inn["nis"].append(res.nis)
+            inn["thr"].append(res.threshold)
+            inn["acc"].append(res.accepted)
+            if res.accepted:
+                x = x + res.dx
+                P = res.P
+                feed_back(k)
+
+    recompensate(0)
+    with threadpool_limits(1):
+        process_events(0)
+        record(0, state.r_e, state.v_e, state.C_eb)
+        i = 0
+        while i < len(nodes) - 1:
+            # the chunk ends at the next node with a measurement, or MAX_CHUNK_STEPS nodes on
+            j = i + 1
+            while j < len(nodes) - 1 and j - i < MAX_CHUNK_STEPS and int(nodes[j]) not in by_k:
+                j += 1
+            k0, k1 = int(nodes[i]), int(nodes[j])
+            ts = t_imu[k0 + 1 : k1 + 1]
+            f_c = comp.apply("acc", imu.f_b[k0 + 1 : k1 + 1], ts)
+            w_c = comp.apply("gyro", imu.omega_ib_b[k0 + 1 : k1 + 1], ts)
+            start = (state.r_e.copy(), state.v_e.copy(), state.C_eb.copy(), state.f_b.copy(), state.omega_ib_b.copy())
+            traj = strap.propagate(state, k1, f_c, w_c).trajectory
+            r_all = np.vstack([start[0][None], traj.r_e])
+            v_all = np.vstack([start[1][None], traj.v_e])
+            C_all = np.concatenate([start[2][None], traj.C_eb])
+            f_all = np.vstack([start[3][None], f_c])
+            w_all = np.vstack([start[4][None], w_c])
+            ka, kb = nodes[i:j], nodes[i + 1 : j + 1]
+            mid = (ka + kb) // 2 - k0
+            Gamma = normal.gradient(r_all[mid])
+            C_em = C_em_at(t_imu[mid + k0], C_all[mid]) if model.needs_C_em else None
+            F, G, Qc = model.continuous(v_all[mid], C_all[mid], f_all[mid], w_all[mid], Gamma, C_em)
+            dts = t_imu[kb] - t_imu[ka]
+            Phi = np.empty_like(F)
+            Qd = np.empty_like(F)
+            for dt in np.unique(np.round(dts, 12)):
+                sel = np.flatnonzero(np.abs(dts - dt) <= 1e-9)
+                Phi[sel], Qd[sel] = discretize(F[sel], G[sel], Qc[sel], float(dts[sel[0]]), method="taylor")
+            for s in range(len(ka)):
+                x = Phi[s] @ x
+                P = predict(P, Phi[s], Qd[s])
+                kk = int(kb[s]) - k0
+                if s < len(ka) - 1:
+                    record(int(kb[s]), r_all[kk], v_all[kk], C_all[kk])
+            if not np.isfinite(P).all():
+                raise DataError(f"ekf.P: expected a finite covariance, got non-finite values at t = {float(t_imu[k1])!r} s")
+            process_events(k1)
+            record(k1, state.r_e, state.v_e, state.C_eb)
+            i = j
+
+    k_nodes = np.array(rec["k"], dtype=np.int64)
+    x_nodes = np.array(rec["x"])
+    C_nodes = np.array(rec["C"])
+    psi = x_nodes[:, sa]
+    moved = np.flatnonzero(np.abs(psi).max(axis=1) > 0.0)
+    if len(moved):
+        C_nodes[moved] = frames.rotvec_to_dcm(psi[moved]) @ C_nodes[moved]
+    trajectory = Trajectory(t_imu[k_nodes], np.array(rec["r"]) - x_nodes[:, sp], np.array(rec["v"]) - x_nodes[:, sv], C_nodes)
+    estimate = x_nodes + comp.estimates(np.array(rec["version"]), t_imu[k_nodes])
+    innovations = Innovations(
+        np.array(inn["t"], dtype=float),
+        np.array(inn["aid"], dtype=np.int64),
+        np.array(inn["dim"], dtype=np.int64),
+        np.array(inn["y"], dtype=float).reshape(-1, 3),
+        np.array(inn["s"], dtype=float).reshape(-1, 3),
+        np.array(inn["nis"], dtype=float),
+        np.array(inn["thr"], dtype=float),
+        np.array(inn["acc"], dtype=bool),
+    )
+    sigma = np.sqrt(np.maximum(np.array(rec["var"]), 0.0))
+    return EkfResult(trajectory, k_nodes, np.array(rec["P_nav"]), sigma, estimate, layout.labels, innovations)
