@@ -6,6 +6,8 @@
     aidnav simulate SCENARIO.toml --out DIR [--set KEY=VALUE ...]
     aidnav allan IMU.csv [--out DIR]
     aidnav studies grafarend1979 --out DIR [--no-modern]
+    aidnav report DIR
+    aidnav montecarlo SCENARIO.toml --runs N --out DIR [--workers K] [--scheduler ADDRESS] [--seed S] [--set ...]
 
 Each subcommand is one ``_add_<command>`` function that declares its arguments and sets its
 handler; the handler takes the parsed arguments and returns the exit status. Bad input
@@ -28,6 +30,7 @@ from aidnav.io.scenario import load_scenario
 
 EXIT_OK = 0
 EXIT_ERROR = 2
+EXIT_FAILED_RUNS = 1
 EXIT_INTERRUPTED = 130
 
 
@@ -65,7 +68,7 @@ def _run(args: argparse.Namespace) -> int:
     from aidnav.pipeline import run_scenario  # the heavy stages load only when a run is due
 
     summary = run_scenario(cfg, args.out)  # writes the bundle, FAILED.json if it fails
-    print(f"results: {args.out}")
+    print(f"results: {args.out}  (report: {args.out / 'report.html'})")
     print(format_summary(summary))
     return EXIT_OK
 
@@ -164,7 +167,60 @@ def _add_studies(commands: argparse._SubParsersAction) -> None:
     g.set_defaults(handler=_studies_grafarend1979)
 
 
-_COMMANDS = (_add_run, _add_simulate, _add_allan, _add_studies)
+# --------------------------------------------------------------------------- aidnav report
+
+
+def _report(args: argparse.Namespace) -> int:
+    from aidnav.report import write_report
+
+    print(f"report: {write_report(args.dir)}")
+    return EXIT_OK
+
+
+def _add_report(commands: argparse._SubParsersAction) -> None:
+    p = commands.add_parser(
+        "report",
+        help="(re)draw the figures and report.html of a results bundle",
+        description="Read the results bundle DIR of a finished run and write DIR/figures/*.png and the "
+        "self-contained DIR/report.html (every `aidnav run` does this already).",
+    )
+    p.add_argument("dir", type=Path, metavar="DIR", help="results folder of a finished run")
+    p.set_defaults(handler=_report)
+
+
+# --------------------------------------------------------------------------- aidnav montecarlo
+
+
+def _montecarlo(args: argparse.Namespace) -> int:
+    from aidnav.analysis.montecarlo import montecarlo_command
+
+    result = montecarlo_command(
+        args.scenario, args.runs, args.out, workers=args.workers, scheduler=args.scheduler, overrides=args.set, base_seed=args.seed
+    )
+    failed = len(result["failures"])
+    print(f"monte carlo: {args.out / 'montecarlo.json'} ({args.runs - failed} runs ok, {failed} failed)")
+    return EXIT_OK if failed == 0 else EXIT_FAILED_RUNS
+
+
+def _add_montecarlo(commands: argparse._SubParsersAction) -> None:
+    p = commands.add_parser(
+        "montecarlo",
+        help="run a scenario over many seeds on a dask cluster and aggregate the statistics",
+        description="Run SCENARIO.toml RUNS times with seeds derived from its seed (the same seed gives the "
+        "same numbers whatever the worker count), on a local dask cluster or the scheduler at ADDRESS, and "
+        "write DIR/montecarlo.json (RMS, NEES and NIS statistics per estimator) and DIR/runs/<k>/.",
+    )
+    p.add_argument("scenario", type=Path, metavar="SCENARIO.toml", help="scenario file")
+    p.add_argument("--runs", type=int, required=True, metavar="N", help="number of runs")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (created if missing)")
+    p.add_argument("--workers", type=int, default=None, metavar="K", help="local worker processes (default: one per core)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="address of a running dask scheduler, e.g. tcp://127.0.0.1:8786")
+    p.add_argument("--seed", type=int, default=None, metavar="S", help="base seed (default: the scenario's)")
+    _add_set_option(p)
+    p.set_defaults(handler=_montecarlo)
+
+
+_COMMANDS = (_add_run, _add_simulate, _add_allan, _add_studies, _add_report, _add_montecarlo)
 """One entry per subcommand: a function adding its parser to the subparsers."""
 
 

@@ -19,6 +19,7 @@ from aidnav.gravity import FieldSum, NormalField, PointMasses, Prisms
 from aidnav.ins import make_gravity_source, mechanize
 from aidnav.io.export import write_sensor_csvs
 from aidnav.io.results import ResultsBundle
+from aidnav.report import write_report
 from aidnav.io.scenario import scenario_to_dict
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, Motion, PositionFixes, Trajectory
 from aidnav.sensors.baro import corrupt_baro
@@ -278,8 +279,9 @@ def run_ekf_estimator(est_cfg, cfg, truth: Truth, data: SensorData, z_init: np.n
     return arrays, figures
 
 
-def run_scenario(cfg, out_dir: Path) -> dict:
-    """Run a scenario end to end and write its results bundle.
+def run_scenario(cfg, out_dir: Path, report: bool = True) -> dict:
+    """Run a scenario end to end and write its results bundle (with ``report``: its figures and
+    ``report.html``, see :func:`aidnav.report.write_report`; a failed report fails the run).
 
     Returns
     -------
@@ -305,6 +307,8 @@ def run_scenario(cfg, out_dir: Path) -> dict:
             bundle.write_arrays(name, **arrays)
         summary = {"scenario": cfg.scenario.name, "seed": cfg.scenario.seed, "duration_s": float(cfg.scenario.duration_s), "runs": runs}
         bundle.write_summary(summary)
+        if report:
+            write_report(Path(out_dir))
         return summary
     except BaseException as exc:
         bundle.fail(exc)

@@ -188,3 +188,26 @@ def test_studies_grafarend1979_writes_the_contract_json(tmp_path):
         rows = d["sim1"][part]["report"]
         assert [r[0] for r in rows][:2] == [3, 4] and all(len(r) == 4 for r in rows)
     assert (tmp_path / "sim1_traverses.png").stat().st_size > 10_000
+
+
+def test_run_writes_the_report_and_report_redraws_it(tmp_path, capsys):
+    from aidnav.cli import main as aidnav_main
+
+    out = tmp_path / "run"
+    assert aidnav_main(["run", "scenarios/free-inertial.toml", "--out", str(out), "--set", "scenario.duration_s=30"]) == 0
+    html = (out / "report.html").read_text()
+    assert html.count("<figure") == len(list((out / "figures").glob("*.png"))) >= 3
+    (out / "report.html").unlink()
+    assert aidnav_main(["report", str(out)]) == 0
+    assert (out / "report.html").exists() and "report:" in capsys.readouterr().out
+
+
+def test_montecarlo_command_line(tmp_path, capsys):
+    from aidnav.cli import main as aidnav_main
+
+    args = ["montecarlo", "scenarios/free-inertial.toml", "--runs", "2", "--workers", "1", "--out", str(tmp_path), "--set", "scenario.duration_s=20"]
+    assert aidnav_main(args) == 0
+    d = json.loads((tmp_path / "montecarlo.json").read_text())
+    assert d["runs_ok"] == 2 and "ins-normal-gravity" in d["statistics"]
+    assert "2 runs ok, 0 failed" in capsys.readouterr().out
+    assert aidnav_main(["montecarlo", "scenarios/free-inertial.toml", "--runs", "0", "--out", str(tmp_path)]) == 2

@@ -161,7 +161,7 @@ def run_one(cfg, run_dir: str, run: int, seed: int) -> dict:
     result: dict[str, Any] = {"run": run, "seed": seed, "dir": run_dir, "status": "ok", "error": None, "figures": {}, "consistency": {}}
     wall0, cpu0 = time.perf_counter(), time.process_time()
     try:
-        summary = run_scenario(cfg, Path(run_dir))
+        summary = run_scenario(cfg, Path(run_dir), report=False)
         result["figures"] = _run_figures(summary)
         result["consistency"] = _consistency_inputs(Path(run_dir), summary)
     except Exception as exc:  # reported in the table and in FAILED.json, never dropped
