@@ -459,10 +459,14 @@ def test_run_studies_needs_a_folder_for_modern():
 def test_modern_study_short_flights(tmp_path):
     from aidnav.analysis.studies.grafarend1979_modern import MODERN_CASES, ModernCase, modern_study
 
-    short = tuple(ModernCase(c.name, c.overrides + ("scenario.duration_s=300",), c.question) for c in MODERN_CASES[:3])
+    picked = [c for c in MODERN_CASES if c.name in ("perfect-imu", "nav-grade", "nav-grade-clock-1us", "ekf-baro", "ekf-no-baro")]
+    short = tuple(ModernCase(c.name, c.overrides + ("scenario.duration_s=300",), c.question, c.scenario) for c in picked)
     res = modern_study(tmp_path, short)
     assert set(res["cases"]) == {c.name for c in short}
     runs = res["cases"]["perfect-imu"]["runs"]
     # a perfect IMU with the true field drifts far less than with the normal field
     assert runs["ins-truth-gravity"]["hpos_rms_m"] < 0.1 * runs["ins-normal-gravity"]["hpos_rms_m"]
-    assert {f["claim"][:20] for f in res["findings"]}
+    # the barometer holds the EKF's vertical channel (5 min: metres without, decimetres with)
+    assert res["cases"]["ekf-baro"]["runs"]["ekf-gradiometer"]["h_rms_m"] < res["cases"]["ekf-no-baro"]["runs"]["ekf-gradiometer"]["h_rms_m"]
+    claims = {f["claim"][:30] for f in res["findings"]}
+    assert any(c.startswith("Kalman filtering with height") for c in claims)

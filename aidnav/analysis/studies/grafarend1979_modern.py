@@ -1,18 +1,13 @@
 """The report's questions answered with aidnav's real models (issue 6, item 5).
 
-Each :class:`ModernCase` is one run of ``scenarios/free-inertial.toml`` (1 h, 250 m/s cruise with
-turns, climb and descent through an anomalous gravity field) with ``--set`` overrides, flown by
-the scenario's estimators -- the free INS with true, normal and gradiometer-integrated gravity.
-The cases vary the IMU (perfect / navigation grade) and the sampling clock (off, 1 us, 100 us
-interval jitter). The findings compare the runs with the report's conclusions.
-
-A baro-aided EKF (a later issue) is added as one more line of :data:`MODERN_CASES`, e.g.::
-
-    ModernCase("nav-grade-clock-baro-ekf", NAV + CLOCK_1US + ("sensors.baro.enabled=true",),
-               "with baro: is the vertical channel tamed?"),
-
-with the EKF estimators defined in the scenario; :func:`findings` then reports the vertical
-channel with and without baro from the runs' ``h_rms_m``.
+Each :class:`ModernCase` is one run of a scenario with ``--set`` overrides. The free-INS cases fly
+``scenarios/free-inertial.toml`` (1 h, 250 m/s cruise with turns, climb and descent through an
+anomalous gravity field) with its three estimators -- the free INS with true, normal and
+gradiometer-integrated gravity -- and vary the IMU (perfect / navigation grade) and the sampling
+clock (off, 1 us, 100 us interval jitter). The EKF cases fly ``scenarios/cruise-gradiometer.toml``
+(the same flight, navigation-grade IMU, airborne gradiometer, one fix at the start) with and
+without the barometer: the report's recommendation of Kalman filtering and height aiding. The
+findings compare the runs with the report's conclusions.
 """
 
 from __future__ import annotations
@@ -27,6 +22,8 @@ __all__ = ["SCENARIO", "ModernCase", "MODERN_CASES", "modern_study", "findings",
 
 SCENARIO = Path(__file__).resolve().parents[3] / "scenarios" / "free-inertial.toml"
 """The 1 h free-inertial scenario of the repository."""
+EKF_SCENARIO = SCENARIO.with_name("cruise-gradiometer.toml")
+"""The same flight with baro- and gradiometer-aided EKFs."""
 
 NAV = ("sensors.imu.preset=navigation-grade",)
 CLOCK_1US = ("sensors.clock.enabled=true", "sensors.clock.interval_jitter_s=1e-6")
@@ -35,11 +32,12 @@ CLOCK_100US = ("sensors.clock.enabled=true", "sensors.clock.interval_jitter_s=1e
 
 @dataclass(frozen=True)
 class ModernCase:
-    """One pipeline run: a name, its ``--set`` overrides and the question it answers."""
+    """One pipeline run: a name, its ``--set`` overrides, the question it answers and its scenario."""
 
     name: str
     overrides: tuple[str, ...]
     question: str
+    scenario: Path = SCENARIO
 
 
 MODERN_CASES: tuple[ModernCase, ...] = (
@@ -47,6 +45,8 @@ MODERN_CASES: tuple[ModernCase, ...] = (
     ModernCase("nav-grade", NAV, "gravity against realistic inertial sensor errors"),
     ModernCase("nav-grade-clock-1us", NAV + CLOCK_1US, "a realistic clock: does the timer error dominate?"),
     ModernCase("nav-grade-clock-100us", NAV + CLOCK_100US, "a poor clock (1 % of the 10 ms interval)"),
+    ModernCase("ekf-baro", CLOCK_1US, "Kalman filtering with height aiding: is the Z channel tamed?", EKF_SCENARIO),
+    ModernCase("ekf-no-baro", CLOCK_1US + ("sensors.baro.enabled=false",), "the same filters without the barometer", EKF_SCENARIO),
 )
 
 
@@ -60,13 +60,18 @@ def modern_study(out_dir: Path, cases: tuple[ModernCase, ...] = MODERN_CASES) ->
         ``runs`` is ``summary.json["runs"]`` (pos/hpos/h rms and max [m], wall time [s]).
     """
     out_dir = Path(out_dir)
-    result = {"scenario": "scenarios/free-inertial.toml", "duration_s": None, "cases": {}}
+    result = {"duration_s": None, "cases": {}}
     for case in cases:
-        cfg = load_scenario(SCENARIO, case.overrides)
+        cfg = load_scenario(case.scenario, case.overrides)
         summary = run_scenario(cfg, out_dir / case.name)
         result["duration_s"] = summary["duration_s"]
         runs = summary["runs"]
-        result["cases"][case.name] = {"overrides": list(case.overrides), "question": case.question, "runs": runs}
+        result["cases"][case.name] = {
+            "scenario": f"scenarios/{case.scenario.name}",
+            "overrides": list(case.overrides),
+            "question": case.question,
+            "runs": runs,
+        }
     result["findings"] = findings(result["cases"])
     return result
 
@@ -121,6 +126,25 @@ def findings(cases: dict) -> list[dict]:
             "evidence": f"nav-grade IMU, true gravity, horizontal rms: {c0:.0f} m without clock error, {c1:.0f} m with "
                         f"1 us and {c2:.0f} m with 100 us interval jitter (1 us per interval accumulates to 0.6 ms in 1 h)",
         })  # fmt: skip
+    # 4. Kalman filtering and height aiding stabilise the Z channel (sec. 8, recommendations)
+    eb, enb = "ekf-baro", "ekf-no-baro"
+    hb, hn = _get(cases, eb, "ekf-gradiometer", "h_rms_m"), _get(cases, enb, "ekf-gradiometer", "h_rms_m")
+    if None not in (hb, hn):
+        out.append({
+            "claim": "Kalman filtering with height aiding (barometer/altimeter) stabilises the unstable Z channel (sec. 8)",
+            "holds": hb < 0.01 * hn,
+            "evidence": f"1 h, nav-grade IMU, gradiometer gravity, EKF: vertical rms {hb:.3g} m with baro against "
+                        f"{hn:.3g} m without",
+        })  # fmt: skip
+    # 5. gradiometer gravity inside the filter
+    bn, bg = _get(cases, eb, "ekf-normal-gravity", "hpos_rms_m"), _get(cases, eb, "ekf-gradiometer", "hpos_rms_m")
+    if None not in (bn, bg):
+        out.append({
+            "claim": "a gradiometer-aided INS navigates better than one with a reference (normal) field (sec. 8)",
+            "holds": bg < bn,
+            "evidence": f"1 h, nav-grade IMU, baro-aided EKF, one fix at the start: horizontal rms {bg:.0f} m with "
+                        f"gradiometer gravity (airborne preset) against {bn:.0f} m with normal gravity",
+        })  # fmt: skip
     return out
 
 
@@ -143,7 +167,7 @@ def plot_modern(modern: dict, out_dir: Path) -> Path:
             ax.bar(x + k * w, vals, w, label=e)
         ax.set_xticks(x + 0.4 - w / 2, list(cases), rotation=15, fontsize=8)
         ax.set_yscale("log")
-        ax.set_title(f"1 h free INS: {title}")
+        ax.set_title(f"1 h runs: {title}")
         ax.grid(True, axis="y", which="both", alpha=0.3)
     axes[0].legend(fontsize=7)
     fig.tight_layout()
