@@ -91,6 +91,16 @@ def _semilogy_rows(ax, rows, label, style, cols=(1, 2, 3), names=("X", "Y", "Z")
         ax.semilogy(a[:, 0], np.maximum(a[:, c], 1e-30), style, color=color, label=f"{label} {n}")
 
 
+def _save(fig, path: Path) -> Path:
+    """Lay out, write (PNG, 110 dpi) and close a figure; return its path."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def write_figures(results: dict, out_dir: Path) -> list[Path]:
     """The report's nomographs: sweeps, traverses, quantization curves, Simulation II studies."""
     import matplotlib
@@ -121,10 +131,7 @@ def write_figures(results: dict, out_dir: Path) -> list[Path]:
         ax.axis("off")
     axes.flat[0].legend(fontsize=6)
     fig.suptitle("Simulation I, point 3: parameter sweeps (section 5.3)")
-    fig.tight_layout()
-    paths.append(out_dir / FIGURES[0])
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(_save(fig, out_dir / FIGURES[0]))
 
     # traverses: Table 3, accelerometer-only, gradiometer-only
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
@@ -136,10 +143,7 @@ def write_figures(results: dict, out_dir: Path) -> list[Path]:
         ax.set_title(f"Simulation I traverse: {title}")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    paths.append(out_dir / FIGURES[1])
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(_save(fig, out_dir / FIGURES[1]))
 
     # quantization curves (section 6 nomographs), sigma_a^2 at its ground value
     fig, ax = plt.subplots(figsize=(7, 5))
@@ -153,10 +157,7 @@ def write_figures(results: dict, out_dir: Path) -> list[Path]:
     ax.set_title("Quantization error, eq. 6.1.15 (σa² = 0.01 m²/s⁴)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    paths.append(out_dir / FIGURES[2])
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(_save(fig, out_dir / FIGURES[2]))
 
     # Simulation II
     s2 = results["sim2"]
@@ -183,10 +184,7 @@ def write_figures(results: dict, out_dir: Path) -> list[Path]:
         ax.set_ylabel("variance [m²]")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
-    fig.tight_layout()
-    paths.append(out_dir / FIGURES[3])
-    fig.savefig(paths[-1], dpi=110)
-    plt.close(fig)
+    paths.append(_save(fig, out_dir / FIGURES[3]))
 
     if isinstance(results.get("modern"), dict) and "cases" in results["modern"]:
         from aidnav.analysis.studies.grafarend1979_modern import plot_modern
