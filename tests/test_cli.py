@@ -211,3 +211,21 @@ def test_montecarlo_command_line(tmp_path, capsys):
     assert d["runs_ok"] == 2 and "ins-normal-gravity" in d["statistics"]
     assert "2 runs ok, 0 failed" in capsys.readouterr().out
     assert aidnav_main(["montecarlo", "scenarios/free-inertial.toml", "--runs", "0", "--out", str(tmp_path)]) == 2
+
+
+def test_allan_command_line_reports_a_bad_row_in_one_line(tmp_path, capsys):
+    from aidnav.cli import main as aidnav_main
+
+    assert aidnav_main(["simulate", "scenarios/free-inertial.toml", "--out", str(tmp_path), "--set", "scenario.duration_s=20"]) == 0
+    good = tmp_path / "imu.csv"
+    assert aidnav_main(["allan", str(good), "--out", str(tmp_path / "allan")]) == 0
+    assert (tmp_path / "allan" / "allan.png").exists() and (tmp_path / "allan" / "imu_allan.toml").exists()
+    lines = good.read_text().splitlines()
+    k = next(i for i, line in enumerate(lines) if line and line[0].isdigit()) + 5  # the sixth data row
+    lines[k] = lines[k].replace(lines[k].split(",")[3], "nan", 1)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("\n".join(lines) + "\n")
+    capsys.readouterr()
+    assert aidnav_main(["allan", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"line {k + 1}" in err[0] and "expected a finite" in err[0]
