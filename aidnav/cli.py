@@ -7,6 +7,7 @@
     aidnav allan IMU.csv [--out DIR]
     aidnav studies grafarend1979 --out DIR [--no-modern]
     aidnav report DIR
+    aidnav budget SCENARIO.toml --out DIR [--estimator NAME] [--set ...]
     aidnav montecarlo SCENARIO.toml --runs N --out DIR [--workers K] [--scheduler ADDRESS] [--seed S] [--set ...]
 
 Each subcommand is one ``_add_<command>`` function that declares its arguments and sets its
@@ -220,7 +221,34 @@ def _add_montecarlo(commands: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=_montecarlo)
 
 
-_COMMANDS = (_add_run, _add_simulate, _add_allan, _add_studies, _add_report, _add_montecarlo)
+# --------------------------------------------------------------------------- aidnav budget
+
+
+def _budget(args: argparse.Namespace) -> int:
+    from aidnav.analysis.budget import budget_command
+
+    budget_command(args.scenario, args.out, overrides=args.set, estimator=args.estimator)
+    print(f"budget: {args.out / 'budget.json'}")
+    return EXIT_OK
+
+
+def _add_budget(commands: argparse._SubParsersAction) -> None:
+    p = commands.add_parser(
+        "budget",
+        help="error budget of an EKF: linear covariance analysis, one error source at a time",
+        description="Propagate the covariance of an EKF of SCENARIO.toml along the true trajectory, with the "
+        "filter's gains, once for every error source alone (initial uncertainty per block, process noise per "
+        "sensor, measurement noise per aid); the contributions add up to the total (checked). Writes "
+        "DIR/budget.json and DIR/budget.png and prints the table.",
+    )
+    p.add_argument("scenario", type=Path, metavar="SCENARIO.toml", help="scenario file")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (created if missing)")
+    p.add_argument("--estimator", default=None, metavar="NAME", help="EKF estimator of the scenario (default: the first)")
+    _add_set_option(p)
+    p.set_defaults(handler=_budget)
+
+
+_COMMANDS = (_add_run, _add_simulate, _add_allan, _add_studies, _add_report, _add_montecarlo, _add_budget)
 """One entry per subcommand: a function adding its parser to the subparsers."""
 
 

@@ -229,3 +229,14 @@ def test_allan_command_line_reports_a_bad_row_in_one_line(tmp_path, capsys):
     assert aidnav_main(["allan", str(bad)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"line {k + 1}" in err[0] and "expected a finite" in err[0]
+
+
+def test_budget_command_line(tmp_path, capsys):
+    from aidnav.cli import main as aidnav_main
+
+    args = ["budget", "scenarios/cruise-fixes.toml", "--out", str(tmp_path), "--estimator", "ekf-gradiometer", "--set", "scenario.duration_s=120"]
+    assert aidnav_main(args) == 0
+    d = json.loads((tmp_path / "budget.json").read_text())
+    assert abs(d["check"]["sum_minus_total_rel"]) < 1e-9 and (tmp_path / "budget.png").exists()
+    assert aidnav_main(["budget", "scenarios/free-inertial.toml", "--out", str(tmp_path)]) == 2
+    assert "estimators: expected at least one estimator of kind 'ekf'" in capsys.readouterr().err

@@ -434,7 +434,7 @@ class _Compensation:
 # --------------------------------------------------------------------------- the filter
 
 
-def _events(imu: ImuSamples, fixes: PositionFixes | None, baro: BaroSamples | None):
+def measurement_events(imu: ImuSamples, fixes: PositionFixes | None, baro: BaroSamples | None):
     """Measurements as (IMU index, order, kind, record index), inside the IMU span, sorted."""
     out = []
     t = imu.t_s
@@ -501,7 +501,7 @@ def run_ekf(
     n_imu, n = len(imu), layout.size
     t_imu = imu.t_s
     step = max(1, int(round(settings.covariance_step_s / dt_imu)))
-    events = _events(imu, fixes, baro)
+    events = measurement_events(imu, fixes, baro)
     event_k = np.array(sorted({e[0] for e in events}), dtype=np.int64)
     nodes = np.union1d(np.append(np.arange(0, n_imu, step), n_imu - 1), event_k)
     by_k: dict[int, list] = {}
