@@ -6,6 +6,7 @@
     aidnav simulate SCENARIO.toml --out DIR [--set KEY=VALUE ...]
     aidnav allan IMU.csv [--out DIR]
     aidnav studies grafarend1979 --out DIR [--no-modern]
+    aidnav studies vertical SCENARIO.toml --out DIR [--tau S] [--set ...]
     aidnav report DIR
     aidnav budget SCENARIO.toml --out DIR [--estimator NAME] [--set ...]
     aidnav montecarlo SCENARIO.toml --runs N --out DIR [--workers K] [--scheduler ADDRESS] [--seed S] [--set ...]
@@ -153,8 +154,16 @@ def _studies_grafarend1979(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _studies_vertical(args: argparse.Namespace) -> int:
+    from aidnav.analysis.vertical import vertical_command
+
+    vertical_command(args.scenario, args.out, overrides=args.set, tau_s=args.tau)
+    print(f"study: {args.out / 'vertical.json'}")
+    return EXIT_OK
+
+
 def _add_studies(commands: argparse._SubParsersAction) -> None:
-    p = commands.add_parser("studies", help="studies: the 1979 report's, reproduced and corrected")
+    p = commands.add_parser("studies", help="studies: the 1979 report's, reproduced and corrected; the vertical channel")
     studies = p.add_subparsers(dest="study", required=True, metavar="STUDY")
     g = studies.add_parser(
         "grafarend1979",
@@ -166,6 +175,20 @@ def _add_studies(commands: argparse._SubParsersAction) -> None:
     g.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (created if missing)")
     g.add_argument("--no-modern", action="store_true", help="skip the 1 h pipeline runs of the 'modern' part (about a minute)")
     g.set_defaults(handler=_studies_grafarend1979)
+    v = studies.add_parser(
+        "vertical",
+        help="the vertical channel: unaided, 2nd- and 3rd-order baro loops, Kalman baro-bias filter",
+        description="Drive the linear vertical error channel of SCENARIO.toml with its realised accelerometer, "
+        "gravity (normal, gradiometer, true) and baro errors, for the unaided channel, second- and third-order "
+        "baro loops (gains from the time constant TAU, Widnall & Sinha) and a Kalman baro-bias filter, across "
+        "baro error levels; closed-loop poles and steady-state errors analytically. Writes DIR/vertical.json "
+        "and DIR/vertical.png.",
+    )
+    v.add_argument("scenario", type=Path, metavar="SCENARIO.toml", help="scenario file")
+    v.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (created if missing)")
+    v.add_argument("--tau", type=float, default=100.0, metavar="S", help="time constant of the baro loops [s] (default 100)")
+    _add_set_option(v)
+    v.set_defaults(handler=_studies_vertical)
 
 
 # --------------------------------------------------------------------------- aidnav report

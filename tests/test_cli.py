@@ -240,3 +240,15 @@ def test_budget_command_line(tmp_path, capsys):
     assert abs(d["check"]["sum_minus_total_rel"]) < 1e-9 and (tmp_path / "budget.png").exists()
     assert aidnav_main(["budget", "scenarios/free-inertial.toml", "--out", str(tmp_path)]) == 2
     assert "estimators: expected at least one estimator of kind 'ekf'" in capsys.readouterr().err
+
+
+def test_studies_vertical_command_line(tmp_path):
+    from aidnav.cli import main as aidnav_main
+
+    args = ["studies", "vertical", "scenarios/cruise-gradiometer.toml", "--out", str(tmp_path), "--tau", "150", "--set", "scenario.duration_s=300"]
+    assert aidnav_main(args) == 0
+    d = json.loads((tmp_path / "vertical.json").read_text())
+    assert set(d["methods"]) == {"unaided", "loop2", "loop3", "kalman"}
+    assert all({"h_rms_m", "h_max_m"} <= set(m) for m in d["methods"].values())
+    assert (tmp_path / "vertical.png").exists()
+    assert aidnav_main(["studies", "vertical", "scenarios/cruise-gradiometer.toml", "--out", str(tmp_path), "--tau", "-1"]) == 2
