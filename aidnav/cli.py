@@ -75,13 +75,16 @@ def _run(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _add_scenario_command(commands: argparse._SubParsersAction, name: str, handler, help: str, description: str) -> None:
-    """A subcommand reading ``SCENARIO.toml --out DIR [--set KEY=VALUE ...]``."""
+def _add_scenario_command(
+    commands: argparse._SubParsersAction, name: str, handler, help: str, description: str
+) -> argparse.ArgumentParser:
+    """A subcommand reading ``SCENARIO.toml --out DIR [--set KEY=VALUE ...]``; returns its parser for more options."""
     p = commands.add_parser(name, help=help, description=description)
     p.add_argument("scenario", type=Path, metavar="SCENARIO.toml", help="scenario file")
     p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (created if missing)")
     _add_set_option(p)
     p.set_defaults(handler=handler)
+    return p
 
 
 def _add_run(commands: argparse._SubParsersAction) -> None:
@@ -175,8 +178,10 @@ def _add_studies(commands: argparse._SubParsersAction) -> None:
     g.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (created if missing)")
     g.add_argument("--no-modern", action="store_true", help="skip the 1 h pipeline runs of the 'modern' part (about a minute)")
     g.set_defaults(handler=_studies_grafarend1979)
-    v = studies.add_parser(
+    v = _add_scenario_command(
+        studies,
         "vertical",
+        _studies_vertical,
         help="the vertical channel: unaided, 2nd- and 3rd-order baro loops, Kalman baro-bias filter",
         description="Drive the linear vertical error channel of SCENARIO.toml with its realised accelerometer, "
         "gravity (normal, gradiometer, true) and baro errors, for the unaided channel, second- and third-order "
@@ -184,11 +189,7 @@ def _add_studies(commands: argparse._SubParsersAction) -> None:
         "baro error levels; closed-loop poles and steady-state errors analytically. Writes DIR/vertical.json "
         "and DIR/vertical.png.",
     )
-    v.add_argument("scenario", type=Path, metavar="SCENARIO.toml", help="scenario file")
-    v.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (created if missing)")
     v.add_argument("--tau", type=float, default=100.0, metavar="S", help="time constant of the baro loops [s] (default 100)")
-    _add_set_option(v)
-    v.set_defaults(handler=_studies_vertical)
 
 
 # --------------------------------------------------------------------------- aidnav report
@@ -227,21 +228,19 @@ def _montecarlo(args: argparse.Namespace) -> int:
 
 
 def _add_montecarlo(commands: argparse._SubParsersAction) -> None:
-    p = commands.add_parser(
+    p = _add_scenario_command(
+        commands,
         "montecarlo",
+        _montecarlo,
         help="run a scenario over many seeds on a dask cluster and aggregate the statistics",
         description="Run SCENARIO.toml RUNS times with seeds derived from its seed (the same seed gives the "
         "same numbers whatever the worker count), on a local dask cluster or the scheduler at ADDRESS, and "
         "write DIR/montecarlo.json (RMS, NEES and NIS statistics per estimator) and DIR/runs/<k>/.",
     )
-    p.add_argument("scenario", type=Path, metavar="SCENARIO.toml", help="scenario file")
     p.add_argument("--runs", type=int, required=True, metavar="N", help="number of runs")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (created if missing)")
     p.add_argument("--workers", type=int, default=None, metavar="K", help="local worker processes (default: one per core)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS", help="address of a running dask scheduler, e.g. tcp://127.0.0.1:8786")
     p.add_argument("--seed", type=int, default=None, metavar="S", help="base seed (default: the scenario's)")
-    _add_set_option(p)
-    p.set_defaults(handler=_montecarlo)
 
 
 # --------------------------------------------------------------------------- aidnav budget
@@ -256,19 +255,17 @@ def _budget(args: argparse.Namespace) -> int:
 
 
 def _add_budget(commands: argparse._SubParsersAction) -> None:
-    p = commands.add_parser(
+    p = _add_scenario_command(
+        commands,
         "budget",
+        _budget,
         help="error budget of an EKF: linear covariance analysis, one error source at a time",
         description="Propagate the covariance of an EKF of SCENARIO.toml along the true trajectory, with the "
         "filter's gains, once for every error source alone (initial uncertainty per block, process noise per "
         "sensor, measurement noise per aid); the contributions add up to the total (checked). Writes "
         "DIR/budget.json and DIR/budget.png and prints the table.",
     )
-    p.add_argument("scenario", type=Path, metavar="SCENARIO.toml", help="scenario file")
-    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder (created if missing)")
     p.add_argument("--estimator", default=None, metavar="NAME", help="EKF estimator of the scenario (default: the first)")
-    _add_set_option(p)
-    p.set_defaults(handler=_budget)
 
 
 _COMMANDS = (_add_run, _add_simulate, _add_allan, _add_studies, _add_report, _add_montecarlo, _add_budget)
