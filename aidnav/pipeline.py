@@ -200,6 +200,14 @@ MAX_REPORTED_REJECTIONS = 100
 """Rejected measurements listed one by one in ``summary.json`` (all are in the arrays)."""
 
 
+def _trajectory_arrays(est: Trajectory, err, idx: np.ndarray) -> dict[str, np.ndarray]:
+    """The saved arrays every estimator shares: the estimate and its errors at the indices ``idx``."""
+    return dict(
+        t_s=est.t_s[idx], r_e=est.r_e[idx], v_e=est.v_e[idx], C_eb=est.C_eb[idx],
+        dr_n_m=err.dr_n_m[idx], dv_n_mps=err.dv_n_mps[idx], dh_m=err.dh_m[idx], psi_n_rad=err.psi_n_rad[idx],
+    )  # fmt: skip
+
+
 def run_ins_estimator(est_cfg, truth: Truth, data: SensorData, idx: np.ndarray) -> tuple[dict, dict]:
     """Free inertial navigation; returns (arrays, summary figures)."""
     ref = data.truth_at_imu
@@ -207,11 +215,7 @@ def run_ins_estimator(est_cfg, truth: Truth, data: SensorData, idx: np.ndarray) 
     est = mechanize(data.imu, initial_state(ref), gravity_source(est_cfg, truth, data))
     wall = time.perf_counter() - t0
     err = nav_errors(est, ref)
-    arrays = dict(
-        t_s=est.t_s[idx], r_e=est.r_e[idx], v_e=est.v_e[idx], C_eb=est.C_eb[idx],
-        dr_n_m=err.dr_n_m[idx], dv_n_mps=err.dv_n_mps[idx], dh_m=err.dh_m[idx], psi_n_rad=err.psi_n_rad[idx],
-    )  # fmt: skip
-    return arrays, {**error_summary(err), "wall_s": wall}
+    return _trajectory_arrays(est, err, idx), {**error_summary(err), "wall_s": wall}
 
 
 def run_ekf_estimator(est_cfg, cfg, truth: Truth, data: SensorData, z_init: np.ndarray) -> tuple[dict, dict]:
@@ -253,8 +257,7 @@ def run_ekf_estimator(est_cfg, cfg, truth: Truth, data: SensorData, z_init: np.n
     idx = decimate(len(est), cfg.output.decimate_hz, est.t_s)
     inn = res.innovations
     arrays = dict(
-        t_s=est.t_s[idx], r_e=est.r_e[idx], v_e=est.v_e[idx], C_eb=est.C_eb[idx],
-        dr_n_m=err.dr_n_m[idx], dv_n_mps=err.dv_n_mps[idx], dh_m=err.dh_m[idx], psi_n_rad=err.psi_n_rad[idx],
+        **_trajectory_arrays(est, err, idx),
         sigma_r_n_m=sig_r[idx], sigma_h_m=sig_r[idx, 2], sigma_v_n_mps=sig_v[idx], sigma_psi_n_rad=sig_psi[idx],
         x_hat=res.estimate[idx], sigma_x=res.sigma[idx], nees=nees_k[idx],
         innov_t_s=inn.t_s, innov_aid=inn.aid, innov_dim=inn.dim, innovation=inn.innovation,
