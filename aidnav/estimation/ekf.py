@@ -4,8 +4,8 @@ The INS (:class:`aidnav.ins.Strapdown`) runs at the IMU rate on compensated samp
 ``(I + K_hat)^-1 (y_tilde - b_hat)``; the error state of :mod:`aidnav.estimation.states`
 is propagated with the model of :mod:`aidnav.estimation.error_model`, discretised (third-order
 Taylor series, checked against Van Loan) at the covariance step, and corrected by position
-fixes and barometric heights (:mod:`aidnav.estimation.measurements`) through the gated
-Joseph-form update of :mod:`aidnav.estimation.kalman`.
+fixes, barometric heights and gradient-map matching (:mod:`aidnav.estimation.measurements`)
+through the gated Joseph-form update of :mod:`aidnav.estimation.kalman`.
 
 Cycle
 -----
@@ -55,10 +55,21 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from aidnav import frames, units
+from aidnav.earth import OMEGA_IE_E
 from aidnav.errors import DataError, field_error
 from aidnav.estimation.error_model import ErrorModel, ErrorModelParams, discretize
 from aidnav.estimation.kalman import ChiSquareGate, predict, update
-from aidnav.estimation.measurements import AID_CODES, Measurement, baro_height, position_fix
+from aidnav.estimation.measurements import (
+    AID_CODES,
+    AID_DIMS,
+    GRADIENT_MAP_WINDOW_S,
+    GyroAttitude,
+    Measurement,
+    baro_height,
+    gradient_map_match,
+    gradient_windows,
+    position_fix,
+)
 from aidnav.estimation.states import MISALIGNMENT_PAIRS, BlockSpec, StateLayout
 from aidnav.gravity import NormalField
 from aidnav.ins import GradiometerGravity, Strapdown, check_imu_steps
@@ -78,6 +89,8 @@ DEFAULT_GRADIOMETER_GAMMA0_SIGMA = 0.1 * units.MGAL
 """Default error of the known initial gravitation of gradiometer-derived gravity [m/s^2]."""
 TYPICAL_GRADIENT_PER_S2 = 3000.0 * units.EOTVOS
 """Gradient magnitude that scale-factor and angle errors of a gradiometer act on [1/s^2]."""
+DEFAULT_MAP_SIGMA = 1.0 * units.EOTVOS
+"""Default error of a gradient map per independent component [1/s^2]."""
 
 GRADIENT_REBUILD = np.array(
     [
@@ -123,6 +136,15 @@ class EkfSettings:
         Innovation gate of every measurement.
     baro_sigma_m : float
         White-noise sigma of one baro sample [m].
+    fix_lever_arm_b_m : (3,) array_like
+        Position-fix antenna relative to the navigation point [m], body axes (zero: none).
+    map_window_s : float
+        Averaging window of the gradient-map measurement [s], > 0.
+    map_sigma : float
+        Gradient-map error per independent component [1/s^2], >= 0.
+    map_noise_density : (5, k) array_like, optional
+        Gradiometer white noise of the map measurement [1/s^2 sqrt(s)] (as
+        ``ErrorModelParams.gradiometer_noise_density``); ``None`` takes ``model``'s.
     """
 
     layout: StateLayout
@@ -131,6 +153,10 @@ class EkfSettings:
     covariance_step_s: float = 0.1
     gate: ChiSquareGate = ChiSquareGate()
     baro_sigma_m: float = 0.1
+    fix_lever_arm_b_m: np.ndarray = (0.0, 0.0, 0.0)
+    map_window_s: float = GRADIENT_MAP_WINDOW_S
+    map_sigma: float = DEFAULT_MAP_SIGMA
+    map_noise_density: np.ndarray | None = None
 
     def __post_init__(self):
         P0 = np.array(self.initial_covariance, dtype=float)
@@ -145,6 +171,18 @@ class EkfSettings:
             raise field_error("covariance_step_s", "> 0 [s]", self.covariance_step_s)
         if not (np.isfinite(self.baro_sigma_m) and self.baro_sigma_m >= 0):
             raise field_error("baro_sigma_m", ">= 0 [m]", self.baro_sigma_m)
+        lever = np.array(self.fix_lever_arm_b_m, dtype=float)
+        if lever.shape != (3,) or not np.isfinite(lever).all():
+            raise field_error("fix_lever_arm_b_m", "a finite (3,) vector [m]", self.fix_lever_arm_b_m)
+        lever.setflags(write=False)
+        object.__setattr__(self, "fix_lever_arm_b_m", lever)
+        if not (np.isfinite(self.map_window_s) and self.map_window_s > 0):
+            raise field_error("map_window_s", "> 0 [s]", self.map_window_s)
+        if not (np.isfinite(self.map_sigma) and self.map_sigma >= 0):
+            raise field_error("map_sigma", ">= 0 [1/s^2]", self.map_sigma)
+        S = self.model.gradiometer_noise_density if self.map_noise_density is None else self.map_noise_density
+        S = ErrorModelParams(gradiometer_noise_density=S).gradiometer_noise_density  # validated (5, k)
+        object.__setattr__(self, "map_noise_density", S)
 
 
 def _mis_axis(i: int, j: int) -> tuple[int, float]:
@@ -258,6 +296,10 @@ def settings_from_config(est_cfg, sensors, *, baro: bool = True) -> EkfSettings:
         The datasheets the defaults are derived from (:func:`default_block`).
     baro : bool
         Whether baro data will be used; without it a ``baro_bias`` block is dropped.
+
+    With the ``"gradient-map"`` aid the map measurement takes its window and map error
+    from ``est_cfg.gradient_map`` and its noise from ``sensors.gradiometer`` (whatever
+    the gravity source).
     """
     from aidnav.sensors.imu import imu_params
 
@@ -285,6 +327,14 @@ def settings_from_config(est_cfg, sensors, *, baro: bool = True) -> EkfSettings:
     grad_noise = 0.0
     if est_cfg.gravity == "gradiometer":
         grad_noise = GRADIENT_REBUILD * (np.asarray(sensors.gradiometer.noise_E_per_sqrt_Hz) * units.EOTVOS)
+    map_cfg = est_cfg.gradient_map if "gradient-map" in est_cfg.aids else None
+    map_settings = {}
+    if map_cfg is not None:
+        map_settings = dict(
+            map_window_s=map_cfg.window_s,
+            map_sigma=map_cfg.error_E * units.EOTVOS,
+            map_noise_density=GRADIENT_REBUILD * (np.asarray(sensors.gradiometer.noise_E_per_sqrt_Hz) * units.EOTVOS),
+        )
     model = ErrorModelParams(
         gravity=est_cfg.gravity,
         acc_noise_density=p.accel.white_noise,
@@ -298,6 +348,7 @@ def settings_from_config(est_cfg, sensors, *, baro: bool = True) -> EkfSettings:
         covariance_step_s=est_cfg.covariance_step_s,
         gate=ChiSquareGate(probability=est_cfg.gate_probability),
         baro_sigma_m=float(sensors.baro.noise_m),
+        **map_settings,
     )
 
 
@@ -313,8 +364,9 @@ class Innovations:
     t_s : (m,) measurement times [s]
     aid : (m,) int, :data:`aidnav.estimation.measurements.AID_CODES`
     dim : (m,) int, measurement dimension
-    innovation : (m, 3) innovation ``z - H x``, zero-padded beyond ``dim`` [m]
-    sigma : (m, 3) sqrt of the diagonal of ``S``, zero-padded [m]
+    innovation : (m, w) innovation ``z - H x``, zero-padded beyond ``dim`` [m; 1/s^2 for
+        gradient-map measurements]; ``w = 3``, or 5 when gradient-map measurements were scheduled
+    sigma : (m, w) sqrt of the diagonal of ``S``, zero-padded [as ``innovation``]
     nis : (m,) normalised innovation squared
     threshold : (m,) gate threshold on the NIS
     accepted : (m,) bool
@@ -351,6 +403,9 @@ class EkfResult:
     labels : tuple of str
         State labels (columns of ``sigma``).
     innovations : Innovations
+    smoothing : SmoothingRecord or None
+        What a fixed-interval smoother needs (:func:`aidnav.estimation.rts.rts_smooth`);
+        only with ``run_ekf(..., store_smoothing=True)``.
     """
 
     trajectory: Trajectory
@@ -360,6 +415,73 @@ class EkfResult:
     estimate: np.ndarray
     labels: tuple[str, ...]
     innovations: Innovations
+    smoothing: SmoothingRecord | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class SmoothingRecord:
+    """The filter's linear-Gaussian sequence at its ``N`` nodes, for the RTS backward pass.
+
+    Every error state of node ``j`` is relative to the nominal state after the node's
+    updates and resets (the nominal behind ``EkfResult.trajectory[j]``). At a node without
+    measurements the prior equals the posterior and nothing is reset, so priors and resets
+    are kept only at the nodes with measurements (``update_nodes``).
+
+    Attributes
+    ----------
+    x : (N, n) posterior error state after the node's updates and resets [block units]
+        (non-zero only in the open-loop blocks)
+    P : (N, n, n) its covariance
+    Phi : (N - 1, n, n) transition of the error state from node ``j`` to ``j + 1``
+    update_nodes : (M,) int, indices of the nodes with measurements, increasing
+    x_prior : (M, n) ``Phi x`` at those nodes before their updates, relative to the
+        propagated (not yet reset) nominal
+    P_prior : (M, n, n) its covariance, ``Phi P Phi^T + Qd``
+    reset : (M, n) total correction the node's resets moved from the error state into the
+        nominal state and the compensation (``x_after = x_before - reset``, summed over the
+        node's accepted measurements; first order in the attitude, as in the filter)
+    """
+
+    x: np.ndarray
+    P: np.ndarray
+    Phi: np.ndarray
+    update_nodes: np.ndarray
+    x_prior: np.ndarray
+    P_prior: np.ndarray
+    reset: np.ndarray
+
+    def __post_init__(self):
+        for name in ("x", "P", "Phi", "update_nodes", "x_prior", "P_prior", "reset"):
+            getattr(self, name).setflags(write=False)  # owned arrays, made read-only without a copy
+
+
+class _SmoothingLog:
+    """Preallocated arrays of a :class:`SmoothingRecord`, filled node by node during the run."""
+
+    def __init__(self, n_nodes: int, update_nodes: np.ndarray, n: int):
+        self.P = np.empty((n_nodes, n, n))
+        self.Phi = np.empty((n_nodes - 1, n, n))
+        self.update_nodes = np.asarray(update_nodes, dtype=np.int64)
+        self.x_prior = np.empty((len(update_nodes), n))
+        self.P_prior = np.empty((len(update_nodes), n, n))
+        self.reset = np.zeros((len(update_nodes), n))
+        self._slot = {int(j): m for m, j in enumerate(self.update_nodes)}
+        self._m = -1
+
+    def before_updates(self, node: int, x: np.ndarray, P: np.ndarray) -> None:
+        """Keep the prior of node ``node`` if it has measurements (before they are processed)."""
+        m = self._slot.get(node)
+        if m is not None:
+            self._m = m
+            self.x_prior[m] = x
+            self.P_prior[m] = P
+
+    def add_reset(self, correction: np.ndarray) -> None:
+        """Add a reset ``x_after = x_before - correction`` to the node of the last prior."""
+        self.reset[self._m] += correction
+
+    def freeze(self, x: np.ndarray) -> SmoothingRecord:
+        return SmoothingRecord(x, self.P, self.Phi, self.update_nodes, self.x_prior, self.P_prior, self.reset)
 
 
 # --------------------------------------------------------------------------- compensation
@@ -434,17 +556,20 @@ class _Compensation:
 # --------------------------------------------------------------------------- the filter
 
 
-def measurement_events(imu: ImuSamples, fixes: PositionFixes | None, baro: BaroSamples | None):
-    """Measurements as (IMU index, order, kind, record index), inside the IMU span, sorted."""
+def measurement_events(imu: ImuSamples, fixes: PositionFixes | None, baro: BaroSamples | None, map_t_s: np.ndarray | None = None):
+    """Measurements as (IMU index, order, kind, record index), inside the IMU span, sorted.
+
+    ``map_t_s`` are the times of the gradient-map windows (:class:`GradientWindows`), if any.
+    """
     out = []
     t = imu.t_s
-    for kind, rec in (("fix", fixes), ("baro", baro)):
-        if rec is None:
+    for kind, t_rec in (("fix", None if fixes is None else fixes.t_s), ("baro", None if baro is None else baro.t_s), ("gradient_map", map_t_s)):
+        if t_rec is None:
             continue
-        inside = (rec.t_s >= t[0] - 1e-9) & (rec.t_s <= t[-1] + 1e-9)
+        inside = (t_rec >= t[0] - 1e-9) & (t_rec <= t[-1] + 1e-9)
         idx = np.flatnonzero(inside)
-        k = np.clip(np.searchsorted(t, rec.t_s[idx]), 1, len(t) - 1)
-        k = np.where(np.abs(t[k - 1] - rec.t_s[idx]) <= np.abs(t[k] - rec.t_s[idx]), k - 1, k)
+        k = np.clip(np.searchsorted(t, t_rec[idx]), 1, len(t) - 1)
+        k = np.where(np.abs(t[k - 1] - t_rec[idx]) <= np.abs(t[k] - t_rec[idx]), k - 1, k)
         out += [(int(kk), AID_CODES[kind], kind, int(i)) for kk, i in zip(k, idx)]
     out.sort()
     return out
@@ -459,6 +584,8 @@ def run_ekf(
     fixes: PositionFixes | None = None,
     baro: BaroSamples | None = None,
     gradiometer: GradiometerSamples | None = None,
+    store_smoothing: bool = False,
+    gradient_map=None,
 ) -> EkfResult:
     """Run the closed-loop EKF over the IMU record.
 
@@ -476,7 +603,15 @@ def run_ekf(
     fixes, baro : optional
         Aiding records; measurements outside the IMU span are not used.
     gradiometer : GradiometerSamples, optional
-        The gradiometer record (its mounting gives ``C_em``); required with gradiometer gravity.
+        The gradiometer record (its mounting gives ``C_em``); required with gradiometer
+        gravity and with ``gradient_map``.
+    store_smoothing : bool
+        Keep the :class:`SmoothingRecord` for :func:`aidnav.estimation.rts.rts_smooth`
+        (about ``2 N n^2`` floats: 1.4 GB for 1 h of 0.1 s nodes and 48 states).
+    gradient_map : aidnav.gravity.gradient_map.GradientMap, optional
+        Map of the gravitation tensor: the gradiometer record is averaged over windows of
+        ``settings.map_window_s`` and each window matched against the map
+        (:func:`aidnav.estimation.measurements.gradient_map_match`).
 
     Returns
     -------
@@ -485,8 +620,9 @@ def run_ekf(
     Raises
     ------
     DataError
-        A gap in the IMU record, a mismatch between gravity source and settings, or a
-        covariance that stops being finite.
+        A gap in the IMU record, a mismatch between gravity source and settings, a map
+        without a gradiometer record, a nominal position outside the map, or a covariance
+        that stops being finite.
     """
     layout = settings.layout
     model = ErrorModel(layout, settings.model)
@@ -501,7 +637,15 @@ def run_ekf(
     n_imu, n = len(imu), layout.size
     t_imu = imu.t_s
     step = max(1, int(round(settings.covariance_step_s / dt_imu)))
-    events = measurement_events(imu, fixes, baro)
+    windows = None
+    if gradient_map is not None:
+        if gradiometer is None:
+            raise DataError("gradiometer: expected the GradiometerSamples to match against gradient_map, got None")
+        bound = GradiometerGravity(gradiometer, np.zeros(3)).bind(imu)  # rotation-free tensors, as the gravity source has them
+        carrier = GyroAttitude(t_imu, imu.omega_ib_b) if gradiometer.mounting == "body" else None
+        windows = gradient_windows(bound.grad_t_s, bound.grad_T, settings.map_window_s, float(t_imu[0]), float(t_imu[-1]), carrier)
+    events = measurement_events(imu, fixes, baro, None if windows is None else windows.t_s)
+    width = max([3] + [AID_DIMS[e[2]] for e in events])  # columns of the padded innovation arrays
     event_k = np.array(sorted({e[0] for e in events}), dtype=np.int64)
     nodes = np.union1d(np.append(np.arange(0, n_imu, step), n_imu - 1), event_k)
     by_k: dict[int, list] = {}
@@ -515,6 +659,7 @@ def run_ekf(
     P = np.array(settings.initial_covariance)
     rec = {"k": [], "r": [], "v": [], "C": [], "x": [], "P_nav": [], "var": [], "version": []}
     inn = {"t": [], "aid": [], "dim": [], "y": [], "s": [], "nis": [], "thr": [], "acc": []}
+    log = _SmoothingLog(len(nodes), np.searchsorted(nodes, event_k), n) if store_smoothing else None
 
     def C_em_at(t_s, C_eb):
         if gradiometer.mounting == "body":
@@ -522,6 +667,8 @@ def run_ekf(
         return np.swapaxes(frames.C_ie(t_s), -1, -2) @ gradiometer.C_im
 
     def record(k, r, v, C):
+        if log is not None:
+            log.P[len(rec["k"])] = P
         rec["k"].append(k)
         rec["r"].append(r)
         rec["v"].append(v)
@@ -539,6 +686,7 @@ def run_ekf(
 
     def feed_back(k):
         """Closed-loop reset; the open-loop blocks (normal-gravity ``gravity``, ``gradiometer_bias``) stay in ``x``."""
+        x_before = x.copy()
         dr = x[sp].copy()
         state.r_e = state.r_e - dr
         state.v_e = state.v_e - x[sv]
@@ -553,13 +701,24 @@ def run_ekf(
             strap.refresh_gravity(state)
         x[sp], x[sv], x[sa] = 0.0, 0.0, 0.0
         comp.absorb(x, float(t_imu[k]))
+        if log is not None:
+            log.add_reset(x_before - x)
         recompensate(k)
 
     def measure(e, k) -> Measurement:
         _, _, kind, i = e
         if kind == "fix":
             dt = float(fixes.t_s[i] - t_imu[k])
-            return position_fix(layout, fixes.t_s[i], state.r_e, state.v_e, dt, fixes.r_e[i], fixes.sigma_n_m[i])
+            return position_fix(
+                layout, fixes.t_s[i], state.r_e, state.v_e, dt, fixes.r_e[i], fixes.sigma_n_m[i], state.C_eb, settings.fix_lever_arm_b_m
+            )
+        if kind == "gradient_map":
+            t_w = float(windows.t_s[i])
+            omega_eb_b = state.omega_ib_b - state.C_eb.T @ OMEGA_IE_E
+            return gradient_map_match(
+                layout, t_w, state.r_e, state.v_e, state.C_eb, omega_eb_b, t_w - float(t_imu[k]), windows.T_c[i],
+                float(windows.duration_s[i]), gradiometer, gradient_map, settings.map_noise_density, settings.map_sigma,
+            )  # fmt: skip
         dt = float(baro.t_s[i] - t_imu[k])
         return baro_height(layout, baro.t_s[i], state.r_e, state.v_e, dt, baro.h_m[i], settings.baro_sigma_m, comp.baro_bias(baro.t_s[i]))
 
@@ -572,8 +731,8 @@ def run_ekf(
             inn["t"].append(m.t_s)
             inn["aid"].append(AID_CODES[m.kind])
             inn["dim"].append(dim)
-            inn["y"].append(np.pad(res.innovation, (0, 3 - dim)))
-            inn["s"].append(np.pad(np.sqrt(np.diag(res.S)), (0, 3 - dim)))
+            inn["y"].append(np.pad(res.innovation, (0, width - dim)))
+            inn["s"].append(np.pad(np.sqrt(np.diag(res.S)), (0, width - dim)))
             inn["nis"].append(res.nis)
             inn["thr"].append(res.threshold)
             inn["acc"].append(res.accepted)
@@ -584,6 +743,8 @@ def run_ekf(
 
     recompensate(0)
     with threadpool_limits(1):
+        if log is not None:
+            log.before_updates(0, x, P)
         process_events(0)
         record(0, state.r_e, state.v_e, state.C_eb)
         i = 0
@@ -622,6 +783,9 @@ def run_ekf(
                     record(int(kb[s]), r_all[kk], v_all[kk], C_all[kk])
             if not np.isfinite(P).all():
                 raise DataError(f"ekf.P: expected a finite covariance, got non-finite values at t = {float(t_imu[k1])!r} s")
+            if log is not None:
+                log.Phi[i:j] = Phi
+                log.before_updates(j, x, P)
             process_events(k1)
             record(k1, state.r_e, state.v_e, state.C_eb)
             i = j
@@ -639,11 +803,12 @@ def run_ekf(
         np.array(inn["t"], dtype=float),
         np.array(inn["aid"], dtype=np.int64),
         np.array(inn["dim"], dtype=np.int64),
-        np.array(inn["y"], dtype=float).reshape(-1, 3),
-        np.array(inn["s"], dtype=float).reshape(-1, 3),
+        np.array(inn["y"], dtype=float).reshape(-1, width),
+        np.array(inn["s"], dtype=float).reshape(-1, width),
         np.array(inn["nis"], dtype=float),
         np.array(inn["thr"], dtype=float),
         np.array(inn["acc"], dtype=bool),
     )
     sigma = np.sqrt(np.maximum(np.array(rec["var"]), 0.0))
-    return EkfResult(trajectory, k_nodes, np.array(rec["P_nav"]), sigma, estimate, layout.labels, innovations)
+    smoothing = None if log is None else log.freeze(x_nodes)
+    return EkfResult(trajectory, k_nodes, np.array(rec["P_nav"]), sigma, estimate, layout.labels, innovations, smoothing)

@@ -1,4 +1,4 @@
-"""Measurement models of the error-state EKF: position fixes and barometric height.
+"""Measurement models of the error-state EKF: position fixes, barometric height, gradient-map matching.
 
 Each model turns one measurement and the nominal (INS) state into the linear error
 measurement of :mod:`aidnav.estimation.kalman`: ``z = predicted - measured = H x + v``,
@@ -15,9 +15,14 @@ approximated by ``dr_k`` (``dv dt``, sub-millimetre), so ``H`` keeps only the po
 
 Position fix
 ------------
-``r_fix = r + C_en n_n`` with ``n_n ~ N(0, diag(sigma_n^2))`` in the local north-east-down
-frame of the fix, so ``z = r_hat(t) - r_fix``, ``H = [I 0 ...]`` and
-``R = C_en diag(sigma_n^2) C_ne`` (the NED variances rotated to ECEF).
+The fix is of the antenna at the lever arm ``l_b`` (body axes) from the navigation point:
+``r_fix = r + C_eb l_b + C_en n_n`` with ``n_n ~ N(0, diag(sigma_n^2))`` in the local
+north-east-down frame of the fix. The prediction is ``r_hat(t) + C_hat_eb l_b``, and with
+``C_hat = (I - [psi x]) C`` (:mod:`aidnav.estimation.error_model`)
+``C_hat l - C l = -psi x (C l) = [(C l) x] psi``, so ``z = r_hat(t) + C_hat l - r_fix``,
+``H = [I 0 [l_e x] ...]`` (``l_e = C_hat_eb l_b``) and
+``R = C_en diag(sigma_n^2) C_ne`` (the NED variances rotated to ECEF). A zero lever arm
+(the default) gives ``H = [I 0 0 ...]``.
 
 Barometric height
 -----------------
@@ -27,7 +32,51 @@ Barometric height
 geodetic height is exactly the normal through the point) and ``x_b = b - b_hat`` the
 ``baro_bias`` state. Without a ``baro_bias`` block the row has only the position part.
 
-Gradient-map matching is not modelled here (no scenario supplies a gradient map yet).
+Gradient-map matching
+---------------------
+The gradiometer's tensors, freed of the rotation terms exactly as the gradiometer gravity
+source does it (:class:`aidnav.ins.GradiometerGravity`: symmetric part, plus ``Omega_ib^2``
+from the gyros for a body-fixed unit), are averaged over windows of ``window_s``
+(:func:`gradient_windows`) in their carrier frame c (ECI for a stabilised unit; for a
+body-fixed unit the body axes at the window's mean time ``t``, each sample rotated there
+with the gyro-integrated attitude change, :class:`GyroAttitude`); the window's mean tensor
+``T_c`` is time-tagged with ``t``. It is compared with the map (:class:`aidnav.gravity.gradient_map.GradientMap`)
+at the nominal position::
+
+    z = P(Gamma_map(r_hat(t))) - P(C_hat_ec T_c C_hat_ce)
+      = P(dGamma/dr . dr) + P([psi x] Gamma - Gamma [psi x]) - P(C_em B_m C_me) + v
+
+``P`` takes the five independent components ``xx, xy, xz, yy, yz`` (ECEF axes) of the
+trace-free part (the tensor is symmetric and, in free air, trace-free: the sixth
+component and the trace carry no information). The attitude term exists only for a
+body-fixed unit (``C_hat_ec = C_hat_eb(t)``; ``C_ec = C_ei(t)`` of a stabilised unit does
+not depend on the INS), and the ``gradiometer_bias`` columns ``-P(C_em E_c C_me)`` only if
+the layout has the block (``E_c`` the unit trace-free tensors of the components).
+``R = L_em (S S^T / T_w) L_em^T + k sigma_map^2 L_en L_en^T``: the gradiometer white noise
+(``n = S w`` per unit time, :class:`aidnav.estimation.error_model.ErrorModelParams`)
+averaged over the window's ``T_w = n_samples / rate`` seconds, and the map error,
+``sigma_map`` per independent NED component, each mapped to the ECEF components by the
+linear maps ``L`` of :func:`component_map`. The map error is not white along the track:
+interpolated node errors are correlated over about one node spacing ``D``
+(:attr:`GradientMap.spacing_m`), which ``k = max(1, D / (|v| T_w))`` windows share, so its
+variance is counted ``k`` times in each of them (a correlated error averaged over ``k``
+measurements carries the information of one). Without this the filter is overconfident
+(1 E map error, 1 km nodes, 250 m/s: 7 % of the horizontal errors beyond 3 sigma instead of
+under 1 %).
+
+Approximations. (1) The samples of a window are averaged in one frame fixed to the
+inertial space (the rotation of the Earth over half a window, 4e-5 rad, is first order
+and cancels over the window), so a body-fixed unit's roll-in of a turn does not bias the
+mean (averaging in the turning body axes would: 20 E for a 25 deg roll in 5 s); the
+position moves linearly over the window, so the map at the mean position is the window
+mean to second order. (2) Neglected correlation: with
+gradiometer gravity the same samples drive the ``gravity`` error state (its process
+noise is the gradiometer white noise over the same interval), so the measurement noise
+is correlated with the process noise of the preceding propagation, ``E[v w^T] != 0``;
+the filter treats them as independent. (3) Map errors are spatially correlated (over
+about one grid spacing, a few seconds of flight); the variance inflation ``k`` above stands
+in for a map-error state. (4) An uncompensated gradiometer bias without a ``gradiometer_bias``
+block is not in ``R``: give the block, or raise the map sigma to cover it.
 """
 
 from __future__ import annotations
@@ -35,19 +84,28 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import math
+from collections.abc import Callable
 
+import numba
 import numpy as np
 
-from aidnav import earth
+from aidnav import earth, frames
 from aidnav.errors import DataError, field_error
-from aidnav.estimation.states import StateLayout
+from aidnav.estimation.states import GRADIENT_COMPONENTS, StateLayout
+from aidnav.units import EOTVOS
 
 MIN_SIGMA_M = 1e-3
 """Smallest measurement standard deviation used [m]: an error-free simulated sensor still
 gets a positive-definite ``R`` (1 mm, far below any modelled error)."""
 
-AID_CODES = {"fix": 0, "baro": 1}
+MIN_SIGMA_GRADIENT = 1e-3 * EOTVOS
+"""Smallest gradient-component standard deviation used [1/s^2] (1 mE), for a positive-definite ``R``."""
+
+AID_CODES = {"fix": 0, "baro": 1, "gradient_map": 2}
 """Integer code of each measurement kind in the results arrays."""
+
+AID_DIMS = {"fix": 3, "baro": 1, "gradient_map": 5}
+"""Dimension of each measurement kind."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,11 +114,11 @@ class Measurement:
 
     Attributes
     ----------
-    kind : {"fix", "baro"}
+    kind : {"fix", "baro", "gradient_map"}
     t_s : float
         Measurement time [s].
     z : (m,) ndarray
-        Error measurement, predicted minus measured [m].
+        Error measurement, predicted minus measured [m] ([1/s^2] for ``gradient_map``).
     H : (m, n) ndarray
     R : (m, m) ndarray
     """
@@ -112,8 +170,10 @@ def _at_time(r_hat_e, v_hat_e, dt_s: float) -> np.ndarray:
     return r + v * dt_s
 
 
-def position_fix(layout: StateLayout, t_s: float, r_hat_e, v_hat_e, dt_s: float, r_fix_e, sigma_n_m) -> Measurement:
-    """Linearised position fix.
+def position_fix(
+    layout: StateLayout, t_s: float, r_hat_e, v_hat_e, dt_s: float, r_fix_e, sigma_n_m, C_hat_eb=None, lever_arm_b_m=None
+) -> Measurement:
+    """Linearised position fix of an antenna at a lever arm from the navigation point.
 
     Parameters
     ----------
@@ -125,14 +185,19 @@ def position_fix(layout: StateLayout, t_s: float, r_hat_e, v_hat_e, dt_s: float,
     dt_s : float
         Fix time minus that sample's time [s].
     r_fix_e : (3,) array_like
-        Measured position [m], ECEF.
+        Measured antenna position [m], ECEF.
     sigma_n_m : (3,) array_like
         One-sigma error per local north, east, down axis [m] (floored at :data:`MIN_SIGMA_M`).
+    C_hat_eb : (3, 3) array_like, optional
+        Nominal attitude at the processing sample; required with a non-zero lever arm.
+    lever_arm_b_m : (3,) array_like, optional
+        Antenna position relative to the navigation point [m], body axes (zero by default).
 
     Returns
     -------
     Measurement
-        ``z = r_hat(t) - r_fix`` (3,), ``H`` on the ``pos`` block, ``R`` in ECEF.
+        ``z = r_hat(t) + C_hat_eb l_b - r_fix`` (3,), ``H`` on the ``pos`` block (and on
+        ``att``, ``[l_e x]``, with a lever arm), ``R`` in ECEF.
     """
     r_fix = np.asarray(r_fix_e, dtype=float)
     sigma = np.asarray(sigma_n_m, dtype=float)
@@ -140,11 +205,21 @@ def position_fix(layout: StateLayout, t_s: float, r_hat_e, v_hat_e, dt_s: float,
         raise field_error("fix.r_e", "a finite (3,) position [m]", r_fix_e, DataError)
     if sigma.shape != (3,) or not np.isfinite(sigma).all() or (sigma < 0).any():
         raise field_error("fix.sigma_n_m", "three finite sigmas >= 0 [m]", sigma_n_m, DataError)
+    lever = np.zeros(3) if lever_arm_b_m is None else np.asarray(lever_arm_b_m, dtype=float)
+    if lever.shape != (3,) or not np.isfinite(lever).all():
+        raise field_error("fix.lever_arm_b_m", "a finite (3,) lever arm [m]", lever_arm_b_m, DataError)
     r_hat = _at_time(r_hat_e, v_hat_e, dt_s)
     C = _C_en(r_fix)
     R = C @ np.diag(np.maximum(sigma, MIN_SIGMA_M) ** 2) @ C.T
     H = np.zeros((3, layout.size))
     H[:, layout.slice("pos")] = np.eye(3)
+    if lever.any():
+        C_eb = np.asarray(C_hat_eb, dtype=float) if C_hat_eb is not None else None
+        if C_eb is None or C_eb.shape != (3, 3) or not np.isfinite(C_eb).all():
+            raise field_error("fix.C_hat_eb", "the nominal (3, 3) attitude with a non-zero lever arm", C_hat_eb, DataError)
+        lever_e = C_eb @ lever
+        r_hat = r_hat + lever_e
+        H[:, layout.slice("att")] = frames.skew(lever_e)
     return Measurement("fix", float(t_s), r_hat - r_fix, H, 0.5 * (R + R.T))
 
 
@@ -189,3 +264,243 @@ def baro_height(
         H[0, layout.slice("baro_bias")] = -1.0
     z = np.array([h_hat + bias_hat_m - h_baro_m])
     return Measurement("baro", float(t_s), z, H, np.array([[max(sigma_m, MIN_SIGMA_M) ** 2]]))
+
+
+# --------------------------------------------------------------------------- gradient-map matching
+
+GRADIENT_MAP_WINDOW_S = 1.0
+"""Default averaging window of the gradient-map measurement [s]."""
+
+_UNIT_TRACE_FREE = np.zeros((5, 3, 3))
+for _c, (_i, _j) in enumerate(GRADIENT_COMPONENTS):
+    _UNIT_TRACE_FREE[_c, _i, _j] = _UNIT_TRACE_FREE[_c, _j, _i] = 1.0
+    if _i == _j:
+        _UNIT_TRACE_FREE[_c, 2, 2] = -1.0
+_UNIT_TRACE_FREE.setflags(write=False)
+_ROWS = np.array([i for i, _ in GRADIENT_COMPONENTS])
+_COLS = np.array([j for _, j in GRADIENT_COMPONENTS])
+
+
+def trace_free_components(T) -> np.ndarray:
+    """Independent components ``xx, xy, xz, yy, yz`` of the trace-free part of ``T`` (..., 3, 3) -> (..., 5).
+
+    ``T`` is taken symmetric (its upper triangle is read); the trace-free part is
+    ``T - tr(T) / 3 I``.
+    """
+    T = np.asarray(T, dtype=float)
+    tr = np.trace(T, axis1=-2, axis2=-1)[..., None] / 3.0
+    return T[..., _ROWS, _COLS] - tr * (_ROWS == _COLS)
+
+
+def component_map(C_ab) -> np.ndarray:
+    """Linear map (5, 5) of the independent trace-free components from b to a axes.
+
+    ``trace_free_components(C_ab X C_ab^T) = component_map(C_ab) @ trace_free_components(X)``
+    for every symmetric trace-free ``X``; column ``c`` is the image of the unit tensor of
+    component ``c`` (``zz = -xx - yy``).
+    """
+    C = np.asarray(C_ab, dtype=float)
+    return trace_free_components(C @ _UNIT_TRACE_FREE @ C.T).T
+
+
+@numba.njit(cache=True)
+def _chain(steps):
+    """``Q_0 = I``, ``Q_{k+1} = Q_k steps_k`` for ``steps`` (n - 1, 3, 3)."""
+    n = steps.shape[0] + 1
+    Q = np.empty((n, 3, 3))
+    Q[0] = np.eye(3)
+    for k in range(n - 1):
+        Q[k + 1] = Q[k] @ steps[k]
+    return Q
+
+
+class GyroAttitude:
+    """Body attitude relative to the body axes at the first gyro sample, from the gyros alone.
+
+    ``C_{b0 b}(t)`` integrated with ``C_{k+1} = C_k Exp(phi_k)``, ``phi_k`` the trapezoid
+    increment ``(omega_k + omega_{k+1}) dt / 2`` of the inertial rates (coning neglected:
+    second order in the step's rotation); between samples ``C(t) = C_k Exp(phi_k (t - t_k) / dt)``.
+    Only attitude *changes* over a few seconds are used (a gyro bias of 1 deg/h turns the
+    body axes by 2e-6 rad in 1 s).
+
+    Parameters
+    ----------
+    t_s : (n,) array_like
+        Gyro sample times [s], strictly increasing.
+    omega_ib_b : (n, 3) array_like
+        Inertial angular rate [rad/s], body axes.
+    """
+
+    def __init__(self, t_s, omega_ib_b):
+        self.t_s = np.asarray(t_s, dtype=float)
+        w = np.asarray(omega_ib_b, dtype=float)
+        if self.t_s.ndim != 1 or len(self.t_s) < 2 or w.shape != (len(self.t_s), 3):
+            raise field_error("GyroAttitude", "times (n >= 2,) and rates (n, 3)", (self.t_s.shape, w.shape), DataError)
+        self._rate = 0.5 * (w[1:] + w[:-1])
+        self._Q = _chain(frames.rotvec_to_dcm(self._rate * np.diff(self.t_s)[:, None]))
+
+    def __call__(self, t_s) -> np.ndarray:
+        """``C_{b0 b}`` at times ``t_s`` (m,) inside the gyro record -> (m, 3, 3)."""
+        t = np.atleast_1d(np.asarray(t_s, dtype=float))
+        k = np.clip(np.searchsorted(self.t_s, t, side="right") - 1, 0, len(self.t_s) - 2)
+        return self._Q[k] @ frames.rotvec_to_dcm(self._rate[k] * (t - self.t_s[k])[:, None])
+
+
+@dataclass(frozen=True, eq=False)
+class GradientWindows:
+    """Window means of the rotation-free gradiometer tensors in their carrier frame.
+
+    Attributes
+    ----------
+    t_s : (w,) ndarray
+        Mean sample time of each window [s]: the measurement time.
+    T_c : (w, 3, 3) ndarray
+        Mean tensor [1/s^2], carrier axes: body axes at ``t_s`` for a body-fixed unit, ECI
+        for a stabilised one.
+    duration_s : (w,) ndarray
+        Samples in the window divided by the sampling rate [s]: the averaging time of the noise.
+    """
+
+    t_s: np.ndarray
+    T_c: np.ndarray
+    duration_s: np.ndarray
+
+
+def gradient_windows(
+    t_g_s, T_c, window_s: float, t_min_s: float, t_max_s: float, carrier_attitude: Callable[[np.ndarray], np.ndarray] | None = None
+) -> GradientWindows:
+    """Average gradiometer tensors over consecutive windows of ``window_s``.
+
+    Parameters
+    ----------
+    t_g_s : (n,) array_like
+        Sample times [s], strictly increasing.
+    T_c : (n, 3, 3) array_like
+        Rotation-free tensors at those times [1/s^2], carrier axes (the ``grad_T`` of
+        :meth:`aidnav.ins.GradiometerGravity.bind`).
+    window_s : float
+        Window length [s], at least two sample intervals.
+    t_min_s, t_max_s : float
+        Span a window must lie in (the IMU record) [s]; windows reaching outside, or with
+        fewer than 90 % of the samples of a full one, are dropped.
+    carrier_attitude : callable, optional
+        ``t (m,) -> (m, 3, 3)``: the carrier axes relative to a frame fixed in inertial space
+        (a :class:`GyroAttitude` for a body-fixed unit); each sample is rotated to the carrier
+        axes at its window's mean time before it is averaged. ``None``: the carrier frame is
+        inertial already (a stabilised unit).
+
+    Returns
+    -------
+    GradientWindows
+    """
+    t = np.asarray(t_g_s, dtype=float)
+    T = np.asarray(T_c, dtype=float)
+    if t.ndim != 1 or len(t) < 2 or T.shape != (len(t), 3, 3):
+        raise field_error("gradient_windows", "times (n >= 2,) and tensors (n, 3, 3)", (t.shape, T.shape), DataError)
+    dt = float(np.median(np.diff(t)))
+    if not (np.isfinite(window_s) and window_s >= 2.0 * dt):
+        raise field_error("gradient_map.window_s", f">= two gradiometer sample intervals ({2.0 * dt:.6g} s)", window_s)
+    inside = (t >= t_min_s) & (t <= t_max_s)
+    t, T = t[inside], T[inside]
+    if len(t) == 0:
+        return GradientWindows(np.zeros(0), np.zeros((0, 3, 3)), np.zeros(0))
+    w = np.floor((t - t[0]) / window_s + 1e-9).astype(np.int64)
+    counts = np.bincount(w)
+    full = int(round(window_s / dt))
+    keep = np.flatnonzero(counts >= max(2, int(0.9 * full)))  # a dropped sample is tolerated, a cut window is not
+    t_mean = np.bincount(w, weights=t) / np.maximum(counts, 1)
+    if carrier_attitude is not None:
+        used = np.isin(w, keep)
+        D = np.swapaxes(carrier_attitude(t_mean[keep]), 1, 2)[np.searchsorted(keep, w[used])] @ carrier_attitude(t[used])
+        w, T = w[used], D @ T[used] @ np.swapaxes(D, 1, 2)
+    sums_T = np.stack([np.bincount(w, weights=T[:, i, j], minlength=len(counts))[keep] for i in range(3) for j in range(3)], axis=1).reshape(-1, 3, 3)
+    n = counts[keep].astype(float)
+    return GradientWindows(t_mean[keep], sums_T / n[:, None, None], n * dt)
+
+
+def gradient_map_match(
+    layout: StateLayout,
+    t_s: float,
+    r_hat_e,
+    v_hat_e,
+    C_hat_eb,
+    omega_eb_b,
+    dt_s: float,
+    T_c,
+    duration_s: float,
+    gradiometer,
+    gradient_map,
+    noise_density,
+    map_sigma: float,
+) -> Measurement:
+    """Linearised gradient-map measurement of one window (see the module docstring).
+
+    Parameters
+    ----------
+    layout : StateLayout
+    t_s : float
+        Mean time of the window's samples [s].
+    r_hat_e, v_hat_e : (3,) array_like
+        Nominal position [m] and velocity [m/s] at the processing IMU sample, ECEF.
+    C_hat_eb : (3, 3) array_like
+        Nominal attitude at that sample.
+    omega_eb_b : (3,) array_like
+        Body rate relative to ECEF [rad/s] there, to carry the attitude over ``dt_s``.
+    dt_s : float
+        ``t_s`` minus the processing sample's time [s].
+    T_c : (3, 3) array_like
+        Window mean of the rotation-free tensor [1/s^2], carrier axes (:class:`GradientWindows`).
+    duration_s : float
+        Averaging time of the window [s] (> 0).
+    gradiometer : aidnav.records.GradiometerSamples
+        The record the window came from (its ``mounting``, ``C_bm``, ``C_im``).
+    gradient_map : aidnav.gravity.gradient_map.GradientMap
+    noise_density : (5, k) array_like
+        Gradiometer white noise ``n = S w`` of the components ``xx .. yz``, instrument axes
+        [1/s^2 sqrt(s)] (:attr:`ErrorModelParams.gradiometer_noise_density`).
+    map_sigma : float
+        Map error per independent NED component [1/s^2], >= 0 (inflated by the windows sharing
+        it, see the module docstring).
+
+    Returns
+    -------
+    Measurement
+        ``z`` (5,) [1/s^2], ``H`` on ``pos`` (``dGamma/dr``), ``att`` (body-fixed unit only)
+        and ``gradiometer_bias`` (if present), ``R`` (5, 5) [1/s^4].
+
+    Raises
+    ------
+    DataError
+        Bad input, or a nominal position outside the map.
+    """
+    S = np.atleast_2d(np.asarray(noise_density, dtype=float))
+    T = np.asarray(T_c, dtype=float)
+    if T.shape != (3, 3) or not np.isfinite(T).all():
+        raise field_error("gradient_map.T_c", "a finite (3, 3) tensor [1/s^2]", T.shape, DataError)
+    if S.shape[0] != 5 or not np.isfinite(S).all():
+        raise field_error("gradient_map.noise_density", "a finite (5, k) matrix", S.shape, DataError)
+    if not (np.isfinite(duration_s) and duration_s > 0 and np.isfinite(map_sigma) and map_sigma >= 0):
+        raise field_error("gradient_map", "duration_s > 0 [s] and map_sigma >= 0 [1/s^2]", (duration_s, map_sigma), DataError)
+    r_hat = _at_time(r_hat_e, v_hat_e, dt_s)
+    if gradiometer.mounting == "body":
+        C_ec = np.asarray(C_hat_eb, dtype=float) @ frames.rotvec_to_dcm(np.asarray(omega_eb_b, dtype=float) * dt_s)[0]
+        C_em = C_ec @ gradiometer.C_bm
+    else:
+        C_ec = frames.C_ie(t_s)[0].T
+        C_em = C_ec @ gradiometer.C_im
+    G_meas = C_ec @ T @ C_ec.T
+    Gamma, dGamma = gradient_map.gradient_and_derivative(r_hat)
+    H = np.zeros((5, layout.size))
+    H[:, layout.slice("pos")] = trace_free_components(np.moveaxis(dGamma[0], -1, 0)).T
+    if gradiometer.mounting == "body":
+        E = frames.skew(np.eye(3))  # E[k] = [e_k x]
+        H[:, layout.slice("att")] = trace_free_components(E @ G_meas - G_meas @ E).T
+    L_em = component_map(C_em)
+    if "gradiometer_bias" in layout:
+        H[:, layout.slice("gradiometer_bias")] = -L_em
+    L_en = component_map(_C_en(r_hat))
+    windows_per_length = max(1.0, gradient_map.spacing_m / max(float(np.linalg.norm(v_hat_e)) * duration_s, 1e-9))
+    R_map = map_sigma**2 * windows_per_length * (L_en @ L_en.T)
+    R = L_em @ (S @ S.T / duration_s) @ L_em.T + R_map + MIN_SIGMA_GRADIENT**2 * np.eye(5)
+    z = trace_free_components(Gamma[0]) - trace_free_components(G_meas)
+    return Measurement("gradient_map", float(t_s), z, H, 0.5 * (R + R.T))
