@@ -9,6 +9,7 @@ from scipy import stats
 from aidnav import frames
 from aidnav.analysis.metrics import nav_errors
 from aidnav.errors import DataError, EstimationError
+from aidnav.errors import ConfigError
 from aidnav.estimation.smoother import (
     ImuNoise,
     KnownGravity,
@@ -16,14 +17,18 @@ from aidnav.estimation.smoother import (
     StatePrior,
     estimated_disturbance,
     smooth,
+    trace_free_jacobian,
+    trace_free_tensor,
 )
+from aidnav.estimation.states import GRADIENT_COMPONENTS
 from aidnav.gravity import FieldSum, disturbance
 from aidnav.ins import make_gravity_source, mechanize
 from aidnav.io.scenario import load_scenario
 from aidnav.pipeline import build_truth, initial_state, simulate_sensors
 from aidnav.records import ImuSamples, PositionFixes, Trajectory
 from aidnav.sensors.imu import imu_params
-from aidnav.units import ARCSEC, MGAL
+from aidnav.sensors.gradiometer import tensor_from_float_outputs
+from aidnav.units import ARCSEC, EOTVOS, MGAL
 
 SCENARIO = "scenarios/free-inertial.toml"
 # the smoother's stochastic model: biases (turn-on, Gauss-Markov, random walk) and white noise;
@@ -49,9 +54,9 @@ def _at_nodes(traj: Trajectory, t_s: np.ndarray) -> Trajectory:
     return Trajectory(traj.t_s[idx], traj.r_e[idx], traj.v_e[idx], traj.C_eb[idx])
 
 
-def _mission(duration_s: float, seed: int):
+def _mission(duration_s: float, seed: int, extra: tuple[str, ...] = ()):
     """Noisy navigation-grade data, fixes at the start and the end only, a perturbed start state."""
-    cfg = load_scenario(SCENARIO, [f"scenario.duration_s={duration_s}", f"scenario.seed={seed}", *MODELLED_ONLY])
+    cfg = load_scenario(SCENARIO, [f"scenario.duration_s={duration_s}", f"scenario.seed={seed}", *MODELLED_ONLY, *extra])
     truth = build_truth(cfg)
     data = simulate_sensors(cfg, truth)
     ref = data.truth_at_imu
@@ -83,6 +88,22 @@ def field_runs(mission):
     cfg, truth, data, fixes, start, ins, noise = mission
     prm = SmootherParams(noise, [start], gravity_field=truth.field, baro_noise_m=0.1, baro_bias_sigma_m=2.0)
     return smooth(data.imu, ins, fixes, data.baro, params=prm), smooth(data.imu, ins, fixes, None, params=prm)
+
+
+@pytest.fixture(scope="module")
+def gradiometer_plain(mission):
+    """Gradiometer mode with the ideal gradiometer of the mission, no bias variable."""
+    return _gradiometer_run(mission)
+
+
+def _gradiometer_run(mission, **kw):
+    """Gradiometer-mode smoother run, gravitation known to 0.1 mGal at both ends."""
+    cfg, truth, data, fixes, start, ins, noise = mission
+    ref = data.truth_at_imu
+    known = KnownGravity(ref.t_s[[0, -1]], truth.field.gravitation(ref.r_e[[0, -1]]), np.full(2, 0.1 * MGAL))
+    noise_density = float(np.max(cfg.sensors.gradiometer.noise_E_per_sqrt_Hz)) * EOTVOS
+    prm = SmootherParams(noise, [start], baro_noise_m=0.1, baro_bias_sigma_m=2.0, gradient_noise_density=max(noise_density, 1e-12), **kw)
+    return smooth(data.imu, ins, fixes, data.baro, data.gradiometer, prm, known)
 
 
 @pytest.mark.parametrize("node_interval_s, tol_m", [(1.0, 0.01), (2.0, 0.05)])
@@ -160,14 +181,11 @@ def test_baro_constrains_only_up(mission, field_runs):
     assert with_baro.baro_bias_m is not None and without.baro_bias_m is None
 
 
-def test_gradiometer_mode_recovers_gravity_along_track(mission):
+def test_gradiometer_mode_recovers_gravity_along_track(mission, gradiometer_plain):
     """Gravity variables linked by the measured gradients, known at both ends: the gravity
     disturbance and the deflections of the vertical along the track are recovered."""
     cfg, truth, data, fixes, start, ins, noise = mission
-    ref = data.truth_at_imu
-    known = KnownGravity(ref.t_s[[0, -1]], truth.field.gravitation(ref.r_e[[0, -1]]), np.full(2, 0.1 * MGAL))
-    prm = SmootherParams(noise, [start], baro_noise_m=0.1, baro_bias_sigma_m=2.0, gradient_noise_density=1e-12)
-    res = smooth(data.imu, ins, fixes, data.baro, data.gradiometer, prm, known)
+    res = gradiometer_plain
     anomaly = FieldSum(*truth.field.fields[1:])
     xi, eta, dg = disturbance(anomaly, res.r_gravity_e)
     xi_est, eta_est, dg_est = estimated_disturbance(res)
@@ -204,6 +222,119 @@ def test_non_convergence_is_reported(mission):
     prm = SmootherParams(noise, [start], gravity_field=truth.field, max_iterations=1, tolerance_m=1e-9)
     with pytest.raises(EstimationError, match="convergence"):
         smooth(data.imu, ins, fixes, params=prm)
+
+
+# a gradiometer whose only errors are white noise and constant output biases: the airborne
+# preset's residual biases times 4 (an instrument before calibration, 1-2 E)
+BIAS_E = (2.0, -1.2, 1.6, -0.8, 1.2, -1.6)
+BIASED_GRADIOMETER = ("sensors.gradiometer.preset=perfect", "sensors.gradiometer.noise_E_per_sqrt_Hz=1.0", f"sensors.gradiometer.bias_E={list(BIAS_E)}")
+RMS = lambda x: float(np.sqrt(np.mean(np.square(x))))  # noqa: E731
+
+
+def test_trace_free_tensor_and_its_jacobian():
+    """The bias tensor of five components is symmetric and trace-free with those components at
+    GRADIENT_COMPONENTS, ``E(u) b == B(b) u``, and biased float outputs rebuild to such a tensor."""
+    rng = np.random.default_rng(11)
+    b, u = rng.normal(size=(7, 5)), rng.normal(size=(7, 3))
+    B = trace_free_tensor(b)
+    np.testing.assert_allclose(B, np.swapaxes(B, 1, 2), atol=0)
+    np.testing.assert_allclose(np.trace(B, axis1=1, axis2=2), 0.0, atol=1e-15)
+    np.testing.assert_array_equal(np.stack([B[:, i, j] for i, j in GRADIENT_COMPONENTS], axis=1), b)
+    np.testing.assert_allclose(np.einsum("nij,nj->ni", trace_free_jacobian(u), b), np.einsum("nij,nj->ni", B, u), rtol=1e-14, atol=1e-14)
+    # the sensor's rebuild (eq. 7.2.15-7.2.17) turns output biases into a trace-free tensor of that form
+    y, bias = rng.normal(size=(1, 6)) * 1e-6, np.array([BIAS_E]) * EOTVOS
+    dG = tensor_from_float_outputs(y + bias, np.zeros(1)) - tensor_from_float_outputs(y, np.zeros(1))
+    b_m = np.array([[dG[0, i, j] for i, j in GRADIENT_COMPONENTS]])
+    np.testing.assert_allclose(trace_free_tensor(b_m), dG, atol=1e-22)
+
+
+def test_gradiometer_bias_variables_are_exact_reparametrisation(mission, gradiometer_plain):
+    """With the bias pinned to zero by its prior, the graph with the split links (increments U_k)
+    and bias variables has the solution, covariances and chi-square of the bias-free graph."""
+    plain = gradiometer_plain
+    pinned = _gradiometer_run(mission, gradiometer_bias_sigma=1e-6 * EOTVOS)
+    assert plain.gradiometer_bias_m is None and plain.sigma_gradiometer_bias_m is None
+    assert np.abs(pinned.trajectory.r_e - plain.trajectory.r_e).max() < 1e-4
+    assert np.abs(pinned.gamma_e - plain.gamma_e).max() < 1e-11
+    np.testing.assert_allclose(pinned.sigma_r_n_m, plain.sigma_r_n_m, rtol=1e-6)
+    np.testing.assert_allclose(pinned.sigma_gamma_n_mps2, plain.sigma_gamma_n_mps2, rtol=1e-6)
+    assert pinned.dof == plain.dof and abs(pinned.chi2 - plain.chi2) < 1e-6 * plain.chi2
+    assert np.all(pinned.sigma_gradiometer_bias_m < 1.01e-6 * EOTVOS)
+
+
+@pytest.fixture(scope="module")
+def biased_mission():
+    return _mission(1200.0, 3, BIASED_GRADIOMETER)
+
+
+@pytest.fixture(scope="module")
+def biased_plain(biased_mission):
+    """The biased gradiometer's data through the bias-free model."""
+    return _gradiometer_run(biased_mission)
+
+
+@pytest.fixture(scope="module")
+def biased_const(biased_mission):
+    """The biased gradiometer's data with a constant bias of prior sigma 3 E."""
+    return _gradiometer_run(biased_mission, gradiometer_bias_sigma=3.0 * EOTVOS)
+
+
+@pytest.mark.parametrize("gm_sigma_E", [0.0, 0.5])
+def test_gradiometer_bias_is_estimated(biased_mission, biased_plain, biased_const, gm_sigma_E):
+    """Constant output biases of 1-2 E: the bias-free model is inconsistent (chi-square, NEES);
+    with the bias variable (constant, or constant plus a Gauss-Markov part) the bias is recovered
+    within 3 sigma, the gravity disturbance error drops to about half and the position error is
+    inside its sigma."""
+    cfg, truth, data, fixes, start, ins, noise = biased_mission
+    ref = data.truth_at_imu
+    dG = tensor_from_float_outputs(np.array([BIAS_E]) * EOTVOS, np.zeros(1))[0]  # the sensor's rebuild of the output biases
+    b_true = np.array([dG[i, j] for i, j in GRADIENT_COMPONENTS])
+    anomaly = FieldSum(*truth.field.fields[1:])
+    plain = biased_plain
+    if gm_sigma_E == 0.0:
+        res = biased_const
+    else:
+        res = _gradiometer_run(biased_mission, gradiometer_bias_sigma=3.0 * EOTVOS, gradiometer_bias_gm_sigma=gm_sigma_E * EOTVOS, gradiometer_bias_tau_s=1800.0)
+    z = (res.gradiometer_bias_m - b_true) / res.sigma_gradiometer_bias_m
+    dg_err = {}
+    for name, r in (("bias-free", plain), ("bias", res)):
+        _, _, dg = disturbance(anomaly, r.r_gravity_e)
+        dg_err[name] = estimated_disturbance(r)[2] - dg
+    print(f"gradiometer bias [E]: {np.round(res.gradiometer_bias_m[-1] / EOTVOS, 3)} +- {np.round(res.sigma_gradiometer_bias_m[-1] / EOTVOS, 3)}, true {np.round(b_true / EOTVOS, 3)}; "
+          f"disturbance RMS error {RMS(dg_err['bias'] / MGAL):.2f} mGal (bias-free {RMS(dg_err['bias-free'] / MGAL):.2f}); "
+          f"chi2/dof {res.chi2 / res.dof:.3f} ({plain.chi2 / plain.dof:.3f}); NEES {_nees(res, ref).mean():.2f} ({_nees(plain, ref).mean():.2f})")
+    assert res.gradiometer_bias_m.shape == (len(res.trajectory.t_s), 5)
+    assert np.all(np.abs(z) < 3.0), z
+    assert np.all(res.sigma_gradiometer_bias_m < 3.0 * EOTVOS)  # the data inform the bias
+    assert plain.chi2 - plain.dof > 10 * np.sqrt(2 * plain.dof)  # the bias-free model does not fit
+    assert abs(res.chi2 - res.dof) < 6 * np.sqrt(2 * res.dof)
+    assert RMS(dg_err["bias"]) < 0.6 * RMS(dg_err["bias-free"])
+    assert RMS(dg_err["bias"] / res.sigma_gamma_n_mps2[:, 2]) < 2.0
+    e = nav_errors(res.trajectory, _at_nodes(ref, res.trajectory.t_s)).dr_n_m
+    assert np.abs(e / res.sigma_r_n_m).max() < 4.0
+    assert 0.3 < _nees(res, ref).mean() < 9.0 < _nees(plain, ref).mean()
+
+
+def test_gauss_markov_bias_of_long_correlation_time_is_a_constant(biased_mission, biased_const):
+    """Constant ``c`` plus a Gauss-Markov part of correlation time 1e11 s: over 20 min that part
+    is a constant too, so the bias is one of prior sigma ``sqrt(sigma_c^2 + sigma_gm^2)``, which
+    the constant model with the same total sigma is (an oracle for the chain's priors)."""
+    gm = _gradiometer_run(biased_mission, gradiometer_bias_sigma=3.0 * EOTVOS, gradiometer_bias_gm_sigma=2.0 * EOTVOS, gradiometer_bias_tau_s=1e11)
+    np.testing.assert_allclose(gm.gradiometer_bias_m, biased_const.gradiometer_bias_m, rtol=0, atol=1e-4 * EOTVOS)
+    np.testing.assert_allclose(gm.sigma_gradiometer_bias_m, biased_const.sigma_gradiometer_bias_m, rtol=1e-4)
+    np.testing.assert_allclose(gm.sigma_r_n_m, biased_const.sigma_r_n_m, rtol=1e-4)
+    assert np.abs(gm.trajectory.r_e - biased_const.trajectory.r_e).max() < 1e-3
+
+
+def test_gradiometer_bias_settings_are_checked(mission):
+    cfg, truth, data, fixes, start, ins, noise = mission
+    with pytest.raises(ConfigError, match="gradiometer_bias_gm_sigma"):
+        SmootherParams(noise, [start], gradiometer_bias_sigma=1e-9, gradiometer_bias_gm_sigma=2e-9)
+    for bad in ([1e-9, 1e-9], 0.0, -1e-9):
+        with pytest.raises(ConfigError, match="gradiometer_bias_sigma"):
+            SmootherParams(noise, [start], gradiometer_bias_sigma=bad)
+    with pytest.raises(ConfigError, match="without a gradiometer"):
+        smooth(data.imu, ins, fixes, params=SmootherParams(noise, [start], gravity_field=truth.field, gradiometer_bias_sigma=1e-9))
 
 
 @pytest.mark.slow

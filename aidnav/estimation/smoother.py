@@ -37,6 +37,29 @@ gravitation at the interval midpoint.
   sigma combines the white gradient noise over the link and a floor. Gravitation known at
   some instants (:class:`KnownGravity`, e.g. at the start and the end) is tied to the
   adjacent interval.
+* Gradiometer bias (``SmootherParams.gradiometer_bias_sigma``): the measured tensor is
+  ``Gamma + B_e``, ``B_e = C_em B_m C_me`` with the trace-free ``B_m`` (components ``xx, xy,
+  xz, yy, yz``, instrument axes; ``C_em = C_eb C_bm`` with the current attitude for a
+  body-fixed unit, ``C_ei(t) C_im`` for a stabilised one, the rotations of
+  :func:`node_gradients`), so a link reads ``G_{k+1} - G_k = (Gamma_{k+1} - B_e,k+1) dr_mid``:
+  four variables, one more than gtsam's Python ``JacobianFactor`` takes. Each link is split
+  through an increment ``U_k``: ``G_{k+1} - G_k - U_k = 0`` (keys ``G_k, G_{k+1}, U_k``) and
+  ``U_k - (Gamma_{k+1} - B_e,k+1) dr_mid = 0`` (keys ``U_k, V_{k+1}`` and the bias), each of
+  sigma ``sigma_link / sqrt(2)``. ``U_k`` is in these two factors only, so eliminating it gives
+  back the one link of sigma ``sigma_link`` exactly (Gaussians in series: the variances add):
+  the same cost, estimate and covariances as a four-key factor, with no stiff constraint and
+  nothing rebuilt over the record (a reparametrisation ``G_k = G~_k - S_k d`` needs stiff ties
+  and the cumulative ``S_k`` of every interval before ``k``). The known-gravity ties are split
+  the same way through ``W_i = Gamma_j (r_mid - r_j)``. The bias is ``B_m,k = c + x_k``: a
+  constant ``c`` (variable ``C``, prior ``sqrt(sigma^2 - sigma_gm^2)``) plus, with
+  ``gradiometer_bias_gm_sigma``, a first-order Gauss-Markov ``x`` held constant over
+  ``gradiometer_bias_interval_s`` (variables ``D_i``, prior ``D_0 - c`` of ``sigma_gm`` and the
+  chain ``D_{i+1} - c = phi (D_i - c) + w`` on the keys ``D_i, D_{i+1}, C``): the model of
+  :mod:`aidnav.sensors.gradiometer` (constant plus Gauss-Markov output biases), not the EKF's
+  single Gauss-Markov block that forgets the constant part. Dropped in the linearisation of
+  the known-gravity ties: the position Jacobian of ``B_e (r_mid - r_j)`` (about 1e-3 of the
+  tie's sigma per metre and E). Cost on the 1 h boundary-value record (3600 nodes): about
+  +30 % run time (the constant alone, or with the Gauss-Markov part every 10 s).
 * Fixes: ``r_fix = r_k + v_k dt + a_k dt^2 / 2`` at the node nearest the fix (``dt`` within
   half an IMU step when fixes are node anchors), full NED covariance.
 * Baro: ``h_baro = h(r_k + v_k dt + a_k dt^2 / 2) + b_k``: only the local up direction (the
@@ -71,12 +94,15 @@ from scipy.spatial.transform import Rotation, Slerp
 from aidnav import frames
 from aidnav.earth import OMEGA_IE_E
 from aidnav.errors import ConfigError, DataError, EstimationError
+from aidnav.estimation.states import GRADIENT_COMPONENTS, per_component
 from aidnav.gravity import NormalField, gravity, integrate_gradients
 from aidnav.ins import GradiometerGravity, check_imu_steps
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory
 
 _X, _V, _B, _G, _H = (gtsam.symbol_shorthand.X, gtsam.symbol_shorthand.V, gtsam.symbol_shorthand.B,
                       gtsam.symbol_shorthand.G, gtsam.symbol_shorthand.H)  # fmt: skip
+# with a gradiometer bias: link increments U, known-gravity levers W, the bias's constant C and Gauss-Markov D
+_U, _W, _C, _D = gtsam.symbol_shorthand.U, gtsam.symbol_shorthand.W, gtsam.symbol_shorthand.C, gtsam.symbol_shorthand.D
 
 
 # --------------------------------------------------------------------------------------------
@@ -226,6 +252,20 @@ class SmootherParams:
         Gradiometer mode: white noise of the gravitation tensor [1/s^2 * sqrt(s)] (``q`` in E/sqrt(Hz) times 1e-9).
     gravity_link_sigma_mps2 : float
         Gradiometer mode: floor of each link's sigma [m/s^2] (discretization).
+    gradiometer_bias_sigma : (5,) array_like or float, optional
+        Gradiometer mode: prior sigma [1/s^2] of the gradiometer bias ``B_m`` (constant plus
+        Gauss-Markov part, scale-factor and angle errors folded in on a typical gradient, as
+        ``default_block("gradiometer_bias", ...).sigma0`` of the EKF), trace-free components
+        ``xx, xy, xz, yy, yz`` in instrument axes (a zero: that component is known to be
+        zero). None: no bias variable (the graph of an ideal gradiometer).
+    gradiometer_bias_gm_sigma : (5,) array_like or float
+        Gradiometer mode: the Gauss-Markov part of ``gradiometer_bias_sigma`` [1/s^2] (at most
+        it; the rest is a constant); 0 for a constant bias.
+    gradiometer_bias_tau_s : float
+        Correlation time of that Gauss-Markov part [s].
+    gradiometer_bias_interval_s : float
+        Spacing of the Gauss-Markov bias variables [s] (held constant in between; a small
+        fraction of ``gradiometer_bias_tau_s``).
     baro_noise_m, baro_bias_sigma_m, baro_bias_tau_s : float
         Baro white noise [m], Gauss-Markov bias sigma [m] and correlation time [s].
     integration_noise_m2_per_s : float
@@ -249,6 +289,10 @@ class SmootherParams:
     gravity_sigma_mps2: float = 1e-8
     gradient_noise_density: float = 0.0
     gravity_link_sigma_mps2: float = 1e-8
+    gradiometer_bias_sigma: Any = None
+    gradiometer_bias_gm_sigma: Any = 0.0
+    gradiometer_bias_tau_s: float = 3600.0
+    gradiometer_bias_interval_s: float = 10.0
     baro_noise_m: float = 0.1
     baro_bias_sigma_m: float = 2.0
     baro_bias_tau_s: float = 3600.0
@@ -263,7 +307,8 @@ class SmootherParams:
         if not self.priors:
             raise ConfigError("SmootherParams.priors: expected at least one StatePrior (the start), got none")
         positive = ("node_interval_s", "gravity_sigma_mps2", "gravity_link_sigma_mps2", "baro_noise_m", "baro_bias_sigma_m",
-                    "baro_bias_tau_s", "integration_noise_m2_per_s", "tolerance_m", "contradiction_chi2")  # fmt: skip
+                    "baro_bias_tau_s", "integration_noise_m2_per_s", "tolerance_m", "contradiction_chi2", "gradiometer_bias_tau_s",
+                    "gradiometer_bias_interval_s")  # fmt: skip
         for name in positive:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -272,6 +317,15 @@ class SmootherParams:
             raise ConfigError(f"SmootherParams.gradient_noise_density: expected a finite value >= 0, got {self.gradient_noise_density!r}")
         if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
             raise ConfigError(f"SmootherParams.max_iterations: expected an integer >= 1, got {self.max_iterations!r}")
+        gm = per_component("SmootherParams.gradiometer_bias_gm_sigma", self.gradiometer_bias_gm_sigma, 5)
+        object.__setattr__(self, "gradiometer_bias_gm_sigma", gm)
+        if self.gradiometer_bias_sigma is not None:
+            sigma = per_component("SmootherParams.gradiometer_bias_sigma", self.gradiometer_bias_sigma, 5)
+            if not sigma.any():
+                raise ConfigError(f"SmootherParams.gradiometer_bias_sigma: expected a sigma > 0 (or None: no bias), got {sigma.tolist()!r}")
+            object.__setattr__(self, "gradiometer_bias_sigma", sigma)
+            if (gm > sigma).any():
+                raise ConfigError(f"SmootherParams.gradiometer_bias_gm_sigma: expected at most gradiometer_bias_sigma {sigma.tolist()!r}, got {gm.tolist()!r}")
 
 
 # --------------------------------------------------------------------------------------------
@@ -306,6 +360,12 @@ class SmootherResult:
         Residual rows minus unknowns (``chi2 / dof`` near 1 for a consistent model).
     timings_s : dict
         ``preintegration_s``, ``build_s``, ``optimize_s``, ``covariance_s`` [s].
+    gradiometer_bias_m : (n, 5) or None
+        Gradiometer mode with ``params.gradiometer_bias_sigma``: estimated bias ``B_m`` of the
+        measured tensor [1/s^2] at the nodes (``Gamma_measured = Gamma + B``), trace-free
+        components ``xx, xy, xz, yy, yz``, instrument axes (one value repeated for a constant bias).
+    sigma_gradiometer_bias_m : (n, 5) or None
+        Its sigma [1/s^2] (None without covariances).
     """
 
     trajectory: Trajectory
@@ -324,6 +384,8 @@ class SmootherResult:
     chi2: float
     dof: int
     timings_s: dict = field(default_factory=dict)
+    gradiometer_bias_m: np.ndarray | None = None
+    sigma_gradiometer_bias_m: np.ndarray | None = None
 
     def __post_init__(self):
         for name in self.__dataclass_fields__:
@@ -514,6 +576,29 @@ def _pose_jac_rotation(C: np.ndarray) -> np.ndarray:
     return J
 
 
+def _trace_free_basis() -> np.ndarray:
+    """Basis tensors (5, 3, 3) of the components ``xx, xy, xz, yy, yz`` (``zz = -xx - yy``)."""
+    E = np.zeros((5, 3, 3))
+    for c, (i, j) in enumerate(GRADIENT_COMPONENTS):
+        E[c, i, j] = E[c, j, i] = 1.0
+        if i == j:
+            E[c, 2, 2] = -1.0
+    return E
+
+
+_TRACE_FREE = _trace_free_basis()
+
+
+def trace_free_tensor(b: np.ndarray) -> np.ndarray:
+    """Symmetric trace-free tensor (n, 3, 3) of its components ``b`` (n, 5) ``xx, xy, xz, yy, yz``."""
+    return np.einsum("nc,cij->nij", b, _TRACE_FREE)
+
+
+def trace_free_jacobian(u: np.ndarray) -> np.ndarray:
+    """``E(u)`` (n, 3, 5) with ``trace_free_tensor(b) @ u == E(u) @ b`` for vectors ``u`` (n, 3)."""
+    return np.einsum("cij,nj->nic", _TRACE_FREE, u)
+
+
 @dataclass
 class _State:
     """The current estimate as arrays (node-wise), extracted from gtsam Values."""
@@ -524,6 +609,10 @@ class _State:
     bias: np.ndarray  # (n, 6) acc, gyro
     gamma: np.ndarray  # (n - 1, 3)
     baro_bias: np.ndarray | None
+    dgamma: np.ndarray | None = None  # (n - 2, 3) link increments U_k (with a gradiometer bias)
+    grad_c: np.ndarray | None = None  # (5,) constant part of B_m
+    grad_b: np.ndarray | None = None  # (number of bias variables, 5) B_m (with a Gauss-Markov part)
+    dgamma_known: np.ndarray | None = None  # (m, 3) W_i of the known-gravity ties (with a gradiometer bias)
 
 
 class _Problem:
@@ -550,11 +639,32 @@ class _Problem:
                 raise ConfigError("known_gravity: expected the gravitation known at some instants for the gradiometer mode, got None")
             self.Gamma_node = node_gradients(imu, gradiometer, self.t, init.C_eb)
             self.known_node = self._anchored("KnownGravity.t_s", known_gravity.t_s, imu_dt)
+            # the interval each is tied to (the one starting at the node, the last one at the end)
+            self.known_interval = np.minimum(self.known_node, n - 2)
+            self.known_sign = np.where(self.known_interval == self.known_node, 0.5, -0.5)  # r_mid - r_j = +-(r_{k+1} - r_k) / 2
             self.known = known_gravity
+            self.mounting, self.C_bm = gradiometer.mounting, gradiometer.C_bm
+            if self.mounting == "stabilised":
+                self.C_em_node = np.swapaxes(frames.C_ie(self.t), 1, 2) @ gradiometer.C_im
         elif params.gravity_field is None:
             raise ConfigError("SmootherParams.gravity_field: expected a gravitation field without a gradiometer, got None")
         elif known_gravity is not None:
             raise ConfigError("known_gravity: expected None without a gradiometer (the field gives the gravitation), got KnownGravity")
+        elif params.gradiometer_bias_sigma is not None:
+            raise ConfigError("SmootherParams.gradiometer_bias_sigma: expected None without a gradiometer, got a sigma")
+        # gradiometer bias: a constant C (one variable) plus, with a Gauss-Markov part, the bias D_i
+        # every gradiometer_bias_interval_s (node k uses D of its group bias_group[k])
+        self.grad_bias = self.gradiometer and params.gradiometer_bias_sigma is not None
+        self.grad_gm = self.grad_bias and bool(params.gradiometer_bias_gm_sigma.any())
+        if self.grad_bias:
+            self.kU = np.array([_U(k) for k in range(max(n - 2, 0))], dtype=np.int64)
+            self.kW = np.array([_W(i) for i in range(len(self.known_node))], dtype=np.int64)
+            if self.grad_gm:
+                _, first, self.bias_group = np.unique(np.floor((self.t - self.t[0]) / params.gradiometer_bias_interval_s), return_index=True, return_inverse=True)
+                self.t_bias = self.t[first]
+                self.kD = np.array([_D(i) for i in self.bias_group], dtype=np.int64)
+            else:
+                self.kD = np.full(n, _C(0), dtype=np.int64)
         self._check_contradictions()
 
     # ---- checks
@@ -599,6 +709,13 @@ class _Problem:
                 vals.insert(_H(k), np.array([s.baro_bias[k]]))
         for k in range(self.n - 1):
             vals.insert(_G(k), s.gamma[k])
+        if self.grad_bias:
+            for keys, x in ((self.kU, s.dgamma), (self.kW, s.dgamma_known)):
+                for key, xk in zip(keys, x):
+                    vals.insert(int(key), xk)
+            vals.insert(_C(0), s.grad_c)
+            for i in range(self.n_bias_groups):
+                vals.insert(_D(i), s.grad_b[i])
         return vals
 
     def state(self, vals: gtsam.Values) -> _State:
@@ -609,7 +726,12 @@ class _Problem:
         bias = np.array([vals.atConstantBias(_B(k)).vector() for k in range(self.n)])
         gamma = np.array([vals.atVector(_G(k)) for k in range(self.n - 1)])
         hb = np.array([vals.atVector(_H(k))[0] for k in range(self.n)]) if self.baro is not None else None
-        return _State(r, v, C, bias, gamma, hb)
+        if not self.grad_bias:
+            return _State(r, v, C, bias, gamma, hb)
+        dgamma = np.array([vals.atVector(int(key)) for key in self.kU]).reshape(-1, 3)
+        grad_b = np.array([vals.atVector(_D(i)) for i in range(self.n_bias_groups)]) if self.grad_gm else None
+        dgamma_known = np.array([vals.atVector(int(key)) for key in self.kW])
+        return _State(r, v, C, bias, gamma, hb, dgamma, vals.atVector(_C(0)), grad_b, dgamma_known)
 
     # ---- nonlinear part
     def imu_graph(self, pims) -> gtsam.NonlinearFactorGraph:
@@ -621,6 +743,8 @@ class _Problem:
     # ---- linear part
     def linear(self, s: _State) -> list[_Linear]:
         out = [*self._priors(s), self._bias_prior(s), *self._gravity(s)]
+        if self.grad_bias:
+            out += self._gradiometer_bias(s)
         if self.fixes is not None and len(self.fixes):
             out.append(self._fixes(s))
         if self.baro is not None and len(self.baro):
@@ -713,44 +837,113 @@ class _Problem:
             return [_Linear([self.kG[k], self.kX[k], self.kX[k + 1]],
                             [w * I3, A0, A1], b)]  # fmt: skip
         out = []
+        B_e = self._bias_e(s) if self.grad_bias else None
         if n > 2:
-            # links G_{k+1} - G_k = Gamma_{k+1} (r_mid,k+1 - r_mid,k), through v_{k+1} for the Jacobian
+            # links G_{k+1} - G_k = (Gamma_{k+1} - B_e,k+1) (r_mid,k+1 - r_mid,k), through v_{k+1} for the Jacobian
             j = np.arange(n - 2)
             dt_mid = self.t_mid[1:] - self.t_mid[:-1]
             dr_mid = r_mid[1:] - r_mid[:-1]
             Gamma = self.Gamma_node[1:-1]
             sig = np.sqrt(self.p.gravity_link_sigma_mps2**2 + (self.p.gradient_noise_density**2 / dt_mid) * np.sum(dr_mid**2, axis=1) / 3.0)
-            w = (1.0 / sig)[:, None, None]
-            res = s.gamma[1:] - s.gamma[:-1] - np.einsum("nij,nj->ni", Gamma, dr_mid)
-            out.append(
-                _Linear(
-                    [self.kG[j], self.kG[j + 1], self.kV[j + 1]],
-                    [-w * I3[:-1], w * I3[:-1], -w * Gamma * dt_mid[:, None, None]],
-                    -res / sig[:, None],
+            if B_e is None:
+                w = (1.0 / sig)[:, None, None]
+                res = s.gamma[1:] - s.gamma[:-1] - np.einsum("nij,nj->ni", Gamma, dr_mid)
+                out.append(
+                    _Linear(
+                        [self.kG[j], self.kG[j + 1], self.kV[j + 1]],
+                        [-w * I3[:-1], w * I3[:-1], -w * Gamma * dt_mid[:, None, None]],
+                        -res / sig[:, None],
+                    )
                 )
-            )
-        # known gravitation at nodes: tied to the adjacent interval, G_k = gamma_known + Gamma (r_mid,k - r_j)
+            else:
+                # split through the increments U_k, each half with sigma / sqrt(2): exact (see the module docstring)
+                sig = sig / math.sqrt(2.0)
+                w = (1.0 / sig)[:, None, None]
+                Gamma = Gamma - B_e[1:-1]
+                C_em = self._C_em(s)[1:-1]
+                u_m = np.einsum("nji,nj->ni", C_em, dr_mid)
+                A_D = C_em @ trace_free_jacobian(u_m)
+                res_a = s.gamma[1:] - s.gamma[:-1] - s.dgamma
+                res_b = s.dgamma - np.einsum("nij,nj->ni", Gamma, dr_mid)
+                out.append(_Linear([self.kG[j], self.kG[j + 1], self.kU[j]],
+                                   [-w * I3[:-1], w * I3[:-1], -w * I3[:-1]], -res_a / sig[:, None]))  # fmt: skip
+                out.append(_Linear([self.kU[j], self.kV[j + 1], self.kD[j + 1]],
+                                   [w * I3[:-1], -w * Gamma * dt_mid[:, None, None], w * A_D], -res_b / sig[:, None]))  # fmt: skip
+        # known gravitation at nodes: tied to the adjacent interval, G_k = gamma_known + (Gamma - B_e) (r_mid,k - r_j)
         kg = self.known
-        j = self.known_node
-        kk = np.minimum(j, n - 2)  # the interval starting at the node, the last one at the end
-        sign = np.where(kk == j, 0.5, -0.5)  # r_mid - r_j = +-(r_{k+1} - r_k) / 2
+        j, kk, sign = self.known_node, self.known_interval, self.known_sign
         Gamma = self.Gamma_node[j]
-        w = (1.0 / kg.sigma_mps2)[:, None, None]
-        dr = sign[:, None] * (s.r[kk + 1] - s.r[kk])
-        res = s.gamma[kk] - kg.gamma_e - np.einsum("nij,nj->ni", Gamma, dr)
+        I3k = np.broadcast_to(np.eye(3), (len(kk), 3, 3))
+        sig = kg.sigma_mps2 if B_e is None else kg.sigma_mps2 / math.sqrt(2.0)
+        w = (1.0 / sig)[:, None, None]
+        dr = self.known_lever(s)
+        Gamma_dr = np.einsum("nij,nj->ni", Gamma, dr)
         A_k = w * sign[:, None, None] * Gamma @ _pose_jac_position(s.C[kk])
         A_k1 = -w * sign[:, None, None] * Gamma @ _pose_jac_position(s.C[kk + 1])
-        out.append(
-            _Linear(
-                [self.kG[kk], self.kX[kk], self.kX[kk + 1]],
-                [w * np.broadcast_to(np.eye(3), (len(kk), 3, 3)), A_k, A_k1],
-                -res / kg.sigma_mps2[:, None],
-            )
-        )
+        if B_e is None:
+            res = s.gamma[kk] - kg.gamma_e - Gamma_dr
+            out.append(_Linear([self.kG[kk], self.kX[kk], self.kX[kk + 1]], [w * I3k, A_k, A_k1], -res / sig[:, None]))
+            return out
+        # with a bias: split like the links, through W_i = Gamma dr (the position Jacobian of B_e dr dropped, see the module docstring)
+        C_em = self._C_em(s)[j]
+        A_D = C_em @ trace_free_jacobian(np.einsum("nji,nj->ni", C_em, dr))
+        res_a = s.dgamma_known - Gamma_dr
+        res_b = s.gamma[kk] - kg.gamma_e - s.dgamma_known + np.einsum("nij,nj->ni", B_e[j], dr)
+        out.append(_Linear([self.kW, self.kX[kk], self.kX[kk + 1]], [w * I3k, A_k, A_k1], -res_a / sig[:, None]))
+        out.append(_Linear([self.kG[kk], self.kW, self.kD[j]], [w * I3k, -w * I3k, w * A_D], -res_b / sig[:, None]))
+        return out
+
+    def known_lever(self, s: _State) -> np.ndarray:
+        """``r_mid,k - r_j`` of the known-gravity ties (m, 3) [m], ECEF."""
+        kk = self.known_interval
+        return self.known_sign[:, None] * (s.r[kk + 1] - s.r[kk])
+
+    def _C_em(self, s: _State) -> np.ndarray:
+        """Instrument-to-ECEF rotation at the nodes: ``C_eb C_bm`` (current attitude) or ``C_ei(t) C_im``."""
+        return s.C @ self.C_bm if self.mounting == "body" else self.C_em_node
+
+    def _bias_e(self, s: _State) -> np.ndarray:
+        """Gradiometer bias at the nodes in ECEF, ``C_em B_m C_me`` (n, 3, 3) [1/s^2]."""
+        C_em = self._C_em(s)
+        return C_em @ trace_free_tensor(self.bias_nodes(s)) @ np.swapaxes(C_em, 1, 2)
+
+    @property
+    def n_bias_groups(self) -> int:
+        """Number of Gauss-Markov bias variables ``D_i`` (0 for a constant bias)."""
+        return len(self.t_bias) if self.grad_gm else 0
+
+    def bias_nodes(self, s: _State) -> np.ndarray:
+        """Gradiometer bias ``B_m`` at the nodes (n, 5) [1/s^2]."""
+        return s.grad_b[self.bias_group] if self.grad_gm else np.broadcast_to(s.grad_c, (self.n, 5))
+
+    def _gradiometer_bias(self, s: _State) -> list[_Linear]:
+        """``B_k = c + x_k``: prior of the constant ``c`` and, with a Gauss-Markov part, of ``B_0 - c``
+        and the chain ``B_{k+1} - c = phi (B_k - c) + w``."""
+        p = self.p
+        sig0, sig_gm = p.gradiometer_bias_sigma, p.gradiometer_bias_gm_sigma
+        floor = 1e-6 * sig0.max()  # a component without that part: a very stiff factor
+        sig_c = np.maximum(np.sqrt(sig0**2 - sig_gm**2), floor)
+        kc = np.array([_C(0)])
+        out = [_Linear([kc], [np.diag(1.0 / sig_c)[None]], (-s.grad_c / sig_c)[None])]
+        if not self.grad_gm:
+            return out
+        I5 = np.eye(5)
+        w0 = 1.0 / np.maximum(sig_gm, floor)
+        out.append(_Linear([np.array([_D(0)]), kc], [np.diag(w0)[None], -np.diag(w0)[None]], (-(s.grad_b[0] - s.grad_c) * w0)[None]))
+        m = self.n_bias_groups - 1
+        if m == 0:
+            return out
+        kD = np.array([_D(i) for i in range(m + 1)], dtype=np.int64)
+        phi = np.exp(-np.diff(self.t_bias) / p.gradiometer_bias_tau_s)[:, None]
+        w = 1.0 / np.maximum(sig_gm * np.sqrt(1.0 - phi**2), floor)  # (m, 5)
+        res = s.grad_b[1:] - s.grad_c - phi * (s.grad_b[:-1] - s.grad_c)
+        out.append(_Linear([kD[:-1], kD[1:], np.full(m, kc[0])],
+                           [-(phi * w)[:, :, None] * I5, w[:, :, None] * I5, -((1.0 - phi) * w)[:, :, None] * I5], -res * w))  # fmt: skip
         return out
 
     def unknowns(self) -> int:
-        return self.n * (15 + (1 if self.baro is not None else 0)) + 3 * (self.n - 1)
+        n_link = 3 * (max(self.n - 2, 0) + len(self.kW)) + 5 * (1 + self.n_bias_groups) if self.grad_bias else 0
+        return self.n * (15 + (1 if self.baro is not None else 0)) + 3 * (self.n - 1) + n_link
 
 
 def _initial_gravity(problem: _Problem, init: Trajectory, known: KnownGravity | None) -> np.ndarray:
@@ -833,13 +1026,17 @@ def smooth(
     gamma0 = _initial_gravity(problem, init, known_gravity)
     state = _State(init.r_e.copy(), init.v_e.copy(), init.C_eb.copy(), np.zeros((problem.n, 6)), gamma0,
                    np.zeros(problem.n) if baro is not None else None)  # fmt: skip
+    if problem.grad_bias:
+        state.dgamma, state.grad_c = np.diff(gamma0, axis=0), np.zeros(5)
+        state.grad_b = np.zeros((problem.n_bias_groups, 5)) if problem.grad_gm else None
+        state.dgamma_known = np.einsum("nij,nj->ni", problem.Gamma_node[problem.known_node], problem.known_lever(state))
     values = problem.values(state)
     t_opt = time.perf_counter()
     values, state, linear, iterations = _gauss_newton(problem, graph, values, state)
     chi2 = 2.0 * graph.error(values) + sum(x.chi2 for x in linear)
     rows = 15 * len(pims) + sum(x.b.size for x in linear)
     t_cov = time.perf_counter()
-    cov = _covariances(problem, graph, linear, values, state) if params.covariances else (None,) * 5
+    cov = _covariances(problem, graph, linear, values, state) if params.covariances else (None,) * 6
     t_end = time.perf_counter()
     timings = {
         "preintegration_s": t_build - t_pre,
@@ -848,9 +1045,11 @@ def smooth(
         "covariance_s": t_end - t_cov,
     }
     traj = Trajectory(problem.t, state.r, state.v, _orthonormal(state.C))
+    grad_bias = np.array(problem.bias_nodes(state)) if problem.grad_bias else None
     return SmootherResult(
         traj, state.bias[:, :3].copy(), state.bias[:, 3:].copy(), state.baro_bias, problem.t_mid.copy(),
-        0.5 * (state.r[1:] + state.r[:-1]), state.gamma, *cov, iterations, float(chi2), int(rows - problem.unknowns()), timings,
+        0.5 * (state.r[1:] + state.r[:-1]), state.gamma, *cov[:5], iterations, float(chi2), int(rows - problem.unknowns()), timings,
+        grad_bias, cov[5],
     )  # fmt: skip
 
 
@@ -923,7 +1122,7 @@ def _scaled(delta: gtsam.VectorValues, scale: float) -> gtsam.VectorValues:
 
 
 def _covariances(problem: _Problem, graph, linear, values, state):
-    """Per-node covariances from ISAM2 (QR factorization) on the converged graph."""
+    """Per-node covariances from ISAM2 (QR factorization) on the converged graph (and the gradiometer bias sigma)."""
     prm = gtsam.ISAM2Params()
     prm.setFactorization("QR")
     isam = gtsam.ISAM2(prm)
@@ -949,7 +1148,13 @@ def _covariances(problem: _Problem, graph, linear, values, state):
         if sig_gamma is not None and k < n - 1:
             sig_gamma[k] = np.sqrt(np.diag(C_ne_mid[k] @ isam.marginalCovariance(_G(k)) @ C_ne_mid[k].T))
     diag = lambda P: np.sqrt(np.einsum("nii->ni", P))  # noqa: E731
-    return P_r, diag(P_r), diag(P_v), diag(P_psi), sig_gamma
+    sig_bias = None
+    if problem.grad_bias:
+        if problem.grad_gm:
+            sig_bias = diag(np.array([isam.marginalCovariance(_D(i)) for i in range(problem.n_bias_groups)]))[problem.bias_group]
+        else:
+            sig_bias = np.broadcast_to(diag(isam.marginalCovariance(_C(0))[None]), (n, 5)).copy()
+    return P_r, diag(P_r), diag(P_v), diag(P_psi), sig_gamma, sig_bias
 
 
 def _orthonormal(C: np.ndarray) -> np.ndarray:
