@@ -30,6 +30,7 @@ from pydantic.fields import FieldInfo
 
 from aidnav.errors import AidnavError, ConfigError
 from aidnav.io.schema import ScenarioConfig
+from aidnav.io.schema_data import resolve_data_paths
 from aidnav.io.sensor_schema import REPO_PRESET_DIR, resolve_presets
 
 __all__ = [
@@ -393,9 +394,13 @@ def load_scenario(path: str | Path, overrides: Iterable[str] = ()) -> ScenarioCo
     ConfigError
         Missing or unreadable file, TOML syntax error (with line and column), unknown key,
         unknown preset or invalid value; always one line naming the key and the value.
+
+    Notes
+    -----
+    The ``file`` of every ``[data.*]`` table is taken relative to the scenario file's folder.
     """
     path = Path(path)
-    raw = apply_overrides(_read_toml(path), overrides)
+    raw = resolve_data_paths(apply_overrides(_read_toml(path), overrides), path.resolve().parent)
     return scenario_from_dict(raw, [path.resolve().parent / "sensors", REPO_PRESET_DIR])
 
 

@@ -17,8 +17,9 @@ from typing import Annotated, Literal, Union
 
 from pydantic import ConfigDict, Field, model_validator
 
-from aidnav.errors import field_error
+from aidnav.errors import ConfigError, field_error
 from aidnav.io.base import StrictModel
+from aidnav.io.schema_data import DataConfig
 from aidnav.io.sensor_schema import SensorsConfig
 
 
@@ -321,13 +322,63 @@ class StateBlockConfig(_Section):
     sections (see :func:`aidnav.estimation.ekf.default_block`).
     """
 
-    name: str
+    name: str = Field(description="block name, one of aidnav.estimation.states.BLOCK_COMPONENTS")
     sigma0: Components | None = None
-    process: Literal["constant", "random_walk", "gauss_markov"] | None = None
+    process: Literal["constant", "random_walk", "gauss_markov"] | None = Field(
+        None, description="process model: constant, random walk (density) or first-order Gauss-Markov (sigma, tau_s or correlation_length_m)"
+    )
     density: Components | None = None
     sigma: Components | None = None
     tau_s: Components | None = None
     correlation_length_m: Components | None = None
+
+
+class GradientMapConfig(_Section):
+    """``gradient_map`` of an EKF: the map the ``"gradient-map"`` aid matches the gradiometer against.
+
+    Either ``{ file = "map.npz" }``, a map written by
+    :meth:`aidnav.gravity.gradient_map.GradientMap.save` (a relative path is taken from the
+    scenario file's directory), or ``{ from_truth = true, spacing_m = ..., margin_m = ... }``,
+    the scenario's true field sampled over the bounding box of the track
+    (:meth:`~aidnav.gravity.gradient_map.GradientMap.around_track`).
+
+    Attributes
+    ----------
+    file : str, optional
+        Path of the ``.npz`` map.
+    from_truth : bool
+        Build the map from the true field.
+    spacing_m : float
+        Grid spacing of a map built from the truth, > 0 [m] (default 1000).
+    margin_m : float
+        Margin around the track's box of a map built from the truth, >= 0 [m] (default 5000).
+    error_E : float
+        Map error sigma per independent component [E], >= 0: the filter's map error and, for a
+        map built from the truth, the sigma of the independent error drawn at every node
+        (so that the filter's assumption is what the simulated map has).
+    window_s : float
+        Averaging window of the gradiometer samples per measurement, in (0, 60] [s].
+    """
+
+    file: str | None = Field(None, min_length=1)
+    from_truth: bool = False
+    spacing_m: float | None = Field(None, gt=0.0)
+    margin_m: float | None = Field(None, ge=0.0)
+    error_E: float = Field(1.0, ge=0.0)
+    window_s: float = Field(1.0, gt=0.0, le=60.0)
+
+    @model_validator(mode="after")
+    def _one_source(self) -> GradientMapConfig:
+        if (self.file is not None) == self.from_truth:
+            raise field_error("gradient_map", "exactly one of file = '...' and from_truth = true", {"file": self.file, "from_truth": self.from_truth})
+        if self.file is not None:
+            for key in ("spacing_m", "margin_m"):
+                if getattr(self, key) is not None:
+                    raise field_error(f"gradient_map.{key}", "no value with a map file (only with from_truth = true)", getattr(self, key))
+        else:
+            object.__setattr__(self, "spacing_m", 1000.0 if self.spacing_m is None else self.spacing_m)
+            object.__setattr__(self, "margin_m", 5000.0 if self.margin_m is None else self.margin_m)
+        return self
 
 
 class EkfEstimator(_EstimatorBase):
@@ -339,10 +390,13 @@ class EkfEstimator(_EstimatorBase):
         Gravity source of the mechanization (and meaning of the ``gravity`` block).
     gradient_rule : {"trapezoid", "first-order"}
         Integration rule of gradiometer-derived gravity (``gravity = "gradiometer"``).
-    aids : list of {"baro", "fixes"}
+    aids : list of {"baro", "fixes", "gradient-map"}
         Measurements used. An aid whose sensor section is disabled is skipped (and the
         ``baro_bias`` block dropped without baro), so ``--set sensors.baro.enabled=false``
-        runs the same estimator unaided in height.
+        runs the same estimator unaided in height. ``"gradient-map"`` matches the
+        gradiometer against ``gradient_map`` (and needs that table).
+    gradient_map : GradientMapConfig, optional
+        The map of the ``"gradient-map"`` aid.
     states : list of str or table
         Error-state blocks in order, ``pos``, ``vel``, ``att`` first; a table
         ``{name = "...", sigma0 = ..., process = ..., ...}`` overrides the defaults.
@@ -358,7 +412,8 @@ class EkfEstimator(_EstimatorBase):
 
     kind: Literal["ekf"]
     gradient_rule: Literal["trapezoid", "first-order"] = "trapezoid"
-    aids: list[Literal["baro", "fixes"]] = ["baro", "fixes"]
+    aids: list[Literal["baro", "fixes", "gradient-map"]] = ["baro", "fixes"]
+    gradient_map: GradientMapConfig | None = None
     states: list[Union[str, StateBlockConfig]] = ["pos", "vel", "att", "acc_bias", "gyro_bias"]
     covariance_step_s: float = Field(0.1, gt=0.0, le=10.0)
     gate_probability: float = Field(0.999, gt=0.0, lt=1.0)
@@ -376,10 +431,62 @@ class EkfEstimator(_EstimatorBase):
             raise field_error("states", "each block once", names)
         if names[:3] != ["pos", "vel", "att"]:
             raise field_error("states", "['pos', 'vel', 'att'] first", names)
+        if ("gradient-map" in self.aids) != (self.gradient_map is not None):
+            raise field_error(
+                "gradient_map", "a gradient_map table exactly when aids has 'gradient-map'", {"aids": self.aids, "gradient_map": self.gradient_map is not None}
+            )
         return self
 
 
-ESTIMATOR_KINDS = (InsEstimator, EkfEstimator)
+class RtsEstimator(_Section):
+    """Rauch-Tung-Striebel smoother on the output of an EKF of the same scenario
+    (:mod:`aidnav.estimation.rts`): the filter's record run backwards.
+
+    Attributes
+    ----------
+    filter : str
+        Name of the ``kind = "ekf"`` estimator it smooths, declared before it.
+    """
+
+    kind: Literal["rts"]
+    filter: str
+
+
+class SmootherEstimator(_EstimatorBase):
+    """GTSAM factor-graph smoother of the whole record (:mod:`aidnav.estimation.smoother`).
+
+    Attributes
+    ----------
+    gravity : {"truth", "normal", "gradiometer"}
+        ``truth`` / ``normal``: each node interval's gravitation tied to that field;
+        ``gradiometer``: gravitation variables linked by the measured gradients, known at the
+        start and the end (from the true field).
+    init : str
+        Name of the ``kind = "ekf"`` estimator, declared before it, whose trajectory
+        initialises the graph (and whose initial state and sigmas give the start prior).
+    aids : list of {"baro", "fixes"}
+        Measurements used; an aid whose sensor section is disabled is skipped.
+    node_interval_s : float
+        Node spacing [s].
+    gravity_sigma_mgal : float
+        Field mode: sigma of each interval's tie to the field [mGal] (the model's error:
+        about the anomaly RMS for ``normal``; 1e-3 for ``truth``).
+    known_gravity_sigma_mgal : float
+        Gradiometer mode: sigma of the gravitation known at the start and the end [mGal].
+    max_iterations : int
+        Gauss-Newton iterations before the run fails.
+    """
+
+    kind: Literal["smoother"]
+    init: str
+    aids: list[Literal["baro", "fixes"]] = ["baro", "fixes"]
+    node_interval_s: float = Field(1.0, ge=0.1, le=10.0)
+    gravity_sigma_mgal: float = Field(30.0, gt=0.0, allow_inf_nan=False)
+    known_gravity_sigma_mgal: float = Field(0.1, gt=0.0, allow_inf_nan=False)
+    max_iterations: int = Field(20, ge=1, le=200)
+
+
+ESTIMATOR_KINDS = (InsEstimator, EkfEstimator, RtsEstimator, SmootherEstimator)
 """Estimator models, selected by their ``kind``."""
 Estimator = Annotated[Union[ESTIMATOR_KINDS], Field(discriminator="kind")]
 
@@ -406,10 +513,16 @@ class OutputConfig(_Section):
 
 
 class ScenarioConfig(_Section):
-    """A whole scenario file, validated (the root model)."""
+    """A whole scenario file, validated (the root model).
+
+    A simulated scenario has a ``[trajectory]``; a recorded one a ``[data]`` section
+    (:mod:`aidnav.io.schema_data`) instead, whose ``[gravity]`` then defaults to the normal
+    field and is the model of the estimators (no truth field exists).
+    """
 
     scenario: ScenarioSection
-    trajectory: TrajectoryConfig
+    trajectory: TrajectoryConfig | None = None
+    data: DataConfig | None = None
     gravity: GravityConfig = GravityConfig()
     sensors: SensorsConfig = SensorsConfig()
     estimators: dict[str, Estimator] = Field(min_length=1)
@@ -417,12 +530,26 @@ class ScenarioConfig(_Section):
 
     @model_validator(mode="after")
     def _consistent(self) -> ScenarioConfig:
-        for name, est in self.estimators.items():
+        if self.trajectory is None and self.data is None:  # the message of a missing required table, as before [data]
+            raise ConfigError("trajectory: expected a value (required key), got nothing")
+        if self.trajectory is not None and self.data is not None:
+            raise field_error("trajectory", "exactly one of [trajectory] (simulated) and [data] (recorded)", "both")
+        if self.data is not None:
+            for name, est in self.estimators.items():
+                if getattr(est, "gravity", "normal") != "normal":
+                    raise field_error(f"estimators.{name}.gravity", "'normal' with recorded [data] (no truth field)", est.gravity)
+        names = list(self.estimators)
+        for i, (name, est) in enumerate(self.estimators.items()):
             if not ESTIMATOR_NAME.fullmatch(name) or name in RESERVED_NAMES:
                 raise field_error(
                     f"estimators.{name}", f"a name of letters, digits, '-' and '_' other than {sorted(RESERVED_NAMES)}", name
                 )
-            if est.gravity == "gradiometer" and not self.sensors.gradiometer.enabled:
+            source = {"rts": "filter", "smoother": "init"}.get(est.kind)
+            if source is not None:
+                ekfs = [n for n in names[:i] if self.estimators[n].kind == "ekf"]
+                if getattr(est, source) not in ekfs:
+                    raise field_error(f"estimators.{name}.{source}", f"the name of an ekf estimator declared before it, one of {ekfs}", getattr(est, source))
+            if getattr(est, "gravity", None) == "gradiometer" and not self.sensors.gradiometer.enabled:
                 raise field_error(
                     f"estimators.{name}.gravity",
                     "a source whose sensor is enabled (sensors.gradiometer.enabled = false)",

@@ -1,0 +1,388 @@
+"""Recorded scenarios: read the ``[data]`` files, fix the IMU time base, align.
+
+:func:`load_recorded` turns the ``[data]`` section of a scenario
+(:mod:`aidnav.io.schema_data`) into a :class:`RecordedData`: the records the estimators
+take (IMU, fixes, baro, gradiometer), the reference track to score against, the fix lever
+arm and the initial navigation state with its covariance from
+:func:`aidnav.ins.alignment.coarse_alignment`.
+
+Steps
+-----
+1. Resolve every file relative to the scenario folder (:func:`resolve_data_file`).
+2. Read the IMU (:func:`aidnav.io.readers.read_imu_log` or
+   :func:`aidnav.io.export.read_sensor_csv`), add ``time_offset_s``, optionally replace
+   the tags by a uniform clock (:func:`uniform_clock`) and keep the ``start_s`` / ``end_s``
+   window.
+3. Read the fixes (RTKLIB ``.pos`` or aidnav CSV), scale their sigmas; their velocity (for
+   the alignment) is differenced from the positions or, with ``velocity = "receiver"``,
+   the file's own.
+4. Align: the static window, levelling and GNSS-course heading give the state at the end
+   of the static window; the IMU record is cut to start there (an estimator's initial
+   state is at ``imu.t_s[0]``) and to last at most ``scenario.duration_s``. With
+   ``remove_static_gyro_bias`` the static mean gyro output is subtracted from every sample.
+5. Read the reference and interpolate it (cubic Hermite in position with its velocities)
+   to the IMU times it covers.
+
+Times stay on the recording's scale (GPST seconds since 1970 for RTKLIB files);
+``RecordedData.t0_s`` is the first IMU time, for plots in seconds from the start.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import CubicHermiteSpline
+
+from aidnav import frames, units
+from aidnav.errors import ConfigError, DataError, field_error
+from aidnav.ins.alignment import Alignment, GnssVelocity, coarse_alignment, gnss_velocity
+from aidnav.io.export import read_sensor_csv
+from aidnav.io.readers import ImuLogSpec, read_imu_log, read_rtklib_pos
+from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory
+
+__all__ = [
+    "RecordedData",
+    "ReferenceTrack",
+    "initial_covariance",
+    "interpolate_track",
+    "load_recorded",
+    "resolve_data_file",
+    "uniform_clock",
+]
+
+MAX_CLOCK_RESIDUAL_STEPS = 0.5
+"""Largest tag residual from the uniform clock accepted by :func:`uniform_clock` [median steps]."""
+REFERENCE_GAP_STEPS = 1.5
+"""A reference gap longer than this many median epochs is not interpolated across."""
+
+
+@dataclass(frozen=True, eq=False)
+class ReferenceTrack:
+    """A reference trajectory at the IMU times it covers (read-only arrays).
+
+    Attributes
+    ----------
+    t_s : (m,) IMU times covered [s]
+    k : (m,) int, their IMU sample indices
+    r_e : (m, 3) position of the reference point [m], ECEF
+    v_e : (m, 3) its velocity relative to the Earth [m/s], ECEF
+    lever_arm_b_m : (3,) reference point relative to the IMU, body axes [m]: an estimate is
+        compared as ``r_hat_e + C_hat_eb @ lever_arm_b_m`` (the velocity lever term
+        ``C_eb (omega_eb_b x l)`` is below 1 cm/s for a lever of decimetres)
+    """
+
+    t_s: np.ndarray
+    k: np.ndarray
+    r_e: np.ndarray
+    v_e: np.ndarray
+    lever_arm_b_m: np.ndarray
+
+    def __post_init__(self):
+        for name in ("t_s", "k", "r_e", "v_e", "lever_arm_b_m"):
+            a = np.array(getattr(self, name), dtype=np.int64 if name == "k" else float)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
+
+@dataclass(frozen=True, eq=False)
+class RecordedData:
+    """The records of a recorded scenario, ready for the estimators.
+
+    Attributes
+    ----------
+    imu : ImuSamples
+        Starting at the alignment instant (``initial.t_s[0] == imu.t_s[0]``), static gyro
+        mean removed if so configured.
+    fixes : PositionFixes or None
+        Antenna positions with their (scaled) sigmas.
+    baro, gradiometer : optional records
+    reference : ReferenceTrack or None
+    fix_lever_arm_b_m : (3,) ndarray
+        Antenna relative to the IMU, body axes [m] (``EkfSettings.fix_lever_arm_b_m``).
+    initial : Trajectory
+        Initial navigation state of the IMU at ``imu.t_s[0]``.
+    P_nav : (9, 9) ndarray
+        Its covariance, ``(dr, dv, psi)`` in ECEF [m, m/s, rad].
+    alignment : Alignment
+        The full alignment result (static window, angles, sigmas).
+    gyro_bias_removed_b_radps : (3,) ndarray
+        Subtracted from every gyro sample [rad/s], body axes (zeros if none).
+    time_offset_s : float
+        Offset added to the IMU tags [s].
+    t0_s : float
+        First IMU time [s].
+    velocity : GnssVelocity or None
+        Antenna velocities of the fix source (from the receiver or differenced).
+    """
+
+    imu: ImuSamples
+    fixes: PositionFixes | None
+    baro: BaroSamples | None
+    gradiometer: GradiometerSamples | None
+    reference: ReferenceTrack | None
+    fix_lever_arm_b_m: np.ndarray
+    initial: Trajectory
+    P_nav: np.ndarray
+    alignment: Alignment
+    gyro_bias_removed_b_radps: np.ndarray
+    time_offset_s: float
+    t0_s: float
+    velocity: GnssVelocity | None = None
+
+    def __post_init__(self):
+        for name in ("fix_lever_arm_b_m", "P_nav", "gyro_bias_removed_b_radps"):
+            a = np.array(getattr(self, name), dtype=float)
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+
+
+def resolve_data_file(key: str, file: str, base_dir) -> Path:
+    """The file of a ``[data.*]`` table: absolute as given, else relative to ``base_dir``.
+
+    Raises
+    ------
+    ConfigError
+        No such file; the message names the key and the resolved path.
+    """
+    p = Path(file)
+    path = p if p.is_absolute() else Path(base_dir) / p
+    if not path.is_file():
+        raise ConfigError(f"data.{key}.file: expected an existing file, got {file!r} (resolved to {str(path.resolve())!r}: no such file)")
+    return path
+
+
+def uniform_clock(t_s) -> np.ndarray:
+    """Replace jittered sample tags by the least-squares straight line through them.
+
+    A sensor sampling on its own clock and logged with quantised or jittered tags has its
+    true sample instants on a line ``t = a + b n``; integrating with the jittered steps
+    would turn every step error ``d dt`` into a velocity error ``f d dt`` (1 cm/s for 1 ms
+    against gravity). Each step is counted as ``round(dt / median)`` sample periods (so a
+    dropped sample keeps its slot), and the line is fitted to the tags.
+
+    Parameters
+    ----------
+    t_s : (n,) array_like
+        Strictly increasing tags [s].
+
+    Returns
+    -------
+    (n,) ndarray
+        The fitted instants [s].
+
+    Raises
+    ------
+    DataError
+        A tag further than :data:`MAX_CLOCK_RESIDUAL_STEPS` median steps from the line (the
+        tags do not come from one uniform clock).
+    """
+    t = np.asarray(t_s, dtype=float)
+    dt = np.diff(t)
+    step = float(np.median(dt))
+    n = np.concatenate([[0.0], np.cumsum(np.maximum(np.round(dt / step), 1.0))])
+    t_rel = t - t[0]
+    b, a = np.polyfit(n, t_rel, 1)
+    resid = t_rel - (a + b * n)
+    k = int(np.argmax(np.abs(resid)))
+    if abs(resid[k]) > MAX_CLOCK_RESIDUAL_STEPS * step:
+        raise field_error(
+            "data.imu.uniform_clock",
+            f"tags within {MAX_CLOCK_RESIDUAL_STEPS} steps ({MAX_CLOCK_RESIDUAL_STEPS * step:.3g} s) of one uniform clock",
+            f"sample {k} off by {resid[k]:.3g} s",
+            DataError,
+        )
+    return t[0] + a + b * n
+
+
+def initial_covariance(P0, P_nav) -> np.ndarray:
+    """``P0`` of a filter with its navigation block (the first 9 states) replaced by ``P_nav``.
+
+    The cross-covariances of the navigation states with the others are set to zero.
+    """
+    P = np.array(P0, dtype=float, copy=True)
+    P[:9, :] = 0.0
+    P[:, :9] = 0.0
+    P[:9, :9] = P_nav
+    return P
+
+
+# ----------------------------------------------------------------------------- readers
+
+
+def _read_imu(cfg, base_dir) -> ImuSamples:
+    path = resolve_data_file("imu", cfg.file, base_dir)
+    if cfg.format == "imu-log":
+        spec = ImuLogSpec(
+            time_column=cfg.time_column,
+            accel_columns=cfg.accel_columns,
+            gyro_columns=cfg.gyro_columns,
+            accel_unit=cfg.accel_unit,
+            gyro_unit=cfg.gyro_unit,
+            time_unit=cfg.time_unit,
+            seconds_per_count=cfg.seconds_per_count,
+            time_offset_s=cfg.time_offset_s,
+            sensor_to_body_rpy_deg=cfg.sensor_to_body_rpy_deg,
+            column_names=cfg.column_names,
+            max_gap_factor=cfg.max_gap_factor,
+        )
+        imu = read_imu_log(path, spec)
+    else:
+        raw = read_sensor_csv(path, "imu")
+        imu = ImuSamples(raw.t_s + cfg.time_offset_s, raw.f_b, raw.omega_ib_b)
+    t = uniform_clock(imu.t_s) if cfg.uniform_clock else imu.t_s
+    keep = np.ones(len(t), bool)
+    if cfg.start_s is not None:
+        keep &= t - t[0] >= cfg.start_s
+    if cfg.end_s is not None:
+        keep &= t - t[0] <= cfg.end_s
+    if keep.sum() < 2:
+        raise field_error("data.imu.start_s", f"a window holding IMU samples (record of {t[-1] - t[0]:.6g} s)", (cfg.start_s, cfg.end_s))
+    return ImuSamples(t[keep], imu.f_b[keep], imu.omega_ib_b[keep])
+
+
+def _read_track(key: str, cfg, base_dir, receiver_velocity: bool = True):
+    """Positions (PositionFixes) and velocities (GnssVelocity) of a fixes or reference table:
+    the receiver's velocities when asked for and present, else differenced positions."""
+    path = resolve_data_file(key, cfg.file, base_dir)
+    if cfg.format == "rtklib-pos":
+        fixes, info = read_rtklib_pos(path, quality=tuple(cfg.quality))
+        v = info.v_n_mps if info.has_velocity and receiver_velocity else None
+        return fixes, gnss_velocity(fixes, v, info.sigma_v_n_mps if v is not None else None)
+    if key == "reference":
+        return read_sensor_csv(path, "truth"), None
+    fixes = read_sensor_csv(path, "fixes")
+    return fixes, gnss_velocity(fixes)
+
+
+def interpolate_track(t_ref_s, r_e, v_e, t_s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positions and velocities of a track at the times ``t_s`` it covers.
+
+    Cubic Hermite interpolation through the positions with the velocities as slopes (exact
+    for a constant acceleration between epochs; linear interpolation would err by
+    ``a dt^2 / 8``, 1.6 cm at 2 m/s^2 and 4 Hz). Times outside the track or inside one of its
+    gaps (a step above :data:`REFERENCE_GAP_STEPS` median steps) are not covered.
+
+    Parameters
+    ----------
+    t_ref_s : (m,) epochs of the track [s]
+    r_e, v_e : (m, 3) its positions [m] and velocities [m/s]
+    t_s : (n,) query times [s], increasing
+
+    Returns
+    -------
+    index : (k,) int
+        Indices into ``t_s`` of the covered times.
+    r_e, v_e : (k, 3) ndarray
+        Interpolated position and velocity there.
+
+    Raises
+    ------
+    DataError
+        Fewer than two epochs, or no covered time.
+    """
+    t_ref = np.asarray(t_ref_s, dtype=float)
+    t = np.asarray(t_s, dtype=float)
+    if len(t_ref) < 2:
+        raise field_error("data.reference", "at least 2 epochs", len(t_ref), DataError)
+    spline = CubicHermiteSpline(t_ref, np.asarray(r_e, dtype=float), np.asarray(v_e, dtype=float), axis=0)
+    dt = np.diff(t_ref)
+    covered = (t >= t_ref[0]) & (t <= t_ref[-1])
+    for g in np.flatnonzero(dt > REFERENCE_GAP_STEPS * np.median(dt)):
+        covered &= ~((t > t_ref[g]) & (t < t_ref[g + 1]))
+    k = np.flatnonzero(covered)
+    if len(k) == 0:
+        raise field_error("data.reference", "a track overlapping the query times", f"[{t_ref[0]!r}, {t_ref[-1]!r}] s", DataError)
+    return k, spline(t[k]), spline.derivative()(t[k])
+
+
+def _reference(cfg, base_dir, imu: ImuSamples) -> ReferenceTrack:
+    track, velocity = _read_track("reference", cfg, base_dir)
+    if velocity is not None:  # an RTKLIB track: NED velocities at the epochs
+        lat, lon, _ = frames.ecef_to_geodetic(track.r_e)
+        v_e = np.einsum("nij,nj->ni", frames.C_en(lat, lon), velocity.v_n_mps)
+    else:
+        v_e = track.v_e
+    k, r, v = interpolate_track(track.t_s, track.r_e, v_e, imu.t_s)
+    return ReferenceTrack(imu.t_s[k], k, r, v, np.asarray(cfg.lever_arm_b_m, dtype=float))
+
+
+# ----------------------------------------------------------------------------- loader
+
+
+def load_recorded(cfg, base_dir=".") -> RecordedData:
+    """Read, time-align and initialise the records of a scenario with a ``[data]`` section.
+
+    Parameters
+    ----------
+    cfg : aidnav.io.schema.ScenarioConfig
+        A validated scenario with ``cfg.data``.
+    base_dir : str or Path
+        The folder of the scenario file; relative file names are taken from there (not
+        needed when the loader has made them absolute with
+        :func:`aidnav.io.schema_data.resolve_data_paths`).
+
+    Returns
+    -------
+    RecordedData
+
+    Raises
+    ------
+    ConfigError
+        No ``[data]`` section, a missing file (naming the key and the path), or a sensor
+        rate that does not match the recording.
+    DataError
+        A file the readers reject (file, line and column named), no static window, too few
+        moving epochs for the heading.
+    """
+    from aidnav.sensors.imu import imu_params
+
+    data = getattr(cfg, "data", None)
+    if data is None:
+        raise ConfigError("data: expected a [data] section (a recorded scenario), got none")
+    imu = _read_imu(data.imu, base_dir)
+    rate = 1.0 / float(np.median(np.diff(imu.t_s)))
+    if abs(rate / cfg.sensors.imu.rate_hz - 1.0) > 0.05:
+        raise field_error("sensors.imu.rate_hz", f"the recorded rate {rate:.4g} Hz within 5 %", cfg.sensors.imu.rate_hz)
+    fixes, velocity = _read_track("fixes", data.fixes, base_dir, data.fixes.velocity == "receiver")
+    fixes = PositionFixes(fixes.t_s, fixes.r_e, fixes.sigma_n_m * data.fixes.sigma_scale)
+
+    a = data.alignment
+    p = imu_params(cfg.sensors.imu)
+    alignment = coarse_alignment(
+        imu,
+        fixes,
+        velocity,
+        lever_arm_b_m=data.fixes.lever_arm_b_m,
+        accel_bias_sigma_mps2=float(np.max(np.asarray(p.accel.bias)[:2])),
+        max_static_speed_mps=a.max_static_speed_mps,
+        min_static_s=a.min_static_s,
+        min_course_speed_mps=a.min_course_speed_mps,
+        course_fixes=a.course_fixes,
+        sideslip_sigma_rad=a.sideslip_deg * units.DEG,
+    )
+    k0 = int(np.searchsorted(imu.t_s, alignment.t_start_s))
+    t_end = float(imu.t_s[k0]) + float(cfg.scenario.duration_s)
+    k1 = int(np.searchsorted(imu.t_s, t_end, side="right"))
+    bias = alignment.gyro_static_mean_b_radps if a.remove_static_gyro_bias else np.zeros(3)
+    imu = ImuSamples(imu.t_s[k0:k1], imu.f_b[k0:k1], imu.omega_ib_b[k0:k1] - bias)
+
+    baro = read_sensor_csv(resolve_data_file("baro", data.baro.file, base_dir), "baro") if data.baro else None
+    gradiometer = read_sensor_csv(resolve_data_file("gradiometer", data.gradiometer.file, base_dir), "gradiometer") if data.gradiometer else None
+    reference = _reference(data.reference, base_dir, imu) if data.reference else None
+    return RecordedData(
+        imu=imu,
+        fixes=fixes,
+        baro=baro,
+        gradiometer=gradiometer,
+        reference=reference,
+        fix_lever_arm_b_m=np.asarray(data.fixes.lever_arm_b_m, dtype=float),
+        initial=alignment.initial,
+        P_nav=alignment.P_nav,
+        alignment=alignment,
+        gyro_bias_removed_b_radps=bias,
+        time_offset_s=float(data.imu.time_offset_s),
+        t0_s=float(imu.t_s[0]),
+        velocity=velocity,
+    )

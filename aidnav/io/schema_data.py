@@ -1,0 +1,253 @@
+"""The ``[data]`` section: recorded samples a scenario reads instead of simulating them.
+
+With ``[data]`` the sensor sections still describe the instruments' error models (the
+filter's noise densities and initial sigmas come from them); ``[data]`` says where the
+samples come from and how to read them. ``[trajectory]`` is then not needed (the motion is
+whatever was recorded) and ``[gravity]`` defaults to the normal field.
+
+Tables
+------
+``[data.imu]`` (required)
+    ``file``, ``format`` (``"imu-log"``: a plain CSV log read with the column/unit/rotation
+    keys of :class:`aidnav.io.readers.ImuLogSpec`; ``"aidnav-csv"``: aidnav's own
+    ``imu.csv``), ``time_offset_s`` (added to the tags, ``t_true = t_tag + offset``),
+    ``uniform_clock`` (replace jittered tags by the least-squares line through them, see
+    :func:`aidnav.io.recorded.uniform_clock`), an optional ``start_s`` / ``end_s`` window in
+    seconds from the first sample.
+``[data.fixes]``
+    ``file``, ``format`` (``"rtklib-pos"`` or ``"aidnav-csv"``), ``quality`` (RTKLIB
+    statuses kept), ``lever_arm_b_m`` (antenna relative to the IMU, body axes),
+    ``sigma_scale`` (factor on the file's sigmas), ``velocity`` (the velocity the alignment
+    uses: differenced fixes or the receiver's).
+``[data.baro]``, ``[data.gradiometer]``
+    ``file`` and ``format = "aidnav-csv"``.
+``[data.reference]``
+    A track to score against: ``"rtklib-pos"`` (positions and velocities) or
+    ``"aidnav-csv"`` (a ``truth.csv``).
+``[data.alignment]``
+    Parameters of :func:`aidnav.ins.alignment.coarse_alignment`.
+
+File names are relative to the scenario file (absolute names are taken as they are):
+:func:`resolve_data_paths` makes them absolute in the raw tables before validation (for the
+scenario loader, which knows the file), and :func:`aidnav.io.recorded.resolve_data_file`
+resolves a name against a folder and names the key of a missing file.
+"""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import ConfigDict, Field, model_validator
+
+from aidnav.errors import field_error
+from aidnav.io.base import StrictModel
+
+DATA_FILE_TABLES = ("imu", "fixes", "baro", "gradiometer", "reference")
+"""The ``[data.*]`` tables that name a file."""
+
+
+def resolve_data_paths(raw: dict, scenario_dir) -> dict:
+    """A copy of raw scenario tables with every relative ``data.<table>.file`` made absolute.
+
+    Parameters
+    ----------
+    raw : dict
+        Scenario tables as read from TOML (not validated); not modified.
+    scenario_dir : str or Path
+        Folder of the scenario file.
+
+    Returns
+    -------
+    dict
+        The tables with ``file`` values ``str(scenario_dir / file)`` where they were relative;
+        anything that is not a table with a text ``file`` is left for validation to report.
+    """
+    out = copy.deepcopy(raw)
+    data = out.get("data")
+    if not isinstance(data, dict):
+        return out
+    for key in DATA_FILE_TABLES:
+        table = data.get(key)
+        if isinstance(table, dict) and isinstance(table.get("file"), str) and table["file"] and not Path(table["file"]).is_absolute():
+            table["file"] = str(Path(scenario_dir) / table["file"])
+    return out
+
+
+Vector3 = Annotated[list[float], Field(min_length=3, max_length=3)]
+"""Three numbers ``[x, y, z]`` (TOML arrays arrive as lists)."""
+Columns3 = Annotated[list[str], Field(min_length=3, max_length=3)]
+"""Three column names ``[x, y, z]``."""
+
+
+class _Table(StrictModel):
+    """A ``[data.*]`` table: unknown keys rejected, frozen, finite floats, strict types."""
+
+    model_config = ConfigDict(allow_inf_nan=False, strict=True)
+
+
+class _FileTable(_Table):
+    """A table naming one file (relative to the scenario file)."""
+
+    file: str = Field(min_length=1)
+
+
+class ImuDataConfig(_FileTable):
+    """``[data.imu]``: the recorded IMU samples.
+
+    Attributes
+    ----------
+    file : str
+        The log, relative to the scenario file.
+    format : {"imu-log", "aidnav-csv"}
+    time_column, accel_columns, gyro_columns, accel_unit, gyro_unit, time_unit,
+    seconds_per_count, sensor_to_body_rpy_deg, column_names, max_gap_factor
+        The :class:`aidnav.io.readers.ImuLogSpec` fields (``imu-log`` only; ``time_column``,
+        ``accel_columns`` and ``gyro_columns`` required there).
+    time_offset_s : float
+        Added to the sample tags [s]: ``t_true = t_tag + time_offset_s``.
+    uniform_clock : bool
+        Replace the tags by the least-squares line through them (a sensor sampling on its
+        own clock, logged with jittered or quantised tags).
+    start_s, end_s : float, optional
+        Window kept, in seconds from the first sample (after the offset).
+    """
+
+    format: Literal["imu-log", "aidnav-csv"]
+    time_column: str | None = None
+    accel_columns: Columns3 | None = None
+    gyro_columns: Columns3 | None = None
+    accel_unit: Literal["g", "m/s^2"] = "m/s^2"
+    gyro_unit: Literal["deg/s", "rad/s"] = "rad/s"
+    time_unit: Literal["s", "ms", "us", "ns", "count"] = "s"
+    seconds_per_count: float | None = Field(None, gt=0.0)
+    sensor_to_body_rpy_deg: Vector3 = [0.0, 0.0, 0.0]
+    column_names: list[str] | None = None
+    max_gap_factor: float = Field(5.0, gt=1.0)
+    time_offset_s: float = Field(0.0, ge=-10.0, le=10.0)
+    uniform_clock: bool = False
+    start_s: float | None = Field(None, ge=0.0)
+    end_s: float | None = Field(None, gt=0.0)
+
+    @model_validator(mode="after")
+    def _consistent(self) -> ImuDataConfig:
+        log_keys = ("time_column", "accel_columns", "gyro_columns")
+        if self.format == "imu-log":
+            for key in log_keys:
+                if getattr(self, key) is None:
+                    raise field_error(f"imu.{key}", "a value (format = 'imu-log')", None)
+            if (self.time_unit == "count") != (self.seconds_per_count is not None):
+                raise field_error("imu.seconds_per_count", "a tick > 0 exactly when time_unit = 'count'", self.seconds_per_count)
+        else:
+            given = [k for k in (*log_keys, "seconds_per_count", "column_names") if getattr(self, k) is not None]
+            if given:
+                raise field_error(f"imu.{given[0]}", "no log-reader keys with format = 'aidnav-csv'", getattr(self, given[0]))
+        if self.start_s is not None and self.end_s is not None and not self.end_s > self.start_s:
+            raise field_error("imu.end_s", f"> start_s = {self.start_s!r}", self.end_s)
+        return self
+
+
+class FixesDataConfig(_FileTable):
+    """``[data.fixes]``: recorded position fixes (GNSS).
+
+    Attributes
+    ----------
+    file : str
+    format : {"rtklib-pos", "aidnav-csv"}
+    quality : list of int
+        RTKLIB solution statuses kept (1 fix, 2 float, ..., 6 PPP); ``rtklib-pos`` only.
+    lever_arm_b_m : (3,) float
+        Antenna position relative to the IMU, body axes (forward, right, down) [m].
+    sigma_scale : float
+        Factor on the sigmas of the file, > 0.
+    velocity : {"positions", "receiver"}
+        Velocity the alignment takes its static window and heading from: central
+        differences of the fixes (no lag), or the receiver's own (RTKLIB ``vn, ve, vu``;
+        on the rtklibexplorer drive these lag the positions by about 0.14 s).
+    """
+
+    format: Literal["rtklib-pos", "aidnav-csv"]
+    quality: list[int] = [1]
+    lever_arm_b_m: Vector3 = [0.0, 0.0, 0.0]
+    sigma_scale: float = Field(1.0, gt=0.0, le=1000.0)
+    velocity: Literal["positions", "receiver"] = "positions"
+
+    @model_validator(mode="after")
+    def _quality(self) -> FixesDataConfig:
+        if not self.quality or any(q not in range(1, 7) for q in self.quality):
+            raise field_error("fixes.quality", "RTKLIB statuses among 1..6", list(self.quality))
+        if any(abs(x) > 100.0 for x in self.lever_arm_b_m):
+            raise field_error("fixes.lever_arm_b_m", "components within +-100 m", list(self.lever_arm_b_m))
+        return self
+
+
+class CsvDataConfig(_FileTable):
+    """``[data.baro]`` / ``[data.gradiometer]``: a record in aidnav's CSV format."""
+
+    format: Literal["aidnav-csv"] = "aidnav-csv"
+
+
+class ReferenceDataConfig(_FileTable):
+    """``[data.reference]``: the track the estimates are scored against.
+
+    Attributes
+    ----------
+    file : str
+    format : {"rtklib-pos", "aidnav-csv"}
+        An RTKLIB solution (positions and velocities; the attitude is not scored) or an
+        aidnav ``truth.csv``.
+    quality : list of int
+        RTKLIB statuses kept (``rtklib-pos`` only).
+    lever_arm_b_m : (3,) float
+        Reference point relative to the IMU, body axes [m] (the antenna of an RTK track).
+    """
+
+    format: Literal["rtklib-pos", "aidnav-csv"]
+    quality: list[int] = [1]
+    lever_arm_b_m: Vector3 = [0.0, 0.0, 0.0]
+
+
+class AlignmentConfig(_Table):
+    """``[data.alignment]``: coarse alignment of a land vehicle (:mod:`aidnav.ins.alignment`).
+
+    Attributes
+    ----------
+    max_static_speed_mps : float
+        GNSS speed below which the vehicle is at rest [m/s].
+    min_static_s : float
+        Shortest static window [s].
+    min_course_speed_mps : float
+        Speed above which the GNSS course is the body heading [m/s].
+    course_fixes : int
+        GNSS epochs averaged for the heading.
+    sideslip_deg : float
+        Sigma of the angle between the body forward axis and the velocity [deg].
+    remove_static_gyro_bias : bool
+        Subtract the mean gyro output of the static window (bias; the Earth rate, below the
+        noise of a MEMS gyro, is removed with it) from every IMU sample.
+    """
+
+    max_static_speed_mps: float = Field(0.05, gt=0.0, le=1.0)
+    min_static_s: float = Field(5.0, gt=0.0)
+    min_course_speed_mps: float = Field(3.0, gt=0.0)
+    course_fixes: int = Field(8, ge=1)
+    sideslip_deg: float = Field(0.5, ge=0.0, le=10.0)
+    remove_static_gyro_bias: bool = True
+
+
+class DataConfig(_Table):
+    """``[data]``: where the samples of a recorded scenario come from."""
+
+    imu: ImuDataConfig
+    fixes: FixesDataConfig | None = None
+    baro: CsvDataConfig | None = None
+    gradiometer: CsvDataConfig | None = None
+    reference: ReferenceDataConfig | None = None
+    alignment: AlignmentConfig = AlignmentConfig()
+
+    @model_validator(mode="after")
+    def _alignable(self) -> DataConfig:
+        if self.fixes is None:
+            raise field_error("fixes", "a [data.fixes] table (the alignment needs the GNSS track)", None)
+        return self
