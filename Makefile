@@ -5,7 +5,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 OUT    ?= results/free-inertial
 
-.PHONY: run test test-all bench clean chromium
+.PHONY: run test test-all bench docs clean chromium
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -29,5 +29,17 @@ test-all: $(STAMP) chromium
 bench: $(STAMP)
 	$(BIN)/python bench/mechanization.py
 
+# the documentation site: generated reference pages (docs/reference/, from the schema, the CLI
+# parser and the docstrings), then mkdocs into site/; open site/index.html
+DOCS_STAMP := $(VENV)/.docs-installed
+
+$(DOCS_STAMP): $(STAMP)
+	$(BIN)/pip install --quiet -e '.[docs]'
+	touch $(DOCS_STAMP)
+
+docs: $(DOCS_STAMP)
+	$(BIN)/python -m aidnav.io.schema_doc docs/reference --strict
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet --site-dir site
+
 clean:
-	rm -rf $(VENV) results .pytest_cache
+	rm -rf $(VENV) results .pytest_cache site docs/reference

@@ -1,16 +1,28 @@
-"""CSV export: bit-exact round trips, manifest, atomic writes, and the reader's rejections."""
+"""CSV and HDF5 export: bit-exact round trips, manifest, atomic writes, and the readers' rejections."""
 
 from __future__ import annotations
 
 import json
+import re
 
+import h5py
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from aidnav.cli import main as aidnav_main
 from aidnav.errors import DataError
 from aidnav.io import export
-from aidnav.io.export import COLUMNS, read_sensor_csv, write_sensor_csv, write_sensor_csvs
+from aidnav.io.export import (
+    COLUMNS,
+    HDF5_DATASETS,
+    read_sensor_csv,
+    read_sensor_file,
+    read_sensor_hdf5,
+    write_sensor_csv,
+    write_sensor_csvs,
+    write_sensor_hdf5,
+)
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory
 
 
@@ -126,3 +138,161 @@ def test_reader_rejects_text_and_unknown_files(tmp_path):
 def test_wrong_record_for_a_slot_is_rejected(tmp_path, records):
     with pytest.raises(DataError, match="baro: expected a BaroSamples, got ImuSamples"):
         write_sensor_csvs(tmp_path, baro=records["imu"])
+
+
+# --------------------------------------------------------------------------- HDF5
+
+def assert_same_record(a, b):
+    assert type(a) is type(b)
+    for name, value in vars(b).items():
+        if isinstance(value, np.ndarray):
+            np.testing.assert_array_equal(getattr(a, name), value, err_msg=name)
+            assert np.array_equal(np.signbit(getattr(a, name)), np.signbit(value)), name
+        else:
+            assert getattr(a, name) == value, name
+
+
+def test_hdf5_round_trip_is_bit_exact_truth_included(tmp_path, records):
+    path = write_sensor_hdf5(tmp_path / "sensors.h5", **records)
+    for kind, record in records.items():
+        assert_same_record(read_sensor_hdf5(path, kind), record)
+    assert np.signbit(read_sensor_hdf5(path, "gradiometer").G_m[0, 0, 0])
+    # a stabilised unit keeps its C_im; a file holding one record needs no kind
+    C_im = Rotation.random(random_state=7).as_matrix()
+    g = records["gradiometer"]
+    stab = GradiometerSamples(t_s=g.t_s, G_m=g.G_m, mounting="stabilised", C_im=C_im)
+    one = write_sensor_hdf5(tmp_path / "grad.hdf5", gradiometer=stab)
+    assert_same_record(read_sensor_file(one), stab)
+
+
+def test_hdf5_layout_units_and_attributes(tmp_path, records):
+    path = write_sensor_hdf5(tmp_path / "s.h5", imu=records["imu"], gradiometer=records["gradiometer"], fixes=records["fixes"])
+    with h5py.File(path, "r") as h5:
+        assert h5.attrs["format"] == "aidnav-sensor-hdf5" and h5.attrs["version"] == export.FORMAT_VERSION
+        assert sorted(h5) == ["fixes", "gradiometer", "imu"]
+        assert h5["imu/f_b_mps2"].attrs["unit"] == "m/s^2" and h5["imu/f_b_mps2"].dtype == np.float64
+        assert h5["imu/omega_ib_b_radps"].attrs["unit"] == "rad/s"
+        assert h5["imu/t_s"].shape == (len(records["imu"]),)
+        assert h5["gradiometer/G_m_per_s2"].shape == (len(records["gradiometer"]), 3, 3)
+        assert h5["gradiometer"].attrs["mounting"] == "body"
+        np.testing.assert_array_equal(h5["gradiometer"].attrs["C_bm"], records["gradiometer"].C_bm)
+        np.testing.assert_array_equal(h5["gradiometer"].attrs["C_im"], np.eye(3))
+        assert h5["fixes"].attrs["rows"] == len(records["fixes"])
+        for kind in h5:
+            for name, _, _, unit, description in HDF5_DATASETS[kind]:
+                assert h5[kind][name].attrs["unit"] == unit and h5[kind][name].attrs["description"] == description
+    assert [p.name for p in tmp_path.iterdir()] == ["s.h5"]  # no temporary left behind
+
+
+def test_read_sensor_file_dispatches_on_the_suffix(tmp_path, records):
+    csv = write_sensor_csv(tmp_path / "baro.csv", records["baro"])
+    h5 = write_sensor_hdf5(tmp_path / "all.H5", **records)
+    assert_same_record(read_sensor_file(csv), records["baro"])
+    assert_same_record(read_sensor_file(h5, "baro"), records["baro"])
+    with pytest.raises(DataError, match=r"file suffix: expected one of \['.csv', '.h5', '.hdf5'\], got '.txt'"):
+        read_sensor_file(tmp_path / "baro.txt")
+    with pytest.raises(DataError, match=r"kind: expected one of the groups \['baro', 'fixes', 'gradiometer', 'imu', 'truth'\]"):
+        read_sensor_hdf5(h5)
+
+
+def test_failed_hdf5_write_keeps_the_old_file_and_no_temporary(tmp_path, records, monkeypatch):
+    path = write_sensor_hdf5(tmp_path / "s.h5", baro=records["baro"])
+    before = path.read_bytes()
+    real = h5py.Group.create_dataset
+
+    def second_fails(self, name, *args, **kwargs):
+        if name != "t_s":
+            raise OSError("disk full")
+        return real(self, name, *args, **kwargs)
+
+    monkeypatch.setattr(h5py.Group, "create_dataset", second_fails)
+    with pytest.raises(OSError, match="disk full"):
+        write_sensor_hdf5(path, baro=BaroSamples(t_s=[0.0, 1.0], h_m=[1.0, 2.0]))
+    assert path.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["s.h5"]
+
+
+@pytest.fixture
+def h5_file(tmp_path, records):
+    return write_sensor_hdf5(tmp_path / "s.h5", **records)
+
+
+def edit(path, change):
+    with h5py.File(path, "r+") as h5:
+        change(h5)
+    return path
+
+
+def test_hdf5_reader_rejects_nan_naming_dataset_row_and_column(h5_file):
+    def poison(h5):
+        h5["imu/f_b_mps2"][17, 2] = np.nan
+        h5["gradiometer/G_m_per_s2"][4, 1, 2] = np.inf
+        h5["baro/h_m"][9] = np.nan
+
+    edit(h5_file, poison)
+    with pytest.raises(DataError, match=r"s\.h5: /imu/f_b_mps2: row 17 \(0-based\), column 2: expected a finite value, got nan"):
+        read_sensor_hdf5(h5_file, "imu")
+    with pytest.raises(DataError, match=r"/gradiometer/G_m_per_s2: row 4 \(0-based\), column \(1, 2\): expected a finite value, got inf"):
+        read_sensor_hdf5(h5_file, "gradiometer")
+    with pytest.raises(DataError, match=r"/baro/h_m: row 9 \(0-based\): expected a finite value, got nan"):
+        read_sensor_hdf5(h5_file, "baro")
+
+
+def test_hdf5_reader_rejects_backwards_time(h5_file, records):
+    t = records["fixes"].t_s
+    edit(h5_file, lambda h5: h5["fixes/t_s"].__setitem__(5, t[3]))
+    with pytest.raises(DataError, match=re.escape(f"/fixes/t_s: row 5 (0-based): expected t_s > {float(t[4])!r} (strictly increasing), got {float(t[3])!r}")):
+        read_sensor_hdf5(h5_file, "fixes")
+
+
+def test_hdf5_reader_rejects_missing_members_and_wrong_shapes(h5_file, records):
+    def damage(h5):
+        del h5["imu/omega_ib_b_radps"]
+        del h5["baro"]
+        del h5["gradiometer"].attrs["C_bm"]
+        n = len(records["truth"])
+        del h5["truth/v_e_mps"]
+        h5["truth"].create_dataset("v_e_mps", data=np.zeros((n - 1, 3)))
+
+    edit(h5_file, damage)
+    with pytest.raises(DataError, match=r"/imu: expected a dataset 'omega_ib_b_radps', got members \['f_b_mps2', 't_s'\]"):
+        read_sensor_hdf5(h5_file, "imu")
+    with pytest.raises(DataError, match=r"expected a group /baro, got groups \['fixes', 'gradiometer', 'imu', 'truth'\]"):
+        read_sensor_hdf5(h5_file, "baro")
+    with pytest.raises(DataError, match=r"/gradiometer: expected an attribute 'C_bm'"):
+        read_sensor_hdf5(h5_file, "gradiometer")
+    n = len(records["truth"])
+    with pytest.raises(DataError, match=rf"/truth/v_e_mps: expected shape \({n}, 3\) \(as t_s\), got \({n - 1}, 3\)"):
+        read_sensor_hdf5(h5_file, "truth")
+
+
+def test_hdf5_reader_rejects_foreign_files(tmp_path):
+    text = tmp_path / "x.h5"
+    text.write_text("t_s,h_m\n0,1\n")
+    with pytest.raises(DataError, match="x.h5: expected an HDF5 file"):
+        read_sensor_hdf5(text, "baro")
+    other = tmp_path / "other.h5"
+    with h5py.File(other, "w") as h5:
+        h5.create_dataset("baro/t_s", data=[0.0, 1.0])
+    with pytest.raises(DataError, match="format attribute: expected 'aidnav-sensor-hdf5', got None"):
+        read_sensor_hdf5(other, "baro")
+    with pytest.raises(FileNotFoundError):
+        read_sensor_hdf5(tmp_path / "missing.h5", "baro")
+
+
+def test_simulate_hdf5_holds_the_same_numbers_as_the_csv_export(tmp_path, capsys):
+    args = ["scenarios/cruise-fixes.toml", "--set", "scenario.duration_s=20"]
+    assert aidnav_main(["simulate", *args, "--out", str(tmp_path / "csv")]) == 0
+    assert aidnav_main(["simulate", *args, "--out", str(tmp_path / "h5"), "--format", "hdf5"]) == 0
+    assert "sensors.h5" in capsys.readouterr().out
+    h5 = tmp_path / "h5" / "sensors.h5"
+    with h5py.File(h5, "r") as f:
+        kinds = sorted(f)
+    assert sorted(p.stem for p in (tmp_path / "csv").glob("*.csv")) == kinds
+    for kind in kinds:
+        a, b = read_sensor_file(tmp_path / "csv" / f"{kind}.csv"), read_sensor_file(h5, kind)
+        if kind == "truth":  # the CSV carries the attitude as a quaternion
+            np.testing.assert_allclose(a.C_eb, b.C_eb, rtol=0, atol=1e-15)
+            a = Trajectory(t_s=a.t_s, r_e=a.r_e, v_e=a.v_e, C_eb=b.C_eb)
+        assert_same_record(a, b)
+    assert aidnav_main(["simulate", *args, "--out", str(tmp_path / "x"), "--format", "xml"]) == 2

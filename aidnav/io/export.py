@@ -25,17 +25,32 @@ The truth attitude is the unit quaternion of ``C_eb`` (scalar first, Hamilton,
 :func:`write_sensor_csvs` adds ``manifest.json`` and ``README.txt`` listing the files and
 their columns. Every file is written to a temporary file in the target folder and moved
 into place with :func:`os.replace`, so a reader never sees a half-written file.
+
+HDF5 file (all records in one file)
+-----------------------------------
+:func:`write_sensor_hdf5` writes the same records into one HDF5 file: one group per kind
+(``/truth``, ``/imu``, ``/gradiometer``, ``/baro``, ``/fixes``), one float64 dataset per
+record array, time first, its unit in its name and in its ``unit`` attribute (with a
+``description``); see :data:`HDF5_DATASETS`. The root carries ``format = "aidnav-sensor-hdf5"``
+and ``version``; each group ``kind`` and ``rows``; the gradiometer group also ``mounting``,
+``C_bm`` and ``C_im`` (3x3 arrays). The truth attitude is stored as the ``C_eb`` matrices,
+so every record, truth included, reads back bit for bit. The file is built in memory and
+written atomically like the CSV files. :func:`read_sensor_file` reads either format by the
+file suffix (``.csv``, ``.h5``, ``.hdf5``).
 """
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
+import h5py
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from aidnav import __version__
 from aidnav.errors import DataError
-from aidnav.io.results import write_json_atomic, write_text_atomic
+from aidnav.io.results import write_atomic, write_json_atomic, write_text_atomic
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory
 
 FORMAT_VERSION = 1
@@ -85,6 +100,14 @@ def _kind_of(record) -> str:
         if isinstance(record, cls):
             return kind
     raise DataError(f"record: expected one of {[c.__name__ for _, c in _RECORD_TYPES]}, got {type(record).__name__}")
+
+
+def _given_records(**records) -> dict:
+    """The records that are not None, ``kind -> record``, each checked against its slot."""
+    for kind, record in records.items():
+        if record is not None and _kind_of(record) != kind:
+            raise DataError(f"{kind}: expected a {dict(_RECORD_TYPES)[kind].__name__}, got {type(record).__name__}")
+    return {kind: record for kind, record in records.items() if record is not None}
 
 
 def _fmt_numbers(a) -> str:
@@ -163,14 +186,10 @@ def write_sensor_csvs(out_dir, truth=None, imu=None, gradiometer=None, baro=None
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    given = {"truth": truth, "imu": imu, "gradiometer": gradiometer, "baro": baro, "fixes": fixes}
+    given = _given_records(truth=truth, imu=imu, gradiometer=gradiometer, baro=baro, fixes=fixes)
     written: dict[str, Path] = {}
     manifest = {"format": "aidnav-sensor-csv", "version": FORMAT_VERSION, "files": []}
     for kind, record in given.items():
-        if record is None:
-            continue
-        if _kind_of(record) != kind:
-            raise DataError(f"{kind}: expected a {dict(_RECORD_TYPES)[kind].__name__}, got {type(record).__name__}")
         written[kind] = write_sensor_csv(out / FILE_NAMES[kind], record)
         entry = {
             "file": FILE_NAMES[kind],
@@ -330,3 +349,204 @@ def read_sensor_csv(path, kind: str | None = None):
     if kind == "baro":
         return BaroSamples(t_s=t, h_m=data[:, 1])
     return PositionFixes(t_s=t, r_e=data[:, 1:4], sigma_n_m=data[:, 4:7])
+
+
+# --------------------------------------------------------------------------- HDF5
+
+HDF5_FORMAT = "aidnav-sensor-hdf5"
+"""Value of the root ``format`` attribute of a sensor HDF5 file."""
+
+HDF5_DATASETS: dict[str, tuple[tuple[str, str, tuple[int, ...], str, str], ...]] = {
+    "truth": (
+        ("t_s", "t_s", (), "s", "time"),
+        ("r_e_m", "r_e", (3,), "m", "position, ECEF"),
+        ("v_e_mps", "v_e", (3,), "m/s", "velocity relative to the Earth, ECEF"),
+        ("C_eb", "C_eb", (3, 3), "-", "attitude: body-to-ECEF rotation matrix"),
+    ),
+    "imu": (
+        ("t_s", "t_s", (), "s", "sample time"),
+        ("f_b_mps2", "f_b", (3,), "m/s^2", "specific force, body axes"),
+        ("omega_ib_b_radps", "omega_ib_b", (3,), "rad/s", "angular rate of b relative to i, body axes"),
+    ),
+    "gradiometer": (
+        ("t_s", "t_s", (), "s", "sample time"),
+        ("G_m_per_s2", "G_m", (3, 3), "1/s^2", "sensed tensor G_m, instrument axes"),
+    ),
+    "baro": (
+        ("t_s", "t_s", (), "s", "sample time"),
+        ("h_m", "h_m", (), "m", "barometric height above the WGS84 ellipsoid"),
+    ),
+    "fixes": (
+        ("t_s", "t_s", (), "s", "fix time"),
+        ("r_e_m", "r_e", (3,), "m", "measured position, ECEF"),
+        ("sigma_ned_m", "sigma_n_m", (3,), "m", "one-sigma error per local axis: north, east, down"),
+    ),
+}
+"""Datasets of each group: ``(dataset, record field, shape after the time axis, unit, description)``."""
+
+_FRAME_ATTRS = ("C_bm", "C_im")
+"""Gradiometer group attributes holding a 3x3 rotation."""
+
+
+def write_sensor_hdf5(path, truth=None, imu=None, gradiometer=None, baro=None, fixes=None) -> Path:
+    """Write every given record into one HDF5 file, one group per kind (layout in the module docstring).
+
+    Parameters
+    ----------
+    path : str or Path
+        Target file (``.h5`` or ``.hdf5`` by convention); its folder is created if missing.
+        An existing file is replaced atomically.
+    truth : Trajectory, optional
+        A :class:`aidnav.records.Motion` is written as its trajectory.
+    imu : ImuSamples, optional
+    gradiometer : GradiometerSamples, optional
+    baro : BaroSamples, optional
+    fixes : PositionFixes, optional
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    DataError
+        A record in the wrong slot.
+    """
+    path = Path(path)
+    given = _given_records(truth=truth, imu=imu, gradiometer=gradiometer, baro=baro, fixes=fixes)
+    buffer = io.BytesIO()
+    with h5py.File(buffer, "w") as h5:
+        h5.attrs.update(format=HDF5_FORMAT, version=FORMAT_VERSION, writer=f"aidnav {__version__}")
+        for kind, record in given.items():
+            group = h5.create_group(kind)
+            group.attrs.update(kind=kind, rows=len(record))
+            for name, field, _, unit, description in HDF5_DATASETS[kind]:
+                ds = group.create_dataset(name, data=np.asarray(getattr(record, field), dtype=np.float64))
+                ds.attrs.update(unit=unit, description=description)
+            if kind == "gradiometer":
+                group.attrs["mounting"] = record.mounting
+                for attr in _FRAME_ATTRS:
+                    group.attrs[attr] = np.asarray(getattr(record, attr), dtype=np.float64)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_atomic(path, lambda fh: fh.write(buffer.getbuffer()))
+    return path
+
+
+def _open_hdf5(path: Path) -> h5py.File:
+    path.stat()  # FileNotFoundError for a missing file, as the CSV reader
+    if not h5py.is_hdf5(path):
+        raise DataError(f"{path}: expected an HDF5 file, got a file without the HDF5 signature")
+    h5 = h5py.File(path, "r")
+    fmt, version = h5.attrs.get("format"), h5.attrs.get("version")
+    if fmt != HDF5_FORMAT:
+        h5.close()
+        raise DataError(f"{path}: format attribute: expected {HDF5_FORMAT!r}, got {fmt!r}")
+    if version is None or int(version) > FORMAT_VERSION:
+        h5.close()
+        raise DataError(f"{path}: version attribute: expected <= {FORMAT_VERSION}, got {version!r}")
+    return h5
+
+
+def _read_dataset(path: Path, group: h5py.Group, name: str, tail: tuple[int, ...], n: int | None) -> np.ndarray:
+    """One dataset as float64, checked for presence, type, shape and finiteness."""
+    where = f"{path}: {group.name}/{name}"
+    ds = group.get(name)
+    if not isinstance(ds, h5py.Dataset):
+        raise DataError(f"{path}: {group.name}: expected a dataset {name!r}, got members {sorted(group)}")
+    if ds.dtype.kind not in "fiu":
+        raise DataError(f"{where}: expected real numbers, got dtype {ds.dtype}")
+    expected = ((n if n is not None else "n"), *tail)
+    if ds.ndim != 1 + len(tail) or ds.shape[1:] != tail or (n is not None and ds.shape[0] != n):
+        raise DataError(f"{where}: expected shape ({', '.join(map(str, expected))}){' (as t_s)' if n is not None else ''}, got {ds.shape}")
+    a = np.asarray(ds[()], dtype=np.float64)
+    bad = ~np.isfinite(a)
+    if bad.any():
+        index = tuple(int(i) for i in np.argwhere(bad)[0])
+        column = "" if not tail else f", column {index[1] if len(index) == 2 else index[1:]}"
+        raise DataError(f"{where}: row {index[0]} (0-based){column}: expected a finite value, got {float(a[index])!r}")
+    return a
+
+
+def read_sensor_hdf5(path, kind: str | None = None):
+    """Read one record from a file written by :func:`write_sensor_hdf5`.
+
+    Parameters
+    ----------
+    path : str or Path
+    kind : str, optional
+        ``truth``, ``imu``, ``gradiometer``, ``baro`` or ``fixes``; default: the file's only
+        group.
+
+    Returns
+    -------
+    Trajectory, ImuSamples, GradiometerSamples, BaroSamples or PositionFixes
+        Bit for bit the record that was written.
+
+    Raises
+    ------
+    DataError
+        Not an aidnav sensor HDF5 file, a missing group, dataset or attribute, a wrong shape,
+        a non-finite value or non-increasing time; the message names the file, the dataset,
+        the row (0-based) and, for vector or tensor datasets, the column.
+    """
+    path = Path(path)
+    with _open_hdf5(path) as h5:
+        groups = sorted(h5)
+        if kind is None:
+            if len(groups) != 1:
+                raise DataError(f"{path}: kind: expected one of the groups {groups} to be named, got none")
+            kind = groups[0]
+        if kind not in HDF5_DATASETS:
+            raise DataError(f"{path}: kind: expected one of {sorted(HDF5_DATASETS)}, got {kind!r}")
+        group = h5.get(kind)
+        if not isinstance(group, h5py.Group):
+            raise DataError(f"{path}: expected a group /{kind}, got groups {groups}")
+        t = _read_dataset(path, group, "t_s", (), None)
+        if len(t) >= 2 and (np.diff(t) <= 0).any():
+            r = int(np.argmax(np.diff(t) <= 0)) + 1
+            raise DataError(
+                f"{path}: {group.name}/t_s: row {r} (0-based): expected t_s > {float(t[r - 1])!r} (strictly increasing), got {float(t[r])!r}"
+            )
+        values = {field: _read_dataset(path, group, name, tail, len(t)) for name, field, tail, _, _ in HDF5_DATASETS[kind][1:]}
+        if kind == "gradiometer":
+            for attr in ("mounting", *_FRAME_ATTRS):
+                if attr not in group.attrs:
+                    raise DataError(f"{path}: {group.name}: expected an attribute {attr!r}, got attributes {sorted(group.attrs)}")
+            mounting = group.attrs["mounting"]
+            values["mounting"] = mounting.decode() if isinstance(mounting, bytes) else str(mounting)
+            for attr in _FRAME_ATTRS:
+                C = np.asarray(group.attrs[attr], dtype=np.float64)
+                if C.shape != (3, 3):
+                    raise DataError(f"{path}: {group.name}: attribute {attr}: expected shape (3, 3), got {C.shape}")
+                values[attr] = C
+    return dict(_RECORD_TYPES)[kind](t_s=t, **values)
+
+
+SENSOR_FILE_SUFFIXES = {".csv": read_sensor_csv, ".h5": read_sensor_hdf5, ".hdf5": read_sensor_hdf5}
+"""Reader of each sensor file suffix (case-insensitive)."""
+
+
+def read_sensor_file(path, kind: str | None = None):
+    """Read a sensor record from a CSV or HDF5 file, chosen by the file suffix.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``*.csv`` (:func:`read_sensor_csv`), ``*.h5`` or ``*.hdf5`` (:func:`read_sensor_hdf5`).
+    kind : str, optional
+        Record kind; default: the CSV's ``@kind`` (or its columns), the HDF5 file's only group.
+
+    Returns
+    -------
+    Trajectory, ImuSamples, GradiometerSamples, BaroSamples or PositionFixes
+
+    Raises
+    ------
+    DataError
+        An unknown suffix, or the reader's error.
+    """
+    path = Path(path)
+    reader = SENSOR_FILE_SUFFIXES.get(path.suffix.lower())
+    if reader is None:
+        raise DataError(f"{path}: file suffix: expected one of {sorted(SENSOR_FILE_SUFFIXES)}, got {path.suffix!r}")
+    return reader(path, kind)

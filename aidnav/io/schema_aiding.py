@@ -118,10 +118,12 @@ class GradiometerConfig(_SensorSection):
     ``scale_factor_ppm`` (error of the float's ``Delta I``).
     """
 
-    enabled: bool = True
+    enabled: bool = Field(True, description="simulate the gradiometer (needed by gradiometer gravity)")
     preset: str = "perfect"
-    rate_hz: float = Field(10.0, gt=0.0, allow_inf_nan=False)
-    mounting: Literal["body", "stabilised"] = "stabilised"
+    rate_hz: float = Field(10.0, gt=0.0, allow_inf_nan=False, description="output rate [Hz]")
+    mounting: Literal["body", "stabilised"] = Field(
+        "stabilised", description="body-fixed, or on an inertially stabilised platform (section 4 of the report)"
+    )
     noise_E_per_sqrt_Hz: tuple[float, ...] = 0.0
     bias_E: tuple[float, ...] = 0.0
     gm_sigma_E: tuple[float, ...] = 0.0
@@ -166,9 +168,9 @@ class BaroConfig(_SensorSection):
     factor ``scale_factor_ppm``.
     """
 
-    enabled: bool = False
+    enabled: bool = Field(False, description="simulate the barometer")
     preset: str = "perfect"
-    rate_hz: float = Field(1.0, gt=0.0, allow_inf_nan=False)
+    rate_hz: float = Field(1.0, gt=0.0, allow_inf_nan=False, description="sample rate [Hz]")
     bias_m: float = Field(0.0, allow_inf_nan=False)
     bias_sigma_m: float = Field(0.0, ge=0.0, allow_inf_nan=False)
     bias_tau_s: float = Field(3600.0, gt=0.0, allow_inf_nan=False)
@@ -185,7 +187,7 @@ class FixesConfig(_SensorSection):
     ``outlier_probability``: it is displaced by ``outlier_m`` in a uniformly random direction.
     """
 
-    enabled: bool = False
+    enabled: bool = Field(False, description="simulate position fixes")
     preset: str | None = None
     interval_s: float = Field(1.0, ge=0.0, allow_inf_nan=False)
     sigma_m: tuple[float, ...] = 0.0
@@ -227,7 +229,7 @@ class ClockConfig(_SensorSection):
     with ``t_true[0] = t0 + offset_s`` and ``w_k`` standard normal.
     """
 
-    enabled: bool = False
+    enabled: bool = Field(False, description="sample on the modelled clock instead of the ideal one")
     preset: str | None = None
     offset_s: float = Field(0.0, allow_inf_nan=False)
     interval_bias_s: float = Field(0.0, allow_inf_nan=False)

@@ -83,7 +83,7 @@ class ImuConfig(StrictModel):
     model_config = ConfigDict(allow_inf_nan=False)
 
     preset: str = "perfect"
-    rate_hz: float = Field(100.0, gt=0.0)
+    rate_hz: float = Field(100.0, gt=0.0, description="sample rate of the IMU [Hz]")
 
     accel_bias_ug: Axes = 0.0
     accel_bias_instability_ug: Axes = 0.0

@@ -1,0 +1,902 @@
+"""Reference pages of the documentation site, generated from the code so that they cannot drift.
+
+``python -m aidnav.io.schema_doc OUT_DIR [--strict]`` (run by ``make docs`` before mkdocs) writes
+
+==================  ==========================================================================
+file                content and source
+==================  ==========================================================================
+``scenario.md``     every table and key of a scenario file: type, default, bounds, description,
+                    from the pydantic models of :mod:`aidnav.io.schema` (root
+                    :class:`~aidnav.io.schema.ScenarioConfig`); the sensor presets from
+                    ``scenarios/sensors/<section>/*.toml``
+``cli.md``          every subcommand, argument and option of :func:`aidnav.cli.build_parser`
+``models.md``       the module docstrings of the physical and estimation models
+``conventions.md``  the package docstring, the error-state layout and sign convention
+==================  ==========================================================================
+
+Key descriptions are taken, in this order, from the field's ``Field(description=...)``, the
+``Attributes`` (or ``Parameters``) section of the model's numpydoc docstring, a key list
+``* ``key``: text`` in the docstring of the model or of its module, and finally the sentence
+of those docstrings (or of the modules they reference with ``:mod:``) that names the key in
+a code span. A key none of them describes is listed on stderr; with ``strict`` it is an error.
+
+Docstrings are reStructuredText; :func:`rst_to_markdown` converts the constructs the package
+uses (section titles, literal blocks, ``.. math::``, simple tables, definition lists, roles).
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import importlib.util
+import inspect
+import json
+import math
+import re
+import sys
+import tomllib
+import types
+import typing
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from annotated_types import Ge, Gt, Le, Lt, MaxLen, MinLen
+from pydantic import BaseModel
+
+from aidnav.errors import ConfigError
+
+# --------------------------------------------------------------------------- reST -> Markdown
+
+_ROLE = re.compile(r":[a-z]+(?::[a-z]+)?:`([^`]+)`")
+_LITERAL = re.compile(r"``(.+?)``")
+_TABLE_BORDER = re.compile(r"^\s*=+(?:\s+=+)+\s*$")
+_TITLE_RULE = re.compile(r"^([-=~^\"'`#*+])\1{2,}\s*$")
+_DIRECTIVE = re.compile(r"^\s*\.\.\s+([\w-]+)::\s*(.*)$")
+_LIST_ITEM = re.compile(r"^(?:[*+-]|\d+\.|#\.)\s+")
+
+
+def _code(text: str) -> str:
+    """A Markdown code span holding ``text`` (doubled backticks if it holds one)."""
+    return f"`` {text} ``" if "`" in text else f"`{text}`"
+
+
+def _role_target(target: str) -> str:
+    """Shown text of a Sphinx role target: ``~a.b.c`` -> ``c``, ``text <a.b>`` -> ``text``."""
+    m = re.fullmatch(r"(.*?)\s*<[^>]+>", target)
+    if m and m.group(1):
+        return m.group(1)
+    return target[1:].rsplit(".", 1)[-1] if target.startswith("~") else target
+
+
+def inline_markdown(text: str) -> str:
+    """Convert the inline markup of one reST line: literals, roles; escape ``<`` and ``|`` outside code."""
+    spans: list[str] = []
+
+    def keep(code: str) -> str:
+        spans.append(_code(code))
+        return f"\x00{len(spans) - 1}\x00"
+
+    text = _LITERAL.sub(lambda m: keep(m.group(1)), text)
+    text = _ROLE.sub(lambda m: keep(_role_target(m.group(1))), text)
+    text = re.sub(r"(?<![`\w])`([^`]+)`(?![`\w])", lambda m: keep(m.group(1)), text)  # interpreted text
+    text = text.replace("\\", "\\\\").replace("<", "&lt;").replace("|", "\\|")
+    return re.sub(r"\x00(\d+)\x00", lambda m: spans[int(m.group(1))], text)
+
+
+def _indent(line: str) -> int:
+    return len(line) - len(line.lstrip())
+
+
+def _block(lines: list[str], i: int, base: int) -> tuple[list[str], int]:
+    """The lines from ``i`` indented deeper than ``base`` (blank lines inside kept), dedented; and the next index."""
+    while i < len(lines) and not lines[i].strip():
+        i += 1
+    j = i
+    while j < len(lines) and (not lines[j].strip() or _indent(lines[j]) > base):
+        j += 1
+    while j > i and not lines[j - 1].strip():
+        j -= 1
+    body = lines[i:j]
+    cut = min((_indent(ln) for ln in body if ln.strip()), default=0)
+    return [ln[cut:] for ln in body], j
+
+
+def _simple_table(lines: list[str]) -> list[str]:
+    """A reST simple table (``===`` borders) as a Markdown table; the last column runs to the line end."""
+    border = lines[0]
+    spans = [(m.start(), m.end()) for m in re.finditer(r"=+", border)]
+    rules = [k for k, ln in enumerate(lines) if _TABLE_BORDER.match(ln)]
+    header_end = rules[1] if len(rules) >= 3 else None
+
+    def cells(ln: str) -> list[str]:
+        out = []
+        for c, (a, b) in enumerate(spans):
+            end = len(ln) if c == len(spans) - 1 else spans[c + 1][0]
+            out.append(ln[a:end].strip())
+        return out
+
+    rows: list[list[str]] = []
+    header: list[str] | None = None
+    for k, ln in enumerate(lines):
+        if k in rules or not ln.strip():
+            continue
+        row = cells(ln)
+        if rows and not row[0]:  # continuation line of the previous row
+            rows[-1] = [f"{p} {q}".strip() for p, q in zip(rows[-1], row)]
+            continue
+        if header_end is not None and k < header_end:
+            header = row
+        else:
+            rows.append(row)
+    header = header or [""] * len(spans)
+    out = ["| " + " | ".join(inline_markdown(c) for c in header) + " |", "|" + "---|" * len(spans)]
+    out += ["| " + " | ".join(inline_markdown(c) for c in row) + " |" for row in rows]
+    return out
+
+
+def _join_split_literals(lines: list[str]) -> list[str]:
+    """Join a line whose inline literal runs on into the next line, so each literal sits on one line."""
+    out: list[str] = []
+    for line in lines:
+        if out and out[-1].count("``") % 2 == 1 and line.strip():
+            out[-1] = f"{out[-1].rstrip()} {line.strip()}"
+        else:
+            out.append(line)
+    return out
+
+
+def rst_to_markdown(text: str, heading: str = "###") -> str:
+    """Markdown of a reST docstring (after :func:`inspect.cleandoc`).
+
+    Parameters
+    ----------
+    text : str
+        The docstring.
+    heading : str
+        Markdown heading marker for the docstring's section titles.
+
+    Returns
+    -------
+    str
+        Markdown for Python-Markdown with the ``def_list`` and ``tables`` extensions.
+    """
+    lines = _join_split_literals(inspect.cleandoc(text).splitlines())
+    out: list[str] = []
+    in_list = False
+    i = 0
+    while i < len(lines):
+        line = lines[i]
+        stripped = line.strip()
+        nxt = lines[i + 1] if i + 1 < len(lines) else ""
+        if not stripped:
+            out.append("")
+            i += 1
+            continue
+        if _TABLE_BORDER.match(line):
+            j, borders = i + 1, 1
+            while j < len(lines) and borders < 3:
+                borders += bool(_TABLE_BORDER.match(lines[j]))
+                if borders == 2 and (j + 1 >= len(lines) or not lines[j + 1].strip()):
+                    break  # a table without header: two borders
+                j += 1
+            out += ["", *_simple_table(lines[i : j + 1]), ""]
+            in_list = False
+            i = j + 1
+            continue
+        if _TITLE_RULE.match(nxt) and len(nxt.strip()) >= len(stripped) and _indent(line) == 0:
+            out += ["", f"{heading} {inline_markdown(stripped)}", ""]
+            in_list = False
+            i += 2
+            continue
+        directive = _DIRECTIVE.match(line)
+        if directive:
+            body, i = _block(lines, i + 1, _indent(line))
+            content = [directive.group(2)] if directive.group(2) else []
+            lang = "latex" if directive.group(1) == "math" else "text"
+            out += ["", f"```{lang}", *content, *body, "```", ""]
+            continue
+        if stripped.endswith("::") and i + 1 < len(lines):
+            intro = stripped[:-2].rstrip()
+            if intro:
+                out.append(inline_markdown(intro + ":"))
+            body, i = _block(lines, i + 1, _indent(line))
+            out += ["", "```text", *body, "```", ""]
+            continue
+        if _indent(line) == 0 and _LIST_ITEM.match(stripped):
+            in_list = True
+            out.append(inline_markdown(stripped))
+            i += 1
+            continue
+        if _indent(line) > 0 and in_list:
+            out.append("    " + inline_markdown(stripped))
+            i += 1
+            continue
+        in_list = False
+        prev = lines[i - 1] if i else ""
+        starts_paragraph = not prev.strip() or _indent(prev) > 0 or _TITLE_RULE.match(prev)
+        if _indent(line) == 0 and starts_paragraph and nxt.strip() and _indent(nxt) > 0:
+            body, i = _block(lines, i + 1, 0)
+            out += [inline_markdown(stripped), ":   " + inline_markdown(body[0].strip())]
+            out += ["    " + inline_markdown(b.strip()) if b.strip() else "" for b in body[1:]]
+            out.append("")
+            continue
+        out.append(inline_markdown(stripped))
+        i += 1
+    return re.sub(r"\n{3,}", "\n\n", "\n".join(out)).strip() + "\n"
+
+
+# --------------------------------------------------------------------------- docstrings
+
+
+def module_docstring(module: str) -> str:
+    """Docstring of a module of the package, read from its source without importing it."""
+    spec = importlib.util.find_spec(module)
+    if spec is None or spec.origin is None:
+        raise ConfigError(f"module: expected an importable module, got {module!r}")
+    return ast.get_docstring(ast.parse(Path(spec.origin).read_text(encoding="utf-8"))) or ""
+
+
+def _sections(doc: str) -> list[tuple[str, list[str]]]:
+    """A docstring cut at its numpydoc section titles: ``[(title, lines), ...]``, the first title ``""``."""
+    lines = inspect.cleandoc(doc).splitlines()
+    out: list[tuple[str, list[str]]] = [("", [])]
+    i = 0
+    while i < len(lines):
+        if i + 1 < len(lines) and lines[i].strip() and _TITLE_RULE.match(lines[i + 1]) and _indent(lines[i]) == 0:
+            out.append((lines[i].strip(), []))
+            i += 2
+            continue
+        out[-1][1].append(lines[i])
+        i += 1
+    return out
+
+
+_ENTRY_SECTIONS = ("Attributes", "Parameters")
+
+
+def entry_descriptions(doc: str) -> dict[str, str]:
+    """Entries of the numpydoc ``Attributes``/``Parameters`` sections: ``name -> description``.
+
+    ``a, b : type`` describes both names (the list of names may run over several lines ending
+    in a comma); the description is the indented text below. Entries without text are left out.
+    """
+    out: dict[str, str] = {}
+    for title, lines in _sections(doc):
+        if title not in _ENTRY_SECTIONS:
+            continue
+        i = 0
+        while i < len(lines):
+            line = lines[i]
+            if line.strip() and _indent(line) == 0:
+                names = line.split(" : ", 1)[0].strip()
+                while names.endswith(",") and i + 1 < len(lines) and lines[i + 1].strip() and _indent(lines[i + 1]) == 0:
+                    i += 1  # the list of names runs on
+                    names += " " + lines[i].split(" : ", 1)[0].strip()
+                body, i = _block(lines, i + 1, 0)
+                text = " ".join(b.strip() for b in body if b.strip())
+                for name in re.split(r"\s*,\s*", names):
+                    if text:
+                        out[name] = text
+                continue
+            i += 1
+    return out
+
+
+def definitions(doc: str) -> dict[str, str]:
+    """Definition-list items of a docstring (a line followed by indented text): ``term -> text``."""
+    lines = inspect.cleandoc(doc).splitlines()
+    out: dict[str, str] = {}
+    for i, line in enumerate(lines[:-1]):
+        if line.strip() and _indent(line) == 0 and lines[i + 1].strip() and _indent(lines[i + 1]) > 0:
+            body, _ = _block(lines, i + 1, 0)
+            out[line.strip()] = " ".join(b.strip() for b in body if b.strip())
+    return out
+
+
+def doc_without_entries(doc: str) -> str:
+    """The docstring without its ``Attributes``/``Parameters`` sections (those become the key table)."""
+    parts = []
+    for title, lines in _sections(doc):
+        if title in _ENTRY_SECTIONS:
+            continue
+        if title:
+            parts += [title, "-" * len(title)]
+        parts += lines
+    return "\n".join(parts).strip()
+
+
+_SENTENCE_END = re.compile(r"(?<!e\.g\.)(?<!i\.e\.)(?<!eq\.)(?<!cf\.)(?<=[.;])\s+(?=[A-Z`*])")
+_KEY_ITEM = re.compile(r"^[*-]\s+((?:``\w+``(?:,\s*|\s*/\s*)?)+)\s*:\s+(.*)$")
+
+
+def key_list_descriptions(doc: str) -> dict[str, str]:
+    """Bullet items ``* ``key``: text`` (or ````a``, ``b``: text``) of a docstring: ``key -> text``."""
+    out: dict[str, str] = {}
+    lines = inspect.cleandoc(doc).splitlines()
+    for i, line in enumerate(lines):
+        m = _KEY_ITEM.match(line.strip())
+        if not m or _indent(line) != 0:
+            continue
+        text = [m.group(2)]
+        for follow in lines[i + 1 :]:
+            if not follow.strip() or _indent(follow) == 0:
+                break
+            text.append(follow.strip())
+        for key in re.findall(r"``(\w+)``", m.group(1)):
+            out[key] = " ".join(text)
+    return out
+
+
+def _sentences(doc: str) -> list[str]:
+    """Sentences of a docstring's prose (code blocks, tables and titles left out)."""
+    prose: list[str] = []
+    for para in re.split(r"\n\s*\n", inspect.cleandoc(doc)):
+        if _TABLE_BORDER.search(para) or para.lstrip().startswith(".."):
+            continue
+        lines = para.splitlines()
+        body = [
+            ln.strip()
+            for k, ln in enumerate(lines)
+            if not _TITLE_RULE.match(ln.strip()) and not (k + 1 < len(lines) and _TITLE_RULE.match(lines[k + 1].strip()))
+        ]
+        prose += _SENTENCE_END.split(" ".join(body))
+    return prose
+
+
+def mention(docs: Iterable[str], key: str) -> str | None:
+    """The first sentence of ``docs`` that names ``key`` inside a code span, else None."""
+    word = re.compile(rf"(?<![\w.<\"']){re.escape(key)}(?![\w>\"'])")
+    for doc in docs:
+        for sentence in _sentences(doc):
+            if any(word.search(code) for code in _LITERAL.findall(sentence)):
+                return sentence
+    return None
+
+
+# --------------------------------------------------------------------------- scenario schema
+
+
+@dataclass(frozen=True)
+class KeyDoc:
+    """One key of a scenario table, as documented.
+
+    Attributes
+    ----------
+    key : str
+        TOML key.
+    type : str
+        Accepted TOML value(s), in words.
+    default : str
+        TOML literal of the default, ``required`` or ``unset`` (None).
+    bounds : str
+        Bounds declared on the field (``> 0``, ``<= 90``, ``length >= 1``); further checks
+        made by validators are in the description.
+    description : str
+        Markdown; empty when the schema describes nothing.
+    """
+
+    key: str
+    type: str
+    default: str
+    bounds: str
+    description: str
+
+
+@dataclass(frozen=True)
+class Place:
+    """Where a table sits in a scenario file.
+
+    Attributes
+    ----------
+    path : str
+        Dotted TOML path; ``<name>`` stands for a table of named tables, a ``[]`` suffix for
+        an entry of a list. ``""`` is the root.
+    kind : str or None
+        The ``kind`` value that selects the model, for one flavour of a tagged table.
+    tables_only : bool
+        For a list entry: the list holds tables only (written ``[[path]]``).
+    """
+
+    path: str
+    kind: str | None = None
+    tables_only: bool = True
+
+    @property
+    def title(self) -> str:
+        """Markdown heading text."""
+        if not self.path:
+            return "Scenario file (root)"
+        if self.path.endswith("[]"):
+            shown = f"`[[{self.path[:-2]}]]`" if self.tables_only else f"`{self.path[:-2]}` entry in table form"
+        else:
+            shown = f"`[{self.path}]`"
+        return f'{shown} with `kind = "{self.kind}"`' if self.kind else shown
+
+    @property
+    def anchor(self) -> str:
+        """Stable HTML id of the table's section."""
+        text = f"{self.path} {self.kind}" if self.kind else self.path
+        return re.sub(r"[^a-z0-9]+", "-", text.lower()).strip("-") or "root"
+
+    def key(self, name: str) -> str:
+        """Dotted name of a key of this table, for messages."""
+        where = f"{self.path} (kind={self.kind})" if self.kind else self.path
+        return f"{where}.{name}" if where else name
+
+
+@dataclass(frozen=True)
+class TableDoc:
+    """One scenario table: where it sits, the model validating it, its text and its keys."""
+
+    place: Place
+    model: type[BaseModel]
+    intro: str
+    keys: tuple[KeyDoc, ...]
+
+
+def _strip_annotated(tp):
+    while typing.get_origin(tp) is typing.Annotated:
+        tp = typing.get_args(tp)[0]
+    return tp
+
+
+def _union_args(tp) -> tuple | None:
+    tp = _strip_annotated(tp)
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        return typing.get_args(tp)
+    return None
+
+
+def _models_in(tp) -> list[type[BaseModel]]:
+    """Models a type annotation can hold (directly, in a union, list, tuple or dict value)."""
+    tp = _strip_annotated(tp)
+    if isinstance(tp, type) and issubclass(tp, BaseModel):
+        return [tp]
+    args = typing.get_args(tp)
+    if typing.get_origin(tp) is dict:
+        args = args[1:]
+    if typing.get_origin(tp) is typing.Literal:
+        return []
+    return [m for a in args for m in _models_in(a)]
+
+
+def _toml(value) -> str:
+    """TOML literal of a default value."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(float(value)) if isinstance(value, float) and math.isfinite(value) else repr(value)
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml(v) for v in value) + "]"
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {_toml(v)}" for k, v in value.items() if v is not None) + "}"
+    if isinstance(value, BaseModel):  # {} when the default is the table of defaults
+        defaults = type(value)().model_dump()
+        return _toml({k: v for k, v in value.model_dump().items() if v != defaults.get(k)})
+    raise ConfigError(f"default: expected a TOML value, got {value!r}")
+
+
+def type_words(tp) -> str:
+    """The accepted TOML values of an annotation, in words (``float``, ``"a" or "b"``, ``list of float``)."""
+    tp = _strip_annotated(tp)
+    union = _union_args(tp)
+    if union is not None:
+        parts = [type_words(a) for a in union if a is not type(None)]
+        return " or ".join(dict.fromkeys(parts)) + (" (optional)" if type(None) in union else "")
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin is typing.Literal:
+        return " or ".join(_toml(a) for a in args)
+    if origin in (list, tuple):
+        if origin is tuple and args and args[-1] is not Ellipsis:
+            inner = dict.fromkeys(type_words(a) for a in args)
+            return f"[{', '.join(type_words(a) for a in args)}]" if len(inner) > 1 else f"list of {len(args)} {next(iter(inner))}"
+        return f"list of {type_words(args[0])}" if args else "list"
+    if origin is dict:
+        return f"tables by name, each {type_words(args[1])}"
+    if isinstance(tp, type) and issubclass(tp, BaseModel):
+        return "table"
+    return {float: "float", int: "integer", str: "string", bool: "boolean"}.get(tp, getattr(tp, "__name__", str(tp)))
+
+
+_BOUND_WORDS = ((Gt, "gt", ">"), (Ge, "ge", ">="), (Lt, "lt", "<"), (Le, "le", "<="), (MinLen, "min_length", "length >="), (MaxLen, "max_length", "length <="))
+
+
+def bound_words(metadata: Sequence) -> str:
+    """Declared bounds of a field (pydantic ``annotated_types`` metadata) as ``> 0, <= 90``."""
+    out = []
+    for item in metadata:
+        for cls, attr, word in _BOUND_WORDS:
+            if isinstance(item, cls):
+                out.append(f"{word} {getattr(item, attr):g}")
+    return ", ".join(out)
+
+
+def _referenced_modules(doc: str) -> list[str]:
+    return re.findall(r":mod:`~?([\w.]+)`", doc)
+
+
+def _describe(model: type[BaseModel], name: str, field, tables: dict[type[BaseModel], Place]) -> str:
+    """Description of a field (see the module docstring for the order of the sources)."""
+    subs = _models_in(field.annotation)
+    links = ", ".join(f"[{tables[m].title}](#{tables[m].anchor})" for m in subs if m in tables)
+    see = f" See {links}." if links else ""
+    if field.description:
+        return inline_markdown(field.description) + see
+    chain = [c for c in model.__mro__ if issubclass(c, BaseModel) and c is not BaseModel]
+    class_docs = [c.__doc__ or "" for c in chain]
+    for doc in class_docs:
+        entries = entry_descriptions(doc)
+        if name in entries:
+            return inline_markdown(entries[name]) + see
+    module_doc = module_docstring(model.__module__)
+    for doc in (*class_docs, module_doc):
+        listed = key_list_descriptions(doc)
+        if name in listed:
+            return inline_markdown(listed[name]) + see
+    if subs:
+        summary = inspect.cleandoc(subs[0].__doc__ or "").split("\n\n")[0].replace("\n", " ") if len(subs) == 1 else ""
+        return (inline_markdown(summary) + see).strip()
+    annotation = _strip_annotated(field.annotation)
+    if field.is_required() and typing.get_origin(annotation) is typing.Literal and len(typing.get_args(annotation)) == 1:
+        return f"Selects this table's model: `{name} = {_toml(typing.get_args(annotation)[0])}`."
+    own = tables[model].path
+    scoped = [text for term, text in definitions(module_doc).items() if own and f"``[{own}]``" in term]
+    referenced = [module_docstring(m) for d in class_docs for m in _referenced_modules(d) if importlib.util.find_spec(m)]
+    parents = [module_docstring(m.__module__) for m in tables if any(model in _models_in(f.annotation) for f in m.model_fields.values())]
+    sentence = mention((*scoped, *class_docs, module_doc, *referenced, *parents), name)
+    return inline_markdown(sentence) if sentence else ""
+
+
+def _child_path(parent: str, name: str, annotation) -> tuple[str, bool]:
+    """TOML path of a field holding tables, and whether a list of it holds tables only."""
+    tp = _strip_annotated(annotation)
+    union = _union_args(tp)
+    if union is not None and type(None) in union:
+        tp = next(a for a in union if a is not type(None))
+    origin = typing.get_origin(_strip_annotated(tp))
+    base = f"{parent}.{name}" if parent else name
+    if origin is dict:
+        return f"{base}.<name>", True
+    if origin is list:
+        items = _union_args(typing.get_args(_strip_annotated(tp))[0]) or (typing.get_args(_strip_annotated(tp))[0],)
+        return f"{base}[]", all(_models_in(a) for a in items)
+    return base, True
+
+
+def _collect(model: type[BaseModel], place: Place, tables: dict[type[BaseModel], Place]) -> None:
+    """Assign a place to every model reachable from ``model`` (depth first, first place wins)."""
+    if model in tables:
+        return
+    tables[model] = place
+    for name, field in model.model_fields.items():
+        subs = _models_in(field.annotation)
+        child, tables_only = _child_path(place.path, name, field.annotation)
+        for sub in subs:
+            kind = sub.model_fields.get("kind")
+            tagged = len(subs) > 1 and kind is not None and typing.get_origin(kind.annotation) is typing.Literal
+            _collect(sub, Place(child, typing.get_args(kind.annotation)[0] if tagged else None, tables_only), tables)
+
+
+def scenario_tables(root: type[BaseModel] | None = None) -> list[TableDoc]:
+    """Every table of a scenario file with its keys, in reading order.
+
+    Parameters
+    ----------
+    root : pydantic model class, optional
+        Default :class:`aidnav.io.schema.ScenarioConfig`.
+    """
+    if root is None:
+        from aidnav.io.schema import ScenarioConfig
+
+        root = ScenarioConfig
+    tables: dict[type[BaseModel], Place] = {}
+    _collect(root, Place(""), tables)
+    out = []
+    for model, place in tables.items():
+        keys = []
+        for name, field in model.model_fields.items():
+            if field.is_required():
+                default = "required"
+            elif field.default is None:
+                default = "unset"
+            else:
+                default = _toml(field.get_default(call_default_factory=True))
+            keys.append(KeyDoc(name, type_words(field.annotation), default, bound_words(field.metadata), _describe(model, name, field, tables)))
+        out.append(TableDoc(place, model, rst_to_markdown(doc_without_entries(model.__doc__ or ""), heading="####"), tuple(keys)))
+    return out
+
+
+def undocumented(tables: Iterable[TableDoc]) -> list[str]:
+    """Dotted ``path.key`` of every key without a description."""
+    return [t.place.key(k.key) for t in tables for k in t.keys if not k.description]
+
+
+def preset_markdown(preset_dir: Path | None = None) -> str:
+    """The sensor presets of ``preset_dir`` (default: the repository's), one table per section."""
+    from aidnav.io.sensor_schema import REPO_PRESET_DIR
+
+    preset_dir = Path(preset_dir or REPO_PRESET_DIR)
+    out = []
+    for section in sorted(p for p in preset_dir.iterdir() if p.is_dir()):
+        files = sorted(section.glob("*.toml"))
+        if not files:
+            continue
+        out += [f"### `sensors.{section.name}` presets", ""]
+        out += ["| preset | keys |", "|---|---|"]
+        for f in files:
+            with f.open("rb") as fh:
+                table = tomllib.load(fh)
+            keys = ", ".join(f"`{k} = {_toml(v)}`" for k, v in table.items()) or "(all defaults)"
+            out.append(f"| `{f.stem}` | {keys.replace('|', chr(92) + '|')} |")
+        out.append("")
+    return "\n".join(out)
+
+
+_SCENARIO_INTRO = """\
+# Scenario file reference
+
+*Generated by `python -m aidnav.io.schema_doc` from the pydantic models of `aidnav.io.schema`;
+do not edit.*
+
+A scenario is a TOML file validated by `aidnav.io.schema.ScenarioConfig`. Values are in the
+units named by their keys (`_deg`, `_m`, `_s`, `_ug`, ...); unknown keys, wrong types and
+values out of bounds are rejected with one line naming the key. A table that comes in several
+flavours (trajectory segments, gravity anomalies, estimators) selects its model with `kind`.
+Sensor sections may name a `preset` (listed [below](#sensor-presets)); any key of a scenario
+can be overridden on the command line with `--set dotted.key=value`.
+`scenarios/free-inertial.toml` is the commented example to start from.
+
+Columns: **default** `required` means the key must be given, `unset` that it may be left out
+(no value); **bounds** are the limits declared on the key; checks that involve several keys
+are stated in the text of the table.
+"""
+
+
+def scenario_markdown(strict: bool = False, root: type[BaseModel] | None = None, preset_dir: Path | None = None) -> str:
+    """The scenario reference page.
+
+    Parameters
+    ----------
+    strict : bool
+        Raise if a key has no description.
+    root : pydantic model class, optional
+        Root model (default :class:`aidnav.io.schema.ScenarioConfig`).
+    preset_dir : Path, optional
+        Preset folder (default the repository's ``scenarios/sensors``).
+
+    Raises
+    ------
+    ConfigError
+        ``strict`` and a key without description (all such keys named).
+    """
+    tables = scenario_tables(root)
+    missing = undocumented(tables)
+    if missing and strict:
+        raise ConfigError(f"schema: expected a description of every key, got none for {', '.join(missing)}")
+    if missing:
+        print(f"schema_doc: warning: keys without a description: {', '.join(missing)}", file=sys.stderr)
+    out = [_SCENARIO_INTRO, "## Tables", ""]
+    out += [f"- [{t.place.title}](#{t.place.anchor})" for t in tables]
+    for t in tables:
+        out += ["", f"## {t.place.title} {{#{t.place.anchor}}}", "", f"Model: `{t.model.__module__}.{t.model.__qualname__}`", ""]
+        out += [t.intro, "", "| key | type | default | bounds | description |", "|---|---|---|---|---|"]
+        for k in t.keys:
+            cells = (f"`{k.key}`", inline_markdown(k.type), _code(k.default), k.bounds, k.description.replace("\n", " "))
+            out.append("| " + " | ".join(cells) + " |")
+    out += ["", "## Sensor presets {#sensor-presets}", "", rst_to_markdown(module_docstring("aidnav.io.sensor_schema")), ""]
+    out.append(preset_markdown(preset_dir))
+    return "\n".join(out).rstrip() + "\n"
+
+
+# --------------------------------------------------------------------------- command line
+
+
+def _subcommands(parser: argparse.ArgumentParser, prefix: str) -> list[tuple[str, argparse.ArgumentParser, str]]:
+    """``(full name, parser, help)`` of every (nested) subcommand, in declaration order."""
+    out = []
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            helps = {a.dest: a.help or "" for a in action._choices_actions}
+            for name, sub in action.choices.items():
+                full = f"{prefix} {name}"
+                out.append((full, sub, helps.get(name, "")))
+                out += _subcommands(sub, full)
+    return out
+
+
+def _argument_row(action: argparse.Action) -> str | None:
+    if isinstance(action, (argparse._HelpAction, argparse._SubParsersAction)):
+        return None
+    name = ", ".join(f"`{o}`" for o in action.option_strings) or f"`{action.metavar or action.dest}`"
+    if action.option_strings and action.nargs != 0:
+        choices = "{" + ",".join(map(str, action.choices)) + "}" if action.choices else action.dest.upper()
+        name += f" `{action.metavar or choices}`"
+    if isinstance(action, argparse._VersionAction):
+        default = ""
+    elif not action.option_strings:
+        default = "required"
+    elif action.required:
+        default = "required"
+    elif isinstance(action, argparse._StoreTrueAction):
+        default = "off"
+    elif action.default in (None, []):
+        default = ""
+    else:
+        default = _code(str(action.default))
+    choices = ", ".join(_code(str(c)) for c in action.choices) if action.choices else ""
+    repeat = " (repeatable)" if isinstance(action, argparse._AppendAction) and "repeatable" not in (action.help or "") else ""
+    text = inline_markdown((action.help or "") + repeat)
+    return f"| {name} | {default} | {choices} | {text} |"
+
+
+def _parser_section(title: str, parser: argparse.ArgumentParser, summary: str, level: str) -> list[str]:
+    out = [f"{level} `{title}`", ""]
+    if summary:
+        out += [inline_markdown(summary[0].upper() + summary[1:]) + ".", ""]
+    out += ["```text", parser.format_usage().strip(), "```", ""]
+    if parser.description:
+        out += [inline_markdown(parser.description), ""]
+    rows = [r for r in map(_argument_row, parser._actions) if r]
+    if rows:
+        out += ["| argument | default | choices | meaning |", "|---|---|---|---|", *rows, ""]
+    return out
+
+
+def cli_markdown(parser: argparse.ArgumentParser | None = None) -> str:
+    """The command-line reference page: every subcommand with its usage, description and arguments.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser, optional
+        Default :func:`aidnav.cli.build_parser`.
+    """
+    if parser is None:
+        from aidnav.cli import build_parser
+
+        parser = build_parser()
+    out = [
+        "# Command-line reference",
+        "",
+        "*Generated by `python -m aidnav.io.schema_doc` from the argument parser of `aidnav.cli`; do not edit.*",
+        "",
+        rst_to_markdown(module_docstring("aidnav.cli")),
+        "",
+    ]
+    out += _parser_section(parser.prog, parser, "", "##")
+    for full, sub, summary in _subcommands(parser, parser.prog):
+        out += _parser_section(full, sub, summary, "###" if full.count(" ") > 1 else "##")
+    return "\n".join(out).rstrip() + "\n"
+
+
+# --------------------------------------------------------------------------- models, conventions
+
+MODEL_MODULES: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("Gravity", ("aidnav.gravity", "aidnav.gravity.normal", "aidnav.gravity.anomalies", "aidnav.gravity.gradiometry")),
+    ("Truth trajectories", ("aidnav.truth", "aidnav.truth.profiles")),
+    (
+        "Sensors",
+        ("aidnav.sensors.imu", "aidnav.sensors.gradiometer", "aidnav.sensors.baro", "aidnav.sensors.fixes", "aidnav.sensors.clock"),
+    ),
+    ("Inertial navigation", ("aidnav.ins", "aidnav.ins.mechanization", "aidnav.ins.gravity_source")),
+    ("Error-state EKF", ("aidnav.estimation.error_model", "aidnav.estimation.ekf", "aidnav.estimation.measurements")),
+    ("Smoothers", ("aidnav.estimation.smoother", "aidnav.estimation.bvp")),
+)
+"""Sections of the models page and the modules whose docstrings they show."""
+
+
+def models_markdown(sections: Sequence[tuple[str, Sequence[str]]] = MODEL_MODULES) -> str:
+    """The models page: the docstring of every module of :data:`MODEL_MODULES`, section by section."""
+    out = [
+        "# Models",
+        "",
+        "*Generated by `python -m aidnav.io.schema_doc` from the module docstrings; do not edit.*",
+        "",
+        "The docstrings of the modules that implement the physics and the estimators; the "
+        "[scenario reference](scenario.md) lists the keys that configure them and the "
+        "[design notes](../design.md) the decisions behind them.",
+        "",
+    ]
+    for title, modules in sections:
+        out += [f"## {title}", ""]
+        for module in modules:
+            if importlib.util.find_spec(module) is None:
+                raise ConfigError(f"MODEL_MODULES: expected an importable module, got {module!r}")
+            out += [f"### `{module}`", "", rst_to_markdown(module_docstring(module), heading="####"), ""]
+    return "\n".join(out).rstrip() + "\n"
+
+
+def _markdown_section(text: str, title: str) -> str:
+    """The body of the Markdown section ``### title`` (to the next heading of any level)."""
+    m = re.search(rf"^(#+) {re.escape(title)}\s*\n(.*?)(?=^#+ |\Z)", text, flags=re.M | re.S)
+    if m is None:
+        raise ConfigError(f"docs/design.md: expected a section {title!r}, got none")
+    return m.group(2).strip()
+
+
+def conventions_markdown(design: Path | None = None) -> str:
+    """The conventions page: the package docstring, the error-state layout and its signs.
+
+    Parameters
+    ----------
+    design : Path, optional
+        ``docs/design.md``, whose section "Error-state signs" is quoted (default: the repository's).
+    """
+    design = Path(design or Path(__file__).resolve().parents[2] / "docs" / "design.md")
+    out = [
+        "# Conventions",
+        "",
+        "*Generated by `python -m aidnav.io.schema_doc` from the docstrings of `aidnav` and "
+        "`aidnav.estimation.states` and from the design notes; do not edit.*",
+        "",
+        "## Frames, units, rotations, arrays",
+        "",
+        rst_to_markdown(module_docstring("aidnav").split("\n\n", 1)[1], heading="###"),
+        "",
+        "## Error states",
+        "",
+        rst_to_markdown(module_docstring("aidnav.estimation.states"), heading="###"),
+        "",
+        "### Error-state signs (from the [design notes](../design.md))",
+        "",
+        _markdown_section(design.read_text(encoding="utf-8"), "Error-state signs"),
+        "",
+    ]
+    return "\n".join(out).rstrip() + "\n"
+
+
+# --------------------------------------------------------------------------- entry point
+
+REFERENCE_PAGES = {
+    "scenario.md": scenario_markdown,
+    "cli.md": cli_markdown,
+    "models.md": models_markdown,
+    "conventions.md": conventions_markdown,
+}
+"""Generated pages: file name -> function returning the Markdown."""
+
+
+def write_reference(out_dir, strict: bool = False) -> list[Path]:
+    """Write every page of :data:`REFERENCE_PAGES` into ``out_dir`` (created if missing).
+
+    Parameters
+    ----------
+    out_dir : str or Path
+    strict : bool
+        Fail on a scenario key without a description.
+
+    Returns
+    -------
+    list of Path
+    """
+    from aidnav.io.results import write_text_atomic
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    pages = {name: (make(strict=strict) if make is scenario_markdown else make()) for name, make in REFERENCE_PAGES.items()}
+    written = []
+    for name, text in pages.items():
+        write_text_atomic(out / name, lambda fh, text=text: fh.write(text))
+        written.append(out / name)
+    return written
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m aidnav.io.schema_doc OUT_DIR [--strict]``; returns the exit status."""
+    parser = argparse.ArgumentParser(prog="python -m aidnav.io.schema_doc", description="Write the generated reference pages.")
+    parser.add_argument("out_dir", type=Path, help="output folder, e.g. docs/reference")
+    parser.add_argument("--strict", action="store_true", help="fail on a scenario key without a description")
+    args = parser.parse_args(argv)
+    try:
+        for path in write_reference(args.out_dir, strict=args.strict):
+            print(f"wrote {path}")
+    except ConfigError as exc:
+        print(f"schema_doc: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
