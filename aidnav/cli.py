@@ -3,10 +3,11 @@
 ::
 
     aidnav run SCENARIO.toml --out DIR [--set KEY=VALUE ...]
-    aidnav simulate SCENARIO.toml --out DIR [--set KEY=VALUE ...]
+    aidnav simulate SCENARIO.toml --out DIR [--format csv|hdf5] [--set KEY=VALUE ...]
     aidnav allan IMU.csv [--out DIR]
     aidnav studies grafarend1979 --out DIR [--no-modern]
     aidnav studies vertical SCENARIO.toml --out DIR [--tau S] [--set ...]
+    aidnav studies outages SCENARIO.toml --out DIR [--lengths S ...] [--set ...]
     aidnav report DIR
     aidnav budget SCENARIO.toml --out DIR [--estimator NAME] [--set ...]
     aidnav montecarlo SCENARIO.toml --runs N --out DIR [--workers K] [--scheduler ADDRESS] [--seed S] [--set ...]
@@ -58,7 +59,7 @@ def format_summary(summary: Mapping[str, Any]) -> str:
         "  ".join([f"{'estimator':<{width}}", *(f"{m:>{w}}" for m, w in cols)]),
     ]
     for name, run in runs.items():
-        lines.append("  ".join([f"{name:<{width}}", *(f"{run[m]:>{w}.4g}" for m, w in cols)]))
+        lines.append("  ".join([f"{name:<{width}}", *(f"{run[m]:>{w}.4g}" if m in run else f"{'-':>{w}}" for m, w in cols)]))
     return "\n".join(lines)
 
 
@@ -105,7 +106,7 @@ def _simulate(args: argparse.Namespace) -> int:
     cfg = load_scenario(args.scenario, args.set)
     from aidnav.pipeline import simulate_scenario
 
-    written = simulate_scenario(cfg, args.out)
+    written = simulate_scenario(cfg, args.out, file_format=args.format)
     print(f"sensor data: {args.out}")
     for kind, path in written.items():
         print(f"  {kind:<12} {path}")
@@ -113,13 +114,21 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _add_simulate(commands: argparse._SubParsersAction) -> None:
-    _add_scenario_command(
+    p = _add_scenario_command(
         commands,
         "simulate",
         _simulate,
-        help="simulate a scenario's sensors and write them as CSV files",
-        description="Simulate the sensors of SCENARIO.toml and write one documented CSV per sensor plus the "
-        "truth, a manifest.json and a README.txt naming every column and its unit.",
+        help="simulate a scenario's sensors and write them as CSV files or one HDF5 file",
+        description="Simulate the sensors of SCENARIO.toml and write the sensor records and the truth: with "
+        "--format csv one documented CSV per record, a manifest.json and a README.txt naming every column and "
+        "its unit; with --format hdf5 one DIR/sensors.h5, a group per record, units in the dataset names and "
+        "attributes.",
+    )
+    p.add_argument(
+        "--format",
+        choices=("csv", "hdf5"),
+        default="csv",
+        help="file format (default csv); both read back bit for bit by aidnav.io.export.read_sensor_file",
     )
 
 
@@ -165,8 +174,17 @@ def _studies_vertical(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _studies_outages(args: argparse.Namespace) -> int:
+    from aidnav.analysis.outages import outages_study
+
+    cfg = load_scenario(args.scenario, args.set)
+    outages_study(cfg, args.out, lengths_s=args.lengths, progress=print)
+    print(f"study: {args.out / 'outages.json'}")
+    return EXIT_OK
+
+
 def _add_studies(commands: argparse._SubParsersAction) -> None:
-    p = commands.add_parser("studies", help="studies: the 1979 report's, reproduced and corrected; the vertical channel")
+    p = commands.add_parser("studies", help="studies: the 1979 report's, reproduced and corrected; the vertical channel; fix outages")
     studies = p.add_subparsers(dest="study", required=True, metavar="STUDY")
     g = studies.add_parser(
         "grafarend1979",
@@ -190,6 +208,18 @@ def _add_studies(commands: argparse._SubParsersAction) -> None:
         "and DIR/vertical.png.",
     )
     v.add_argument("--tau", type=float, default=100.0, metavar="S", help="time constant of the baro loops [s] (default 100)")
+    o = _add_scenario_command(
+        studies,
+        "outages",
+        _studies_outages,
+        help="fix outages: the estimators' drift in gaps of 15, 30 and 60 s, scored against the reference",
+        description="Remove the position fixes of SCENARIO.toml in windows of each gap length spread over the "
+        "record, run every estimator of the scenario (EKF, RTS, smoother) on what is left and score it against "
+        "the reference (the truth, or the [data.reference] track): the largest horizontal error inside each gap, "
+        "its median and maximum over the gaps, and how often the 3-sigma envelope covers the error. Writes "
+        "DIR/outages.json.",
+    )
+    o.add_argument("--lengths", type=float, nargs="+", default=[15.0, 30.0, 60.0], metavar="S", help="gap lengths [s] (default 15 30 60)")
 
 
 # --------------------------------------------------------------------------- aidnav report

@@ -6,6 +6,7 @@ config -> truth (trajectory + gravity field) -> sensors (ideal outputs -> error 
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -14,13 +15,15 @@ import numpy as np
 
 from aidnav import frames
 from aidnav.analysis.consistency import nees
-from aidnav.analysis.metrics import error_summary, nav_errors
-from aidnav.gravity import FieldSum, NormalField, PointMasses, Prisms
+from aidnav.analysis.metrics import NavErrors, error_summary, nav_errors
+from aidnav.errors import ConfigError
+from aidnav.gravity import FieldSum, NormalField, PointMasses, Prisms, disturbance
 from aidnav.ins import make_gravity_source, mechanize
-from aidnav.io.export import write_sensor_csvs
+from aidnav.io.export import write_sensor_csvs, write_sensor_hdf5
+from aidnav.io.recorded import initial_covariance, load_recorded
 from aidnav.io.results import ResultsBundle
-from aidnav.report import write_report
 from aidnav.io.scenario import scenario_to_dict
+from aidnav.report import write_report
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, Motion, PositionFixes, Trajectory
 from aidnav.sensors.baro import corrupt_baro
 from aidnav.sensors.clock import sample_times
@@ -29,36 +32,53 @@ from aidnav.sensors.gradiometer import corrupt_gradients
 from aidnav.sensors.ideal import ideal_baro, ideal_gradients, ideal_imu
 from aidnav.sensors.imu import corrupt_imu, imu_params
 from aidnav.truth import Accelerate, Climb, Level, Start, Turn, build_profile
-from aidnav.units import DEG
+from aidnav.units import ARCSEC, DEG, EOTVOS, MGAL
 
-STREAMS = ("clock", "imu", "gradiometer", "baro", "fixes", "init")
+STREAMS = ("clock", "imu", "gradiometer", "baro", "fixes", "init", "map")
 """Random streams, one per stage, spawned in this order from the scenario seed.
 
 New stages are appended, so adding one never changes the numbers of the others. ``init``
 draws the standard-normal vector that scales every EKF's initial navigation error (the
-same draw for every estimator of a run, so that they start from comparable errors).
+same draw for every estimator of a run, so that they start from comparable errors); ``map``
+the errors of a gradient map built from the true field (the same map for every estimator).
 """
 
 
 @dataclass(frozen=True)
 class Truth:
-    """The simulated world: the vehicle's motion and the true gravitation field."""
+    """The simulated world: the vehicle's motion, the true gravitation field and its
+    anomalous part (the field minus the WGS84 normal field, when that is part of it)."""
 
     profile: object
     field: object
+    anomaly: object
 
 
 @dataclass(frozen=True)
 class SensorData:
-    """What the instruments delivered (time-tagged by their clocks), their realised errors,
-    and the truth at the IMU's tagged times for scoring the estimates."""
+    """What the instruments delivered (time-tagged by their clocks) and what the estimates
+    are scored against.
+
+    Simulated runs carry the truth at the IMU's tagged times and the realised sensor errors;
+    recorded runs (``[data]``) carry no truth but the reference track of the data, if any, the
+    initial state from the alignment with its covariance, and the fix antenna's lever arm.
+    """
 
     imu: ImuSamples
     gradiometer: GradiometerSamples | None
     baro: BaroSamples | None
     fixes: PositionFixes | None
-    truth_at_imu: Motion
+    truth_at_imu: Motion | None
     errors: dict
+    reference: object | None = None
+    initial: Trajectory | None = None
+    P_nav: np.ndarray | None = None
+    fix_lever_arm_b_m: tuple | np.ndarray = (0.0, 0.0, 0.0)
+
+    @property
+    def recorded(self) -> bool:
+        """Whether the data were read from files (no truth)."""
+        return self.truth_at_imu is None
 
 
 def rngs(seed: int) -> dict[str, np.random.Generator]:
@@ -67,9 +87,9 @@ def rngs(seed: int) -> dict[str, np.random.Generator]:
     return {name: np.random.default_rng(child) for name, child in zip(STREAMS, children)}
 
 
-def build_field(gravity_cfg):
-    """The true gravitation field: WGS84 normal field plus the configured anomalies."""
-    parts = [NormalField()] if gravity_cfg.normal else []
+def build_anomalies(gravity_cfg) -> FieldSum:
+    """The configured anomalous masses alone (point masses, prisms)."""
+    parts = []
     masses = [a for a in gravity_cfg.anomalies if a.kind == "point_mass"]
     prisms = [a for a in gravity_cfg.anomalies if a.kind == "prism"]
     if masses:
@@ -96,6 +116,11 @@ def build_field(gravity_cfg):
     return FieldSum(*parts)
 
 
+def build_field(gravity_cfg) -> FieldSum:
+    """The true gravitation field: WGS84 normal field (unless switched off) plus the anomalies."""
+    return FieldSum(*([NormalField()] if gravity_cfg.normal else []), build_anomalies(gravity_cfg))
+
+
 def build_profile_from_config(traj_cfg):
     """Truth trajectory profile from the ``[trajectory]`` section (degrees -> radians)."""
     s = traj_cfg.start
@@ -111,7 +136,7 @@ def build_profile_from_config(traj_cfg):
 
 def build_truth(cfg) -> Truth:
     """Stage 1: the simulated world."""
-    return Truth(build_profile_from_config(cfg.trajectory), build_field(cfg.gravity))
+    return Truth(build_profile_from_config(cfg.trajectory), build_field(cfg.gravity), build_anomalies(cfg.gravity))
 
 
 def _sampled(truth: Truth, clock_cfg, rate_hz: float, duration_s: float, rng) -> tuple[np.ndarray, Motion]:
@@ -165,6 +190,8 @@ def gravity_source(est_cfg, truth: Truth, data: SensorData, r0_e: np.ndarray | N
     integrates the measured gradients from the gravitation known at the start point
     ``r0_e`` (the INS's initial position; the true one by default).
     """
+    if truth is None:  # recorded data: the schema allows only normal gravity
+        return make_gravity_source(est_cfg.gravity)
     r0 = data.truth_at_imu.r_e[:1] if r0_e is None else np.reshape(r0_e, (1, 3))
     gamma0_e = truth.field.gravitation(r0)[0] if est_cfg.gravity == "gradiometer" else None
     return make_gravity_source(est_cfg.gravity, field=truth.field, samples=data.gradiometer, gamma0_e=gamma0_e, rule=est_cfg.gradient_rule)
@@ -200,76 +227,171 @@ MAX_REPORTED_REJECTIONS = 100
 """Rejected measurements listed one by one in ``summary.json`` (all are in the arrays)."""
 
 
-def _trajectory_arrays(est: Trajectory, err, idx: np.ndarray) -> dict[str, np.ndarray]:
-    """The saved arrays every estimator shares: the estimate and its errors at the indices ``idx``."""
-    return dict(
-        t_s=est.t_s[idx], r_e=est.r_e[idx], v_e=est.v_e[idx], C_eb=est.C_eb[idx],
-        dr_n_m=err.dr_n_m[idx], dv_n_mps=err.dv_n_mps[idx], dh_m=err.dh_m[idx], psi_n_rad=err.psi_n_rad[idx],
-    )  # fmt: skip
+@dataclass(frozen=True)
+class Scored:
+    """Errors of an estimate at its nodes against what the run is scored against.
 
-
-def run_ins_estimator(est_cfg, truth: Truth, data: SensorData, idx: np.ndarray) -> tuple[dict, dict]:
-    """Free inertial navigation; returns (arrays, summary figures)."""
-    ref = data.truth_at_imu
-    t0 = time.perf_counter()
-    est = mechanize(data.imu, initial_state(ref), gravity_source(est_cfg, truth, data))
-    wall = time.perf_counter() - t0
-    err = nav_errors(est, ref)
-    return _trajectory_arrays(est, err, idx), {**error_summary(err), "wall_s": wall}
-
-
-def run_ekf_estimator(est_cfg, cfg, truth: Truth, data: SensorData, z_init: np.ndarray) -> tuple[dict, dict]:
-    """The error-state EKF of one ``[estimators.<name>]`` table; returns (arrays, summary figures).
-
-    Aids whose sensor is disabled are skipped. The filter starts from the truth perturbed
-    by :func:`perturbed_initial` and is scored against the truth at its covariance nodes:
-    errors, NEES of the nine navigation states (``dr, dv, psi`` in ECEF) and the NIS of
-    every measurement.
+    Attributes
+    ----------
+    sel : (m,) int
+        The nodes the reference covers (all of them against the truth).
+    err : NavErrors
+        Errors at those nodes; against a reference track ``psi_n_rad`` is None (it has no attitude).
+    e_nav : (m, d) ndarray
+        ECEF error vector for the NEES: ``(dr, dv, psi)`` against the truth (d = 9), ``dr``
+        against a reference track (d = 3: a GNSS track's velocities are smoothed and lag).
     """
-    from aidnav.estimation.ekf import run_ekf, settings_from_config
-    from aidnav.estimation.measurements import AID_CODES
+
+    sel: np.ndarray
+    err: NavErrors
+    e_nav: np.ndarray
+
+
+def score(data: SensorData, est: Trajectory, k: np.ndarray) -> Scored | None:
+    """Errors of the estimate ``est`` at the IMU samples ``k`` (None without truth or reference).
+
+    Against a reference track the estimated point is carried to the reference point,
+    ``r_hat + C_hat_eb l_b`` (the track's lever arm ``l_b``).
+    """
+    if not data.recorded:
+        ref = data.truth_at_imu
+        ref_n = Trajectory(ref.t_s[k], ref.r_e[k], ref.v_e[k], ref.C_eb[k])
+        err = nav_errors(est, ref_n)
+        psi_e = -frames.dcm_to_rotvec(est.C_eb @ np.swapaxes(ref_n.C_eb, 1, 2))
+        return Scored(np.arange(len(k)), err, np.hstack([est.r_e - ref_n.r_e, est.v_e - ref_n.v_e, psi_e]))
+    ref = data.reference
+    if ref is None:
+        return None
+    j = np.clip(np.searchsorted(ref.k, k), 0, len(ref.k) - 1)
+    sel = np.flatnonzero(ref.k[j] == k)
+    j = j[sel]
+    dr_e = est.r_e[sel] + est.C_eb[sel] @ ref.lever_arm_b_m - ref.r_e[j]
+    dv_e = est.v_e[sel] - ref.v_e[j]
+    C_ne = np.swapaxes(_ned(ref.r_e[j]), 1, 2)
+    h_est = frames.ecef_to_geodetic(ref.r_e[j] + dr_e)[2]
+    err = NavErrors(ref.t_s[j], np.einsum("nij,nj->ni", C_ne, dr_e), np.einsum("nij,nj->ni", C_ne, dv_e),
+                    h_est - frames.ecef_to_geodetic(ref.r_e[j])[2], None)  # fmt: skip
+    return Scored(sel, err, dr_e)
+
+
+def _trajectory_arrays(est: Trajectory, err, idx: np.ndarray) -> dict[str, np.ndarray]:
+    """The saved arrays every estimator shares: the estimate and (with ``err``) its errors at the indices ``idx``."""
+    out = dict(t_s=est.t_s[idx], r_e=est.r_e[idx], v_e=est.v_e[idx], C_eb=est.C_eb[idx])
+    if err is not None:
+        out.update(dr_n_m=err.dr_n_m[idx], dv_n_mps=err.dv_n_mps[idx], dh_m=err.dh_m[idx])
+        if err.psi_n_rad is not None:
+            out["psi_n_rad"] = err.psi_n_rad[idx]
+    return out
+
+
+def _sigma_summary(sigma_r_n_m: np.ndarray) -> dict[str, float]:
+    """Summary figures of the position sigmas [m]: the largest horizontal and vertical ones."""
+    return {
+        "sigma_hpos_max_m": float(np.hypot(sigma_r_n_m[:, 0], sigma_r_n_m[:, 1]).max()),
+        "sigma_h_max_m": float(sigma_r_n_m[:, 2].max()),
+    }
+
+
+def _subset(traj: Trajectory, sel: np.ndarray) -> Trajectory:
+    return Trajectory(traj.t_s[sel], traj.r_e[sel], traj.v_e[sel], traj.C_eb[sel])
+
+
+def _scored_nodes(data: SensorData, est: Trajectory, k: np.ndarray) -> tuple[Scored | None, np.ndarray]:
+    """:func:`score` and the nodes kept in the arrays: those the reference covers (all without one)."""
+    sc = score(data, est, k)
+    return sc, (sc.sel if sc is not None else np.arange(len(est)))
+
+
+def run_ins_estimator(est_cfg, cfg, truth: Truth, data: SensorData) -> tuple[dict, dict]:
+    """Free inertial navigation from the known initial state (the truth's, or the alignment's);
+    returns (arrays, summary figures)."""
+    initial = data.initial if data.recorded else initial_state(data.truth_at_imu)
+    t0 = time.perf_counter()
+    est = mechanize(data.imu, initial, gravity_source(est_cfg, truth, data))
+    wall = time.perf_counter() - t0
+    sc, keep = _scored_nodes(data, est, np.arange(len(est)))
+    est = _subset(est, keep)
+    idx = decimate(len(est), cfg.output.decimate_hz, est.t_s)
+    err = sc.err if sc is not None else None
+    return _trajectory_arrays(est, err, idx), {**(error_summary(err) if err is not None else {}), "wall_s": wall}
+
+
+def build_gradient_map(est_cfg, truth: Truth | None, data: SensorData, seed: int):
+    """The map of an EKF's ``"gradient-map"`` aid (:class:`aidnav.gravity.gradient_map.GradientMap`);
+    None without that aid or without gradiometer data.
+
+    ``{file = ...}`` reads a map (a relative path from the working directory);
+    ``{from_truth = true, ...}`` samples the true field around the true track, with the map
+    error drawn from the ``map`` stream.
+    """
+    if "gradient-map" not in est_cfg.aids or data.gradiometer is None:
+        return None
+    from aidnav.gravity.gradient_map import GradientMap
+
+    m = est_cfg.gradient_map
+    if m.file is not None:
+        return GradientMap.load(Path(m.file))
+    if truth is None:
+        raise ConfigError("gradient_map.from_truth: expected a simulated scenario (recorded data have no true field), got [data]")
+    return GradientMap.around_track(truth.field, data.truth_at_imu.r_e, m.spacing_m, m.margin_m, error_sigma=m.error_E * EOTVOS, rng=rngs(seed)["map"])
+
+
+def _ekf_inputs(est_cfg, cfg, data: SensorData):
+    """The aids an EKF uses (those whose sensor delivered data) and its settings."""
+    from aidnav.estimation.ekf import settings_from_config
 
     use_baro = "baro" in est_cfg.aids and data.baro is not None
     use_fixes = "fixes" in est_cfg.aids and data.fixes is not None
-    settings = settings_from_config(est_cfg, cfg.sensors, baro=use_baro)
-    ref = data.truth_at_imu
-    initial = perturbed_initial(ref, settings.initial_covariance[:9, :9], est_cfg.initial_error_scale * z_init)
-    t0 = time.perf_counter()
-    res = run_ekf(
-        data.imu, initial, gravity_source(est_cfg, truth, data, initial.r_e[0]), settings,
-        fixes=data.fixes if use_fixes else None, baro=data.baro if use_baro else None, gradiometer=data.gradiometer,
-    )  # fmt: skip
-    wall = time.perf_counter() - t0
-    est = res.trajectory
-    k = res.k
-    ref_n = Trajectory(ref.t_s[k], ref.r_e[k], ref.v_e[k], ref.C_eb[k])
-    err = nav_errors(est, ref_n)
-    psi_e = -frames.dcm_to_rotvec(est.C_eb @ np.swapaxes(ref_n.C_eb, 1, 2))
-    e_nav = np.hstack([est.r_e - ref_n.r_e, est.v_e - ref_n.v_e, psi_e])
-    nees_k = nees(e_nav, res.P_nav)
-    C_en = _ned(ref_n.r_e)
+    return use_baro, use_fixes, settings_from_config(est_cfg, cfg.sensors, baro=use_baro)
 
-    def sigma_ned(block: slice) -> np.ndarray:
-        P_n = np.swapaxes(C_en, 1, 2) @ res.P_nav[:, block, block] @ C_en
-        return np.sqrt(np.maximum(np.einsum("nii->ni", P_n), 0.0))
 
-    sig_r, sig_v, sig_psi = sigma_ned(slice(0, 3)), sigma_ned(slice(3, 6)), sigma_ned(slice(6, 9))
+@dataclass(frozen=True)
+class FilterRun:
+    """What later estimators of a run take from an EKF: its result, the initial state it
+    started from and its settings."""
+
+    result: object
+    initial: Trajectory
+    settings: object
+
+
+def _sigma_ned(C_en: np.ndarray, P_e: np.ndarray) -> np.ndarray:
+    """Square roots of the NED diagonal of ECEF covariances ``P_e`` (N, 3, 3) at ``C_en`` (N, 3, 3)."""
+    P_n = np.swapaxes(C_en, 1, 2) @ P_e @ C_en
+    return np.sqrt(np.maximum(np.einsum("nii->ni", P_n), 0.0))
+
+
+def score_filter(res, cfg, data: SensorData, wall_s: float) -> tuple[dict, dict]:
+    """Arrays and summary figures of a filter or RTS result (:class:`aidnav.estimation.ekf.EkfResult`).
+
+    Sigmas and the NIS of every measurement; errors and the NEES (:func:`score`: of the nine
+    navigation states against the truth, of the position against a reference track)
+    when the run has either.
+    """
+    from aidnav.estimation.measurements import AID_CODES
+
+    sc, keep = _scored_nodes(data, res.trajectory, res.k)
+    est, P_nav = _subset(res.trajectory, keep), res.P_nav[keep]
+    C_en = _ned(est.r_e)
+    sig_r, sig_v, sig_psi = (_sigma_ned(C_en, P_nav[:, b, b]) for b in (slice(0, 3), slice(3, 6), slice(6, 9)))
     idx = decimate(len(est), cfg.output.decimate_hz, est.t_s)
     inn = res.innovations
     arrays = dict(
-        **_trajectory_arrays(est, err, idx),
+        **_trajectory_arrays(est, sc.err if sc is not None else None, idx),
         sigma_r_n_m=sig_r[idx], sigma_h_m=sig_r[idx, 2], sigma_v_n_mps=sig_v[idx], sigma_psi_n_rad=sig_psi[idx],
-        x_hat=res.estimate[idx], sigma_x=res.sigma[idx], nees=nees_k[idx],
+        x_hat=res.estimate[keep][idx], sigma_x=res.sigma[keep][idx],
         innov_t_s=inn.t_s, innov_aid=inn.aid, innov_dim=inn.dim, innovation=inn.innovation,
         innov_sigma=inn.sigma, nis=inn.nis, nis_threshold=inn.threshold, accepted=inn.accepted,
     )  # fmt: skip
     names = {code: kind for kind, code in AID_CODES.items()}
     rejected = np.flatnonzero(~inn.accepted)
-    figures = {
-        **error_summary(err),
-        "wall_s": wall,
-        "nees_mean": float(nees_k.mean()),
-        "nees_dof": 9,
+    figures = {"wall_s": wall_s, **_sigma_summary(sig_r)}
+    if sc is not None:
+        d = sc.e_nav.shape[1]
+        nees_k = nees(sc.e_nav, P_nav[:, :d, :d])
+        arrays["nees"] = nees_k[idx]
+        figures.update(error_summary(sc.err), nees_mean=float(nees_k.mean()), nees_dof=d)
+    figures |= {
         "nis_mean": float(inn.nis.mean()) if len(inn.nis) else 0.0,
         "measurements": {kind: int(np.sum(inn.aid == code)) for kind, code in AID_CODES.items()},
         "rejected": {kind: int(np.sum(~inn.accepted & (inn.aid == code))) for kind, code in AID_CODES.items()},
@@ -280,6 +402,244 @@ def run_ekf_estimator(est_cfg, cfg, truth: Truth, data: SensorData, z_init: np.n
         "states": list(res.labels),
     }
     return arrays, figures
+
+
+def run_ekf_estimator(est_cfg, cfg, truth: Truth, data: SensorData, z_init: np.ndarray, store_smoothing: bool = False):
+    """The error-state EKF of one ``[estimators.<name>]`` table.
+
+    Aids whose sensor is disabled are skipped. The filter starts from the truth perturbed
+    by :func:`perturbed_initial` (recorded data: from the alignment, with its covariance as the
+    navigation block of ``P0``) and is scored by :func:`score_filter`. With
+    ``store_smoothing`` it keeps what an RTS pass over it needs.
+
+    Returns
+    -------
+    arrays, figures : dict
+    run : FilterRun
+    """
+    from aidnav.estimation.ekf import run_ekf
+
+    use_baro, use_fixes, settings = _ekf_inputs(est_cfg, cfg, data)
+    if data.recorded:  # the alignment's state and covariance; the fixes are taken at the antenna
+        settings = dataclasses.replace(
+            settings, initial_covariance=initial_covariance(settings.initial_covariance, data.P_nav), fix_lever_arm_b_m=data.fix_lever_arm_b_m
+        )
+        initial = data.initial
+    else:
+        initial = perturbed_initial(data.truth_at_imu, settings.initial_covariance[:9, :9], est_cfg.initial_error_scale * z_init)
+    gradient_map = build_gradient_map(est_cfg, truth, data, cfg.scenario.seed)
+    t0 = time.perf_counter()
+    res = run_ekf(
+        data.imu, initial, gravity_source(est_cfg, truth, data, initial.r_e[0]), settings,
+        fixes=data.fixes if use_fixes else None, baro=data.baro if use_baro else None, gradiometer=data.gradiometer,
+        gradient_map=gradient_map, store_smoothing=store_smoothing,
+    )  # fmt: skip
+    wall = time.perf_counter() - t0
+    return (*score_filter(res, cfg, data, wall), FilterRun(res, initial, settings))
+
+
+def run_rts_estimator(cfg, data: SensorData, filtered: FilterRun) -> tuple[dict, dict]:
+    """The RTS smoother over an EKF's stored record, scored like the filter."""
+    from aidnav.estimation.rts import rts_smooth
+
+    t0 = time.perf_counter()
+    res = rts_smooth(filtered.result)
+    return score_filter(res, cfg, data, time.perf_counter() - t0)
+
+
+def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth, use_baro: bool):
+    """:class:`aidnav.estimation.smoother.SmootherParams` of a ``kind = "smoother"`` table.
+
+    The start prior is the EKF's initial state with the NED sigmas of its ``P0``; the IMU,
+    barometer and gradiometer noise models come from the sensor sections.
+    """
+    from aidnav.estimation.ekf import default_block
+    from aidnav.estimation.smoother import ImuNoise, SmootherParams, StatePrior
+
+    s = cfg.sensors
+    init = filtered.initial
+    C_en = _ned(init.r_e)
+    P0 = filtered.settings.initial_covariance
+    sig_r, sig_v, sig_psi = (_sigma_ned(C_en, P0[None, b, b])[0] for b in (slice(0, 3), slice(3, 6), slice(6, 9)))
+    floor = 1e-9  # a prior sigma of zero (a state known exactly) as a very stiff prior
+    prior = StatePrior(
+        float(init.t_s[0]), init.r_e[0], np.maximum(sig_r, floor), init.v_e[0], np.maximum(sig_v, floor),
+        init.C_eb[0], np.maximum(sig_psi, floor),
+    )  # fmt: skip
+    field = NormalField() if est_cfg.gravity == "normal" else (truth.field if est_cfg.gravity == "truth" else None)
+    bias = {}
+    if est_cfg.gravity == "gradiometer":  # the output biases as the EKF models them: constant plus Gauss-Markov
+        spec = default_block("gradiometer_bias", "gradiometer", s)
+        if spec.sigma0.any():
+            bias = dict(gradiometer_bias_sigma=spec.sigma0)
+            if spec.process == "gauss_markov":
+                bias.update(gradiometer_bias_gm_sigma=spec.sigma, gradiometer_bias_tau_s=float(np.max(spec.tau_s)))
+    return SmootherParams(
+        ImuNoise.from_imu_params(imu_params(s.imu)), [prior],
+        node_interval_s=est_cfg.node_interval_s,
+        gravity_field=field,
+        gravity_sigma_mps2=est_cfg.gravity_sigma_mgal * MGAL,
+        gradient_noise_density=float(np.max(s.gradiometer.noise_E_per_sqrt_Hz)) * EOTVOS if est_cfg.gravity == "gradiometer" else 0.0,
+        baro_noise_m=max(s.baro.noise_m, 1e-3),
+        baro_bias_sigma_m=max(s.baro.bias_sigma_m, abs(s.baro.bias_m), 1e-3),
+        baro_bias_tau_s=s.baro.bias_tau_s,
+        max_iterations=est_cfg.max_iterations,
+        **bias,
+    )  # fmt: skip
+
+
+def fixes_at_imu(fixes: PositionFixes, lever_arm_b_m, attitude: Trajectory) -> PositionFixes:
+    """Antenna fixes carried to the IMU, ``r_fix - C_eb l_b``, with the attitude of the node of
+    ``attitude`` nearest each fix (a lever of decimetres: the attitude error matters below a mm)."""
+    lever = np.asarray(lever_arm_b_m, dtype=float)
+    if not lever.any():
+        return fixes
+    j = np.clip(np.searchsorted(attitude.t_s, fixes.t_s), 1, len(attitude) - 1)
+    j = np.where(np.abs(attitude.t_s[j - 1] - fixes.t_s) <= np.abs(attitude.t_s[j] - fixes.t_s), j - 1, j)
+    return PositionFixes(fixes.t_s, fixes.r_e - attitude.C_eb[j] @ lever, fixes.sigma_n_m)
+
+
+def within(record, t_s: np.ndarray):
+    """The samples of a time-first record (fixes, baro) inside the span of the times ``t_s``."""
+    if record is None:
+        return None
+    sel = (record.t_s >= t_s[0]) & (record.t_s <= t_s[-1])
+    return type(record)(*(getattr(record, f.name)[sel] for f in dataclasses.fields(record)))
+
+
+def _gravity_recovery(res, truth: Truth) -> tuple[dict, dict]:
+    """Estimated and true disturbance and deflections along the track (arrays, summary figures)."""
+    from aidnav.estimation.smoother import estimated_disturbance
+
+    xi_est, eta_est, dg_est = estimated_disturbance(res)
+    xi, eta, dg = disturbance(truth.anomaly, res.r_gravity_e)
+    arrays = dict(
+        gravity_t_s=res.t_gravity_s, dg_est_mgal=dg_est / MGAL, dg_true_mgal=dg / MGAL,
+        xi_est_arcsec=xi_est / ARCSEC, xi_true_arcsec=xi / ARCSEC, eta_est_arcsec=eta_est / ARCSEC, eta_true_arcsec=eta / ARCSEC,
+    )  # fmt: skip
+    rms = lambda x: float(np.sqrt(np.mean(np.square(x))))  # noqa: E731
+    figures = {
+        "disturbance_rms_error_mgal": rms(dg_est - dg) / MGAL,
+        "xi_rms_error_arcsec": rms(xi_est - xi) / ARCSEC,
+        "eta_rms_error_arcsec": rms(eta_est - eta) / ARCSEC,
+        "disturbance_rms_mgal": rms(dg) / MGAL,
+        "deflection_rms_arcsec": rms(np.hypot(xi, eta)) / ARCSEC,
+    }
+    return arrays, figures
+
+
+def run_smoother_estimator(est_cfg, cfg, truth: Truth, data: SensorData, filtered: FilterRun) -> tuple[dict, dict]:
+    """The factor-graph smoother of one ``[estimators.<name>]`` table, initialised from an EKF.
+
+    Scored by :func:`score` at its nodes: errors, NED sigmas, the NEES of the position (3 dof:
+    the smoother returns full covariances of the position only) and, with a simulated truth,
+    the recovered gravity disturbance and deflections of the vertical along the track against
+    the true field's.
+    """
+    from aidnav.estimation.smoother import KnownGravity, smooth
+
+    use_baro = "baro" in est_cfg.aids and data.baro is not None
+    use_fixes = "fixes" in est_cfg.aids and data.fixes is not None
+    params = smoother_params(est_cfg, cfg, filtered, truth, use_baro)
+    known = None
+    if est_cfg.gravity == "gradiometer":
+        ref = data.truth_at_imu
+        ends = [0, len(ref) - 1]
+        known = KnownGravity(ref.t_s[ends], truth.field.gravitation(ref.r_e[ends]), np.full(2, est_cfg.known_gravity_sigma_mgal * MGAL))
+    init = filtered.result.trajectory
+    fixes = fixes_at_imu(within(data.fixes, data.imu.t_s), data.fix_lever_arm_b_m, init) if use_fixes else None
+    t0 = time.perf_counter()
+    res = smooth(
+        data.imu, init, fixes, within(data.baro, data.imu.t_s) if use_baro else None,
+        data.gradiometer if est_cfg.gravity == "gradiometer" else None, params, known,
+    )  # fmt: skip
+    wall = time.perf_counter() - t0
+    sc, keep = _scored_nodes(data, res.trajectory, np.searchsorted(data.imu.t_s, res.trajectory.t_s - 1e-9))
+    est = _subset(res.trajectory, keep)
+    idx = decimate(len(est), cfg.output.decimate_hz, est.t_s)
+    sig_r = res.sigma_r_n_m[keep]
+    arrays = dict(
+        **_trajectory_arrays(est, sc.err if sc is not None else None, idx),
+        sigma_r_n_m=sig_r[idx], sigma_h_m=sig_r[idx, 2], sigma_v_n_mps=res.sigma_v_n_mps[keep][idx],
+        sigma_psi_n_rad=res.sigma_psi_n_rad[keep][idx],
+        acc_bias_b_mps2=res.acc_bias_b[keep][idx], gyro_bias_b_radps=res.gyro_bias_b[keep][idx],
+    )  # fmt: skip
+    if res.gradiometer_bias_m is not None:
+        arrays.update(gradiometer_bias_m_E=res.gradiometer_bias_m[keep][idx] / EOTVOS,
+                      sigma_gradiometer_bias_m_E=res.sigma_gradiometer_bias_m[keep][idx] / EOTVOS)  # fmt: skip
+    figures = {
+        "wall_s": wall,
+        **_sigma_summary(sig_r),
+        "chi2_per_dof": float(res.chi2 / max(res.dof, 1)),
+        "iterations": int(res.iterations),
+        "timings_s": dict(res.timings_s),
+    }
+    if sc is not None:
+        nees_k = nees(sc.err.dr_n_m, res.P_r_n_m2[keep])
+        arrays["nees"] = nees_k[idx]
+        figures.update(error_summary(sc.err), nees_mean=float(nees_k.mean()), nees_dof=3)
+    if truth is not None:
+        g_arrays, figures["gravity"] = _gravity_recovery(res, truth)
+        arrays.update(g_arrays)
+    return arrays, figures
+
+
+def build_inputs(cfg) -> tuple[Truth | None, SensorData]:
+    """Stages 1 and 2: the simulated world and its sensor data, or (no truth) the data of the
+    files a ``[data]`` section names (:func:`aidnav.io.recorded.load_recorded`)."""
+    if cfg.data is not None:
+        rec = load_recorded(cfg)
+        return None, SensorData(
+            rec.imu, rec.gradiometer, rec.baro, rec.fixes, None, {},
+            reference=rec.reference, initial=rec.initial, P_nav=rec.P_nav, fix_lever_arm_b_m=rec.fix_lever_arm_b_m,
+        )  # fmt: skip
+    truth = build_truth(cfg)
+    return truth, simulate_sensors(cfg, truth)
+
+
+def run_estimators(cfg, truth: Truth, data: SensorData):
+    """Run every estimator of the scenario on ``data`` in the order of the file.
+
+    An RTS estimator smooths the stored record of its EKF and a smoother starts from its
+    EKF's trajectory, so both come after that EKF (the schema checks the order).
+
+    Yields
+    ------
+    name : str
+    arrays : dict
+        What ``arrays/<name>.npz`` keeps.
+    figures : dict
+        Its entry of ``summary.json``'s ``runs``.
+    """
+    z_init = rngs(cfg.scenario.seed)["init"].standard_normal(9)
+    smoothed = {e.filter for e in cfg.estimators.values() if e.kind == "rts"}
+    filters = {}
+    for name, est_cfg in cfg.estimators.items():
+        if est_cfg.kind == "ekf":
+            arrays, figures, filters[name] = run_ekf_estimator(est_cfg, cfg, truth, data, z_init, name in smoothed)
+        elif est_cfg.kind == "rts":
+            arrays, figures = run_rts_estimator(cfg, data, filters[est_cfg.filter])
+        elif est_cfg.kind == "smoother":
+            arrays, figures = run_smoother_estimator(est_cfg, cfg, truth, data, filters[est_cfg.init])
+        else:
+            arrays, figures = run_ins_estimator(est_cfg, cfg, truth, data)
+        yield name, arrays, figures
+
+
+def reference_arrays(cfg, data: SensorData) -> dict[str, np.ndarray]:
+    """``arrays/truth.npz``: what the run is scored against, decimated: the truth, the reference
+    track of recorded data, or (recorded data without one) the position fixes, for the track map."""
+    if not data.recorded:
+        t_s, r_e, v_e = data.truth_at_imu.t_s, data.truth_at_imu.r_e, data.truth_at_imu.v_e
+    elif data.reference is not None:
+        t_s, r_e, v_e = data.reference.t_s, data.reference.r_e, data.reference.v_e
+    elif data.fixes is not None:
+        t_s, r_e, v_e = data.fixes.t_s, data.fixes.r_e, np.gradient(data.fixes.r_e, data.fixes.t_s, axis=0)
+    else:
+        raise ConfigError("data: expected [data.reference] or [data.fixes] (something to draw the track from), got neither")
+    idx = decimate(len(t_s), cfg.output.decimate_hz, t_s)
+    lat, lon, h = frames.ecef_to_geodetic(r_e[idx])
+    return dict(t_s=t_s[idx], r_e=r_e[idx], v_e=v_e[idx], lat_rad=lat, lon_rad=lon, h_m=h)
 
 
 def run_scenario(cfg, out_dir: Path, report: bool = True) -> dict:
@@ -294,21 +654,18 @@ def run_scenario(cfg, out_dir: Path, report: bool = True) -> dict:
     bundle = ResultsBundle(Path(out_dir))
     try:
         bundle.write_config(scenario_to_dict(cfg))
-        truth = build_truth(cfg)
-        data = simulate_sensors(cfg, truth)
-        ref = data.truth_at_imu
-        idx = decimate(len(ref), cfg.output.decimate_hz, ref.t_s)
-        lat, lon, h = frames.ecef_to_geodetic(ref.r_e[idx])
-        bundle.write_arrays("truth", t_s=ref.t_s[idx], r_e=ref.r_e[idx], v_e=ref.v_e[idx], lat_rad=lat, lon_rad=lon, h_m=h)
-        z_init = rngs(cfg.scenario.seed)["init"].standard_normal(9)
+        truth, data = build_inputs(cfg)
+        bundle.write_arrays("truth", **reference_arrays(cfg, data))
         runs = {}
-        for name, est_cfg in cfg.estimators.items():
-            if est_cfg.kind == "ekf":
-                arrays, runs[name] = run_ekf_estimator(est_cfg, cfg, truth, data, z_init)
-            else:
-                arrays, runs[name] = run_ins_estimator(est_cfg, truth, data, idx)
+        for name, arrays, figures in run_estimators(cfg, truth, data):
             bundle.write_arrays(name, **arrays)
-        summary = {"scenario": cfg.scenario.name, "seed": cfg.scenario.seed, "duration_s": float(cfg.scenario.duration_s), "runs": runs}
+            runs[name] = figures
+        t_imu = data.imu.t_s
+        summary = {
+            "scenario": cfg.scenario.name, "seed": cfg.scenario.seed, "duration_s": float(t_imu[-1] - t_imu[0]),
+            "reference": "truth" if not data.recorded else ("track" if data.reference is not None else "none"),
+            "runs": runs,
+        }  # fmt: skip
         bundle.write_summary(summary)
         if report:
             write_report(Path(out_dir))
@@ -318,16 +675,34 @@ def run_scenario(cfg, out_dir: Path, report: bool = True) -> dict:
         raise
 
 
-def simulate_scenario(cfg, out_dir: Path) -> dict[str, Path]:
-    """``aidnav simulate``: write the simulated sensor data and the truth as CSV files.
+SIMULATE_FORMATS = ("csv", "hdf5")
+"""File formats of ``aidnav simulate``: one CSV per record, or every record in ``sensors.h5``."""
+
+
+def simulate_scenario(cfg, out_dir: Path, file_format: str = "csv") -> dict[str, Path]:
+    """``aidnav simulate``: write the simulated sensor data and the truth as CSV files or one HDF5 file.
 
     The truth is written at the IMU's tagged times; see :mod:`aidnav.io.export` for the
-    formats (also read back by :func:`aidnav.io.export.read_sensor_csv`).
+    formats (read back by :func:`aidnav.io.export.read_sensor_file`).
+
+    Parameters
+    ----------
+    cfg : ScenarioConfig
+    out_dir : Path
+        Output folder, created if missing.
+    file_format : {"csv", "hdf5"}
+        ``csv``: one file per record plus ``manifest.json`` and ``README.txt``;
+        ``hdf5``: every record in ``out_dir/sensors.h5``.
 
     Returns
     -------
     dict
-        ``kind -> path`` of every file written.
+        ``kind -> path`` of every file written (``{"hdf5": path}`` for HDF5).
     """
+    if file_format not in SIMULATE_FORMATS:
+        raise ConfigError(f"format: expected one of {list(SIMULATE_FORMATS)}, got {file_format!r}")
     data = simulate_sensors(cfg, build_truth(cfg))
-    return write_sensor_csvs(out_dir, truth=data.truth_at_imu, imu=data.imu, gradiometer=data.gradiometer, baro=data.baro, fixes=data.fixes)
+    records = dict(truth=data.truth_at_imu, imu=data.imu, gradiometer=data.gradiometer, baro=data.baro, fixes=data.fixes)
+    if file_format == "hdf5":
+        return {"hdf5": write_sensor_hdf5(Path(out_dir) / "sensors.h5", **records)}
+    return write_sensor_csvs(out_dir, **records)

@@ -73,7 +73,7 @@ def main(argv=None) -> None:
     wall, states, pos_rms, meas = {}, {}, {}, {}
     for name, est in cfg.estimators.items():
         t1 = time.perf_counter()
-        _, figures = run_ekf_estimator(est, cfg, truth, data, z_init)
+        _, figures, _ = run_ekf_estimator(est, cfg, truth, data, z_init)
         wall[name] = time.perf_counter() - t1
         states[name] = len(figures["states"])
         pos_rms[name] = figures["pos_rms_m"]

@@ -49,7 +49,7 @@ def one_seed(scenario: str, overrides: tuple[str, ...], seed: int) -> dict:
     for name, est in cfg.estimators.items():
         if est.kind != "ekf":
             continue
-        arrays, figures = run_ekf_estimator(est, cfg, truth, data, z_init)
+        arrays, figures, _ = run_ekf_estimator(est, cfg, truth, data, z_init)
         out[name] = {
             "nees": arrays["nees"],
             "nis": {kind: arrays["nis"][arrays["innov_aid"] == code] for kind, code in AID_CODES.items()},

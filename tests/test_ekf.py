@@ -171,7 +171,7 @@ def test_few_seed_nees_is_inside_the_chi_square_band():
         cfg = load_scenario(SCENARIO, ["scenario.duration_s=600", f"scenario.seed={seed}"])
         truth = build_truth(cfg) if truth is None else truth  # the seed changes only the sensor errors
         data = simulate_sensors(cfg, truth)
-        arrays, _ = run_ekf_estimator(cfg.estimators["ekf-gradiometer"], cfg, truth, data, rngs(seed)["init"].standard_normal(9))
+        arrays, _, _ = run_ekf_estimator(cfg.estimators["ekf-gradiometer"], cfg, truth, data, rngs(seed)["init"].standard_normal(9))
         values.append(arrays["nees"])
     lo, hi = chi2_band(9, 4, 0.99)
     assert lo <= np.mean(values) <= hi

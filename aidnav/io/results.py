@@ -200,7 +200,9 @@ def validate_summary(summary: Mapping[str, Any]) -> None:
          "runs": {"<estimator>": {"pos_rms_m", "pos_max_m", "pos_final_m", "hpos_rms_m",
                                   "hpos_max_m", "h_rms_m", "h_max_m", "wall_s"}}}
 
-    with every run figure a finite number >= 0 (metres or seconds) and at least one run.
+    with every run figure a finite number >= 0 (metres or seconds) and at least one run. A
+    summary with ``"reference": "none"`` (recorded data scored against nothing) needs only
+    ``wall_s`` of the run figures.
 
     Raises
     ------
@@ -220,6 +222,7 @@ def validate_summary(summary: Mapping[str, Any]) -> None:
     _check_number(summary["duration_s"], "summary.duration_s")
     if summary["duration_s"] <= 0:
         raise DataError(f"summary.duration_s: expected > 0, got {summary['duration_s']!r}")
+    unscored = summary.get("reference") == "none"  # recorded data without a reference: no errors
     runs = summary["runs"]
     if not isinstance(runs, Mapping) or not runs:
         raise DataError(f"summary.runs: expected a table of at least one run, got {runs!r}")
@@ -229,6 +232,8 @@ def validate_summary(summary: Mapping[str, Any]) -> None:
             raise DataError(f"{where}: expected a table, got {run!r}")
         for metric in RUN_METRICS:
             if metric not in run:
+                if unscored and metric != "wall_s":
+                    continue
                 raise DataError(f"{where}.{metric}: expected a value (required key), got nothing")
             _check_number(run[metric], f"{where}.{metric}", minimum=0.0)
 

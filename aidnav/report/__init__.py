@@ -72,11 +72,20 @@ def load_series(out_dir: Path, name: str) -> Series:
         raise DataError(f"{path}: expected an .npz archive, got an unreadable file ({exc})") from None
 
 
+def _shifted(series: Series, t0_s: float) -> Series:
+    """``series`` with its time columns counted from ``t0_s``."""
+    return Series(series.name, {k: (v - t0_s if k in ("t_s", "innov_t_s") else v) for k, v in series.arrays.items()})
+
+
 def _figures(summary: dict, out_dir: Path) -> list[ReportFigure]:
     """Draw every figure of the bundle, in report order."""
     names = list(summary["runs"])
     truth = load_series(out_dir, "truth")
     runs = [load_series(out_dir, n) for n in names]
+    # time from the start of the reference (recorded data carry GPST seconds since 1970)
+    t0 = float(truth.arrays["t_s"][0]) if "t_s" in truth.arrays and len(truth.arrays["t_s"]) else 0.0
+    truth, *runs = (_shifted(s, t0) for s in (truth, *runs))
+    scored = [s for s in runs if "dr_n_m" in s.arrays]
     out = []
 
     def add(fig, file_name: str, caption: str) -> None:
@@ -84,14 +93,15 @@ def _figures(summary: dict, out_dir: Path) -> list[ReportFigure]:
 
     add(track_figure(truth, runs), "track.png",
         "Track map: the true trajectory and every estimate, north and east of the start on its tangent plane [km].")  # fmt: skip
-    add(vertical_figure(truth, runs), "vertical.png",
+    add(vertical_figure(truth, scored), "vertical.png",
         "Vertical channel: the true ellipsoidal height and each estimator's height error [m], ±3σ where the "
         "estimator carries a covariance.")  # fmt: skip
     for s in runs:
         has_sigma = "sigma_r_n_m" in s.arrays
-        add(position_errors_figure(s), f"errors-{s.name}.png",
-            f"{s.name}: north, east and down position errors [m]"
-            + (" with the filter's ±3σ envelope." if has_sigma else " (no covariance: free inertial navigation)."))  # fmt: skip
+        if "dr_n_m" in s.arrays:
+            add(position_errors_figure(s), f"errors-{s.name}.png",
+                f"{s.name}: north, east and down position errors [m]"
+                + (" with the filter's ±3σ envelope." if has_sigma else " (no covariance: free inertial navigation)."))  # fmt: skip
         fig = innovations_figure(s)
         if fig is not None:
             add(fig, f"innovations-{s.name}.png",

@@ -1,0 +1,65 @@
+"""The fix-outage study: gap placement, scoring, and the drift of an EKF through the gaps."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from aidnav.analysis.outages import RECOVERY_MIN_S, outage_windows, outages_study, score_gaps, without_fixes
+from aidnav.errors import ConfigError
+from aidnav.io.scenario import load_scenario
+from aidnav.records import PositionFixes
+
+
+@pytest.mark.parametrize("length_s", [15.0, 30.0, 60.0])
+def test_windows_fit_settle_and_recover(length_s):
+    t0, t1 = 31.0, 549.0
+    w = np.array(outage_windows(t0, t1, length_s))
+    assert np.allclose(w[:, 1] - w[:, 0], length_s)
+    assert w[0, 0] >= t0 + 60.0 - 1e-9 and w[-1, 1] <= t1 - 20.0 + 1e-9
+    assert np.all(w[1:, 0] - w[:-1, 1] >= max(length_s, RECOVERY_MIN_S) - 1e-9)
+    assert 1 <= len(w) <= 8
+    # centred: the same slack before the first and after the last
+    assert abs((w[0, 0] - (t0 + 60.0)) - ((t1 - 20.0) - w[-1, 1])) < 1e-9
+
+
+def test_window_longer_than_record_is_an_error():
+    with pytest.raises(ConfigError, match="outages.length_s"):
+        outage_windows(0.0, 100.0, 60.0)
+
+
+def test_without_fixes_drops_exactly_the_windows():
+    t = np.arange(0.0, 100.0, 0.25)
+    fixes = PositionFixes(t, np.zeros((len(t), 3)) + 6.4e6, np.ones((len(t), 3)))
+    left = without_fixes(fixes, [(10.0, 20.0), (50.0, 65.0)])
+    assert len(left) == len(t) - 40 - 60
+    assert not np.any((left.t_s >= 10.0) & (left.t_s < 20.0)) and 20.0 in left.t_s and 9.75 in left.t_s
+
+
+def test_score_gaps_takes_the_largest_horizontal_error_per_gap():
+    t = np.arange(0.0, 100.0, 1.0)
+    dr = np.zeros((len(t), 3))
+    dr[:, 2] = 50.0  # vertical errors do not count
+    dr[15, 0], dr[55, 1] = 3.0, -4.0
+    sig = np.full((len(t), 3), 1.0)
+    out = score_gaps(t, dr, sig, [(10.0, 20.0), (50.0, 60.0)])
+    assert out["per_gap_m"] == [3.0, 4.0] and out["median_m"] == 3.5 and out["max_m"] == 4.0
+    # 3 sigma_h = 3 sqrt(2) = 4.24: every epoch covered
+    assert out["covered"] == 1.0 and np.allclose(out["sigma_h_at_max_m"], np.sqrt(2.0))
+
+
+def test_ekf_drifts_more_in_longer_gaps_and_its_sigma_covers(tmp_path):
+    """A navigation-grade EKF with a fix every second over 10 min: the error inside a gap grows
+    with its length, and the filter's 3-sigma envelope covers it."""
+    cfg = load_scenario(
+        "scenarios/cruise-fixes.toml",
+        ["scenario.duration_s=600", "sensors.fixes.interval_s=1", "estimators.ekf-normal-gravity.covariance_step_s=1.0"],
+    )
+    cfg = cfg.model_copy(update={"estimators": {"ekf": cfg.estimators["ekf-normal-gravity"]}})
+    result = outages_study(cfg, tmp_path, lengths_s=(15.0, 60.0))
+    assert json.loads((tmp_path / "outages.json").read_text()) == result
+    short, long = result["15"]["ekf"], result["60"]["ekf"]
+    assert long["median_m"] > 1.5 * short["median_m"]
+    assert short["covered"] >= 0.9 and long["covered"] >= 0.9
