@@ -420,10 +420,9 @@ def run_ekf_estimator(est_cfg, cfg, truth: Truth, data: SensorData, z_init: np.n
     from aidnav.estimation.ekf import run_ekf
 
     use_baro, use_fixes, settings = _ekf_inputs(est_cfg, cfg, data)
-    if data.recorded:  # the alignment's state and covariance; the fixes are taken at the antenna
-        settings = dataclasses.replace(
-            settings, initial_covariance=initial_covariance(settings.initial_covariance, data.P_nav), fix_lever_arm_b_m=data.fix_lever_arm_b_m
-        )
+    if data.recorded:  # the recorded start (the alignment's covariance, if any); fixes at the antenna
+        P0 = settings.initial_covariance if data.P_nav is None else initial_covariance(settings.initial_covariance, data.P_nav)
+        settings = dataclasses.replace(settings, initial_covariance=P0, fix_lever_arm_b_m=data.fix_lever_arm_b_m)
         initial = data.initial
     else:
         initial = perturbed_initial(data.truth_at_imu, settings.initial_covariance[:9, :9], est_cfg.initial_error_scale * z_init)

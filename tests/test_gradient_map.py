@@ -382,3 +382,24 @@ def test_windows_of_a_rolling_body_are_averaged_in_one_inertial_frame():
     np.testing.assert_allclose(chain(t_imu[::37]), attitude(t_imu[::37]), rtol=0, atol=1e-12)
     q = np.array([0.013, 1.2345, 2.9])
     np.testing.assert_allclose(chain(q), attitude(q), rtol=0, atol=alpha * 0.01**2 / 8)
+
+
+def test_pipeline_map_matching_from_the_scenario_keys(tmp_path):
+    """The "gradient-map" aid set from the command line (`--set`) on cruise-gradiometer, 10 min:
+    the map is built from the true field around the track, the matches are counted in the
+    summary, and the gradiometer EKF's horizontal error is well below the unaided one's."""
+    from aidnav.pipeline import run_scenario
+
+    base = ["scenario.duration_s=600"]
+    with_map = base + [
+        'estimators.ekf-gradiometer.aids=["baro", "fixes", "gradient-map"]',
+        "estimators.ekf-gradiometer.gradient_map={from_truth = true, spacing_m = 1000.0, margin_m = 3000.0}",
+    ]
+    runs = {}
+    for name, overrides in (("plain", base), ("map", with_map)):
+        cfg = load_scenario("scenarios/cruise-gradiometer.toml", overrides)
+        cfg = cfg.model_copy(update={"estimators": {"ekf-gradiometer": cfg.estimators["ekf-gradiometer"]}})
+        runs[name] = run_scenario(cfg, tmp_path / name, report=False)["runs"]["ekf-gradiometer"]
+    assert runs["map"]["measurements"]["gradient_map"] >= 590 and runs["plain"]["measurements"]["gradient_map"] == 0
+    assert runs["map"]["hpos_max_m"] < 0.5 * runs["plain"]["hpos_max_m"]
+    assert runs["map"]["nees_mean"] < 3.0 * 9

@@ -63,3 +63,20 @@ def test_ekf_drifts_more_in_longer_gaps_and_its_sigma_covers(tmp_path):
     short, long = result["15"]["ekf"], result["60"]["ekf"]
     assert long["median_m"] > 1.5 * short["median_m"]
     assert short["covered"] >= 0.9 and long["covered"] >= 0.9
+
+
+def test_real_drive_smoothers_cut_the_gap_error_and_the_ekf_sigma_covers(tmp_path):
+    """The rtklibexplorer car drive (consumer MEMS IMU, RTK fixes), fixes removed in 15, 30 and
+    60 s windows and scored against the RTK track: RTS and the factor graph cut the EKF's
+    median gap error at least 3x, and the EKF's 3-sigma envelope covers its errors."""
+    cfg = load_scenario("scenarios/real-drive.toml")
+    result = outages_study(cfg, tmp_path)
+    assert set(result) == {"15", "30", "60"}
+    for length, entry in result.items():
+        ekf = entry["ekf"]
+        assert len(ekf["per_gap_m"]) >= 4, length
+        assert ekf["covered"] >= 0.95, (length, ekf["covered"])
+        for smoother in ("rts", "smoother"):
+            assert entry[smoother]["median_m"] * 3.0 <= ekf["median_m"], (length, smoother, entry[smoother]["median_m"], ekf["median_m"])
+    # longer gaps, larger drift
+    assert result["15"]["ekf"]["median_m"] < result["30"]["ekf"]["median_m"] < result["60"]["ekf"]["median_m"]

@@ -289,3 +289,22 @@ def test_a_window_after_the_first_stop_aligns_at_the_next_one():
     assert 195.0 < t_a - t_first_imu < t_b - t_first_imu < 212.0
     assert d.imu.t_s[0] == pytest.approx(t_b, abs=0.01)
     assert d.imu.t_s[-1] - d.imu.t_s[0] == pytest.approx(60.0, abs=0.011)
+
+
+def test_a_recorded_run_without_reference_reports_sigmas_and_innovations_only(tmp_path):
+    """No [data.reference]: the run estimates without truth; the summary says so, carries the
+    sigmas and the NIS but no errors, and the report still renders."""
+    from aidnav.io.results import validate_summary
+    from aidnav.io.scenario import scenario_from_dict, scenario_to_dict
+    from aidnav.pipeline import run_scenario
+
+    raw = scenario_to_dict(load_scenario(SCENARIO, ["scenario.duration_s=120"]))
+    raw["data"].pop("reference")
+    raw["estimators"] = {"ekf": raw["estimators"]["ekf"]}
+    summary = run_scenario(scenario_from_dict(raw), tmp_path)
+    validate_summary(summary)
+    run = summary["runs"]["ekf"]
+    assert summary["reference"] == "none"
+    assert "pos_rms_m" not in run and "nees_mean" not in run
+    assert 0.0 < run["sigma_hpos_max_m"] < 1.0 and 0.5 < run["nis_mean"] < 5.0
+    assert (tmp_path / "report.html").exists() and not (tmp_path / "figures" / "errors-ekf.png").exists()

@@ -20,6 +20,8 @@ Steps
    of the static window; the IMU record is cut to start there (an estimator's initial
    state is at ``imu.t_s[0]``) and to last at most ``scenario.duration_s``. With
    ``remove_static_gyro_bias`` the static mean gyro output is subtracted from every sample.
+   With ``[data.initial] source = "reference"`` the initial state is instead the reference
+   truth's at the first IMU sample (the files of ``aidnav simulate``), without a covariance.
 5. Read the reference and interpolate it (cubic Hermite in position with its velocities)
    to the IMU times it covers.
 
@@ -38,7 +40,7 @@ from scipy.interpolate import CubicHermiteSpline
 from aidnav import frames, units
 from aidnav.errors import ConfigError, DataError, field_error
 from aidnav.ins.alignment import Alignment, GnssVelocity, coarse_alignment, gnss_velocity
-from aidnav.io.export import read_sensor_csv
+from aidnav.io.export import read_sensor_file
 from aidnav.io.readers import ImuLogSpec, read_imu_log, read_rtklib_pos
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory
 
@@ -103,10 +105,11 @@ class RecordedData:
         Antenna relative to the IMU, body axes [m] (``EkfSettings.fix_lever_arm_b_m``).
     initial : Trajectory
         Initial navigation state of the IMU at ``imu.t_s[0]``.
-    P_nav : (9, 9) ndarray
-        Its covariance, ``(dr, dv, psi)`` in ECEF [m, m/s, rad].
-    alignment : Alignment
-        The full alignment result (static window, angles, sigmas).
+    P_nav : (9, 9) ndarray or None
+        Its covariance, ``(dr, dv, psi)`` in ECEF [m, m/s, rad]; None when the state is the
+        reference's (``[data.initial] source = "reference"``: the filters keep their own ``P0``).
+    alignment : Alignment or None
+        The full alignment result (static window, angles, sigmas); None without alignment.
     gyro_bias_removed_b_radps : (3,) ndarray
         Subtracted from every gyro sample [rad/s], body axes (zeros if none).
     time_offset_s : float
@@ -125,7 +128,7 @@ class RecordedData:
     fix_lever_arm_b_m: np.ndarray
     initial: Trajectory
     P_nav: np.ndarray
-    alignment: Alignment
+    alignment: Alignment | None
     gyro_bias_removed_b_radps: np.ndarray
     time_offset_s: float
     t0_s: float
@@ -133,6 +136,8 @@ class RecordedData:
 
     def __post_init__(self):
         for name in ("fix_lever_arm_b_m", "P_nav", "gyro_bias_removed_b_radps"):
+            if getattr(self, name) is None:
+                continue
             a = np.array(getattr(self, name), dtype=float)
             a.setflags(write=False)
             object.__setattr__(self, name, a)
@@ -229,7 +234,7 @@ def _read_imu(cfg, base_dir) -> ImuSamples:
         )
         imu = read_imu_log(path, spec)
     else:
-        raw = read_sensor_csv(path, "imu")
+        raw = read_sensor_file(path, "imu")
         imu = ImuSamples(raw.t_s + cfg.time_offset_s, raw.f_b, raw.omega_ib_b)
     t = uniform_clock(imu.t_s) if cfg.uniform_clock else imu.t_s
     keep = np.ones(len(t), bool)
@@ -251,8 +256,8 @@ def _read_track(key: str, cfg, base_dir, receiver_velocity: bool = True):
         v = info.v_n_mps if info.has_velocity and receiver_velocity else None
         return fixes, gnss_velocity(fixes, v, info.sigma_v_n_mps if v is not None else None)
     if key == "reference":
-        return read_sensor_csv(path, "truth"), None
-    fixes = read_sensor_csv(path, "fixes")
+        return read_sensor_file(path, "truth"), None
+    fixes = read_sensor_file(path, "fixes")
     return fixes, gnss_velocity(fixes)
 
 
@@ -308,6 +313,26 @@ def _reference(cfg, base_dir, imu: ImuSamples) -> ReferenceTrack:
     return ReferenceTrack(imu.t_s[k], k, r, v, np.asarray(cfg.lever_arm_b_m, dtype=float))
 
 
+def _reference_state(cfg, base_dir, imu: ImuSamples) -> Trajectory:
+    """The reference truth's state at the first IMU sample (which must be one of its epochs)."""
+    truth = read_sensor_file(resolve_data_file("reference", cfg.file, base_dir), "truth")
+    j = int(np.argmin(np.abs(truth.t_s - imu.t_s[0])))
+    if abs(truth.t_s[j] - imu.t_s[0]) > 1e-9 * max(1.0, abs(imu.t_s[0])):
+        raise field_error("data.reference", f"an epoch at the first IMU sample t = {float(imu.t_s[0])!r} s", f"nearest {float(truth.t_s[j])!r} s", DataError)
+    return Trajectory(truth.t_s[j : j + 1], truth.r_e[j : j + 1], truth.v_e[j : j + 1], truth.C_eb[j : j + 1])
+
+
+def _read_optional(key: str, cfg, base_dir):
+    """The ``baro`` or ``gradiometer`` record of a ``[data.<key>]`` table (None without one)."""
+    return read_sensor_file(resolve_data_file(key, cfg.file, base_dir), key) if cfg is not None else None
+
+
+def _cut(imu: ImuSamples, k0: int, duration_s: float) -> ImuSamples:
+    """The samples from index ``k0`` on, at most ``duration_s`` of them."""
+    k1 = int(np.searchsorted(imu.t_s, float(imu.t_s[k0]) + float(duration_s), side="right"))
+    return ImuSamples(imu.t_s[k0:k1], imu.f_b[k0:k1], imu.omega_ib_b[k0:k1])
+
+
 # ----------------------------------------------------------------------------- loader
 
 
@@ -345,8 +370,19 @@ def load_recorded(cfg, base_dir=".") -> RecordedData:
     rate = 1.0 / float(np.median(np.diff(imu.t_s)))
     if abs(rate / cfg.sensors.imu.rate_hz - 1.0) > 0.05:
         raise field_error("sensors.imu.rate_hz", f"the recorded rate {rate:.4g} Hz within 5 %", cfg.sensors.imu.rate_hz)
-    fixes, velocity = _read_track("fixes", data.fixes, base_dir, data.fixes.velocity == "receiver")
-    fixes = PositionFixes(fixes.t_s, fixes.r_e, fixes.sigma_n_m * data.fixes.sigma_scale)
+    fixes = velocity = None
+    if data.fixes is not None:
+        fixes, velocity = _read_track("fixes", data.fixes, base_dir, data.fixes.velocity == "receiver")
+        fixes = PositionFixes(fixes.t_s, fixes.r_e, fixes.sigma_n_m * data.fixes.sigma_scale)
+    lever = np.asarray(data.fixes.lever_arm_b_m if data.fixes is not None else (0.0, 0.0, 0.0), dtype=float)
+    if data.initial.source == "reference":
+        imu = _cut(imu, 0, cfg.scenario.duration_s)
+        return RecordedData(
+            imu=imu, fixes=fixes, baro=_read_optional("baro", data.baro, base_dir), gradiometer=_read_optional("gradiometer", data.gradiometer, base_dir),
+            reference=_reference(data.reference, base_dir, imu), fix_lever_arm_b_m=lever,
+            initial=_reference_state(data.reference, base_dir, imu), P_nav=None, alignment=None,
+            gyro_bias_removed_b_radps=np.zeros(3), time_offset_s=float(data.imu.time_offset_s), t0_s=float(imu.t_s[0]), velocity=velocity,
+        )  # fmt: skip
 
     a = data.alignment
     p = imu_params(cfg.sensors.imu)
@@ -362,22 +398,16 @@ def load_recorded(cfg, base_dir=".") -> RecordedData:
         course_fixes=a.course_fixes,
         sideslip_sigma_rad=a.sideslip_deg * units.DEG,
     )
-    k0 = int(np.searchsorted(imu.t_s, alignment.t_start_s))
-    t_end = float(imu.t_s[k0]) + float(cfg.scenario.duration_s)
-    k1 = int(np.searchsorted(imu.t_s, t_end, side="right"))
     bias = alignment.gyro_static_mean_b_radps if a.remove_static_gyro_bias else np.zeros(3)
-    imu = ImuSamples(imu.t_s[k0:k1], imu.f_b[k0:k1], imu.omega_ib_b[k0:k1] - bias)
-
-    baro = read_sensor_csv(resolve_data_file("baro", data.baro.file, base_dir), "baro") if data.baro else None
-    gradiometer = read_sensor_csv(resolve_data_file("gradiometer", data.gradiometer.file, base_dir), "gradiometer") if data.gradiometer else None
-    reference = _reference(data.reference, base_dir, imu) if data.reference else None
+    imu = _cut(imu, int(np.searchsorted(imu.t_s, alignment.t_start_s)), cfg.scenario.duration_s)
+    imu = ImuSamples(imu.t_s, imu.f_b, imu.omega_ib_b - bias)
     return RecordedData(
         imu=imu,
         fixes=fixes,
-        baro=baro,
-        gradiometer=gradiometer,
-        reference=reference,
-        fix_lever_arm_b_m=np.asarray(data.fixes.lever_arm_b_m, dtype=float),
+        baro=_read_optional("baro", data.baro, base_dir),
+        gradiometer=_read_optional("gradiometer", data.gradiometer, base_dir),
+        reference=_reference(data.reference, base_dir, imu) if data.reference else None,
+        fix_lever_arm_b_m=lever,
         initial=alignment.initial,
         P_nav=alignment.P_nav,
         alignment=alignment,

@@ -100,7 +100,9 @@ class ImuDataConfig(_FileTable):
     ----------
     file : str
         The log, relative to the scenario file.
-    format : {"imu-log", "aidnav-csv"}
+    format : {"imu-log", "aidnav-csv", "aidnav-hdf5"}
+        A plain IMU log with declared columns, units and axes, or the files ``aidnav simulate``
+        writes (CSV, or the ``imu`` group of an HDF5 file).
     time_column, accel_columns, gyro_columns, accel_unit, gyro_unit, time_unit,
     seconds_per_count, sensor_to_body_rpy_deg, column_names, max_gap_factor
         The :class:`aidnav.io.readers.ImuLogSpec` fields (``imu-log`` only; ``time_column``,
@@ -114,7 +116,7 @@ class ImuDataConfig(_FileTable):
         Window kept, in seconds from the first sample (after the offset).
     """
 
-    format: Literal["imu-log", "aidnav-csv"]
+    format: Literal["imu-log", "aidnav-csv", "aidnav-hdf5"]
     time_column: str | None = None
     accel_columns: Columns3 | None = None
     gyro_columns: Columns3 | None = None
@@ -142,7 +144,7 @@ class ImuDataConfig(_FileTable):
         else:
             given = [k for k in (*log_keys, "seconds_per_count", "column_names") if getattr(self, k) is not None]
             if given:
-                raise field_error(f"imu.{given[0]}", "no log-reader keys with format = 'aidnav-csv'", getattr(self, given[0]))
+                raise field_error(f"imu.{given[0]}", f"no log-reader keys with format = {self.format!r}", getattr(self, given[0]))
         if self.start_s is not None and self.end_s is not None and not self.end_s > self.start_s:
             raise field_error("imu.end_s", f"> start_s = {self.start_s!r}", self.end_s)
         return self
@@ -167,7 +169,7 @@ class FixesDataConfig(_FileTable):
         on the rtklibexplorer drive these lag the positions by about 0.14 s).
     """
 
-    format: Literal["rtklib-pos", "aidnav-csv"]
+    format: Literal["rtklib-pos", "aidnav-csv", "aidnav-hdf5"]
     quality: list[int] = [1]
     lever_arm_b_m: Vector3 = [0.0, 0.0, 0.0]
     sigma_scale: float = Field(1.0, gt=0.0, le=1000.0)
@@ -183,9 +185,9 @@ class FixesDataConfig(_FileTable):
 
 
 class CsvDataConfig(_FileTable):
-    """``[data.baro]`` / ``[data.gradiometer]``: a record in aidnav's CSV format."""
+    """``[data.baro]`` / ``[data.gradiometer]``: a record in aidnav's CSV or HDF5 format."""
 
-    format: Literal["aidnav-csv"] = "aidnav-csv"
+    format: Literal["aidnav-csv", "aidnav-hdf5"] = "aidnav-csv"
 
 
 class ReferenceDataConfig(_FileTable):
@@ -203,9 +205,25 @@ class ReferenceDataConfig(_FileTable):
         Reference point relative to the IMU, body axes [m] (the antenna of an RTK track).
     """
 
-    format: Literal["rtklib-pos", "aidnav-csv"]
+    format: Literal["rtklib-pos", "aidnav-csv", "aidnav-hdf5"]
     quality: list[int] = [1]
     lever_arm_b_m: Vector3 = [0.0, 0.0, 0.0]
+
+
+class InitialConfig(_Table):
+    """``[data.initial]``: where the estimators' initial state comes from.
+
+    Attributes
+    ----------
+    source : {"alignment", "reference"}
+        ``alignment``: the coarse alignment of ``[data.alignment]`` (a land vehicle at rest,
+        then moving), with its covariance as the navigation block of the filters' ``P0``;
+        ``reference``: the ``[data.reference]`` truth (an aidnav truth file, with attitude) at
+        the first IMU sample, with the filters' own ``P0`` -- the start of a simulated run, for
+        re-running a simulation from its exported files.
+    """
+
+    source: Literal["alignment", "reference"] = "alignment"
 
 
 class AlignmentConfig(_Table):
@@ -245,9 +263,15 @@ class DataConfig(_Table):
     gradiometer: CsvDataConfig | None = None
     reference: ReferenceDataConfig | None = None
     alignment: AlignmentConfig = AlignmentConfig()
+    initial: InitialConfig = InitialConfig()
 
     @model_validator(mode="after")
-    def _alignable(self) -> DataConfig:
-        if self.fixes is None:
+    def _initialisable(self) -> DataConfig:
+        if self.initial.source == "alignment" and self.fixes is None:
             raise field_error("fixes", "a [data.fixes] table (the alignment needs the GNSS track)", None)
+        if self.initial.source == "reference" and (self.reference is None or self.reference.format == "rtklib-pos"):
+            raise field_error(
+                "reference.format", "an aidnav truth file (with attitude) with initial.source = 'reference'",
+                None if self.reference is None else self.reference.format,
+            )  # fmt: skip
         return self
