@@ -24,7 +24,9 @@ nav:
   - Conventions: reference/conventions.md
   - Scenario reference: reference/scenario.md
   - Models: reference/models.md
-  - Studies: studies/grafarend-1979.md
+  - Studies:
+      - The 1979 report: studies/grafarend-1979.md
+      - Smoothing and fix outages: studies/smoothing-and-outages.md
   - CLI reference: reference/cli.md
   - Design notes: design.md
 
