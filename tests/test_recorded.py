@@ -77,16 +77,24 @@ def test_a_missing_file_names_the_key_and_the_resolved_path(tmp_path):
 
 @needs_drive
 def test_relative_paths_resolve_from_the_scenario_folder(monkeypatch, tmp_path):
-    cfg = load_scenario(SCENARIO)
-    path = resolve_data_file("imu", cfg.data.imu.file, SCENARIO.parent)
-    assert path.resolve() == (DRIVE / "derived_imu_1934_gpst.csv").resolve()
-    # the loader's route: absolute names in the raw tables, independent of the working folder
-    raw = resolve_data_paths(_raw(), SCENARIO.parent)
-    assert _raw()["data"]["imu"]["file"].startswith("../")  # the input is not modified
+    """A scenario naming the drive by paths relative to its own folder reads the same files
+    whatever the working folder (the loader makes them absolute before validation)."""
+    import os
+
+    folder = tmp_path / "scenarios"
+    folder.mkdir()
+    text = SCENARIO.read_text()
+    rel = os.path.relpath(DRIVE, folder)
+    (folder / "drive.toml").write_text(text.replace(str(DRIVE), rel))
+    raw = tomllib.loads((folder / "drive.toml").read_text())
+    assert raw["data"]["imu"]["file"].startswith("../")
+    resolved = resolve_data_paths(raw, folder)
+    assert raw["data"]["imu"]["file"].startswith("../")  # the input is not modified
     monkeypatch.chdir(tmp_path)
-    cfg = scenario_from_dict(raw)
+    cfg = load_scenario(folder / "drive.toml")
     for key in ("imu", "fixes", "reference"):
-        assert resolve_data_file(key, getattr(cfg.data, key).file, tmp_path).resolve().parent == DRIVE.resolve()
+        assert Path(getattr(cfg.data, key).file).resolve().parent == DRIVE.resolve()
+        assert resolve_data_file(key, resolved["data"][key]["file"], tmp_path).resolve().parent == DRIVE.resolve()
 
 
 # ----------------------------------------------------------------------------- uniform clock
