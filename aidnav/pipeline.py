@@ -437,13 +437,22 @@ def run_ekf_estimator(est_cfg, cfg, truth: Truth, data: SensorData, z_init: np.n
     return (*score_filter(res, cfg, data, wall), FilterRun(res, initial, settings))
 
 
+INNOVATION_ARRAYS = ("innov_t_s", "innov_aid", "innov_dim", "innovation", "innov_sigma", "nis", "nis_threshold", "accepted")
+"""The arrays of :func:`score_filter` that hold the filter's measurements, one row each."""
+
+
 def run_rts_estimator(cfg, data: SensorData, filtered: FilterRun) -> tuple[dict, dict]:
-    """The RTS smoother over an EKF's stored record, scored like the filter."""
+    """The RTS smoother over an EKF's stored record, scored like the filter.
+
+    Its arrays leave out the innovations (they are the filter's, in the filter's file); its
+    summary figures keep the filter's measurement counts and NIS for reference.
+    """
     from aidnav.estimation.rts import rts_smooth
 
     t0 = time.perf_counter()
     res = rts_smooth(filtered.result)
-    return score_filter(res, cfg, data, time.perf_counter() - t0)
+    arrays, figures = score_filter(res, cfg, data, time.perf_counter() - t0)
+    return {k: v for k, v in arrays.items() if k not in INNOVATION_ARRAYS}, figures
 
 
 def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth, use_baro: bool):
