@@ -332,8 +332,6 @@ def test_bad_model_input_is_refused():
     gravity_layout = all_blocks("normal")
     with pytest.raises(ConfigError, match="states.gravity"):
         ErrorModel(gravity_layout, ErrorModelParams(gravity="truth"))
-    with pytest.raises(ConfigError, match="states.gradiometer_bias.*'normal'"):
-        ErrorModel(all_blocks("gradiometer"), ErrorModelParams(gravity="normal"))
     with pytest.raises(ConfigError, match="ErrorModelParams.gravity.*'ellipsoid'"):
         ErrorModelParams(gravity="ellipsoid")
     with pytest.raises(ConfigError, match="acc_noise_density.*-1"):
@@ -624,3 +622,17 @@ def test_linear_model_predicts_the_nonlinear_error_growth(source, name):
         assert err <= 2e-4 * np.linalg.norm(nl[sl]) + {"pos": 1e-6, "vel": 1e-8, "att": 1e-12}[part], (part, lin[sl], nl[sl])
     g = layout.slice("gravity")
     np.testing.assert_allclose(x[g], ins[-1, 15:18] - truth[-1, 15:18], rtol=2e-4, atol=1e-12)
+
+
+def test_with_normal_gravity_the_gradiometer_bias_is_uncoupled():
+    """Normal gravity: the gradiometer's bias does not enter the INS (no row of F but its own
+    process), so it can be carried for the gradient-map measurement alone."""
+    layout = all_blocks("gradiometer")
+    model = ErrorModel(layout, ErrorModelParams(gravity="normal"))
+    assert not model.needs_C_em
+    F, G, Qc = model.continuous(V0, C0, F_B, W_B, Gamma(R0))
+    gb = layout.slice("gradiometer_bias")
+    others = np.r_[0 : gb.start, gb.stop : layout.size]
+    assert not F[others][:, gb].any()
+    coupled = ErrorModel(layout, PARAMS["gradiometer"]).continuous(V0, C0, F_B, W_B, Gamma(R0), C_em=C_EM)[0]
+    assert coupled[others][:, gb].any()  # with gradiometer gravity it drives the gravity error

@@ -403,3 +403,32 @@ def test_pipeline_map_matching_from_the_scenario_keys(tmp_path):
     assert runs["map"]["measurements"]["gradient_map"] >= 590 and runs["plain"]["measurements"]["gradient_map"] == 0
     assert runs["map"]["hpos_max_m"] < 0.5 * runs["plain"]["hpos_max_m"]
     assert runs["map"]["nees_mean"] < 3.0 * 9
+
+
+def test_map_matching_with_normal_gravity_needs_the_gradiometer_bias_states(tmp_path):
+    """Normal gravity aided by map matching against a biased (airborne) gradiometer, 20 min:
+    without gradiometer-bias states the filter is overconfident (horizontal errors beyond
+    3 sigma, NEES far above 9); with them (uncoupled from the INS, entering only the map
+    measurement) its horizontal errors stay inside 3 sigma and its NEES is plausible."""
+    from aidnav.pipeline import run_scenario
+
+    over = [
+        "scenario.duration_s=1200",
+        'estimators.ekf-normal-gravity.aids=["baro", "fixes", "gradient-map"]',
+        "estimators.ekf-normal-gravity.gradient_map={from_truth = true, spacing_m = 1000.0, margin_m = 3000.0}",
+    ]
+    out = {}
+    for with_bias in (False, True):
+        cfg = load_scenario("scenarios/cruise-gradiometer.toml", over)
+        est = cfg.estimators["ekf-normal-gravity"]
+        if with_bias:
+            est = est.model_copy(update={"states": [*est.states, "gradiometer_bias"]})
+        cfg = cfg.model_copy(update={"estimators": {"ekf": est}})
+        summary = run_scenario(cfg, tmp_path / str(with_bias), report=False)["runs"]["ekf"]
+        with np.load(tmp_path / str(with_bias) / "arrays" / "ekf.npz") as z:
+            e_h = np.hypot(z["dr_n_m"][:, 0], z["dr_n_m"][:, 1])
+            s_h = np.hypot(z["sigma_r_n_m"][:, 0], z["sigma_r_n_m"][:, 1])
+        out[with_bias] = (float(np.mean(e_h > 3.0 * s_h)), summary["nees_mean"], summary["hpos_rms_m"])
+    assert out[False][0] > 0.03 and out[False][1] > 12.0
+    assert out[True][0] < 0.01 and out[True][1] < 12.0
+    assert out[True][2] < out[False][2]

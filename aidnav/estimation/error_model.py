@@ -71,7 +71,10 @@ the ``gravity`` state ``x_g`` depends on the INS gravity source:
     and ``n_m = S w`` the white noise of the independent trace-free components
     ``xx, xy, xz, yy, yz`` (``zz = -xx - yy``), instrument axes m, with ``w`` unit white
     noise and ``S`` from ``gradiometer_noise_density``.
-    ``sigma0`` of ``gravity`` is the error of the initial gravity vector.
+    ``sigma0`` of ``gravity`` is the error of the initial gravity vector. With normal
+    gravity a ``gradiometer_bias`` block has no coupling here: it follows its own process
+    model and enters only the gradient-map measurement
+    (:func:`aidnav.estimation.measurements.gradient_map_match`).
 
 *Sensor blocks* follow their own process models (constant, random walk, Gauss-Markov).
 
@@ -178,15 +181,12 @@ class ErrorModel:
     Raises
     ------
     ConfigError
-        A ``gravity`` block with ``gravity="truth"``, or ``gradiometer_bias`` without
-        ``gravity="gradiometer"``.
+        A ``gravity`` block with ``gravity="truth"``.
     """
 
     def __init__(self, layout: StateLayout, params: ErrorModelParams):
         if "gravity" in layout and params.gravity == "truth":
             raise field_error("states.gravity", "gravity source 'normal' or 'gradiometer' (the true field has no error)", params.gravity)
-        if "gradiometer_bias" in layout and params.gravity != "gradiometer":
-            raise field_error("states.gradiometer_bias", "gravity source 'gradiometer'", params.gravity)
         self.layout = layout
         self.params = params
         s = layout.slice
