@@ -92,6 +92,12 @@ def C_en(lat_rad, lon_rad) -> np.ndarray:
     return out
 
 
+def C_en_at(r_e) -> np.ndarray:
+    """:func:`C_en` at ECEF positions ``r_e`` (n, 3) [m] (their geodetic latitude and longitude)."""
+    lat, lon, _ = ecef_to_geodetic(r_e)
+    return C_en(lat, lon)
+
+
 def C_nb_from_euler(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
     """Body-to-NED rotation from aerospace Euler angles (yaw, pitch, roll about z, y, x).
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from aidnav import frames
 from aidnav.analysis.consistency import nees
-from aidnav.analysis.metrics import NavErrors, error_summary, nav_errors
+from aidnav.analysis.metrics import NavErrors, error_summary, nav_errors, track_errors
 from aidnav.errors import ConfigError
 from aidnav.gravity import FieldSum, NormalField, PointMasses, Prisms, disturbance
 from aidnav.ins import make_gravity_source, mechanize
@@ -24,7 +24,7 @@ from aidnav.io.recorded import initial_covariance, load_recorded
 from aidnav.io.results import ResultsBundle
 from aidnav.io.scenario import scenario_to_dict
 from aidnav.report import write_report
-from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, Motion, PositionFixes, Trajectory
+from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, Motion, PositionFixes, Trajectory, nearest_sample
 from aidnav.sensors.baro import corrupt_baro
 from aidnav.sensors.clock import sample_times
 from aidnav.sensors.fixes import simulate_fixes
@@ -204,12 +204,6 @@ def decimate(n: int, rate_hz: float, t_s: np.ndarray) -> np.ndarray:
     return idx if idx[-1] == n - 1 else np.append(idx, n - 1)
 
 
-def _ned(r_e: np.ndarray) -> np.ndarray:
-    """``C_en`` (n, 3, 3) at the positions ``r_e`` (n, 3)."""
-    lat, lon, _ = frames.ecef_to_geodetic(r_e)
-    return frames.C_en(lat, lon)
-
-
 def perturbed_initial(ref: Motion, P_nav: np.ndarray, z: np.ndarray) -> Trajectory:
     """The truth at the first IMU instant with a navigation error drawn from ``P_nav``.
 
@@ -254,8 +248,7 @@ def score(data: SensorData, est: Trajectory, k: np.ndarray) -> Scored | None:
     ``r_hat + C_hat_eb l_b`` (the track's lever arm ``l_b``).
     """
     if not data.recorded:
-        ref = data.truth_at_imu
-        ref_n = Trajectory(ref.t_s[k], ref.r_e[k], ref.v_e[k], ref.C_eb[k])
+        ref_n = data.truth_at_imu.take(k)
         err = nav_errors(est, ref_n)
         psi_e = -frames.dcm_to_rotvec(est.C_eb @ np.swapaxes(ref_n.C_eb, 1, 2))
         return Scored(np.arange(len(k)), err, np.hstack([est.r_e - ref_n.r_e, est.v_e - ref_n.v_e, psi_e]))
@@ -265,13 +258,9 @@ def score(data: SensorData, est: Trajectory, k: np.ndarray) -> Scored | None:
     j = np.clip(np.searchsorted(ref.k, k), 0, len(ref.k) - 1)
     sel = np.flatnonzero(ref.k[j] == k)
     j = j[sel]
-    dr_e = est.r_e[sel] + est.C_eb[sel] @ ref.lever_arm_b_m - ref.r_e[j]
-    dv_e = est.v_e[sel] - ref.v_e[j]
-    C_ne = np.swapaxes(_ned(ref.r_e[j]), 1, 2)
-    h_est = frames.ecef_to_geodetic(ref.r_e[j] + dr_e)[2]
-    err = NavErrors(ref.t_s[j], np.einsum("nij,nj->ni", C_ne, dr_e), np.einsum("nij,nj->ni", C_ne, dv_e),
-                    h_est - frames.ecef_to_geodetic(ref.r_e[j])[2], None)  # fmt: skip
-    return Scored(sel, err, dr_e)
+    r_point_e = est.r_e[sel] + est.C_eb[sel] @ ref.lever_arm_b_m
+    err = track_errors(ref.t_s[j], r_point_e, est.v_e[sel], ref.r_e[j], ref.v_e[j])
+    return Scored(sel, err, r_point_e - ref.r_e[j])
 
 
 def _trajectory_arrays(est: Trajectory, err, idx: np.ndarray) -> dict[str, np.ndarray]:
@@ -292,10 +281,6 @@ def _sigma_summary(sigma_r_n_m: np.ndarray) -> dict[str, float]:
     }
 
 
-def _subset(traj: Trajectory, sel: np.ndarray) -> Trajectory:
-    return Trajectory(traj.t_s[sel], traj.r_e[sel], traj.v_e[sel], traj.C_eb[sel])
-
-
 def _scored_nodes(data: SensorData, est: Trajectory, k: np.ndarray) -> tuple[Scored | None, np.ndarray]:
     """:func:`score` and the nodes kept in the arrays: those the reference covers (all without one)."""
     sc = score(data, est, k)
@@ -310,7 +295,7 @@ def run_ins_estimator(est_cfg, cfg, truth: Truth, data: SensorData) -> tuple[dic
     est = mechanize(data.imu, initial, gravity_source(est_cfg, truth, data))
     wall = time.perf_counter() - t0
     sc, keep = _scored_nodes(data, est, np.arange(len(est)))
-    est = _subset(est, keep)
+    est = est.take(keep)
     idx = decimate(len(est), cfg.output.decimate_hz, est.t_s)
     err = sc.err if sc is not None else None
     return _trajectory_arrays(est, err, idx), {**(error_summary(err) if err is not None else {}), "wall_s": wall}
@@ -371,8 +356,8 @@ def score_filter(res, cfg, data: SensorData, wall_s: float) -> tuple[dict, dict]
     from aidnav.estimation.measurements import AID_CODES
 
     sc, keep = _scored_nodes(data, res.trajectory, res.k)
-    est, P_nav = _subset(res.trajectory, keep), res.P_nav[keep]
-    C_en = _ned(est.r_e)
+    est, P_nav = res.trajectory.take(keep), res.P_nav[keep]
+    C_en = frames.C_en_at(est.r_e)
     sig_r, sig_v, sig_psi = (_sigma_ned(C_en, P_nav[:, b, b]) for b in (slice(0, 3), slice(3, 6), slice(6, 9)))
     idx = decimate(len(est), cfg.output.decimate_hz, est.t_s)
     inn = res.innovations
@@ -466,7 +451,7 @@ def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth, use_baro: b
 
     s = cfg.sensors
     init = filtered.initial
-    C_en = _ned(init.r_e)
+    C_en = frames.C_en_at(init.r_e)
     P0 = filtered.settings.initial_covariance
     sig_r, sig_v, sig_psi = (_sigma_ned(C_en, P0[None, b, b])[0] for b in (slice(0, 3), slice(3, 6), slice(6, 9)))
     floor = 1e-9  # a prior sigma of zero (a state known exactly) as a very stiff prior
@@ -502,17 +487,13 @@ def fixes_at_imu(fixes: PositionFixes, lever_arm_b_m, attitude: Trajectory) -> P
     lever = np.asarray(lever_arm_b_m, dtype=float)
     if not lever.any():
         return fixes
-    j = np.clip(np.searchsorted(attitude.t_s, fixes.t_s), 1, len(attitude) - 1)
-    j = np.where(np.abs(attitude.t_s[j - 1] - fixes.t_s) <= np.abs(attitude.t_s[j] - fixes.t_s), j - 1, j)
+    j = nearest_sample(attitude.t_s, fixes.t_s)
     return PositionFixes(fixes.t_s, fixes.r_e - attitude.C_eb[j] @ lever, fixes.sigma_n_m)
 
 
 def within(record, t_s: np.ndarray):
     """The samples of a time-first record (fixes, baro) inside the span of the times ``t_s``."""
-    if record is None:
-        return None
-    sel = (record.t_s >= t_s[0]) & (record.t_s <= t_s[-1])
-    return type(record)(*(getattr(record, f.name)[sel] for f in dataclasses.fields(record)))
+    return None if record is None else record.take((record.t_s >= t_s[0]) & (record.t_s <= t_s[-1]))
 
 
 def _gravity_recovery(res, truth: Truth) -> tuple[dict, dict]:
@@ -563,7 +544,7 @@ def run_smoother_estimator(est_cfg, cfg, truth: Truth, data: SensorData, filtere
     )  # fmt: skip
     wall = time.perf_counter() - t0
     sc, keep = _scored_nodes(data, res.trajectory, np.searchsorted(data.imu.t_s, res.trajectory.t_s - 1e-9))
-    est = _subset(res.trajectory, keep)
+    est = res.trajectory.take(keep)
     idx = decimate(len(est), cfg.output.decimate_hz, est.t_s)
     sig_r = res.sigma_r_n_m[keep]
     arrays = dict(

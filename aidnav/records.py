@@ -7,7 +7,7 @@ Arrays are made read-only so that no stage can change what another produced.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Literal
 
 import numpy as np
@@ -67,6 +67,19 @@ class _Record:
 
     def __len__(self) -> int:
         return len(self.t_s)
+
+    def take(self, sel):
+        """The same record at the samples ``sel`` (indices, a slice or a boolean mask); the
+        fields that are not time series (a gradiometer's mounting) are kept."""
+        return replace(self, t_s=self.t_s[sel], **{name: getattr(self, name)[sel] for name in self._shapes})
+
+
+def nearest_sample(t_s: np.ndarray, t_query) -> np.ndarray:
+    """Index of the sample of ``t_s`` (increasing, at least 2) nearest each of ``t_query``
+    (ties to the earlier one)."""
+    t_query = np.asarray(t_query, dtype=float)
+    j = np.clip(np.searchsorted(t_s, t_query), 1, len(t_s) - 1)
+    return np.where(np.abs(t_s[j - 1] - t_query) <= np.abs(t_s[j] - t_query), j - 1, j)
 
 
 @dataclass(frozen=True, eq=False)

@@ -209,7 +209,7 @@ def error_budget(settings, truth_at_imu: Motion, field, *, fixes=None, baro=None
     stack[0] = P0
     stack[1 : 1 + len(init_names)] = init_mats
     P, Ps = stack[0], stack[1:]  # views
-    C_en = frames.C_en(*frames.ecef_to_geodetic(truth_at_imu.r_e[nodes])[:2])
+    C_en = frames.C_en_at(truth_at_imu.r_e[nodes])
     out_src = np.empty((len(nodes), S, 3))
     out_tot = np.empty((len(nodes), 3))
     eye = np.eye(n)

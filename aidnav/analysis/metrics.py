@@ -21,14 +21,33 @@ class NavErrors:
     dr_n_m : (n, 3) position error in the reference's local NED frame [m]
     dv_n_mps : (n, 3) velocity error in local NED [m/s]
     dh_m : (n,) ellipsoidal height error [m] (estimate minus reference)
-    psi_n_rad : (n, 3) attitude error, rotation vector of ``C_nb_est C_nb_ref^T`` in NED [rad]
+    psi_n_rad : (n, 3) or None
+        Attitude error, rotation vector of ``C_nb_est C_nb_ref^T`` in NED [rad]; None against
+        a track without attitude (:func:`track_errors`).
     """
 
     t_s: np.ndarray
     dr_n_m: np.ndarray
     dv_n_mps: np.ndarray
     dh_m: np.ndarray
-    psi_n_rad: np.ndarray
+    psi_n_rad: np.ndarray | None
+
+
+def _ned_errors(r_est_e, v_est_e, r_ref_e, v_ref_e) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Position and velocity errors in the reference's NED frame, the height error, and ``C_ne`` there."""
+    lat, lon, h_ref = frames.ecef_to_geodetic(r_ref_e)
+    C_ne = np.swapaxes(frames.C_en(lat, lon), 1, 2)
+    _, _, h_est = frames.ecef_to_geodetic(r_est_e)
+    dr_n = np.einsum("nij,nj->ni", C_ne, r_est_e - r_ref_e)
+    dv_n = np.einsum("nij,nj->ni", C_ne, v_est_e - v_ref_e)
+    return dr_n, dv_n, h_est - h_ref, C_ne
+
+
+def track_errors(t_s, r_est_e, v_est_e, r_ref_e, v_ref_e) -> NavErrors:
+    """Errors of estimated positions and velocities (n, 3) [m, m/s], ECEF, against a
+    reference track without attitude (a GNSS track) at the same epochs ``t_s``."""
+    dr_n, dv_n, dh, _ = _ned_errors(r_est_e, v_est_e, r_ref_e, v_ref_e)
+    return NavErrors(np.asarray(t_s, dtype=float), dr_n, dv_n, dh, None)
 
 
 def nav_errors(estimate: Trajectory, reference: Trajectory) -> NavErrors:
@@ -43,14 +62,10 @@ def nav_errors(estimate: Trajectory, reference: Trajectory) -> NavErrors:
         raise DataError(
             f"nav_errors: expected the reference at the estimate's {len(estimate)} epochs, got {len(reference)} epochs"
         )
-    lat, lon, h_ref = frames.ecef_to_geodetic(reference.r_e)
-    C_ne = np.swapaxes(frames.C_en(lat, lon), 1, 2)
-    _, _, h_est = frames.ecef_to_geodetic(estimate.r_e)
-    dr_n = np.einsum("nij,nj->ni", C_ne, estimate.r_e - reference.r_e)
-    dv_n = np.einsum("nij,nj->ni", C_ne, estimate.v_e - reference.v_e)
+    dr_n, dv_n, dh, C_ne = _ned_errors(estimate.r_e, estimate.v_e, reference.r_e, reference.v_e)
     dC_e = estimate.C_eb @ np.swapaxes(reference.C_eb, 1, 2)
     psi_n = np.einsum("nij,nj->ni", C_ne, frames.dcm_to_rotvec(dC_e))
-    return NavErrors(reference.t_s, dr_n, dv_n, h_est - h_ref, psi_n)
+    return NavErrors(reference.t_s, dr_n, dv_n, dh, psi_n)
 
 
 def _rms(x: np.ndarray) -> float:

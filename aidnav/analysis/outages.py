@@ -66,7 +66,7 @@ def without_fixes(fixes: PositionFixes, windows) -> PositionFixes:
     keep = np.ones(len(fixes), dtype=bool)
     for start, end in windows:
         keep &= ~((fixes.t_s >= start) & (fixes.t_s < end))
-    return PositionFixes(fixes.t_s[keep], fixes.r_e[keep], fixes.sigma_n_m[keep])
+    return fixes.take(keep)
 
 
 def score_gaps(t_s: np.ndarray, dr_n_m: np.ndarray, sigma_r_n_m: np.ndarray | None, windows) -> dict:

@@ -304,8 +304,7 @@ def _step_mean(t_s: np.ndarray, y: np.ndarray, dt_s: float, n_steps: int) -> np.
 
 
 def _up_e(r_e: np.ndarray) -> np.ndarray:
-    lat, lon, _ = frames.ecef_to_geodetic(r_e)
-    return -frames.C_en(lat, lon)[:, :, 2]
+    return -frames.C_en_at(r_e)[:, :, 2]
 
 
 def gravity_error_up(kind: str, truth, data, t_s: np.ndarray) -> np.ndarray:

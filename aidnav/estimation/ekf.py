@@ -73,7 +73,7 @@ from aidnav.estimation.measurements import (
 from aidnav.estimation.states import MISALIGNMENT_PAIRS, BlockSpec, StateLayout
 from aidnav.gravity import NormalField
 from aidnav.ins import GradiometerGravity, Strapdown, check_imu_steps
-from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory
+from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory, nearest_sample
 
 MAX_CHUNK_STEPS = 100
 """Most covariance steps propagated per INS call between measurement nodes."""
@@ -568,8 +568,7 @@ def measurement_events(imu: ImuSamples, fixes: PositionFixes | None, baro: BaroS
             continue
         inside = (t_rec >= t[0] - 1e-9) & (t_rec <= t[-1] + 1e-9)
         idx = np.flatnonzero(inside)
-        k = np.clip(np.searchsorted(t, t_rec[idx]), 1, len(t) - 1)
-        k = np.where(np.abs(t[k - 1] - t_rec[idx]) <= np.abs(t[k] - t_rec[idx]), k - 1, k)
+        k = nearest_sample(t, t_rec[idx])
         out += [(int(kk), AID_CODES[kind], kind, int(i)) for kk, i in zip(k, idx)]
     out.sort()
     return out

@@ -97,7 +97,7 @@ from aidnav.errors import ConfigError, DataError, EstimationError
 from aidnav.estimation.states import GRADIENT_COMPONENTS, per_component
 from aidnav.gravity import NormalField, gravity, integrate_gradients
 from aidnav.ins import GradiometerGravity, check_imu_steps
-from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory
+from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory, nearest_sample
 
 _X, _V, _B, _G, _H = (gtsam.symbol_shorthand.X, gtsam.symbol_shorthand.V, gtsam.symbol_shorthand.B,
                       gtsam.symbol_shorthand.G, gtsam.symbol_shorthand.H)  # fmt: skip
@@ -406,9 +406,8 @@ def estimated_disturbance(result: SmootherResult) -> tuple[np.ndarray, np.ndarra
     dg_mps2 : (n - 1,) gravity disturbance, positive down [m/s^2]
     """
     r = result.r_gravity_e
-    lat, lon, _ = frames.ecef_to_geodetic(r)
     normal = NormalField()
-    d_n = np.einsum("nji,nj->ni", frames.C_en(lat, lon), result.gamma_e - normal.gravitation(r))
+    d_n = np.einsum("nji,nj->ni", frames.C_en_at(r), result.gamma_e - normal.gravitation(r))
     g = np.linalg.norm(gravity(normal, r), axis=1)
     return -d_n[:, 0] / g, -d_n[:, 1] / g, d_n[:, 2]
 
@@ -432,16 +431,11 @@ def node_indices(imu_t_s: np.ndarray, interval_s: float, anchors_s: np.ndarray) 
         grid = np.append(grid, n - 1)
     if len(anchors_s) == 0:
         return grid
-    anchor = _nearest(imu_t_s, anchors_s)
+    anchor = nearest_sample(imu_t_s, anchors_s)
     anchor = np.unique(anchor)
     keep = np.abs(grid[:, None] - anchor[None, :]).min(axis=1) >= 0.5 * step
     keep[0] = keep[-1] = True
     return np.unique(np.concatenate([grid[keep], anchor]))
-
-
-def _nearest(t_s: np.ndarray, t_query: np.ndarray) -> np.ndarray:
-    j = np.clip(np.searchsorted(t_s, t_query), 1, len(t_s) - 1)
-    return np.where(np.abs(t_s[j - 1] - t_query) <= np.abs(t_s[j] - t_query), j - 1, j)
 
 
 def interpolate_trajectory(traj: Trajectory, t_s: np.ndarray) -> Trajectory:
@@ -630,8 +624,8 @@ class _Problem:
         self.gradiometer = gradiometer is not None
         imu_dt = float(np.median(np.diff(imu.t_s)))
         # measurement -> node attachments
-        self.fix_node = _nearest(self.t, fixes.t_s) if fixes is not None else np.zeros(0, int)
-        self.baro_node = _nearest(self.t, baro.t_s) if baro is not None else np.zeros(0, int)
+        self.fix_node = nearest_sample(self.t, fixes.t_s) if fixes is not None else np.zeros(0, int)
+        self.baro_node = nearest_sample(self.t, baro.t_s) if baro is not None else np.zeros(0, int)
         self.prior_node = self._anchored("StatePrior.t_s", np.array([pr.t_s for pr in params.priors]), imu_dt)
         # gravity model of each interval
         if self.gradiometer:
@@ -670,7 +664,7 @@ class _Problem:
     # ---- checks
     def _anchored(self, name: str, t_s: np.ndarray, imu_dt: float) -> np.ndarray:
         """Nodes of instants that must fall on a node (within half an IMU step)."""
-        j = _nearest(self.t, t_s)
+        j = nearest_sample(self.t, t_s)
         off = np.abs(self.t[j] - t_s)
         if (off > 0.51 * imu_dt).any():
             i = int(np.argmax(off))
@@ -690,8 +684,7 @@ class _Problem:
                 for b in range(a + 1, len(group)):
                     _, ra, sa, na = group[a]
                     _, rb, sb, nb = group[b]
-                    lat, lon, _ = frames.ecef_to_geodetic(ra[None])
-                    d_n = frames.C_en(lat, lon)[0].T @ (ra - rb)
+                    d_n = frames.C_en_at(ra[None])[0].T @ (ra - rb)
                     chi2 = float(np.sum(d_n**2 / (sa**2 + sb**2)))
                     if chi2 > self.p.contradiction_chi2:
                         raise EstimationError(
@@ -764,8 +757,7 @@ class _Problem:
         """One factor per prior on ``X_j`` and ``V_j``: position, velocity and attitude rows present."""
         out = []
         for pr, j in zip(self.p.priors, self.prior_node):
-            lat, lon, _ = frames.ecef_to_geodetic(pr.r_e[None])
-            C_ne = frames.C_en(lat, lon)[0].T
+            C_ne = frames.C_en_at(pr.r_e[None])[0].T
             W = C_ne / pr.sigma_r_n_m[:, None]
             A_pose, A_vel, b = [W @ _pose_jac_position(s.C[j : j + 1])[0]], [np.zeros((3, 3))], [-W @ (s.r[j] - pr.r_e)]
             if pr.v_e is not None:
@@ -790,8 +782,7 @@ class _Problem:
         fx = self.fixes
         node = self.fix_node
         r, dt = self._shifted(s, node, fx.t_s)
-        lat, lon, _ = frames.ecef_to_geodetic(fx.r_e)
-        W = np.swapaxes(frames.C_en(lat, lon), 1, 2) / fx.sigma_n_m[:, :, None]
+        W = np.swapaxes(frames.C_en_at(fx.r_e), 1, 2) / fx.sigma_n_m[:, :, None]
         A_pose = W @ _pose_jac_position(s.C[node])
         A_vel = W * dt[:, None, None]
         b = -np.einsum("nij,nj->ni", W, r - fx.r_e)
@@ -1132,10 +1123,8 @@ def _covariances(problem: _Problem, graph, linear, values, state):
             full.add(gtsam.LinearContainerFactor(f, values))
     isam.update(full, values)
     n = problem.n
-    lat, lon, _ = frames.ecef_to_geodetic(state.r)
-    C_ne = np.swapaxes(frames.C_en(lat, lon), 1, 2)
-    lat_m, lon_m, _ = frames.ecef_to_geodetic(0.5 * (state.r[1:] + state.r[:-1]))
-    C_ne_mid = np.swapaxes(frames.C_en(lat_m, lon_m), 1, 2)
+    C_ne = np.swapaxes(frames.C_en_at(state.r), 1, 2)
+    C_ne_mid = np.swapaxes(frames.C_en_at(0.5 * (state.r[1:] + state.r[:-1])), 1, 2)
     P_r, P_psi, P_v = np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty((n, 3, 3))
     sig_gamma = np.empty((n - 1, 3)) if problem.gradiometer else None
     for k in range(n):

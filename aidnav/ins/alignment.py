@@ -133,8 +133,7 @@ def gnss_velocity(fixes: PositionFixes, v_n_mps=None, sigma_v_n_mps=None) -> Gns
             raise field_error("v_n_mps", f"({n}, 3) velocities and sigmas at the fix epochs", (v.shape, s.shape), DataError)
         if np.isfinite(v).all():
             return GnssVelocity(fixes.t_s, v, np.where(np.isfinite(s), s, DEFAULT_SIGMA_V_MPS))
-    lat, lon, _ = frames.ecef_to_geodetic(fixes.r_e)
-    C_ne = np.swapaxes(frames.C_en(lat, lon), 1, 2)
+    C_ne = np.swapaxes(frames.C_en_at(fixes.r_e), 1, 2)
     t = fixes.t_s
     i0 = np.clip(np.arange(n) - 1, 0, n - 1)
     i1 = np.clip(np.arange(n) + 1, 0, n - 1)
@@ -216,8 +215,7 @@ def navigation_covariance_e(r_e, sigma_pos_n_m, sigma_vel_n_mps, sigma_att_n_rad
     The attitude sigmas are those of the NED components of the error angle ``psi`` (north
     and east tilt, down = heading).
     """
-    lat, lon, _ = frames.ecef_to_geodetic(np.reshape(r_e, (1, 3)))
-    C = frames.C_en(lat, lon)[0]
+    C = frames.C_en_at(np.reshape(r_e, (1, 3)))[0]
     P = np.zeros((9, 9))
     for k, s in enumerate((sigma_pos_n_m, sigma_vel_n_mps, sigma_att_n_rad)):
         blk = slice(3 * k, 3 * k + 3)
@@ -361,8 +359,7 @@ def coarse_alignment(
     # state at the start instant
     C_nb = frames.C_nb_from_euler(roll, pitch, head)[0]
     r_ant = np.array([np.interp(t0, fixes.t_s, fixes.r_e[:, j]) for j in range(3)])
-    lat, lon, _ = frames.ecef_to_geodetic(r_ant[None])
-    C_en = frames.C_en(lat, lon)[0]
+    C_en = frames.C_en_at(r_ant[None])[0]
     C_eb = C_en @ C_nb
     r_e = r_ant - C_eb @ lever
     v_n = np.array([np.interp(t0, velocity.t_s, velocity.v_n_mps[:, j]) for j in range(3)])

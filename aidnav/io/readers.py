@@ -268,8 +268,7 @@ def read_rtklib_pos(path, quality: tuple[int, ...] | None = (1,)) -> tuple[Posit
         cov_n = _NEU_TO_NED @ _covariance(data[:, [col[c] for c in _POS_SIGMAS[layout]]]) @ _NEU_TO_NED
     else:
         r_e = data[:, c3]
-        lat, lon, _ = frames.ecef_to_geodetic(r_e)
-        C_ne = np.swapaxes(frames.C_en(lat, lon), 1, 2)
+        C_ne = np.swapaxes(frames.C_en_at(r_e), 1, 2)
         cov_n = C_ne @ _covariance(data[:, [col[c] for c in _POS_SIGMAS[layout]]]) @ np.swapaxes(C_ne, 1, 2)
     sigma_n = np.sqrt(np.maximum(np.einsum("nii->ni", cov_n), 0.0))
 

@@ -305,8 +305,7 @@ def interpolate_track(t_ref_s, r_e, v_e, t_s) -> tuple[np.ndarray, np.ndarray, n
 def _reference(cfg, base_dir, imu: ImuSamples) -> ReferenceTrack:
     track, velocity = _read_track("reference", cfg, base_dir)
     if velocity is not None:  # an RTKLIB track: NED velocities at the epochs
-        lat, lon, _ = frames.ecef_to_geodetic(track.r_e)
-        v_e = np.einsum("nij,nj->ni", frames.C_en(lat, lon), velocity.v_n_mps)
+        v_e = np.einsum("nij,nj->ni", frames.C_en_at(track.r_e), velocity.v_n_mps)
     else:
         v_e = track.v_e
     k, r, v = interpolate_track(track.t_s, track.r_e, v_e, imu.t_s)
@@ -319,7 +318,7 @@ def _reference_state(cfg, base_dir, imu: ImuSamples) -> Trajectory:
     j = int(np.argmin(np.abs(truth.t_s - imu.t_s[0])))
     if abs(truth.t_s[j] - imu.t_s[0]) > 1e-9 * max(1.0, abs(imu.t_s[0])):
         raise field_error("data.reference", f"an epoch at the first IMU sample t = {float(imu.t_s[0])!r} s", f"nearest {float(truth.t_s[j])!r} s", DataError)
-    return Trajectory(truth.t_s[j : j + 1], truth.r_e[j : j + 1], truth.v_e[j : j + 1], truth.C_eb[j : j + 1])
+    return truth.take(slice(j, j + 1))
 
 
 def _read_optional(key: str, cfg, base_dir):
@@ -330,7 +329,7 @@ def _read_optional(key: str, cfg, base_dir):
 def _cut(imu: ImuSamples, k0: int, duration_s: float) -> ImuSamples:
     """The samples from index ``k0`` on, at most ``duration_s`` of them."""
     k1 = int(np.searchsorted(imu.t_s, float(imu.t_s[k0]) + float(duration_s), side="right"))
-    return ImuSamples(imu.t_s[k0:k1], imu.f_b[k0:k1], imu.omega_ib_b[k0:k1])
+    return imu.take(slice(k0, k1))
 
 
 # ----------------------------------------------------------------------------- loader
