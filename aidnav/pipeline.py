@@ -346,12 +346,13 @@ def _sigma_ned(C_en: np.ndarray, P_e: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(np.einsum("nii->ni", P_n), 0.0))
 
 
-def score_filter(res, cfg, data: SensorData, wall_s: float) -> tuple[dict, dict]:
+def score_filter(res, cfg, data: SensorData, wall_s: float, innovation_arrays: bool = True) -> tuple[dict, dict]:
     """Arrays and summary figures of a filter or RTS result (:class:`aidnav.estimation.ekf.EkfResult`).
 
     Sigmas and the NIS of every measurement; errors and the NEES (:func:`score`: of the nine
     navigation states against the truth, of the position against a reference track)
-    when the run has either.
+    when the run has either. Without ``innovation_arrays`` the innovations stay out of the
+    arrays (an RTS result: they are its filter's, saved with the filter).
     """
     from aidnav.estimation.measurements import AID_CODES
 
@@ -365,9 +366,12 @@ def score_filter(res, cfg, data: SensorData, wall_s: float) -> tuple[dict, dict]
         **_trajectory_arrays(est, sc.err if sc is not None else None, idx),
         sigma_r_n_m=sig_r[idx], sigma_h_m=sig_r[idx, 2], sigma_v_n_mps=sig_v[idx], sigma_psi_n_rad=sig_psi[idx],
         x_hat=res.estimate[keep][idx], sigma_x=res.sigma[keep][idx],
-        innov_t_s=inn.t_s, innov_aid=inn.aid, innov_dim=inn.dim, innovation=inn.innovation,
-        innov_sigma=inn.sigma, nis=inn.nis, nis_threshold=inn.threshold, accepted=inn.accepted,
     )  # fmt: skip
+    if innovation_arrays:
+        arrays.update(
+            innov_t_s=inn.t_s, innov_aid=inn.aid, innov_dim=inn.dim, innovation=inn.innovation,
+            innov_sigma=inn.sigma, nis=inn.nis, nis_threshold=inn.threshold, accepted=inn.accepted,
+        )  # fmt: skip
     names = {code: kind for kind, code in AID_CODES.items()}
     rejected = np.flatnonzero(~inn.accepted)
     figures = {"wall_s": wall_s, **_sigma_summary(sig_r)}
@@ -422,10 +426,6 @@ def run_ekf_estimator(est_cfg, cfg, truth: Truth, data: SensorData, z_init: np.n
     return (*score_filter(res, cfg, data, wall), FilterRun(res, initial, settings))
 
 
-INNOVATION_ARRAYS = ("innov_t_s", "innov_aid", "innov_dim", "innovation", "innov_sigma", "nis", "nis_threshold", "accepted")
-"""The arrays of :func:`score_filter` that hold the filter's measurements, one row each."""
-
-
 def run_rts_estimator(cfg, data: SensorData, filtered: FilterRun) -> tuple[dict, dict]:
     """The RTS smoother over an EKF's stored record, scored like the filter.
 
@@ -436,8 +436,7 @@ def run_rts_estimator(cfg, data: SensorData, filtered: FilterRun) -> tuple[dict,
 
     t0 = time.perf_counter()
     res = rts_smooth(filtered.result)
-    arrays, figures = score_filter(res, cfg, data, time.perf_counter() - t0)
-    return {k: v for k, v in arrays.items() if k not in INNOVATION_ARRAYS}, figures
+    return score_filter(res, cfg, data, time.perf_counter() - t0, innovation_arrays=False)
 
 
 def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth, use_baro: bool):
