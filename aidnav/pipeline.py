@@ -321,13 +321,9 @@ def build_gradient_map(est_cfg, truth: Truth | None, data: SensorData, seed: int
     return GradientMap.around_track(truth.field, data.truth_at_imu.r_e, m.spacing_m, m.margin_m, error_sigma=m.error_E * EOTVOS, rng=rngs(seed)["map"])
 
 
-def _ekf_inputs(est_cfg, cfg, data: SensorData):
-    """The aids an EKF uses (those whose sensor delivered data) and its settings."""
-    from aidnav.estimation.ekf import settings_from_config
-
-    use_baro = "baro" in est_cfg.aids and data.baro is not None
-    use_fixes = "fixes" in est_cfg.aids and data.fixes is not None
-    return use_baro, use_fixes, settings_from_config(est_cfg, cfg.sensors, baro=use_baro)
+def used_aids(est_cfg, data: SensorData) -> tuple[PositionFixes | None, BaroSamples | None]:
+    """The fixes and baro records an estimator uses: those its ``aids`` name and whose sensor delivered data."""
+    return (data.fixes if "fixes" in est_cfg.aids else None), (data.baro if "baro" in est_cfg.aids else None)
 
 
 @dataclass(frozen=True)
@@ -406,9 +402,10 @@ def run_ekf_estimator(est_cfg, cfg, truth: Truth, data: SensorData, z_init: np.n
     arrays, figures : dict
     run : FilterRun
     """
-    from aidnav.estimation.ekf import run_ekf
+    from aidnav.estimation.ekf import run_ekf, settings_from_config
 
-    use_baro, use_fixes, settings = _ekf_inputs(est_cfg, cfg, data)
+    fixes, baro = used_aids(est_cfg, data)
+    settings = settings_from_config(est_cfg, cfg.sensors, baro=baro is not None)
     if data.recorded:  # the recorded start (the alignment's covariance, if any); fixes at the antenna
         P0 = settings.initial_covariance if data.P_nav is None else initial_covariance(settings.initial_covariance, data.P_nav)
         settings = dataclasses.replace(settings, initial_covariance=P0, fix_lever_arm_b_m=data.fix_lever_arm_b_m)
@@ -419,7 +416,7 @@ def run_ekf_estimator(est_cfg, cfg, truth: Truth, data: SensorData, z_init: np.n
     t0 = time.perf_counter()
     res = run_ekf(
         data.imu, initial, gravity_source(est_cfg, truth, data, initial.r_e[0]), settings,
-        fixes=data.fixes if use_fixes else None, baro=data.baro if use_baro else None, gradiometer=data.gradiometer,
+        fixes=fixes, baro=baro, gradiometer=data.gradiometer,
         gradient_map=gradient_map, store_smoothing=store_smoothing,
     )  # fmt: skip
     wall = time.perf_counter() - t0
@@ -439,7 +436,7 @@ def run_rts_estimator(cfg, data: SensorData, filtered: FilterRun) -> tuple[dict,
     return score_filter(res, cfg, data, time.perf_counter() - t0, innovation_arrays=False)
 
 
-def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth, use_baro: bool):
+def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth):
     """:class:`aidnav.estimation.smoother.SmootherParams` of a ``kind = "smoother"`` table.
 
     The start prior is the EKF's initial state with the NED sigmas of its ``P0``; the IMU,
@@ -526,19 +523,18 @@ def run_smoother_estimator(est_cfg, cfg, truth: Truth, data: SensorData, filtere
     """
     from aidnav.estimation.smoother import KnownGravity, smooth
 
-    use_baro = "baro" in est_cfg.aids and data.baro is not None
-    use_fixes = "fixes" in est_cfg.aids and data.fixes is not None
-    params = smoother_params(est_cfg, cfg, filtered, truth, use_baro)
+    fixes, baro = used_aids(est_cfg, data)
+    params = smoother_params(est_cfg, cfg, filtered, truth)
     known = None
     if est_cfg.gravity == "gradiometer":
         ref = data.truth_at_imu
         ends = [0, len(ref) - 1]
         known = KnownGravity(ref.t_s[ends], truth.field.gravitation(ref.r_e[ends]), np.full(2, est_cfg.known_gravity_sigma_mgal * MGAL))
     init = filtered.result.trajectory
-    fixes = fixes_at_imu(within(data.fixes, data.imu.t_s), data.fix_lever_arm_b_m, init) if use_fixes else None
+    fixes = None if fixes is None else fixes_at_imu(within(fixes, data.imu.t_s), data.fix_lever_arm_b_m, init)
     t0 = time.perf_counter()
     res = smooth(
-        data.imu, init, fixes, within(data.baro, data.imu.t_s) if use_baro else None,
+        data.imu, init, fixes, within(baro, data.imu.t_s),
         data.gradiometer if est_cfg.gravity == "gradiometer" else None, params, known,
     )  # fmt: skip
     wall = time.perf_counter() - t0

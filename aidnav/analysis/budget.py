@@ -381,7 +381,7 @@ def budget_command(scenario_path, out_dir, overrides=(), estimator: str | None =
         ``estimator`` not an EKF of the scenario, or the scenario has none.
     """
     from aidnav.io.scenario import load_scenario
-    from aidnav.pipeline import build_truth, simulate_sensors
+    from aidnav.pipeline import build_truth, simulate_sensors, used_aids
 
     cfg = load_scenario(scenario_path, overrides)
     ekfs = [name for name, e in cfg.estimators.items() if e.kind == "ekf"]
@@ -395,13 +395,9 @@ def budget_command(scenario_path, out_dir, overrides=(), estimator: str | None =
     t0 = time.perf_counter()
     truth = build_truth(cfg)
     data = simulate_sensors(cfg, truth)
-    use_baro = "baro" in est_cfg.aids and data.baro is not None
-    use_fixes = "fixes" in est_cfg.aids and data.fixes is not None
-    settings = settings_from_config(est_cfg, cfg.sensors, baro=use_baro)
-    budget = error_budget(
-        settings, data.truth_at_imu, truth.field,
-        fixes=data.fixes if use_fixes else None, baro=data.baro if use_baro else None, gradiometer=data.gradiometer,
-    )  # fmt: skip
+    fixes, baro = used_aids(est_cfg, data)
+    settings = settings_from_config(est_cfg, cfg.sensors, baro=baro is not None)
+    budget = error_budget(settings, data.truth_at_imu, truth.field, fixes=fixes, baro=baro, gradiometer=data.gradiometer)
     total, entries = _figures(budget.var_ned_m2, budget.total_ned_m2, budget.t_s)
     summary = {
         "scenario": cfg.scenario.name,
