@@ -347,6 +347,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _os_error_line(exc: OSError) -> str:
+    """The one-line message of a file that could not be read or written."""
+    if exc.filename is None:
+        return str(exc)
+    if isinstance(exc, IsADirectoryError):
+        return f"{exc.filename}: expected a file, got a directory"
+    if isinstance(exc, FileNotFoundError):
+        return f"{exc.filename}: expected an existing file, got nothing"
+    return f"{exc.filename}: expected a readable and writable path, got {exc.strerror or exc}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the ``aidnav`` command and return its exit status.
 
@@ -368,8 +379,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         return exc.code if isinstance(exc.code, int) else EXIT_ERROR
     try:
         return args.handler(args)
-    except (AidnavError, OSError) as exc:
+    except AidnavError as exc:
         print(f"aidnav: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    except OSError as exc:
+        print(f"aidnav: error: {_os_error_line(exc)}", file=sys.stderr)
+        return EXIT_ERROR
+    except MemoryError as exc:  # the up-front checks missed a size: still one line
+        print(f"aidnav: error: expected input whose arrays fit in memory, got {exc or 'an allocation that failed'}", file=sys.stderr)
+        return EXIT_ERROR
+    except RecursionError:
+        print("aidnav: error: expected input of reasonable nesting depth, got one too deep to process", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:
         print("aidnav: interrupted", file=sys.stderr)

@@ -7,6 +7,8 @@ config -> truth (trajectory + gravity field) -> sensors (ideal outputs -> error 
 from __future__ import annotations
 
 import dataclasses
+import math
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -192,13 +194,51 @@ def _sampled(truth: Truth, clock_cfg, rate_hz: float, duration_s: float, rng) ->
     return times.t_tag_s, truth.profile.motion(times.t_true_s)
 
 
+BYTES_PER_IMU_SAMPLE = 8 * 40
+"""A lower bound of the memory one IMU sample holds in stage 2 [B]: its record (7 floats), the
+truth at its instant (position, velocity, attitude and rates, about 30) and its time tags."""
+
+
+def _installed_memory_b() -> float:
+    """Physical memory of the machine [B]; infinite where the platform does not say."""
+    try:
+        return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, ValueError, OSError):
+        return math.inf
+
+
+def check_memory(cfg) -> None:
+    """Refuse, before any allocation, a scenario whose IMU record cannot fit in memory.
+
+    Raises
+    ------
+    ConfigError
+        ``scenario.duration_s`` at ``sensors.imu.rate_hz`` needs more than the installed memory.
+    """
+    n = cfg.scenario.duration_s * cfg.sensors.imu.rate_hz
+    need_b, have_b = n * BYTES_PER_IMU_SAMPLE, _installed_memory_b()
+    if need_b > have_b:
+        raise field_error(
+            "scenario.duration_s",
+            f"a duration whose {n:.3g} IMU samples at {cfg.sensors.imu.rate_hz:g} Hz fit in memory "
+            f"(they need at least {need_b / 2**30:.3g} GiB, the machine has {have_b / 2**30:.3g} GiB)",
+            cfg.scenario.duration_s,
+        )
+
+
 def simulate_sensors(cfg, truth: Truth) -> SensorData:
     """Stage 2: ideal instrument outputs at the true sampling instants, tagged with the
     sensors' clock times, then corrupted by their error models.
 
     Each sensor draws from its own stream of :data:`STREAMS`; the clock stream draws the
     IMU's, then the gradiometer's, then the barometer's sample instants.
+
+    Raises
+    ------
+    ConfigError
+        The IMU record would not fit in memory (:func:`check_memory`).
     """
+    check_memory(cfg)
     rng = rngs(cfg.scenario.seed)
     s = cfg.sensors
     duration = cfg.scenario.duration_s

@@ -108,6 +108,37 @@ def test_output_folder_is_a_file(capsys, tmp_path):
     assert_one_error_line(*run(capsys, "run", DEFAULT, "--out", target), "out_dir: expected a writable folder", str(target))
 
 
+def test_duration_too_long_for_memory_is_refused_with_its_size(capsys, tmp_path):
+    """A 31-year simulation at 100 Hz needs tens of TiB: refused before any allocation, with the size."""
+    result = run(capsys, "run", DEFAULT, "--out", tmp_path / "o", "--set", "scenario.duration_s=1e9")
+    assert_one_error_line(*result, "scenario.duration_s: expected a duration whose 1e+11 IMU samples", "GiB", "got 1000000000.0")
+
+
+@pytest.mark.parametrize("value", ["[" * 3000 + "]" * 3000, "{a=" * 1000 + "1" + "}" * 1000])
+def test_deeply_nested_toml(capsys, tmp_path, value):
+    path = scenario_copy(tmp_path)
+    path.write_text(path.read_text() + f"\nx = {value}\n")
+    assert_one_error_line(*run(capsys, "run", path, "--out", tmp_path / "o"), str(path), "nesting too deep")
+
+
+def test_deeply_nested_override_is_text(capsys, tmp_path):
+    """A --set value too deep to parse as TOML is kept as text, and that text is then refused by the schema."""
+    result = run(capsys, "run", DEFAULT, "--out", tmp_path / "o", "--set", "scenario.duration_s=" + "[" * 3000)
+    assert_one_error_line(*result, "scenario.duration_s")
+
+
+def test_a_directory_where_a_file_is_expected(capsys, tmp_path):
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    assert_one_error_line(*run(capsys, "run", folder, "--out", tmp_path / "o"), str(folder), "Is a directory")
+    assert_one_error_line(*run(capsys, "allan", folder, "--out", tmp_path / "o"), str(folder), "got a directory")
+    assert_one_error_line(*run(capsys, "report", folder), str(folder))
+    real = REPO / "scenarios" / "real-drive.toml"
+    result = run(capsys, "run", real, "--out", tmp_path / "o", "--set", f'data.imu.file="{folder}"')
+    assert_one_error_line(*result, "data.imu.file: expected an existing file", "a directory")
+    assert "no such file" not in result[2]
+
+
 def test_error_through_a_real_process(tmp_path):
     """The module entry point: exit status 2, one stderr line, no traceback."""
     proc = subprocess.run(

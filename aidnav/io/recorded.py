@@ -149,12 +149,13 @@ def resolve_data_file(key: str, file: str, base_dir) -> Path:
     Raises
     ------
     ConfigError
-        No such file; the message names the key and the resolved path.
+        No such file, or a directory; the message names the key and the resolved path.
     """
     p = Path(file)
     path = p if p.is_absolute() else Path(base_dir) / p
     if not path.is_file():
-        raise ConfigError(f"data.{key}.file: expected an existing file, got {file!r} (resolved to {str(path.resolve())!r}: no such file)")
+        what = "a directory" if path.is_dir() else "no such file"
+        raise ConfigError(f"data.{key}.file: expected an existing file, got {file!r} (resolved to {str(path.resolve())!r}: {what})")
     return path
 
 

@@ -155,7 +155,7 @@ def _parse_value(text: str, as_text: bool) -> Any:
         return text
     try:
         parsed = tomllib.loads(f"v = {text}")
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, RecursionError):
         return text
     return parsed["v"] if set(parsed) == {"v"} else text
 
@@ -362,6 +362,8 @@ def _read_toml(path: Path) -> dict:
             return tomllib.load(fh)
     except FileNotFoundError:
         raise ConfigError(f"scenario file: expected an existing file, got {str(path)!r} (no such file)") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: expected TOML of reasonably nested tables and arrays, got nesting too deep to parse") from None
     except OSError as exc:
         raise ConfigError(f"scenario file: expected a readable file, got {str(path)!r} ({exc.strerror})") from None
     except UnicodeDecodeError as exc:
