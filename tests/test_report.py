@@ -21,7 +21,18 @@ from matplotlib.image import imread
 from aidnav.errors import DataError
 from aidnav.io.results import RUN_METRICS
 from aidnav.report import write_report
-from aidnav.report.plots import Series, chi2_band, innovations_figure, position_errors_figure
+from aidnav import frames
+from aidnav.analysis.consistency import chi2_band
+from aidnav.report.html import metric_label
+from aidnav.report.plots import (
+    NIS_WINDOW,
+    Series,
+    attitude_errors,
+    errors_figure,
+    innovations_figure,
+    position_errors_figure,
+    states_figure,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
@@ -120,14 +131,27 @@ def _flatten(run: dict, prefix: str = "") -> dict[str, float]:
 
 
 def _expected_figures(out: Path) -> set[str]:
-    """What the bundle calls for, from its own files: the map, the vertical channel, errors of
-    every run, innovations of every run that processed measurements."""
-    runs = json.loads((out / "summary.json").read_text())["runs"]
-    names = {"track.png", "vertical.png"} | {f"errors-{n}.png" for n in runs}
-    for n in runs:
+    """What the bundle calls for, from its own files: the map and the vertical channel; per run its
+    position, velocity and attitude errors, its sensor-error states and its innovations where its
+    arrays hold them; the overlays of every quantity two runs have; the gravity products."""
+    summary = json.loads((out / "summary.json").read_text())
+    names = {"track.png", "vertical.png"}
+    have: dict[str, int] = {}
+    for n in summary["runs"]:
         with np.load(out / "arrays" / f"{n}.npz") as z:
-            if "innov_t_s" in z.files and len(z["innov_t_s"]):
-                names.add(f"innovations-{n}.png")
+            files = set(z.files)
+            inn = "innov_t_s" in files and len(z["innov_t_s"]) > 0
+        for quantity, key, stem in (("position", "dr_n_m", "errors"), ("velocity", "dv_n_mps", "velocity"), ("attitude", "psi_n_rad", "attitude")):
+            if key in files:
+                names.add(f"{stem}-{n}.png")
+                have[quantity] = have.get(quantity, 0) + 1
+        if files & {"x_hat", "acc_bias_b_mps2"}:
+            names.add(f"states-{n}.png")
+        if inn:
+            names.add(f"innovations-{n}.png")
+        if "gravity_t_s" in files:
+            names.add("gravity.png")
+    names |= {f"{q}-all.png" for q, count in have.items() if count >= 2}
     return names
 
 
@@ -216,11 +240,74 @@ def test_the_error_envelope_is_three_sigma_of_the_bundle(bundles):
         assert y.min() == pytest.approx(-3.0 * sigma[:, i].max(), rel=1e-12)
 
 
-def test_chi2_band_matches_the_tables():
-    # chi-square quantiles, 2.5 % and 97.5 %, 1 and 3 degrees of freedom (Abramowitz & Stegun, table 26.8)
-    lo, hi = chi2_band(np.array([1, 3]))
-    np.testing.assert_allclose(lo, [0.000982, 0.2158], rtol=2e-3)
-    np.testing.assert_allclose(hi, [5.024, 9.348], rtol=1e-3)
+def _ekf_series(bundles, kind: str = "ekf") -> Series:
+    summary = json.loads((bundles["ekf"] / "summary.json").read_text())
+    with np.load(bundles["ekf"] / "arrays" / "ekf-gradiometer.npz") as z:
+        return Series("ekf-gradiometer", {k: z[k] for k in z.files}, kind, tuple(summary["runs"]["ekf-gradiometer"]["states"]))
+
+
+def test_the_nis_panel_draws_one_band_of_the_running_mean(bundles):
+    """One horizontal band, the 95 % band of the mean of NIS_WINDOW chi-square values, instead of
+    a band per epoch; the running mean is the mean of the accepted NIS over that window."""
+    series = _ekf_series(bundles)
+    fig = innovations_figure(series)
+    baro = 1  # aid code of the barometer (AID_CODES)
+    sel = (series.arrays["innov_aid"] == baro) & series.arrays["accepted"].astype(bool)
+    ax = [a for a in fig.axes if a.get_ylabel() == "baro NIS [-]"][0]
+    bands = [p for p in ax.patches]
+    assert len(bands) == 1
+    y = bands[0].get_path().transformed(bands[0].get_patch_transform()).vertices[:, 1]
+    lo, hi = chi2_band(1, NIS_WINDOW, 0.95)
+    assert (y.min(), y.max()) == pytest.approx((lo, hi), rel=1e-9)
+    (mean,) = [line for line in ax.lines if line.get_label() == f"running mean of {NIS_WINDOW}"]
+    nis = series.arrays["nis"][sel]
+    assert mean.get_ydata()[0] == pytest.approx(nis[:NIS_WINDOW].mean(), rel=1e-12)
+    assert mean.get_ydata()[-1] == pytest.approx(nis[-NIS_WINDOW:].mean(), rel=1e-12)
+    assert len(ax.collections) == 0  # no per-epoch vertical bars
+
+
+@pytest.mark.parametrize("kind, word", [("ekf", "filter"), ("rts", "RTS smoother"), ("smoother", "factor-graph smoother")])
+def test_titles_say_whose_sigma_the_envelope_is(bundles, kind, word):
+    series = _ekf_series(bundles, kind)
+    for quantity in ("position", "velocity", "attitude"):
+        title = errors_figure(series, quantity).get_suptitle()
+        assert f"±3σ of the {word}" in title, title
+        if kind != "ekf":
+            assert "filter" not in title
+    assert word in states_figure(series).get_suptitle()
+
+
+def test_attitude_errors_are_the_euler_angle_differences():
+    """A known roll, pitch and heading error is read back from C_eb and psi_n exactly as
+    nav_errors defines psi_n (estimate = rotation by psi_n of the truth, in NED)."""
+    rng = np.random.default_rng(3)
+    n = 50
+    roll, pitch, yaw = rng.uniform(-0.5, 0.5, n), rng.uniform(-0.3, 0.3, n), rng.uniform(-np.pi, np.pi, n)
+    d = rng.normal(0.0, 1e-3, (n, 3))
+    lat, lon = np.radians(48.0) + np.zeros(n), np.radians(11.0) + np.zeros(n)
+    r_e = frames.geodetic_to_ecef(lat, lon, np.full(n, 3000.0))
+    C_en = frames.C_en(lat, lon)
+    C_nb = frames.C_nb_from_euler(roll, pitch, yaw)
+    C_nb_hat = frames.C_nb_from_euler(roll + d[:, 0], pitch + d[:, 1], np.angle(np.exp(1j * (yaw + d[:, 2]))))
+    C_eb_hat = C_en @ C_nb_hat
+    dC_e = C_eb_hat @ np.swapaxes(C_en @ C_nb, 1, 2)
+    psi_n = np.einsum("nji,nj->ni", C_en, frames.dcm_to_rotvec(dC_e))
+    err, sigma = attitude_errors(Series("x", {"t_s": np.arange(n * 1.0), "r_e": r_e, "C_eb": C_eb_hat, "psi_n_rad": psi_n}))
+    assert sigma is None
+    np.testing.assert_allclose(err, d, atol=1e-12)
+
+
+def test_every_summary_row_has_a_description(bundles):
+    for out in bundles.values():
+        _, page = _page(out)
+        runs = json.loads((out / "summary.json").read_text())["runs"]
+        keys = set().union(*(_flatten(run) for run in runs.values()))
+        summary_rows = [r for r in page.rows if r and r[0] in keys]
+        assert {r[0] for r in summary_rows} == keys
+        for r in summary_rows:
+            assert r[1], f"{out.name}: summary row {r[0]} has no description"
+    for key in ("sigma_hpos_max_m", "sigma_h_max_m", "chi2_per_dof", "iterations", "timings_s.optimize_s", "gravity.xi_rms_error_arcsec"):
+        assert metric_label(key), key
 
 
 def test_a_filter_without_measurements_has_no_innovation_figure():

@@ -4,10 +4,15 @@
 :mod:`aidnav.io.results`) and writes::
 
     <out_dir>/
-        figures/errors-<estimator>.png        NED position errors, ±3σ where the run has σ
-        figures/innovations-<estimator>.png   normalised innovations and NIS (filters only)
         figures/track.png                     truth and estimated tracks on a local metric grid
         figures/vertical.png                  height and height errors, ±3σ where σ exists
+        figures/<quantity>-all.png            position, velocity, attitude errors of every estimator
+        figures/gravity.png                   disturbance and deflections, estimates against truth
+        figures/errors-<estimator>.png        NED position errors, ±3σ where the run has σ
+        figures/velocity-<estimator>.png      NED velocity errors, ±3σ
+        figures/attitude-<estimator>.png      roll, pitch and heading errors, ±3σ
+        figures/states-<estimator>.png        bias, scale-factor and other sensor-error estimates, ±3σ
+        figures/innovations-<estimator>.png   normalised innovations and NIS (filters only)
         report.html                           summary table and every figure, embedded
 
 Every file is written atomically; PNGs left in ``figures/`` by an earlier run that the new
@@ -16,6 +21,7 @@ report does not draw are removed, so the folder always matches ``report.html``.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 from pathlib import Path
@@ -27,10 +33,15 @@ from aidnav.errors import DataError
 from aidnav.io.results import ResultsBundle, validate_summary, write_atomic, write_text_atomic
 from aidnav.report.html import ReportFigure, render_html
 from aidnav.report.plots import (
+    NIS_WINDOW,
+    QUANTITIES,
     Series,
+    errors_figure,
     figure_png,
+    gravity_figure,
     innovations_figure,
-    position_errors_figure,
+    overlay_figure,
+    states_figure,
     track_figure,
     vertical_figure,
 )
@@ -52,8 +63,8 @@ def _read_json(path: Path) -> Any:
         raise DataError(f"{path}: expected JSON, got a syntax error at line {exc.lineno} ({exc.msg})") from None
 
 
-def load_series(out_dir: Path, name: str) -> Series:
-    """Read ``arrays/<name>.npz`` of the bundle in ``out_dir``.
+def load_series(out_dir: Path, name: str, kind: str = "", states: tuple[str, ...] = ()) -> Series:
+    """Read ``arrays/<name>.npz`` of the bundle in ``out_dir`` (``kind`` and ``states``: see :class:`Series`).
 
     Raises
     ------
@@ -65,7 +76,7 @@ def load_series(out_dir: Path, name: str) -> Series:
     path = Path(out_dir) / ResultsBundle.ARRAYS / f"{name}.npz"
     try:
         with np.load(path, allow_pickle=False) as z:
-            return Series(name, {k: z[k] for k in z.files})
+            return Series(name, {k: z[k] for k in z.files}, kind, tuple(states))
     except FileNotFoundError:
         raise DataError(f"{path}: expected the arrays of estimator {name!r}, got nothing") from None
     except (OSError, ValueError) as exc:
@@ -74,14 +85,29 @@ def load_series(out_dir: Path, name: str) -> Series:
 
 def _shifted(series: Series, t0_s: float) -> Series:
     """``series`` with its time columns counted from ``t0_s``."""
-    return Series(series.name, {k: (v - t0_s if k in ("t_s", "innov_t_s") else v) for k, v in series.arrays.items()})
+    shift = ("t_s", "innov_t_s", "gravity_t_s")
+    return dataclasses.replace(series, arrays={k: (v - t0_s if k in shift else v) for k, v in series.arrays.items()})
 
 
-def _figures(summary: dict, out_dir: Path) -> list[ReportFigure]:
+_CAPTIONS = {
+    "position": "north, east and down position errors [m]",
+    "velocity": "north, east and down velocity errors [m/s]",
+    "attitude": "roll, pitch and heading errors [arcmin] (the ±3σ of roll and pitch rotates the NED tilt σ by the heading)",
+}
+_FILES = {"position": "errors", "velocity": "velocity", "attitude": "attitude"}
+
+
+def _kind(config: dict, name: str) -> str:
+    est = config.get("estimators", {}).get(name, {}) if isinstance(config.get("estimators"), dict) else {}
+    return str(est.get("kind", "")) if isinstance(est, dict) else ""
+
+
+def _figures(summary: dict, config: dict, out_dir: Path) -> list[ReportFigure]:
     """Draw every figure of the bundle, in report order."""
     names = list(summary["runs"])
     truth = load_series(out_dir, "truth")
-    runs = [load_series(out_dir, n) for n in names]
+    states = {n: summary["runs"][n].get("states", ()) if isinstance(summary["runs"][n], dict) else () for n in names}
+    runs = [load_series(out_dir, n, _kind(config, n), states[n]) for n in names]
     # time from the start of the reference (recorded data carry GPST seconds since 1970)
     t0 = float(truth.arrays["t_s"][0]) if "t_s" in truth.arrays and len(truth.arrays["t_s"]) else 0.0
     truth, *runs = (_shifted(s, t0) for s in (truth, *runs))
@@ -89,24 +115,33 @@ def _figures(summary: dict, out_dir: Path) -> list[ReportFigure]:
     out = []
 
     def add(fig, file_name: str, caption: str) -> None:
-        out.append(ReportFigure(file_name, figure_png(fig), caption))
+        if fig is not None:
+            out.append(ReportFigure(file_name, figure_png(fig), caption))
 
     add(track_figure(truth, runs), "track.png",
         "Track map: the true trajectory and every estimate, north and east of the start on its tangent plane [km].")  # fmt: skip
     add(vertical_figure(truth, scored), "vertical.png",
         "Vertical channel: the true ellipsoidal height and each estimator's height error [m], ±3σ where the "
         "estimator carries a covariance.")  # fmt: skip
+    for quantity in QUANTITIES:
+        add(overlay_figure(scored, quantity), f"{quantity}-all.png",
+            f"Every estimator: {_CAPTIONS[quantity]}, each with its own ±3σ dashed.")  # fmt: skip
+    add(gravity_figure(runs), "gravity.png",
+        "Gravity products along the track: the gravity disturbance [mGal] and the deflections of the vertical "
+        "[arcsec] each estimator recovers, against the true field's.")  # fmt: skip
     for s in runs:
-        has_sigma = "sigma_r_n_m" in s.arrays
-        if "dr_n_m" in s.arrays:
-            add(position_errors_figure(s), f"errors-{s.name}.png",
-                f"{s.name}: north, east and down position errors [m]"
-                + (" with the filter's ±3σ envelope." if has_sigma else " (no covariance: free inertial navigation)."))  # fmt: skip
-        fig = innovations_figure(s)
-        if fig is not None:
-            add(fig, f"innovations-{s.name}.png",
-                f"{s.name}: innovations divided by their σ (±3 dashed) and NIS per epoch against the gate threshold "
-                "and the χ² 95 % band of the measurement's dimension; red crosses are rejected measurements.")  # fmt: skip
+        for quantity in QUANTITIES:
+            has_sigma = QUANTITIES[quantity].sigma in s.arrays
+            add(errors_figure(s, quantity), f"{_FILES[quantity]}-{s.name}.png",
+                f"{s.name} ({s.source}): {_CAPTIONS[quantity]}"
+                + (f", with the ±3σ envelope of the {s.source}." if has_sigma else " (no covariance)."))  # fmt: skip
+        add(states_figure(s), f"states-{s.name}.png",
+            f"{s.name} ({s.source}): the estimated sensor errors (biases, scale factors, misalignments) and gravity "
+            "states, each component with estimate ±3σ dashed where the estimator has σ. The true values are not in the bundle.")  # fmt: skip
+        add(innovations_figure(s), f"innovations-{s.name}.png",
+            f"{s.name} ({s.source}): innovations divided by their σ (±3 dashed); NIS of every measurement with its "
+            f"running mean over {NIS_WINDOW} accepted measurements and the χ² 95 % band of that mean for a consistent "
+            "filter, and the gate threshold; red crosses are rejected measurements.")  # fmt: skip
     return out
 
 
@@ -135,7 +170,7 @@ def write_report(out_dir: Path) -> Path:
     config = _read_json(out_dir / ResultsBundle.CONFIG)
     if not isinstance(config, dict):
         raise DataError(f"{out_dir / ResultsBundle.CONFIG}: expected a table, got {type(config).__name__}")
-    figures = _figures(summary, out_dir)
+    figures = _figures(summary, config, out_dir)
     fig_dir = out_dir / FIGURES
     fig_dir.mkdir(exist_ok=True)
     for f in figures:

@@ -27,16 +27,31 @@ METRIC_LABELS = {
     "h_rms_m": "height error, RMS [m]",
     "h_max_m": "height error, maximum [m]",
     "wall_s": "wall-clock time of the estimator [s]",
+    "sigma_hpos_max_m": "largest horizontal position σ the estimator claims, sqrt(σ_N² + σ_E²) [m]",
+    "sigma_h_max_m": "largest height σ the estimator claims [m]",
     "nees_mean": "mean NEES of the navigation states [-]",
     "nees_dof": "degrees of freedom of the NEES [-]",
     "nis_mean": "mean NIS of all measurements [-]",
+    "chi2_per_dof": "χ² of the smoother's solution per degree of freedom [-]",
+    "iterations": "iterations of the smoother's solver [-]",
+    "gravity.disturbance_rms_error_mgal": "gravity disturbance recovered along the track, RMS error [mGal]",
+    "gravity.xi_rms_error_arcsec": "north-south deflection of the vertical ξ recovered, RMS error [arcsec]",
+    "gravity.eta_rms_error_arcsec": "east-west deflection of the vertical η recovered, RMS error [arcsec]",
+    "gravity.disturbance_rms_mgal": "true gravity disturbance along the track, RMS [mGal]",
+    "gravity.deflection_rms_arcsec": "true deflection of the vertical along the track, RMS of its magnitude [arcsec]",
 }
-"""Plain-language names of the summary figures; other keys are shown by their name alone."""
+"""Plain-language names of the summary figures (nested tables by dotted key)."""
 
 _GROUP_LABELS = {
     "measurements": "measurements processed",
     "rejected": "measurements rejected by the gate",
     "reopened": "measurements accepted by re-opening the gate",
+}
+_TIMING_LABELS = {
+    "preintegration_s": "IMU preintegration",
+    "build_s": "building the factor graph",
+    "optimize_s": "optimisation",
+    "covariance_s": "marginal covariances",
 }
 
 _CSS = """
@@ -96,9 +111,11 @@ def numeric_fields(run: Mapping[str, Any], prefix: str = "") -> dict[str, int | 
 
 def metric_label(key: str) -> str:
     """Plain-language name of summary field ``key`` (dotted for nested tables); ``""`` if unknown."""
-    group, _, aid = key.partition(".")
-    if aid and group in _GROUP_LABELS:
-        return f"{_GROUP_LABELS[group]}: {aid} [-]"
+    group, _, item = key.partition(".")
+    if item and group in _GROUP_LABELS:
+        return f"{_GROUP_LABELS[group]}: {item} [-]"
+    if item and group == "timings_s":
+        return f"wall-clock time of the smoother: {_TIMING_LABELS.get(item, item.removesuffix('_s'))} [s]"
     return METRIC_LABELS.get(key, "")
 
 

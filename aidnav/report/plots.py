@@ -16,9 +16,9 @@ from dataclasses import dataclass
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
-from scipy.stats import chi2
 
-from aidnav import frames
+from aidnav import frames, units
+from aidnav.analysis.consistency import chi2_band
 from aidnav.errors import DataError
 from aidnav.estimation.measurements import AID_CODES
 
@@ -26,19 +26,29 @@ __all__ = [
     "Series",
     "NED_LABELS",
     "aid_name",
-    "chi2_band",
     "figure_png",
+    "QUANTITIES",
+    "attitude_errors",
+    "errors_figure",
     "position_errors_figure",
+    "overlay_figure",
+    "states_figure",
+    "gravity_figure",
     "track_figure",
     "innovations_figure",
     "vertical_figure",
 ]
 
 NED_LABELS = ("north", "east", "down")
+ATTITUDE_LABELS = ("roll", "pitch", "heading")
+KIND_WORDS = {"ins": "free inertial navigation", "ekf": "filter", "rts": "RTS smoother", "smoother": "factor-graph smoother"}
+"""What each estimator kind is called in titles: whose σ an envelope is."""
+NIS_WINDOW = 20
+"""Measurements per running mean of the NIS."""
 SIGMA_SCALE = 3.0
 """Half-width of the envelopes, in standard deviations."""
-CHI2_BAND = (0.025, 0.975)
-"""Two-sided 95 % probability band of the NIS of a consistent filter."""
+NIS_PROBABILITY = 0.95
+"""Probability of the band drawn around the running mean of the NIS."""
 COMPONENT_LABELS = {"fix": ("x_e", "y_e", "z_e"), "baro": ("h",)}
 """Innovation component names per aid: fixes in ECEF (:func:`~aidnav.estimation.measurements.position_fix`)."""
 DPI = 110
@@ -59,10 +69,21 @@ class Series:
         Estimator name (the file stem).
     arrays : Mapping[str, numpy.ndarray]
         Every array of the file, by key.
+    kind : str
+        The estimator's ``kind`` (``ins``, ``ekf``, ``rts``, ``smoother``); ``""`` for the truth.
+    states : tuple of str
+        Labels of the columns of ``x_hat`` and ``sigma_x`` (``block.component``), if it has them.
     """
 
     name: str
     arrays: Mapping[str, np.ndarray]
+    kind: str = ""
+    states: tuple[str, ...] = ()
+
+    @property
+    def source(self) -> str:
+        """What produced the curves and their σ: ``filter``, ``RTS smoother``, ... (titles and captions)."""
+        return KIND_WORDS.get(self.kind, "estimator")
 
     def get(self, key: str, tail: tuple[int | None, ...] = (), rows: str = "t_s") -> np.ndarray | None:
         """Array ``key``, one row per element of the time array ``rows``, trailing shape ``tail``.
@@ -118,27 +139,224 @@ def _new_figure(rows: int, height_per_row: float = 2.2) -> tuple[Figure, np.ndar
     return fig, axes
 
 
-def _envelope(ax, t, sigma: np.ndarray | None, color: str = "tab:gray") -> None:
+def _envelope(ax, t, sigma: np.ndarray | None, color: str = "tab:gray", label: str = "±3σ") -> None:
     if sigma is not None:
-        ax.fill_between(t, -SIGMA_SCALE * sigma, SIGMA_SCALE * sigma, color=color, alpha=0.25, lw=0, label="±3σ")
+        ax.fill_between(t, -SIGMA_SCALE * sigma, SIGMA_SCALE * sigma, color=color, alpha=0.25, lw=0, label=label)
+
+
+@dataclass(frozen=True)
+class Quantity:
+    """One error quantity of the report: its arrays, components and display unit."""
+
+    title: str
+    error: str
+    sigma: str
+    labels: tuple[str, str, str]
+    unit: str
+    factor: float
+    """SI value of one display unit."""
+
+
+QUANTITIES = {
+    "position": Quantity("position", "dr_n_m", "sigma_r_n_m", NED_LABELS, "m", 1.0),
+    "velocity": Quantity("velocity", "dv_n_mps", "sigma_v_n_mps", NED_LABELS, "m/s", 1.0),
+    "attitude": Quantity("attitude", "psi_n_rad", "sigma_psi_n_rad", ATTITUDE_LABELS, "arcmin", np.radians(1.0 / 60.0)),
+}
+"""The error quantities drawn per estimator and overlaid across estimators."""
+
+
+def attitude_errors(series: Series) -> tuple[np.ndarray, np.ndarray | None] | None:
+    """Roll, pitch and heading errors, estimate − truth [rad], and their σ [rad].
+
+    From the estimated attitude ``C_eb`` and the misorientation ``psi_n_rad`` (the estimate is
+    the truth rotated by ``psi`` in NED): the Euler angles of both, differenced, heading wrapped
+    to ±π. The σ rotates the NED tilt σ into the roll and pitch axes by the heading (their
+    correlation is not in the bundle and is neglected); the heading σ is the down one.
+    ``None`` without ``psi_n_rad``.
+    """
+    psi_n = series.get("psi_n_rad", (3,))
+    if psi_n is None:
+        return None
+    C_eb = series.need("C_eb", (3, 3))
+    C_nb_hat = np.swapaxes(frames.C_en_at(series.need("r_e", (3,))), 1, 2) @ C_eb
+    C_nb = frames.rotvec_to_dcm(-psi_n) @ C_nb_hat
+    est, true = np.column_stack(frames.euler_from_C_nb(C_nb_hat)), np.column_stack(frames.euler_from_C_nb(C_nb))
+    err = est - true
+    err[:, 2] = np.angle(np.exp(1j * err[:, 2]))
+    sig_n = series.get("sigma_psi_n_rad", (3,))
+    if sig_n is None:
+        return err, None
+    c, s = np.cos(est[:, 2]), np.sin(est[:, 2])
+    sigma = np.column_stack([np.hypot(c * sig_n[:, 0], s * sig_n[:, 1]), np.hypot(s * sig_n[:, 0], c * sig_n[:, 1]), sig_n[:, 2]])
+    return err, sigma
+
+
+def _errors(series: Series, q: Quantity) -> tuple[np.ndarray, np.ndarray | None] | None:
+    """Errors and σ of quantity ``q`` in display units, ``None`` where the bundle lacks them."""
+    if q.error == "psi_n_rad":
+        pair = attitude_errors(series)
+    else:
+        err = series.get(q.error, (3,))
+        pair = None if err is None else (err, series.get(q.sigma, (3,)))
+    if pair is None:
+        return None
+    err, sigma = pair
+    return err / q.factor, None if sigma is None else sigma / q.factor
+
+
+def errors_figure(series: Series, quantity: str) -> Figure | None:
+    """Errors of one quantity of one estimator (``position``, ``velocity``, ``attitude``),
+    with ±3σ of the estimator that produced them where it has σ; ``None`` without the errors."""
+    q = QUANTITIES[quantity]
+    pair = _errors(series, q)
+    if pair is None:
+        return None
+    err, sigma = pair
+    t_s = series.need("t_s")
+    div, xlabel = _time_axis(t_s)
+    fig, axes = _new_figure(3)
+    for i, ax in enumerate(axes):
+        _envelope(ax, t_s / div, None if sigma is None else sigma[:, i], label=f"±3σ of the {series.source}")
+        ax.plot(t_s / div, err[:, i], color="tab:blue", lw=1.0, label="error")
+        ax.set_ylabel(f"{q.labels[i]} [{q.unit}]")
+        ax.grid(True, alpha=0.3)
+        ax.legend(**_LEGEND)
+    axes[-1].set_xlabel(xlabel)
+    frame = ", local NED" if q.labels == NED_LABELS else ""
+    what = f"with ±3σ of the {series.source}" if sigma is not None else f"({series.source}: no covariance)"
+    fig.suptitle(f"{series.name}: {q.title} error, estimate − truth{frame}, {what}")
+    return fig
 
 
 def position_errors_figure(series: Series) -> Figure:
     """North, east and down position errors of one estimator [m], with ±3σ where σ exists."""
-    t_s = series.need("t_s")
-    dr_n = series.need("dr_n_m", (3,))
-    sigma_n = series.get("sigma_r_n_m", (3,))
-    div, xlabel = _time_axis(t_s)
+    series.need("dr_n_m", (3,))
+    return errors_figure(series, "position")
+
+
+def overlay_figure(estimates: list[Series], quantity: str) -> Figure | None:
+    """Errors of one quantity of every estimator on the same axes, each with its ±3σ dashed;
+    ``None`` unless at least two estimators have the errors."""
+    q = QUANTITIES[quantity]
+    drawn = [(s, pair) for s in estimates if (pair := _errors(s, q)) is not None]
+    if len(drawn) < 2:
+        return None
+    div, xlabel = _time_axis(drawn[0][0].need("t_s"))
     fig, axes = _new_figure(3)
+    for j, (s, (err, sigma)) in enumerate(drawn):
+        t, color = s.need("t_s") / div, f"C{j % 10}"
+        for i, ax in enumerate(axes):
+            ax.plot(t, err[:, i], color=color, lw=1.0, label=f"{s.name} ({s.source})")
+            if sigma is not None:
+                ax.plot(t, SIGMA_SCALE * sigma[:, i], color=color, lw=0.7, ls="--", label=f"{s.name} ±3σ")
+                ax.plot(t, -SIGMA_SCALE * sigma[:, i], color=color, lw=0.7, ls="--")
     for i, ax in enumerate(axes):
-        _envelope(ax, t_s / div, None if sigma_n is None else sigma_n[:, i])
-        ax.plot(t_s / div, dr_n[:, i], color="tab:blue", lw=1.0, label="error")
-        ax.set_ylabel(f"{NED_LABELS[i]} error [m]")
+        ax.set_ylabel(f"{q.labels[i]} [{q.unit}]")
         ax.grid(True, alpha=0.3)
-        ax.legend(**_LEGEND)
+    axes[0].legend(**_LEGEND)
     axes[-1].set_xlabel(xlabel)
-    what = "with ±3σ of the filter" if sigma_n is not None else "(no covariance: free inertial)"
-    fig.suptitle(f"{series.name}: position error, estimate − truth, local NED {what}")
+    fig.suptitle(f"{q.title.capitalize()} error of every estimator, estimate − truth (dashed: each one's ±3σ)")
+    return fig
+
+
+STATE_UNITS = {
+    # block: (display unit, SI value of one display unit)
+    "acc_bias": ("µg", units.MICRO_G),
+    "acc_bias_instability": ("µg", units.MICRO_G),
+    "gyro_bias": ("°/h", units.DEG_PER_H),
+    "gyro_bias_instability": ("°/h", units.DEG_PER_H),
+    "acc_scale": ("ppm", 1e-6),
+    "gyro_scale": ("ppm", 1e-6),
+    "acc_misalignment": ("µrad", 1e-6),
+    "gyro_misalignment": ("µrad", 1e-6),
+    "gravity": ("mGal", units.MGAL),
+    "gradiometer_bias": ("E", units.EOTVOS),
+    "baro_bias": ("m", 1.0),
+}
+"""Display units of the sensor-error and gravity blocks of the EKF state."""
+
+
+def _state_panels(series: Series) -> list[tuple[str, str, list[str], np.ndarray, np.ndarray | None]]:
+    """(block, unit, component names, estimate, σ) of every non-navigation block, in display units."""
+    panels = []
+    x, sx = series.get("x_hat", (None,)), series.get("sigma_x", (None,))
+    if x is not None and len(series.states) == x.shape[1]:
+        blocks = list(dict.fromkeys(label.split(".")[0] for label in series.states))
+        for block in blocks:
+            if block not in STATE_UNITS:
+                continue
+            cols = [i for i, label in enumerate(series.states) if label.split(".")[0] == block]
+            unit, factor = STATE_UNITS[block]
+            comps = [series.states[i].split(".", 1)[1] for i in cols]
+            panels.append((block, unit, comps, x[:, cols] / factor, None if sx is None else sx[:, cols] / factor))
+    for key, block in (("acc_bias_b_mps2", "acc_bias"), ("gyro_bias_b_radps", "gyro_bias")):  # the smoother's
+        b = series.get(key, (3,))
+        if b is not None:
+            unit, factor = STATE_UNITS[block]
+            panels.append((block, unit, list("xyz"), b / factor, None))
+    g = series.get("gradiometer_bias_m_E", (None,))
+    if g is not None:
+        sg = series.get("sigma_gradiometer_bias_m_E", (g.shape[1],))
+        panels.append(("gradiometer_bias", "E", [f"{k}" for k in range(g.shape[1])], g, sg))
+    return panels
+
+
+def states_figure(series: Series) -> Figure | None:
+    """The sensor-error and gravity states of one estimator (biases, scale factors, ...): each
+    component's estimate with its ±3σ band where σ exists; ``None`` if it estimates none."""
+    panels = _state_panels(series)
+    if not panels:
+        return None
+    t_s = series.need("t_s")
+    div, xlabel = _time_axis(t_s)
+    fig, axes = _new_figure(len(panels), height_per_row=1.9)
+    for ax, (block, unit, comps, x, sx) in zip(axes, panels):
+        for c, name in enumerate(comps):
+            color = f"C{c % 10}"
+            ax.plot(t_s / div, x[:, c], color=color, lw=1.0, label=name)
+            if sx is not None:
+                for sign in (-1.0, 1.0):
+                    ax.plot(t_s / div, x[:, c] + sign * SIGMA_SCALE * sx[:, c], color=color, lw=0.6, ls="--")
+        ax.set_ylabel(f"{block} [{unit}]", fontsize="small")
+        ax.grid(True, alpha=0.3)
+        ax.legend(ncols=2 if len(comps) > 3 else 1, **_LEGEND)
+    axes[-1].set_xlabel(xlabel)
+    band = f"dashed: estimate ±3σ of the {series.source}" if any(p[4] is not None for p in panels) else f"{series.source}: no σ of these states"
+    fig.suptitle(f"{series.name}: estimated sensor-error and gravity states ({band})")
+    return fig
+
+
+GRAVITY_PRODUCTS = (
+    ("dg", "disturbance δg [mGal]"),
+    ("xi", "deflection ξ, north-south [arcsec]"),
+    ("eta", "deflection η, east-west [arcsec]"),
+)
+_GRAVITY_KEYS = {"dg": ("dg_est_mgal", "dg_true_mgal"), "xi": ("xi_est_arcsec", "xi_true_arcsec"), "eta": ("eta_est_arcsec", "eta_true_arcsec")}
+
+
+def gravity_figure(estimates: list[Series]) -> Figure | None:
+    """The gravity products along the track: disturbance and deflections of the vertical,
+    every estimator's estimate against the truth; ``None`` if no estimator recovers them."""
+    drawn = [s for s in estimates if s.get("gravity_t_s", rows="gravity_t_s") is not None]
+    if not drawn:
+        return None
+    t0 = drawn[0].need("gravity_t_s", rows="gravity_t_s")
+    div, xlabel = _time_axis(t0)
+    fig, axes = _new_figure(len(GRAVITY_PRODUCTS))
+    for ax, (key, label) in zip(axes, GRAVITY_PRODUCTS):
+        est_key, true_key = _GRAVITY_KEYS[key]
+        truth_drawn = False
+        for j, s in enumerate(drawn):
+            t = s.need("gravity_t_s", rows="gravity_t_s") / div
+            if not truth_drawn:
+                ax.plot(t, s.need(true_key, rows="gravity_t_s"), color="black", lw=2.0, label="truth")
+                truth_drawn = True
+            ax.plot(t, s.need(est_key, rows="gravity_t_s"), color=f"C{j % 10}", lw=1.0, label=f"{s.name} ({s.source})")
+        ax.set_ylabel(label, fontsize="small")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(**_LEGEND)
+    axes[-1].set_xlabel(xlabel)
+    fig.suptitle("Gravity products along the track: estimate against truth")
     return fig
 
 
@@ -173,19 +391,37 @@ def track_figure(truth: Series, estimates: list[Series]) -> Figure:
     return fig
 
 
-def chi2_band(dim: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper bound of the 95 % band of a χ² variable with ``dim`` degrees of freedom."""
-    dim = np.asarray(dim)
-    return chi2.ppf(CHI2_BAND[0], dim), chi2.ppf(CHI2_BAND[1], dim)
+def running_mean(x: np.ndarray, window: int) -> np.ndarray:
+    """Means of ``window`` consecutive values of ``x``, one per full window (``len(x) - window + 1``)."""
+    c = np.concatenate([[0.0], np.cumsum(x, dtype=float)])
+    return (c[window:] - c[:-window]) / window
+
+
+def _nis_panel(ax, t, nis, dim, ok, threshold) -> None:
+    """NIS points, their running mean over :data:`NIS_WINDOW` accepted measurements and the 95 %
+    band of that mean for a consistent filter, ``χ²(w d) / w`` at the commonest dimension ``d``."""
+    d = int(np.bincount(dim).argmax())
+    ax.plot(t[ok], nis[ok], ".", color="tab:blue", ms=2.5, alpha=0.5, label="NIS, accepted")
+    if (~ok).any():
+        ax.plot(t[~ok], nis[~ok], "x", color="red", ms=7, mew=1.5, label=f"rejected ({int((~ok).sum())})")
+    w = min(NIS_WINDOW, int(ok.sum()))
+    if w >= 1:
+        lo, hi = chi2_band(d, w, NIS_PROBABILITY)
+        ax.axhspan(lo, hi, color="tab:green", alpha=0.2, lw=0, label=f"95 % band of a {w}-point mean (χ², {d} dof)")
+        ax.axhline(d, color="tab:green", lw=0.8, ls=":")
+        tt = t[ok]
+        ax.plot(running_mean(tt, w), running_mean(nis[ok], w), color="black", lw=1.4, label=f"running mean of {w}")
+    if threshold is not None:
+        ax.plot(t, threshold, color="tab:orange", lw=0.9, ls="--", label="gate threshold")
 
 
 def innovations_figure(series: Series) -> Figure | None:
     """Normalised innovations and NIS of one filter, one pair of panels per aid.
 
     Top of each pair: every innovation component divided by its σ (``sqrt`` of the diagonal of
-    ``S``), with the ±3 lines. Bottom: the NIS of every epoch against its gate threshold and the
-    χ² 95 % band of its dimension (epoch by epoch, so mixed dimensions are drawn correctly).
-    Rejected measurements are marked with red crosses in both. ``None`` when the arrays carry
+    ``S``), with the ±3 lines. Bottom: the NIS of every measurement, its running mean and the one
+    χ² 95 % band that mean stays in for a consistent filter, and the gate threshold. Rejected
+    measurements are marked with red crosses in both. ``None`` when the arrays carry
     no innovations (a free inertial run) or none was processed.
     """
     t = series.get("innov_t_s", rows="innov_t_s")
@@ -224,20 +460,14 @@ def innovations_figure(series: Series) -> Figure | None:
             ax_nu.axhline(level, color="tab:gray", ls="--", lw=1.0)
         ax_nu.set_ylabel(f"{kind} ν / σ [-]")
         ax_nu.legend(**_LEGEND)
-        lo, hi = chi2_band(dim[sel])
-        ax_nis.vlines(ts, lo, hi, color="tab:green", alpha=0.35, lw=2.0, label="χ² 95 % band")
-        if thr is not None:
-            ax_nis.plot(ts, thr[sel], "_", color="tab:orange", ms=6, label="gate threshold")
-        ax_nis.plot(ts[ok], nis[sel][ok], ".", color="tab:blue", ms=3, label="NIS, accepted")
-        if (~ok).any():
-            ax_nis.plot(ts[~ok], nis[sel][~ok], "x", color="red", ms=7, mew=1.5, label=f"rejected ({int((~ok).sum())})")
+        _nis_panel(ax_nis, ts, nis[sel], dim[sel], ok, None if thr is None else thr[sel])
         ax_nis.set_yscale("log")
         ax_nis.set_ylabel(f"{kind} NIS [-]")
         ax_nis.legend(**_LEGEND)
         for ax in (ax_nu, ax_nis):
             ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel(xlabel)
-    fig.suptitle(f"{series.name}: innovations normalised by σ, and NIS (red crosses: rejected)")
+    fig.suptitle(f"{series.name}: innovations of the {series.source} normalised by σ, and NIS (red crosses: rejected)")
     return fig
 
 
