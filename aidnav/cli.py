@@ -4,7 +4,7 @@
 
     aidnav run SCENARIO.toml --out DIR [--set KEY=VALUE ...]
     aidnav simulate SCENARIO.toml --out DIR [--format csv|hdf5] [--set KEY=VALUE ...]
-    aidnav allan IMU.csv [--out DIR]
+    aidnav allan LOG [--out DIR] [--imu KEY=VALUE ...]
     aidnav studies grafarend1979 --out DIR [--no-modern]
     aidnav studies vertical SCENARIO.toml --out DIR [--tau S] [--set ...]
     aidnav studies outages SCENARIO.toml --out DIR [--lengths S ...] [--set ...]
@@ -138,8 +138,11 @@ def _add_simulate(commands: argparse._SubParsersAction) -> None:
 
 def _allan(args: argparse.Namespace) -> int:
     from aidnav.analysis.allan import allan_command
+    from aidnav.io.recorded import read_imu_options
+    from aidnav.io.scenario import parse_assignments
 
-    allan_command(args.csv, args.out if args.out is not None else args.csv.parent)
+    samples = read_imu_options(args.log, parse_assignments(args.imu, "--imu"))
+    allan_command(samples, str(args.log), args.out if args.out is not None else args.log.parent)
     return EXIT_OK
 
 
@@ -147,12 +150,21 @@ def _add_allan(commands: argparse._SubParsersAction) -> None:
     p = commands.add_parser(
         "allan",
         help="Allan-variance analysis of a static IMU log",
-        description="Read a static IMU CSV log (as written by `aidnav simulate`), print ARW/VRW, bias "
-        "instability and rate random walk per axis, draw the Allan-deviation plot and write a sensor "
-        "TOML snippet with the fitted [sensors.imu] keys.",
+        description="Read a static IMU log (the files of `aidnav simulate`, or any CSV log through the keys of a "
+        "[data.imu] table), reject it if it moves, print per axis ARW/VRW, bias instability and rate random walk, each "
+        "read on its slope region with a 95 %% confidence interval (allantools' EDF) and a quality flag, draw the "
+        "Allan-deviation plot with its slope guides and write a sensor TOML snippet with the same readings.",
     )
-    p.add_argument("csv", type=Path, metavar="IMU.csv", help="IMU log: t_s and specific force / rate columns")
+    p.add_argument("log", type=Path, metavar="LOG", help="IMU log (CSV, or HDF5 with --imu format='aidnav-hdf5')")
     p.add_argument("--out", type=Path, default=None, metavar="DIR", help="output folder (default: beside the log)")
+    p.add_argument(
+        "--imu",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a key of a [data.imu] table, read as TOML, e.g. --imu time_column='gpst_unix_s' "
+        "--imu accel_columns='[\"acc_x_g\",\"acc_y_g\",\"acc_z_g\"]' --imu accel_unit='g' --imu start_s=0 --imu end_s=30 (repeatable)",
+    )
     p.set_defaults(handler=_allan)
 
 

@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from pydantic import ValidationError
 from scipy.interpolate import CubicHermiteSpline
 
 from aidnav import frames, units
@@ -42,6 +43,8 @@ from aidnav.errors import ConfigError, DataError, field_error
 from aidnav.ins.alignment import Alignment, GnssVelocity, coarse_alignment, gnss_velocity
 from aidnav.io.export import read_sensor_file
 from aidnav.io.readers import ImuLogSpec, read_imu_log, read_rtklib_pos
+from aidnav.io.scenario import format_validation_error
+from aidnav.io.schema_data import ImuDataConfig
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory
 
 __all__ = [
@@ -246,6 +249,35 @@ def _read_imu(cfg, base_dir) -> ImuSamples:
     if keep.sum() < 2:
         raise field_error("data.imu.start_s", f"a window holding IMU samples (record of {t[-1] - t[0]:.6g} s)", (cfg.start_s, cfg.end_s))
     return ImuSamples(t[keep], imu.f_b[keep], imu.omega_ib_b[keep])
+
+
+def read_imu_table(cfg, base_dir) -> ImuSamples:
+    """The IMU record of one ``[data.imu]`` table (:class:`aidnav.io.schema_data.ImuDataConfig`),
+    its ``file`` relative to ``base_dir``."""
+    return _read_imu(cfg, base_dir)
+
+
+def read_imu_options(path, options: dict | None = None) -> ImuSamples:
+    """The IMU log at ``path`` (as given: absolute or from the working folder) read through a
+    ``[data.imu]`` table of ``options``.
+
+    Without ``format``: ``imu-log`` when ``time_column`` is given, else ``aidnav-csv`` (the
+    files of ``aidnav simulate``).
+
+    Raises
+    ------
+    ConfigError
+        An option ``[data.imu]`` does not accept, named ``imu.<key>``.
+    DataError
+        What the reader rejects (naming the file, line and column).
+    """
+    opts = dict(options or {})
+    opts.setdefault("format", "imu-log" if "time_column" in opts else "aidnav-csv")
+    try:
+        cfg = ImuDataConfig.model_validate({"file": str(path), **opts})
+    except ValidationError as exc:
+        raise ConfigError("imu." + format_validation_error(exc)) from None
+    return read_imu_table(cfg, Path.cwd())
 
 
 def _read_track(key: str, cfg, base_dir, receiver_velocity: bool = True):

@@ -160,6 +160,24 @@ def _parse_value(text: str, as_text: bool) -> Any:
     return parsed["v"] if set(parsed) == {"v"} else text
 
 
+def parse_assignments(items: Iterable[str], option: str) -> dict[str, Any]:
+    """``KEY=VALUE`` strings of a command-line ``option`` as a table, each value read as TOML
+    (else kept as text).
+
+    Raises
+    ------
+    ConfigError
+        An item without ``=`` or with an empty key.
+    """
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"{option}: expected key=value, got {item!r}")
+        out[key.strip()] = _parse_value(value, as_text=False)
+    return out
+
+
 def _apply_override(raw: dict, item: str) -> None:
     """Apply one ``dotted.key=value`` to ``raw`` in place."""
     key_text, sep, value_text = item.partition("=")
