@@ -34,7 +34,7 @@ from aidnav.sensors.fixes import simulate_fixes
 from aidnav.sensors.gradiometer import corrupt_gradients
 from aidnav.sensors.ideal import ideal_baro, ideal_gradients, ideal_imu
 from aidnav.sensors.imu import corrupt_imu, imu_params
-from aidnav.truth import Accelerate, Climb, Level, Start, Turn, build_profile
+from aidnav.truth import Accelerate, Climb, Grade, Level, RoadTurn, Start, Static, Turn, build_profile
 from aidnav.units import ARCSEC, DEG, EOTVOS, MGAL
 
 STREAMS = ("clock", "imu", "gradiometer", "baro", "fixes", "init", "map", "field")
@@ -145,8 +145,11 @@ def build_profile_from_config(traj_cfg):
         "turn": lambda g: Turn(g.heading_change_deg * DEG, g.bank_deg * DEG, g.transition_s),
         "climb": lambda g: Climb(g.duration_s, g.rate_mps, g.transition_s),
         "accelerate": lambda g: Accelerate(g.duration_s, g.speed_change_mps),
+        "road_turn": lambda g: RoadTurn(g.heading_change_deg * DEG, g.radius_m, g.transition_s),
+        "grade": lambda g: Grade(g.duration_s, g.grade_pct / 100.0, g.transition_s),
+        "static": lambda g: Static(g.duration_s),
     }
-    return build_profile(start, [makers[g.kind](g) for g in traj_cfg.segments])
+    return build_profile(start, [makers[g.kind](g) for g in traj_cfg.segments], path=traj_cfg.path)
 
 
 def drawn_gravity(gravity_cfg, seed: int):

@@ -22,6 +22,7 @@ from aidnav.earth import radii_of_curvature
 from aidnav.errors import ConfigError, field_error
 from aidnav.io.base import StrictModel
 from aidnav.io.schema_data import DataConfig
+from aidnav.truth.segments import REST_TOL_MPS
 from aidnav.io.sensor_schema import SensorsConfig
 
 
@@ -175,20 +176,96 @@ class AccelerateSegment(_Section):
     speed_change_mps: float
 
 
-SEGMENT_KINDS = (LevelSegment, TurnSegment, ClimbSegment, AccelerateSegment)
-"""Trajectory segment models, selected by their ``kind``."""
+class RoadTurnSegment(_Section):
+    """Flat turn of a ground vehicle (no bank, no sideslip) at the speed it is entered with.
+
+    The yaw rate ramps to ``speed / radius_m`` over ``transition_s``, holds, and ramps back;
+    a heading change too small for both ramps is driven at a lower peak rate.
+
+    Attributes
+    ----------
+    heading_change_deg : float
+        Signed heading change [deg], non-zero: positive turns right.
+    radius_m : float
+        Turn radius of the steady part, > 0 [m].
+    transition_s : float
+        Ramp-in and ramp-out time of the yaw rate, > 0 [s].
+    """
+
+    kind: Literal["road_turn"]
+    heading_change_deg: float
+    radius_m: float = Field(gt=0.0)
+    transition_s: float = Field(2.0, gt=0.0)
+
+    @model_validator(mode="after")
+    def _nonzero_turn(self) -> RoadTurnSegment:
+        if self.heading_change_deg == 0.0:
+            raise field_error("heading_change_deg", "a non-zero heading change", self.heading_change_deg)
+        return self
+
+
+class GradeSegment(_Section):
+    """A hill driven at constant speed: the road grade ramps in over ``transition_s``, holds
+    and ramps out over ``transition_s``, both inside ``duration_s``; the vehicle pitches with it.
+
+    Attributes
+    ----------
+    duration_s : float
+        Length of the segment [s], at least ``2 * transition_s``.
+    grade_pct : float
+        Grade of the steady part, rise over run in percent, in (-100, 100); positive uphill.
+    transition_s : float
+        Ramp time at each end, > 0 [s].
+    """
+
+    kind: Literal["grade"]
+    duration_s: Duration
+    grade_pct: float = Field(gt=-100.0, lt=100.0)
+    transition_s: float = Field(5.0, gt=0.0)
+
+    @model_validator(mode="after")
+    def _transitions_fit(self) -> GradeSegment:
+        if 2.0 * self.transition_s > self.duration_s:
+            raise field_error("transition_s", f"<= duration_s / 2 = {self.duration_s / 2.0!r}", self.transition_s)
+        return self
+
+
+class StaticSegment(_Section):
+    """Standing still for ``duration_s`` [s]: zero velocity and angular rate relative to the
+    Earth. The speed must be zero when it begins (an ``accelerate`` to rest before it)."""
+
+    kind: Literal["static"]
+    duration_s: Duration
+
+
+SEGMENT_KINDS = (LevelSegment, TurnSegment, ClimbSegment, AccelerateSegment, RoadTurnSegment, GradeSegment, StaticSegment)
+"""Trajectory segment models, selected by their ``kind``: the aircraft's ``level``, ``turn``,
+``climb`` and ``accelerate``; a ground vehicle's ``level``, ``accelerate``, ``road_turn``,
+``grade`` and ``static``."""
 Segment = Annotated[Union[SEGMENT_KINDS], Field(discriminator="kind")]
 
 
 class TrajectoryConfig(_Section):
-    """``[trajectory]``: a start state and the flight segments flown one after the other.
+    """``[trajectory]``: a start state and the segments flown (or driven) one after the other.
 
     The segments are checked against the speed they are flown at: the speed stays >= 0, a
-    turn needs a speed > 0 and a climb a vertical rate below the speed.
+    turn, a road turn and a grade need a speed > 0, a climb a vertical rate below the speed,
+    and a static period a speed of 0.
+
+    Attributes
+    ----------
+    path : {"rhumb", "geodesic"}
+        What a straight leg is. ``rhumb``: it keeps its true heading (a rhumb line, the
+        heading measured from north); the path must stay within 89.9 deg of the equator.
+        ``geodesic``: it follows the ellipsoid's geodesic (a great circle on a sphere), the
+        heading measured in a wander-azimuth frame that is north at the start and then
+        carried along the path: a leg may cross the poles. Turns change the heading in that
+        frame.
     """
 
     start: StartState
     segments: list[Segment] = Field(min_length=1)
+    path: Literal["rhumb", "geodesic"] = "rhumb"
 
     @model_validator(mode="after")
     def _feasible_speed_profile(self) -> TrajectoryConfig:
@@ -196,13 +273,17 @@ class TrajectoryConfig(_Section):
         for i, seg in enumerate(self.segments):
             where = f"segments[{i}]"
             if isinstance(seg, AccelerateSegment):
-                if speed_mps + seg.speed_change_mps < 0.0:
+                if speed_mps + seg.speed_change_mps < -REST_TOL_MPS:
                     raise field_error(
                         f"{where}.speed_change_mps", f">= {-speed_mps!r} (the speed stays >= 0)", seg.speed_change_mps
                     )
                 speed_mps += seg.speed_change_mps
-            elif isinstance(seg, TurnSegment) and speed_mps <= 0.0:
-                raise field_error(where, "a speed > 0 m/s for a turn", speed_mps)
+                if abs(speed_mps) <= REST_TOL_MPS:  # to rest, as the truth builds it
+                    speed_mps = 0.0
+            elif isinstance(seg, (TurnSegment, RoadTurnSegment, GradeSegment)) and speed_mps <= 0.0:
+                raise field_error(where, f"a speed > 0 m/s for a {seg.kind}", speed_mps)
+            elif isinstance(seg, StaticSegment) and speed_mps != 0.0:
+                raise field_error(where, "a speed of 0 m/s for a static period (an accelerate to rest before it)", speed_mps)
             elif isinstance(seg, ClimbSegment) and abs(seg.rate_mps) >= speed_mps:
                 raise field_error(f"{where}.rate_mps", f"|rate_mps| < the speed {speed_mps!r} m/s", seg.rate_mps)
         return self

@@ -1,9 +1,17 @@
-"""Flight-profile segments: the start state and the manoeuvres flown in sequence.
+"""Profile segments: the start state and the manoeuvres flown (or driven) in sequence.
 
 Every record is a frozen dataclass in SI units and radians, validated on construction
 (a bad value raises :class:`aidnav.errors.ConfigError` naming the field). A segment
 starts and ends wings level, in level flight; :func:`aidnav.truth.build_profile`
 chains them from a :class:`Start`.
+
+The aircraft segments are :class:`Level`, :class:`Turn`, :class:`Climb` and
+:class:`Accelerate`. A ground vehicle uses :class:`Level` and :class:`Accelerate` too
+(straight road, speed changes and stops), with :class:`RoadTurn` (a flat turn of given
+radius), :class:`Grade` (a hill) and :class:`Static` (standing still). On every segment the
+body x axis lies along the velocity and the bank is that of a coordinated turn (zero
+on the ground segments): a ground vehicle has no sideslip and no vertical velocity in
+its body frame, ``v_b = (V, 0, 0)``.
 """
 
 from __future__ import annotations
@@ -16,6 +24,9 @@ from aidnav.errors import field_error
 MAX_BANK_RAD = math.radians(80.0)
 """Largest accepted bank angle [rad] (load factor 5.8): the turn model is kinematic and
 the heading integral loses its spectral accuracy as the bank approaches 90 deg."""
+REST_TOL_MPS = 1e-9
+"""An :class:`Accelerate` ending within this of 0 m/s ends at rest exactly [m/s] (sums of
+speed changes round)."""
 
 
 def _check(obj, name: str, ok, expected: str) -> None:
@@ -160,5 +171,71 @@ class Accelerate:
         _check(self, "speed_change_mps", _any, "a finite speed change [m/s]")
 
 
-Segment = Level | Turn | Climb | Accelerate
-"""Any flight-profile segment."""
+@dataclass(frozen=True)
+class RoadTurn:
+    """Flat turn of a ground vehicle: no bank, no sideslip, at the speed it is entered with.
+
+    The yaw rate ramps along the smooth step to ``V / radius_m`` over ``transition_s``,
+    holds, and ramps back to zero over ``transition_s``; a heading change too small for
+    both ramps is driven at a lower peak rate (ramp-in straight into ramp-out).
+
+    Attributes
+    ----------
+    heading_change_rad : float
+        Signed heading change [rad], != 0; > 0 turns right.
+    radius_m : float
+        Turn radius of the steady part [m], > 0 (lateral acceleration ``V^2 / radius_m``).
+    transition_s : float
+        Ramp-in and ramp-out time [s], > 0.
+    """
+
+    heading_change_rad: float
+    radius_m: float
+    transition_s: float = 2.0
+
+    def __post_init__(self):
+        _check(self, "heading_change_rad", lambda x: x != 0.0, "a non-zero heading change [rad]")
+        _check(self, "radius_m", _positive, "> 0 m")
+        _check(self, "transition_s", _positive, "> 0 s")
+
+
+@dataclass(frozen=True)
+class Grade:
+    """A hill at constant speed: the road grade ramps in, holds and ramps out, ending level.
+
+    It is a :class:`Climb` at the vertical speed ``V sin(atan(grade))``: the pitch is the
+    grade angle ``atan(grade)`` on the plateau.
+
+    Attributes
+    ----------
+    duration_s : float
+        Total duration including both ramps [s], >= 2 ``transition_s``.
+    grade : float
+        Rise over run of the plateau, in (-1, 1); > 0 uphill.
+    transition_s : float
+        Duration of each ramp [s], > 0.
+    """
+
+    duration_s: float
+    grade: float
+    transition_s: float = 5.0
+
+    def __post_init__(self):
+        _check(self, "transition_s", _positive, "> 0 s")
+        _check(self, "duration_s", lambda x: x >= 2.0 * self.transition_s, f">= 2 * transition_s = {2.0 * self.transition_s!r} s")
+        _check(self, "grade", lambda x: abs(x) < 1.0, "a grade (rise over run) in (-1, 1)")
+
+
+@dataclass(frozen=True)
+class Static:
+    """Standing still for ``duration_s`` [s] (> 0): zero velocity and zero angular rate
+    relative to the Earth. The speed must already be zero (an :class:`Accelerate` to rest)."""
+
+    duration_s: float
+
+    def __post_init__(self):
+        _check(self, "duration_s", _positive, "> 0 s")
+
+
+Segment = Level | Turn | Climb | Accelerate | RoadTurn | Grade | Static
+"""Any profile segment."""
