@@ -21,6 +21,7 @@ nav:
   - Home: index.md
   - Install: install.md
   - Quick start: quickstart.md
+  - Trajectories: trajectories.md
   - Conventions: reference/conventions.md
   - Scenario reference: reference/scenario.md
   - Models: reference/models.md

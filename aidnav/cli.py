@@ -61,6 +61,7 @@ def format_summary(summary: Mapping[str, Any]) -> str:
     ]
     for name, run in runs.items():
         lines.append("  ".join([f"{name:<{width}}", *(f"{run[m]:>{w}.4g}" if m in run else f"{'-':>{w}}" for m, w in cols)]))
+    lines += [f"note: {note}" for note in summary.get("notes", ())]
     return "\n".join(lines)
 
 
@@ -104,13 +105,15 @@ def _add_run(commands: argparse._SubParsersAction) -> None:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    cfg = load_scenario(args.scenario, args.set)
+    cfg = load_scenario(args.scenario, args.set, simulate=True)  # [estimators] is not read
     from aidnav.pipeline import simulate_scenario
 
-    written = simulate_scenario(cfg, args.out, file_format=args.format)
+    written, notes = simulate_scenario(cfg, args.out, file_format=args.format)
     print(f"sensor data: {args.out}")
     for kind, path in written.items():
         print(f"  {kind:<12} {path}")
+    for note in notes:
+        print(f"note: {note}")
     return EXIT_OK
 
 

@@ -34,7 +34,7 @@ from aidnav.sensors.fixes import simulate_fixes
 from aidnav.sensors.gradiometer import corrupt_gradients
 from aidnav.sensors.ideal import ideal_baro, ideal_gradients, ideal_imu
 from aidnav.sensors.imu import corrupt_imu, imu_params
-from aidnav.truth import Accelerate, Climb, Grade, Level, RoadTurn, Start, Static, Turn, build_profile
+from aidnav.truth import Accelerate, Climb, Grade, Level, RoadTurn, Start, Static, TabulatedMotion, Turn, build_profile, read_motion_file
 from aidnav.units import ARCSEC, DEG, EOTVOS, MGAL
 
 STREAMS = ("clock", "imu", "gradiometer", "baro", "fixes", "init", "map", "field")
@@ -51,11 +51,13 @@ the errors of a gradient map built from the true field (the same map for every e
 @dataclass(frozen=True)
 class Truth:
     """The simulated world: the vehicle's motion, the true gravitation field and its
-    anomalous part (the field minus the WGS84 normal field, when that is part of it)."""
+    anomalous part (the field minus the WGS84 normal field, when that is part of it), and
+    notes a user must read about it (the run going on after the trajectory's segments)."""
 
     profile: object
     field: object
     anomaly: object
+    notes: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -137,7 +139,15 @@ def build_anomalies(gravity_cfg) -> FieldSum:
 
 
 def build_profile_from_config(traj_cfg):
-    """Truth trajectory profile from the ``[trajectory]`` section (degrees -> radians)."""
+    """Truth trajectory from the ``[trajectory]`` section (degrees -> radians): a
+    :class:`~aidnav.truth.Profile` of segments, or a :class:`~aidnav.truth.TabulatedMotion`
+    through waypoints or a motion file."""
+    if traj_cfg.file is not None:
+        return read_motion_file(traj_cfg.file)
+    if traj_cfg.waypoints is not None:
+        w = traj_cfg.waypoints
+        r_e = frames.geodetic_to_ecef(np.array([p.lat_deg for p in w]) * DEG, np.array([p.lon_deg for p in w]) * DEG, np.array([p.h_m for p in w]))
+        return TabulatedMotion([p.t_s for p in w], r_e, source="trajectory.waypoints")
     s = traj_cfg.start
     start = Start(s.lat_deg * DEG, s.lon_deg * DEG, s.h_m, s.heading_deg * DEG, s.speed_mps)
     makers = {
@@ -178,17 +188,32 @@ def drawn_gravity(gravity_cfg, seed: int):
 def build_truth(cfg) -> Truth:
     """Stage 1: the simulated world (its field drawn from the seed under ``[gravity.draw]``).
 
+    A run longer than the trajectory's segments goes on straight and level (at rest if the
+    vehicle stopped) and says so in :attr:`Truth.notes`; one longer than waypoints or a
+    motion file is refused.
+
     Raises
     ------
     ConfigError
-        The scenario reads recorded data (``[data]``): it has no world to simulate.
+        The scenario reads recorded data (``[data]``): it has no world to simulate; or it
+        lasts longer than its waypoints or motion file.
     """
     if cfg.trajectory is None:
         raise field_error("trajectory", "a [trajectory] section: this command simulates the scenario", "a recorded scenario ([data])")
+    profile = build_profile_from_config(cfg.trajectory)
+    duration_s, notes = cfg.scenario.duration_s, ()
+    if duration_s > profile.duration_s:
+        if isinstance(profile, TabulatedMotion):
+            where = "trajectory.file" if cfg.trajectory.file is not None else "trajectory.waypoints"
+            raise field_error("scenario.duration_s", f"<= the span of {where}, {profile.duration_s!r} s", duration_s)
+        notes = (
+            f"trajectory: the segments end at {profile.duration_s:.6g} s, the run at {duration_s:.6g} s: for the last "
+            f"{duration_s - profile.duration_s:.6g} s the vehicle goes on straight and level at its final speed",
+        )
     gravity = drawn_gravity(cfg.gravity, cfg.scenario.seed)
     anomaly = build_anomalies(gravity)
     field = FieldSum(*([NormalField()] if gravity.normal else []), anomaly)  # WGS84 normal field (unless switched off) + anomalies
-    return Truth(build_profile_from_config(cfg.trajectory), field, anomaly)
+    return Truth(profile, field, anomaly, notes)
 
 
 def _sampled(truth: Truth, clock_cfg, rate_hz: float, duration_s: float, rng) -> tuple[np.ndarray, Motion]:
@@ -358,8 +383,9 @@ def _trajectory_arrays(est: Trajectory, err, idx: np.ndarray) -> dict[str, np.nd
     out = dict(t_s=est.t_s[idx], r_e=est.r_e[idx], v_e=est.v_e[idx], C_eb=est.C_eb[idx])
     if err is not None:
         out.update(dr_n_m=err.dr_n_m[idx], dv_n_mps=err.dv_n_mps[idx], dh_m=err.dh_m[idx])
+        out.update(dr_w_m=err.dr_w_m[idx], dv_w_mps=err.dv_w_mps[idx], wander_rad=err.wander_rad[idx])  # pole-safe frame
         if err.psi_n_rad is not None:
-            out["psi_n_rad"] = err.psi_n_rad[idx]
+            out.update(psi_n_rad=err.psi_n_rad[idx], psi_w_rad=err.psi_w_rad[idx])
     return out
 
 
@@ -741,6 +767,8 @@ def run_scenario(cfg, out_dir: Path, report: bool = True) -> dict:
             "reference": "truth" if not data.recorded else ("track" if data.reference is not None else "none"),
             "runs": runs,
         }  # fmt: skip
+        if truth is not None and truth.notes:
+            summary["notes"] = list(truth.notes)
         bundle.write_summary(summary)
         if report:
             write_report(Path(out_dir))
@@ -771,13 +799,16 @@ def simulate_scenario(cfg, out_dir: Path, file_format: str = "csv") -> dict[str,
 
     Returns
     -------
-    dict
+    written : dict
         ``kind -> path`` of every file written (``{"hdf5": path}`` for HDF5).
+    notes : tuple of str
+        :attr:`Truth.notes` of the simulated world.
     """
     if file_format not in SIMULATE_FORMATS:
         raise ConfigError(f"format: expected one of {list(SIMULATE_FORMATS)}, got {file_format!r}")
-    data = simulate_sensors(cfg, build_truth(cfg))
+    truth = build_truth(cfg)
+    data = simulate_sensors(cfg, truth)
     records = dict(truth=data.truth_at_imu, imu=data.imu, gradiometer=data.gradiometer, baro=data.baro, fixes=data.fixes)
     if file_format == "hdf5":
-        return {"hdf5": write_sensor_hdf5(Path(out_dir) / "sensors.h5", **records)}
-    return write_sensor_csvs(out_dir, **records)
+        return {"hdf5": write_sensor_hdf5(Path(out_dir) / "sensors.h5", **records)}, truth.notes
+    return write_sensor_csvs(out_dir, **records), truth.notes

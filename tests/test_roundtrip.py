@@ -50,7 +50,7 @@ def _arrays(path):
 @pytest.mark.parametrize("file_format", ["csv", "hdf5"])
 def test_a_run_on_the_exported_files_gives_the_same_estimates(simulated, tmp_path, file_format):
     cfg, out, summary = simulated
-    written = simulate_scenario(cfg, tmp_path / "files", file_format)
+    written, _ = simulate_scenario(cfg, tmp_path / "files", file_format)
     if file_format == "csv":
         files, fmt = {k: str(v) for k, v in written.items()}, "aidnav-csv"
     else:

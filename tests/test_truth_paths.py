@@ -16,7 +16,7 @@ from scipy.integrate import quad
 
 from aidnav import earth, frames, units
 from aidnav.errors import ConfigError
-from aidnav.truth import Accelerate, Climb, Grade, Level, RoadTurn, Start, Static, Turn, build_profile
+from aidnav.truth import Accelerate, Climb, Grade, Level, RoadTurn, Start, Static, TabulatedMotion, Turn, build_profile
 
 D = units.DEG
 FD1 = np.array([1 / 280, -4 / 105, 1 / 5, -4 / 5, 0.0, 4 / 5, -1 / 5, 4 / 105, -1 / 280])
@@ -223,3 +223,50 @@ def test_ground_segment_validation_names_the_field(segments, field):
 def test_ground_segment_records_validate(make, field):
     with pytest.raises(ConfigError, match=field.replace(".", r"\.") + ": expected"):
         make()
+
+
+# ------------------------------------------------------------------ tabulated motion
+
+
+@pytest.fixture(scope="module")
+def tabulated():
+    """The ground drive sampled at 10 Hz (positions and attitudes) and at 2 Hz (positions only)."""
+    p = build_profile(GROUND[0], GROUND[1])
+    t10, t2 = np.arange(0.0, 180.0, 0.1), np.arange(0.0, 180.0, 0.5)
+    m10, m2 = p.motion(t10), p.motion(t2)
+    return p, TabulatedMotion(t10, m10.r_e, m10.C_eb), TabulatedMotion(t2, m2.r_e)
+
+
+def test_tabulated_derivatives_are_exact(tabulated):
+    """Between the spline knots (every 0.1 s) the stencils see one polynomial piece each."""
+    for tab in tabulated[1:]:
+        t = np.arange(1.05, tab.duration_s - 1.0, 1.7)
+        m = tab.motion(t)
+        np.testing.assert_allclose(fd_derivative(lambda s: tab.motion(s).r_e, t, h=0.005), m.v_e, rtol=0, atol=5e-7)
+        np.testing.assert_allclose(fd_derivative(lambda s: tab.motion(s).v_e, t, h=0.005), m.a_e, rtol=0, atol=1e-9)
+        C_dot = fd_derivative(lambda s: tab.motion(s).C_eb, t, h=0.005)
+        np.testing.assert_allclose(vex(np.swapaxes(m.C_eb, 1, 2) @ C_dot), m.omega_eb_b, rtol=0, atol=1e-11)
+        w_dot = fd_derivative(lambda s: tab.motion(s).omega_eb_b, t, h=0.005)
+        np.testing.assert_allclose(w_dot, m.omega_dot_eb_b, rtol=0, atol=1e-10)
+
+
+def test_tabulated_motion_reproduces_the_sampled_truth(tabulated):
+    """Splined 10 Hz samples of the drive stay within millimetres and milliradians of it; the
+    2 Hz positions alone give the attitude from the path (no sideslip, no roll: this drive's)."""
+    p, dense, sparse = tabulated
+    t = np.linspace(0.0, sparse.duration_s, 1201)
+    ref = p.motion(t)
+    for tab, pos_m, att_rad in ((dense, 1e-3, 1e-3), (sparse, 0.05, 0.02)):
+        m = tab.motion(t)
+        assert np.abs(m.r_e - ref.r_e).max() < pos_m
+        dC = np.einsum("nji,njk->nik", ref.C_eb, m.C_eb)
+        assert np.abs(frames.dcm_to_rotvec(dC)).max() < att_rad
+
+
+def test_tabulated_input_errors_name_the_field():
+    t = np.arange(6.0)
+    r = np.tile([6.4e6, 0.0, 0.0], (6, 1))
+    with pytest.raises(ConfigError, match=r"^trajectory: expected at least 6 samples, got 5$"):
+        TabulatedMotion(t[:5], r[:5])
+    with pytest.raises(ConfigError, match=r"trajectory t_s\[3\]: expected a time after t_s\[2\] = 2.0, got 2.0"):
+        TabulatedMotion(np.array([0, 1, 2, 2, 4, 5.0]), r)

@@ -1,9 +1,18 @@
-"""Navigation errors against a reference trajectory and their summary statistics."""
+"""Navigation errors against a reference trajectory and their summary statistics.
+
+The errors are given in two local-level frames of the reference: NED (``*_n_*``), whose
+north and east swap within seconds near a pole, and a pole-safe wander-azimuth frame
+(``*_w_*``, :func:`wander_frames`): z down along the ellipsoid normal, x north at the first
+epoch and then carried along the track without rotation about the vertical. Its azimuth
+from north, the wander angle, is kept with the errors, so ``dr_n = R_z(wander) dr_w``
+wherever north is defined. Norms and down components are the same in both.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from aidnav import frames
@@ -24,6 +33,10 @@ class NavErrors:
     psi_n_rad : (n, 3) or None
         Attitude error, rotation vector of ``C_nb_est C_nb_ref^T`` in NED [rad]; None against
         a track without attitude (:func:`track_errors`).
+    dr_w_m, dv_w_mps, psi_w_rad : (n, 3) or None
+        The same errors in the reference's wander-azimuth frame (:func:`wander_frames`).
+    wander_rad : (n,) or None
+        Azimuth of the wander frame's x axis, clockwise from north [rad].
     """
 
     t_s: np.ndarray
@@ -31,6 +44,56 @@ class NavErrors:
     dv_n_mps: np.ndarray
     dh_m: np.ndarray
     psi_n_rad: np.ndarray | None
+    dr_w_m: np.ndarray | None = None
+    dv_w_mps: np.ndarray | None = None
+    psi_w_rad: np.ndarray | None = None
+    wander_rad: np.ndarray | None = None
+
+
+@numba.njit(cache=True)
+def _transport(x0, down):
+    """Carry the unit vector ``x0`` (normal to ``down[0]``) along the normals ``down`` (n, 3),
+    each step by the smallest rotation taking one normal to the next."""
+    n = down.shape[0]
+    x = np.empty((n, 3))
+    x[0] = x0
+    for k in range(1, n):
+        a, b = down[k - 1], down[k]
+        c = a[0] * b[0] + a[1] * b[1] + a[2] * b[2]  # cos of the step angle
+        axb = np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+        v = x[k - 1]
+        # Rodrigues about a x b: v cos + (k x v) sin + k (k.v)(1 - cos), with k sin = a x b
+        kxv = np.array([axb[1] * v[2] - axb[2] * v[1], axb[2] * v[0] - axb[0] * v[2], axb[0] * v[1] - axb[1] * v[0]])
+        kv = axb[0] * v[0] + axb[1] * v[1] + axb[2] * v[2]
+        w = c * v + kxv + axb * kv / (1.0 + c)
+        w -= (w[0] * b[0] + w[1] * b[1] + w[2] * b[2]) * b  # stay exactly in the tangent plane
+        x[k] = w / np.sqrt(w[0] * w[0] + w[1] * w[1] + w[2] * w[2])
+    return x
+
+
+def wander_frames(r_e) -> tuple[np.ndarray, np.ndarray]:
+    """Pole-safe local-level frames along a track: ``C_ew`` and the wander angle.
+
+    Parameters
+    ----------
+    r_e : (n, 3) array_like
+        ECEF positions of the track, in time order [m].
+
+    Returns
+    -------
+    C_ew : (n, 3, 3) ndarray
+        Wander-to-ECEF rotations: z down along the ellipsoid normal, x north at the first
+        epoch, then carried from epoch to epoch by the smallest rotation that takes one
+        normal to the next (no rotation about the vertical).
+    wander_rad : (n,) ndarray
+        Azimuth of x clockwise from north [rad] (arbitrary exactly at a pole).
+    """
+    C_en = frames.C_en_at(np.atleast_2d(np.asarray(r_e, dtype=float)))
+    down = np.ascontiguousarray(C_en[:, :, 2])
+    x = _transport(np.ascontiguousarray(C_en[0, :, 0]), down)
+    C_ew = np.stack([x, np.cross(down, x), down], axis=-1)
+    wander = np.arctan2(np.einsum("ni,ni->n", x, C_en[:, :, 1]), np.einsum("ni,ni->n", x, C_en[:, :, 0]))
+    return C_ew, wander
 
 
 def _ned_errors(r_est_e, v_est_e, r_ref_e, v_ref_e) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -43,11 +106,22 @@ def _ned_errors(r_est_e, v_est_e, r_ref_e, v_ref_e) -> tuple[np.ndarray, np.ndar
     return dr_n, dv_n, h_est - h_ref, C_ne
 
 
+def _errors(t_s, r_est_e, v_est_e, r_ref_e, v_ref_e, psi_e=None) -> NavErrors:
+    """Errors in NED and in the wander frame; ``psi_e`` the ECEF attitude error rotation vector."""
+    dr_n, dv_n, dh, C_ne = _ned_errors(r_est_e, v_est_e, r_ref_e, v_ref_e)
+    C_ew, wander = wander_frames(r_ref_e)
+    to_w = lambda x_e: np.einsum("nji,nj->ni", C_ew, x_e)  # noqa: E731
+    psi = (None, None) if psi_e is None else (np.einsum("nij,nj->ni", C_ne, psi_e), to_w(psi_e))
+    return NavErrors(
+        np.asarray(t_s, dtype=float), dr_n, dv_n, dh, psi[0],
+        to_w(r_est_e - r_ref_e), to_w(v_est_e - v_ref_e), psi[1], wander,
+    )  # fmt: skip
+
+
 def track_errors(t_s, r_est_e, v_est_e, r_ref_e, v_ref_e) -> NavErrors:
     """Errors of estimated positions and velocities (n, 3) [m, m/s], ECEF, against a
     reference track without attitude (a GNSS track) at the same epochs ``t_s``."""
-    dr_n, dv_n, dh, _ = _ned_errors(r_est_e, v_est_e, r_ref_e, v_ref_e)
-    return NavErrors(np.asarray(t_s, dtype=float), dr_n, dv_n, dh, None)
+    return _errors(t_s, r_est_e, v_est_e, r_ref_e, v_ref_e)
 
 
 def nav_errors(estimate: Trajectory, reference: Trajectory) -> NavErrors:
@@ -62,10 +136,8 @@ def nav_errors(estimate: Trajectory, reference: Trajectory) -> NavErrors:
         raise DataError(
             f"nav_errors: expected the reference at the estimate's {len(estimate)} epochs, got {len(reference)} epochs"
         )
-    dr_n, dv_n, dh, C_ne = _ned_errors(estimate.r_e, estimate.v_e, reference.r_e, reference.v_e)
     dC_e = estimate.C_eb @ np.swapaxes(reference.C_eb, 1, 2)
-    psi_n = np.einsum("nij,nj->ni", C_ne, frames.dcm_to_rotvec(dC_e))
-    return NavErrors(reference.t_s, dr_n, dv_n, dh, psi_n)
+    return _errors(reference.t_s, estimate.r_e, estimate.v_e, reference.r_e, reference.v_e, frames.dcm_to_rotvec(dC_e))
 
 
 def _rms(x: np.ndarray) -> float:

@@ -29,7 +29,7 @@ from pydantic import BaseModel, Field, ValidationError
 from pydantic.fields import FieldInfo
 
 from aidnav.errors import AidnavError, ConfigError
-from aidnav.io.schema import ScenarioConfig
+from aidnav.io.schema import ScenarioConfig, SimulationConfig, resolve_trajectory_file
 from aidnav.io.schema_data import resolve_data_paths
 from aidnav.io.sensor_schema import REPO_PRESET_DIR, resolve_presets
 
@@ -347,7 +347,7 @@ def format_validation_error(exc: ValidationError) -> str:
 # --------------------------------------------------------------------------- loading
 
 
-def scenario_from_dict(raw: dict, preset_dirs: Sequence[Path] = (REPO_PRESET_DIR,)) -> ScenarioConfig:
+def scenario_from_dict(raw: dict, preset_dirs: Sequence[Path] = (REPO_PRESET_DIR,), simulate: bool = False) -> ScenarioConfig:
     """Expand the sensor presets of raw scenario tables and validate them.
 
     Parameters
@@ -356,6 +356,9 @@ def scenario_from_dict(raw: dict, preset_dirs: Sequence[Path] = (REPO_PRESET_DIR
         Scenario tables (e.g. read from TOML and overridden); not modified.
     preset_dirs : sequence of Path
         Folders searched in order for ``<sensor>/<preset>.toml``.
+    simulate : bool
+        Validate for ``aidnav simulate`` (:class:`~aidnav.io.schema.SimulationConfig`): the
+        ``[estimators]`` table is dropped unread.
 
     Raises
     ------
@@ -363,13 +366,15 @@ def scenario_from_dict(raw: dict, preset_dirs: Sequence[Path] = (REPO_PRESET_DIR
         Unknown preset or invalid value, as one line.
     """
     raw = dict(raw)
+    if simulate:
+        raw.pop("estimators", None)
     if isinstance(raw.get("sensors"), dict):
         try:
             raw["sensors"] = resolve_presets(raw["sensors"], preset_dirs)
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"sensors: expected valid TOML in the preset files, got {exc}") from None
     try:
-        return ScenarioConfig.model_validate(raw)
+        return (SimulationConfig if simulate else ScenarioConfig).model_validate(raw)
     except ValidationError as exc:
         raise ConfigError(format_validation_error(exc)) from None
 
@@ -394,7 +399,7 @@ def _read_toml(path: Path) -> dict:
         raise ConfigError(f"{where}: expected valid TOML, got a syntax error: {what}") from None
 
 
-def load_scenario(path: str | Path, overrides: Iterable[str] = ()) -> ScenarioConfig:
+def load_scenario(path: str | Path, overrides: Iterable[str] = (), simulate: bool = False) -> ScenarioConfig:
     """Read, override, expand and validate a scenario file.
 
     Parameters
@@ -403,6 +408,8 @@ def load_scenario(path: str | Path, overrides: Iterable[str] = ()) -> ScenarioCo
         The scenario TOML file.
     overrides : iterable of str
         ``dotted.key=value`` items (the ``--set`` options), applied before validation.
+    simulate : bool
+        For ``aidnav simulate``: ``[estimators]`` is dropped unread (see :func:`scenario_from_dict`).
 
     Returns
     -------
@@ -417,11 +424,13 @@ def load_scenario(path: str | Path, overrides: Iterable[str] = ()) -> ScenarioCo
 
     Notes
     -----
-    The ``file`` of every ``[data.*]`` table is taken relative to the scenario file's folder.
+    The ``file`` of every ``[data.*]`` table and ``trajectory.file`` are taken relative to the
+    scenario file's folder.
     """
     path = Path(path)
     raw = resolve_data_paths(apply_overrides(_read_toml(path), overrides), path.resolve().parent)
-    return scenario_from_dict(raw, [path.resolve().parent / "sensors", REPO_PRESET_DIR])
+    raw = resolve_trajectory_file(raw, path.resolve().parent)
+    return scenario_from_dict(raw, [path.resolve().parent / "sensors", REPO_PRESET_DIR], simulate)
 
 
 def scenario_to_dict(cfg: ScenarioConfig) -> dict:

@@ -13,6 +13,7 @@ it in the matching ``*_KINDS`` tuple.
 from __future__ import annotations
 
 import re
+from pathlib import Path
 from typing import Annotated, Literal, Union
 
 import numpy as np
@@ -54,7 +55,9 @@ class ScenarioSection(_Section):
     name : str
         Short identifier, written into ``summary.json``.
     duration_s : float
-        Length of the simulated run [s], > 0.
+        Length of the simulated run [s], > 0. Longer than the trajectory's segments, the
+        vehicle goes on straight and level after them (at rest if it stopped), which the
+        summary's ``notes`` say; longer than waypoints or a motion file, it is refused.
     seed : int
         Root seed of every random draw of the run (>= 0); the same seed gives the same
         numbers bit for bit.
@@ -245,30 +248,85 @@ SEGMENT_KINDS = (LevelSegment, TurnSegment, ClimbSegment, AccelerateSegment, Roa
 Segment = Annotated[Union[SEGMENT_KINDS], Field(discriminator="kind")]
 
 
-class TrajectoryConfig(_Section):
-    """``[trajectory]``: a start state and the segments flown (or driven) one after the other.
-
-    The segments are checked against the speed they are flown at: the speed stays >= 0, a
-    turn, a road turn and a grade need a speed > 0, a climb a vertical rate below the speed,
-    and a static period a speed of 0.
+class Waypoint(_Section):
+    """One entry of ``trajectory.waypoints``: where the vehicle is at a time.
 
     Attributes
     ----------
-    path : {"rhumb", "geodesic"}
-        What a straight leg is. ``rhumb``: it keeps its true heading (a rhumb line, the
-        heading measured from north); the path must stay within 89.9 deg of the equator.
-        ``geodesic``: it follows the ellipsoid's geodesic (a great circle on a sphere), the
-        heading measured in a wander-azimuth frame that is north at the start and then
-        carried along the path: a leg may cross the poles. Turns change the heading in that
-        frame.
+    t_s : float
+        Time [s], >= 0, increasing along the list; the first waypoint is the start (t = 0 there).
+    lat_deg, lon_deg : float
+        Geodetic latitude and longitude [deg], WGS84.
+    h_m : float
+        Ellipsoidal height [m].
     """
 
-    start: StartState
-    segments: list[Segment] = Field(min_length=1)
+    t_s: float = Field(ge=0.0)
+    lat_deg: Latitude
+    lon_deg: Longitude
+    h_m: float = Field(ge=-500.0, le=50_000.0)
+
+
+class TrajectoryConfig(_Section):
+    """``[trajectory]``: the true motion, in one of three forms.
+
+    * ``start`` and ``segments``: manoeuvres flown (or driven) one after the other, exact in
+      closed form (:mod:`aidnav.truth.profiles`). The segments are checked against the speed
+      they are flown at: the speed stays >= 0, a turn, a road turn and a grade need a speed
+      > 0, a climb a vertical rate below the speed, and a static period a speed of 0. A run
+      longer than the segments goes on steadily after them (straight and level at the final
+      speed, at rest if it stopped); the run's summary and console output say so.
+    * ``waypoints``: timed positions, at least 6, joined by a quintic spline
+      (:mod:`aidnav.truth.tabulated`); the attitude follows the path (no roll).
+    * ``file``: a CSV motion file of times and positions, optionally attitudes
+      (:func:`aidnav.truth.tabulated.read_motion_file`; an aidnav ``truth.csv`` is one), splined
+      the same way. A relative path is taken from the scenario file's folder.
+
+    Waypoints and files end with their last sample: a run longer than that is refused.
+
+    Attributes
+    ----------
+    start : table
+        Start state of the segments (:class:`StartState`).
+    segments : list of tables
+        The segments, each selected by its ``kind``.
+    path : {"rhumb", "geodesic"}
+        What a straight leg of the segments is. ``rhumb``: it keeps its true heading (a rhumb
+        line, the heading measured from north); the path must stay within 89.9 deg of the
+        equator. ``geodesic``: it follows the ellipsoid's geodesic (a great circle on a
+        sphere), the heading measured in a wander-azimuth frame that is north at the start
+        and then carried along the path: a leg may cross the poles. Turns change the heading
+        in that frame.
+    waypoints : list of tables
+        Timed positions (:class:`Waypoint`), instead of ``start`` and ``segments``.
+    file : str
+        Motion file, instead of ``start`` and ``segments``.
+    """
+
+    start: StartState | None = None
+    segments: list[Segment] | None = Field(None, min_length=1)
     path: Literal["rhumb", "geodesic"] = "rhumb"
+    waypoints: list[Waypoint] | None = Field(None, min_length=6)
+    file: str | None = Field(None, min_length=1)
+
+    @model_validator(mode="after")
+    def _one_form(self) -> TrajectoryConfig:
+        given = {"segments": self.segments is not None, "waypoints": self.waypoints is not None, "file": self.file is not None}
+        if sum(given.values()) != 1 or (self.start is not None) != given["segments"]:
+            raise field_error(
+                "trajectory", "exactly one of start + segments, waypoints, file", [k for k, v in {"start": self.start is not None, **given}.items() if v]
+            )
+        if self.waypoints is not None:
+            t = [w.t_s for w in self.waypoints]
+            for i in range(1, len(t)):
+                if not t[i] > t[i - 1]:
+                    raise field_error(f"waypoints[{i}].t_s", f"> waypoints[{i - 1}].t_s = {t[i - 1]!r}", t[i])
+        return self
 
     @model_validator(mode="after")
     def _feasible_speed_profile(self) -> TrajectoryConfig:
+        if self.segments is None:
+            return self
         speed_mps = self.start.speed_mps
         for i, seg in enumerate(self.segments):
             where = f"segments[{i}]"
@@ -742,3 +800,18 @@ class ScenarioConfig(_Section):
                 "output.decimate_hz", f"<= sensors.imu.rate_hz = {self.sensors.imu.rate_hz!r}", self.output.decimate_hz
             )
         return self
+
+
+class SimulationConfig(ScenarioConfig):
+    """A scenario as ``aidnav simulate`` reads it: the world and the sensors only; an
+    ``[estimators]`` table, if present, is dropped unread (it is neither needed nor validated)."""
+
+    estimators: dict[str, Estimator] = Field(default_factory=dict)
+
+
+def resolve_trajectory_file(raw: dict, scenario_dir) -> dict:
+    """A copy of raw scenario tables with a relative ``trajectory.file`` taken from ``scenario_dir``."""
+    traj = raw.get("trajectory")
+    if not (isinstance(traj, dict) and isinstance(traj.get("file"), str) and traj["file"] and not Path(traj["file"]).is_absolute()):
+        return raw
+    return {**raw, "trajectory": {**traj, "file": str(Path(scenario_dir) / traj["file"])}}

@@ -775,7 +775,7 @@ def cli_markdown(parser: argparse.ArgumentParser | None = None) -> str:
 
 MODEL_MODULES: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("Gravity", ("aidnav.gravity", "aidnav.gravity.normal", "aidnav.gravity.anomalies", "aidnav.gravity.gradiometry")),
-    ("Truth trajectories", ("aidnav.truth", "aidnav.truth.profiles")),
+    ("Truth trajectories", ("aidnav.truth", "aidnav.truth.profiles", "aidnav.truth.tabulated")),
     (
         "Sensors",
         ("aidnav.sensors.imu", "aidnav.sensors.gradiometer", "aidnav.sensors.baro", "aidnav.sensors.fixes", "aidnav.sensors.clock"),
