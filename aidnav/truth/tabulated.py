@@ -156,11 +156,12 @@ def read_motion_file(path: str | Path, field: str = "trajectory.file") -> Tabula
         raise field_error(f"{field} columns", f"t_s and {expected}", header)
     att = next((c for c in ATTITUDE_COLUMNS if all(n in col for n in c)), None)
     names = ["t_s", *pos, *(att or ())]
-    try:
-        data = np.array([[float(row[col[n]]) for n in names] for row in rows[1:]], dtype=float).reshape(-1, len(names))
-    except (ValueError, IndexError):
-        bad = next(i for i, row in enumerate(rows[1:]) if len(row) < len(header) or not all(_is_number(row[col[n]]) for n in names))
-        raise field_error(f"{field} line {bad + 2}", f"numbers in the columns {names}", rows[bad + 1]) from None
+    data = np.empty((len(rows) - 1, len(names)))
+    for i, row in enumerate(rows[1:]):
+        try:
+            data[i] = [float(row[col[n]]) for n in names]
+        except (ValueError, IndexError):
+            raise field_error(f"{field} row {i + 1}", f"numbers in the columns {names}", row) from None
     t = data[:, 0]
     if pos[0] == "x_e_m":
         r_e = data[:, 1:4]
@@ -178,10 +179,3 @@ def read_motion_file(path: str | Path, field: str = "trajectory.file") -> Tabula
     except ConfigError as exc:
         raise ConfigError(f"{field}: {exc}") from None
 
-
-def _is_number(text: str) -> bool:
-    try:
-        float(text)
-    except ValueError:
-        return False
-    return True
