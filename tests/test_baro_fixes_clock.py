@@ -8,7 +8,7 @@ import pytest
 from aidnav.errors import ConfigError, DataError
 from aidnav.frames import C_en, ecef_to_geodetic, geodetic_to_ecef
 from aidnav.io.schema_aiding import BaroConfig, ClockConfig, FixesConfig
-from aidnav.io.sensor_schema import REPO_PRESET_DIR, resolve_presets
+from aidnav.io.sensor_schema import PRESET_DIR, resolve_presets
 from aidnav.records import BaroSamples, Trajectory
 from aidnav.sensors.baro import corrupt_baro, height_to_pressure_pa, pressure_to_height_m
 from aidnav.sensors.clock import sample_times
@@ -37,7 +37,7 @@ def test_baro_bias_and_noise_statistics():
 
 def test_baro_preset_initial_bias_is_stationary():
     """The DESIGN's baro: the bias at the first sample already has its 2 m sigma (unknown at start)."""
-    table = resolve_presets({"baro": {"preset": "baro", "enabled": True}}, [REPO_PRESET_DIR])["baro"]
+    table = resolve_presets({"baro": {"preset": "baro", "enabled": True}}, [PRESET_DIR])["baro"]
     cfg = BaroConfig.from_table(table, "baro")
     assert (cfg.bias_sigma_m, cfg.bias_tau_s, cfg.noise_m) == (2.0, 3600.0, 0.1)
     first = [corrupt_baro(flat_baro(2), cfg, np.random.default_rng(s))[1].bias_m[0] for s in range(2000)]
@@ -111,7 +111,7 @@ def test_baro_bad_values_rejected(key, value):
 
 def test_baro_unknown_preset_rejected():
     with pytest.raises(ConfigError, match=r"sensors\.baro\.preset: expected one of \['baro', 'perfect', 'precise'\], got 'bar'"):
-        resolve_presets({"baro": {"preset": "bar"}}, [REPO_PRESET_DIR])
+        resolve_presets({"baro": {"preset": "bar"}}, [PRESET_DIR])
 
 
 # --- position fixes --------------------------------------------------------------------------

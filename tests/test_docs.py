@@ -29,7 +29,7 @@ from aidnav.io.schema_doc import (
     scenario_markdown,
     write_reference,
 )
-from aidnav.io.sensor_schema import REPO_PRESET_DIR
+from aidnav.io.sensor_schema import PRESET_DIR
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -127,7 +127,7 @@ def test_known_keys_read_as_the_scenario_files_write_them(scenario_md):
 
 def test_every_preset_file_is_listed_with_its_keys(scenario_md):
     presets = scenario_md.split("## Sensor presets", 1)[1]
-    files = sorted(REPO_PRESET_DIR.glob("*/*.toml"))
+    files = sorted(PRESET_DIR.glob("*/*.toml"))
     assert files
     for f in files:
         section = presets.split(f"### `sensors.{f.parent.name}` presets", 1)[1].split("\n### ", 1)[0]

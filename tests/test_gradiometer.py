@@ -13,7 +13,7 @@ from aidnav.earth import G_NEWTON
 from aidnav.errors import AidnavError, ConfigError, DataError
 from aidnav.frames import skew
 from aidnav.io.schema_aiding import GradiometerConfig
-from aidnav.io.sensor_schema import REPO_PRESET_DIR, resolve_presets
+from aidnav.io.sensor_schema import PRESET_DIR, resolve_presets
 from aidnav.records import GradiometerSamples
 from aidnav.sensors.gradiometer import closure, corrupt_gradients, float_outputs, laplace_trace, tensor_from_float_outputs
 
@@ -97,7 +97,7 @@ def test_perfect_body_unit_returns_the_symmetric_part_of_the_sensed_tensor():
 
 
 def airborne() -> GradiometerConfig:
-    with (REPO_PRESET_DIR / "gradiometer" / "airborne.toml").open("rb") as fh:
+    with (PRESET_DIR / "gradiometer" / "airborne.toml").open("rb") as fh:
         return config(**tomllib.load(fh))
 
 
@@ -290,7 +290,7 @@ def test_same_seed_same_numbers():
 
 @pytest.mark.parametrize("name, noise", [("airborne", 1.0), ("future", 0.01), ("perfect", 0.0)])
 def test_presets_validate(name, noise):
-    table = resolve_presets({"gradiometer": {"preset": name}}, [REPO_PRESET_DIR])["gradiometer"]
+    table = resolve_presets({"gradiometer": {"preset": name}}, [PRESET_DIR])["gradiometer"]
     cfg = GradiometerConfig.from_table(table, "gradiometer")
     assert cfg.noise_E_per_sqrt_Hz == (noise,) * 6
 
@@ -320,7 +320,7 @@ def test_bad_values_rejected_with_key_and_value(key, value, shown):
 
 def test_unknown_preset_rejected():
     with pytest.raises(ConfigError, match="airborn'"):
-        resolve_presets({"gradiometer": {"preset": "airborn"}}, [REPO_PRESET_DIR])
+        resolve_presets({"gradiometer": {"preset": "airborn"}}, [PRESET_DIR])
 
 
 def test_inconsistent_samples_rejected():

@@ -12,7 +12,7 @@ from scipy.signal import welch
 from aidnav import units
 from aidnav.errors import DataError
 from aidnav.io.schema_imu import ImuConfig
-from aidnav.io.sensor_schema import REPO_PRESET_DIR, resolve_presets
+from aidnav.io.sensor_schema import PRESET_DIR, resolve_presets
 from aidnav.records import ImuSamples
 from aidnav.sensors.imu import corrupt_imu, imu_params
 
@@ -196,7 +196,7 @@ def test_quantization_step_and_remainder_carry():
 
 def test_same_seed_same_samples_different_seed_different():
     ideal = moving_imu(2000, 100.0)
-    table = resolve_presets({"imu": {"preset": "navigation-grade"}}, [REPO_PRESET_DIR])["imu"]
+    table = resolve_presets({"imu": {"preset": "navigation-grade"}}, [PRESET_DIR])["imu"]
     params = imu_params(ImuConfig(**table))
     a, ea = corrupt_imu(ideal, params, np.random.default_rng(np.random.SeedSequence(7)))
     b, eb = corrupt_imu(ideal, params, np.random.default_rng(np.random.SeedSequence(7)))
@@ -256,11 +256,11 @@ def test_config_rejects_unknown_keys():
 
 # ----------------------------------------------------------------------------- presets
 
-PRESETS = sorted(p.stem for p in (REPO_PRESET_DIR / "imu").glob("*.toml"))
+PRESETS = sorted(p.stem for p in (PRESET_DIR / "imu").glob("*.toml"))
 
 
 def load(name: str, **overrides) -> ImuConfig:
-    return ImuConfig(**resolve_presets({"imu": {"preset": name, **overrides}}, [REPO_PRESET_DIR])["imu"])
+    return ImuConfig(**resolve_presets({"imu": {"preset": name, **overrides}}, [PRESET_DIR])["imu"])
 
 
 def test_all_presets_are_present_and_valid():

@@ -14,7 +14,7 @@ from aidnav import frames
 from aidnav.errors import ConfigError
 from aidnav.io.scenario import apply_overrides, load_scenario, scenario_from_dict, scenario_to_dict
 from aidnav.io.schema import ESTIMATOR_KINDS, InsEstimator, ScenarioConfig
-from aidnav.io.sensor_schema import REPO_PRESET_DIR
+from aidnav.io.sensor_schema import PRESET_DIR
 from aidnav.units import ARCSEC, DEG, MGAL
 
 REPO = Path(__file__).resolve().parents[1]
@@ -239,7 +239,7 @@ def test_contract_overrides(tmp_path):
     )
     assert cfg.scenario.duration_s == 600.0 and cfg.scenario.seed == 7
     assert cfg.estimators["ins-gradiometer"].gravity == "normal"
-    with (REPO_PRESET_DIR / "imu" / "navigation-grade.toml").open("rb") as fh:
+    with (PRESET_DIR / "imu" / "navigation-grade.toml").open("rb") as fh:
         preset = tomllib.load(fh)
     imu = cfg.sensors.imu
     assert imu.preset == "navigation-grade"

@@ -105,11 +105,11 @@ def derive_config(cfg, factors: dict[str, float]):
     """
     from aidnav.io.scenario import format_validation_error
     from aidnav.io.schema import ScenarioConfig
-    from aidnav.io.sensor_schema import REPO_PRESET_DIR, resolve_presets
+    from aidnav.io.sensor_schema import PRESET_DIR, resolve_presets
 
     raw = cfg.model_dump(mode="json")
     sensors = raw["sensors"]
-    sensors["imu"] = resolve_presets({"imu": {"preset": "perfect", "rate_hz": cfg.sensors.imu.rate_hz}}, [REPO_PRESET_DIR])["imu"]
+    sensors["imu"] = resolve_presets({"imu": {"preset": "perfect", "rate_hz": cfg.sensors.imu.rate_hz}}, [PRESET_DIR])["imu"]
     grad = sensors["gradiometer"]
     for key in ERROR_FIELDS:
         grad[key] = (np.asarray(grad[key], dtype=float) * factors.get(key, 1.0)).tolist()

@@ -409,7 +409,7 @@ def vertical_command(
     tau_s : float
         Designed loop time constant [s].
     baro_levels : sequence of str
-        Baro presets (``scenarios/sensors/baro``) for the cases.
+        Baro presets (``aidnav/presets/baro``) for the cases.
     gravity_sources : sequence of str
         Subset of ``("normal", "gradiometer", "truth")``; ``gradiometer`` is skipped when the
         scenario has no gradiometer.

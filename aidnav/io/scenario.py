@@ -8,7 +8,7 @@ The steps, in this order:
    ``sensors.imu.preset=navigation-grade`` needs no quotes; a key path must exist in the file
    or be a key of the schema at that place, so a typo is an error, not a silent new key;
 3. expand sensor presets (:func:`aidnav.io.sensor_schema.resolve_presets`), searching
-   ``<scenario dir>/sensors`` first and the repository's ``scenarios/sensors`` second;
+   ``<scenario dir>/sensors`` first and the shipped ``aidnav/presets`` (package data) second;
 4. validate against :class:`aidnav.io.schema.ScenarioConfig`.
 
 Every failure raises :class:`aidnav.errors.ConfigError` with a single line
@@ -31,7 +31,7 @@ from pydantic.fields import FieldInfo
 from aidnav.errors import AidnavError, ConfigError
 from aidnav.io.schema import ScenarioConfig, SimulationConfig, resolve_trajectory_file
 from aidnav.io.schema_data import resolve_data_paths
-from aidnav.io.sensor_schema import REPO_PRESET_DIR, resolve_presets
+from aidnav.io.sensor_schema import PRESET_DIR, resolve_presets
 
 __all__ = [
     "apply_overrides",
@@ -347,7 +347,7 @@ def format_validation_error(exc: ValidationError) -> str:
 # --------------------------------------------------------------------------- loading
 
 
-def scenario_from_dict(raw: dict, preset_dirs: Sequence[Path] = (REPO_PRESET_DIR,), simulate: bool = False) -> ScenarioConfig:
+def scenario_from_dict(raw: dict, preset_dirs: Sequence[Path] = (PRESET_DIR,), simulate: bool = False) -> ScenarioConfig:
     """Expand the sensor presets of raw scenario tables and validate them.
 
     Parameters
@@ -430,7 +430,7 @@ def load_scenario(path: str | Path, overrides: Iterable[str] = (), simulate: boo
     path = Path(path)
     raw = resolve_data_paths(apply_overrides(_read_toml(path), overrides), path.resolve().parent)
     raw = resolve_trajectory_file(raw, path.resolve().parent)
-    return scenario_from_dict(raw, [path.resolve().parent / "sensors", REPO_PRESET_DIR], simulate)
+    return scenario_from_dict(raw, [path.resolve().parent / "sensors", PRESET_DIR], simulate)
 
 
 def scenario_to_dict(cfg: ScenarioConfig) -> dict:

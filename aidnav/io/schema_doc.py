@@ -8,7 +8,7 @@ file                content and source
 ``scenario.md``     every table and key of a scenario file: type, default, bounds, description,
                     from the pydantic models of :mod:`aidnav.io.schema` (root
                     :class:`~aidnav.io.schema.ScenarioConfig`); the sensor presets from
-                    ``scenarios/sensors/<section>/*.toml``
+                    ``aidnav/presets/<section>/*.toml``
 ``cli.md``          every subcommand, argument and option of :func:`aidnav.cli.build_parser`
 ``models.md``       the module docstrings of the physical and estimation models
 ``conventions.md``  the package docstring, the error-state layout and sign convention
@@ -615,10 +615,10 @@ def undocumented(tables: Iterable[TableDoc]) -> list[str]:
 
 
 def preset_markdown(preset_dir: Path | None = None) -> str:
-    """The sensor presets of ``preset_dir`` (default: the repository's), one table per section."""
-    from aidnav.io.sensor_schema import REPO_PRESET_DIR
+    """The sensor presets of ``preset_dir`` (default: the shipped ones), one table per section."""
+    from aidnav.io.sensor_schema import PRESET_DIR
 
-    preset_dir = Path(preset_dir or REPO_PRESET_DIR)
+    preset_dir = Path(preset_dir or PRESET_DIR)
     out = []
     for section in sorted(p for p in preset_dir.iterdir() if p.is_dir()):
         files = sorted(section.glob("*.toml"))
@@ -665,7 +665,7 @@ def scenario_markdown(strict: bool = False, root: type[BaseModel] | None = None,
     root : pydantic model class, optional
         Root model (default :class:`aidnav.io.schema.ScenarioConfig`).
     preset_dir : Path, optional
-        Preset folder (default the repository's ``scenarios/sensors``).
+        Preset folder (default the shipped ``aidnav/presets``).
 
     Raises
     ------

@@ -1,7 +1,7 @@
 """The ``[sensors]`` section: composition of the per-sensor models and preset resolution.
 
 A sensor section may name a preset, ``preset = "navigation-grade"``: the preset file
-``<preset dir>/<section>/<name>.toml`` (e.g. ``scenarios/sensors/imu/navigation-grade.toml``)
+``<preset dir>/<section>/<name>.toml`` (e.g. ``aidnav/presets/imu/navigation-grade.toml``)
 supplies the values, and every key given in the scenario overrides the preset's. A preset
 file is a flat table of that section's keys.
 """
@@ -9,6 +9,7 @@ file is a flat table of that section's keys.
 from __future__ import annotations
 
 import tomllib
+from importlib import resources
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -17,8 +18,8 @@ from aidnav.io.base import StrictModel
 from aidnav.io.schema_aiding import BaroConfig, ClockConfig, FixesConfig, GradiometerConfig
 from aidnav.io.schema_imu import ImuConfig
 
-REPO_PRESET_DIR = Path(__file__).resolve().parents[2] / "scenarios" / "sensors"
-"""Preset folder of the repository, searched after the one beside the scenario file."""
+PRESET_DIR = Path(str(resources.files("aidnav") / "presets"))
+"""The shipped presets (package data, ``aidnav/presets``), searched after ``<scenario dir>/sensors``."""
 
 
 class SensorsConfig(StrictModel):
