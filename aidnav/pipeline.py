@@ -80,6 +80,7 @@ class SensorData:
     initial: Trajectory | None = None
     P_nav: np.ndarray | None = None
     fix_lever_arm_b_m: tuple | np.ndarray = (0.0, 0.0, 0.0)
+    notes: tuple[str, ...] = ()
 
     @property
     def recorded(self) -> bool:
@@ -693,6 +694,7 @@ def build_inputs(cfg) -> tuple[Truth | None, SensorData]:
         return None, SensorData(
             rec.imu, rec.gradiometer, rec.baro, rec.fixes, None, {},
             reference=rec.reference, initial=rec.initial, P_nav=rec.P_nav, fix_lever_arm_b_m=rec.fix_lever_arm_b_m,
+            notes=rec.notes,
         )  # fmt: skip
     truth = build_truth(cfg)
     return truth, simulate_sensors(cfg, truth)
@@ -767,8 +769,9 @@ def run_scenario(cfg, out_dir: Path, report: bool = True) -> dict:
             "reference": "truth" if not data.recorded else ("track" if data.reference is not None else "none"),
             "runs": runs,
         }  # fmt: skip
-        if truth is not None and truth.notes:
-            summary["notes"] = list(truth.notes)
+        notes = [*(truth.notes if truth is not None else ()), *data.notes]
+        if notes:
+            summary["notes"] = notes
         bundle.write_summary(summary)
         if report:
             write_report(Path(out_dir))

@@ -11,14 +11,14 @@ import pytest
 
 from aidnav import frames
 from aidnav.errors import ConfigError, DataError
-from aidnav.io.readers import ImuLogSpec, read_imu_log, read_rtklib_pos
+from aidnav.io.readers import ImuLogSpec, read_imu_log, read_rtklib_pos, read_text
 from aidnav.units import DEG, G0
 
-DRIVE = Path("/work/shared/data/real/rtklibexplorer-drive-0708")
-POS = DRIVE / "gnss_1934_sf.pos"
-IMU = DRIVE / "derived_imu_1934_gpst.csv"
-RAW_IMU = DRIVE / "imu_1934.csv"
-pytestmark = pytest.mark.skipif(not POS.exists(), reason="real drive data not present")
+DRIVE = Path(__file__).resolve().parents[1] / "data" / "rtklibexplorer-drive-0708"
+POS = DRIVE / "gnss_1934_sf.pos.gz"
+IMU = DRIVE / "derived_imu_1934_gpst.csv.gz"
+RAW_IMU = DRIVE / "imu_1934.csv.gz"
+TAGS = DRIVE / "imu_1934.csv.tag.gz"
 
 DRIVE_SPEC = ImuLogSpec(
     time_column="gpst_unix_s",
@@ -47,7 +47,7 @@ def gpst(date: str, time: str) -> float:
 
 
 def pos_lines() -> tuple[list[str], list[str]]:
-    lines = POS.read_text().splitlines()
+    lines = read_text(POS).splitlines()
     return [l for l in lines if l.startswith("%")], [l for l in lines if l.strip() and not l.startswith("%")]
 
 
@@ -193,7 +193,7 @@ def test_pos_bad_files_name_file_line_and_column(tmp_path, case, pattern):
 
 @pytest.fixture(scope="module")
 def drive_imu():
-    return read_imu_log(IMU, DRIVE_SPEC)
+    return read_imu_log(IMU, DRIVE_SPEC)[0]
 
 
 def test_imu_at_rest_specific_force_points_up(drive_imu):
@@ -256,7 +256,7 @@ def test_raw_headerless_log_with_a_counter(drive_imu):
         column_names=("ax", "ay", "az", "gx", "gy", "gz", "counter"),
         sensor_to_body_rpy_deg=(180.0, -6.79, 185.35),
     )
-    raw = read_imu_log(RAW_IMU, spec)
+    raw, _ = read_imu_log(RAW_IMU, spec)
     np.testing.assert_array_equal(raw.f_b, drive_imu.f_b)
     np.testing.assert_array_equal(raw.omega_ib_b, drive_imu.omega_ib_b)
     b, a = np.polyfit(raw.t_s - raw.t_s[0], drive_imu.t_s - drive_imu.t_s[0], 1)
@@ -270,17 +270,17 @@ def test_rotation_convention_and_units(tmp_path):
     p.write_text("# two samples\nt_ms,ax_mps2,ay_mps2,az_mps2,gx_radps,gy_radps,gz_radps\n0,0,2,0,0,0,0.5\n10,0,2,0,0.1,0,0.5\n")
     spec = ImuLogSpec("t_ms", ("ax_mps2", "ay_mps2", "az_mps2"), ("gx_radps", "gy_radps", "gz_radps"),
                       time_unit="ms", time_offset_s=100.0, sensor_to_body_rpy_deg=(0.0, 0.0, 90.0))  # fmt: skip
-    imu = read_imu_log(p, spec)
+    imu, _ = read_imu_log(p, spec)
     np.testing.assert_allclose(imu.t_s, [100.0, 100.01])
     np.testing.assert_allclose(imu.f_b, [[2.0, 0, 0], [2.0, 0, 0]], atol=1e-15)
     np.testing.assert_allclose(imu.omega_ib_b[1], [0.0, -0.1, 0.5], atol=1e-15)  # sensor x = body -y
     # roll 180: sensor z up becomes body z down
     spec_r = ImuLogSpec("t_ms", spec.accel_columns, spec.gyro_columns, time_unit="ms", sensor_to_body_rpy_deg=(180.0, 0.0, 0.0))
-    np.testing.assert_allclose(read_imu_log(p, spec_r).omega_ib_b[0], [0.0, 0.0, -0.5], atol=1e-15)
+    np.testing.assert_allclose(read_imu_log(p, spec_r)[0].omega_ib_b[0], [0.0, 0.0, -0.5], atol=1e-15)
 
 
 def _small_log(tmp_path, edit) -> Path:
-    lines = IMU.read_text().splitlines()[:40]
+    lines = read_text(IMU).splitlines()[:40]
     edit(lines)
     p = tmp_path / "bad_imu.csv"
     p.write_text("\n".join(lines) + "\n")
@@ -304,8 +304,8 @@ def _set(lines, row, col, value):
         (lambda l: l.__setitem__(0, l[0].replace("gyro_x_dps", "gyro_x_dps[furlong/s]")), {"gyro_columns": ("gyro_x_dps[furlong/s]", "gyro_y_dps", "gyro_z_dps")},
          r"column gyro_x_dps\[furlong/s\]: expected unit 'deg/s' \(the spec\), got a column name declaring 'furlong/s'"),  # fmt: skip
         (lambda l: l.__setitem__(slice(12, 14), [l[13], l[12]]), {}, r"line 14, column gpst_unix_s: expected time > .*strictly increasing"),
-        (lambda l: l.__delitem__(slice(20, 26)), {}, r"line 21, column gpst_unix_s: expected a step <= .* \(5.0 median steps\), got a gap of 0\.0(7|699)"),
-        (lambda l: l.__delitem__(slice(20, 23)), {"max_gap_factor": 3.0}, r"line 21, column gpst_unix_s: expected a step <= .* \(3.0 median steps\)"),
+        (lambda l: l.__delitem__(slice(20, 26)), {}, r"line 21, column gpst_unix_s: expected a step <= .* \(5.0 mean steps\), got a gap of 0\.0(7|699)"),
+        (lambda l: l.__delitem__(slice(20, 23)), {"max_gap_factor": 3.0}, r"line 21, column gpst_unix_s: expected a step <= .* \(3.0 mean steps\)"),
     ],
 )
 def test_imu_bad_files_name_file_line_and_column(tmp_path, edit, spec_change, pattern):
@@ -318,7 +318,7 @@ def test_imu_bad_files_name_file_line_and_column(tmp_path, edit, spec_change, pa
 
 def test_a_gap_below_the_factor_is_accepted(tmp_path):
     path = _small_log(tmp_path, lambda l: l.__delitem__(slice(20, 23)))  # a 0.04 s step, 4 median steps
-    assert len(read_imu_log(path, DRIVE_SPEC)) == 36
+    assert len(read_imu_log(path, DRIVE_SPEC)[0]) == 36
 
 
 @pytest.mark.parametrize(
@@ -346,3 +346,61 @@ def test_spec_from_a_toml_table():
                          "sensor_to_body_rpy_deg": [180, -6.79, 185.35]})  # fmt: skip
     assert spec.accel_columns == ("ax", "ay", "az") and spec.sensor_to_body_rpy_deg == (180, -6.79, 185.35)
     np.testing.assert_allclose(spec.C_sb @ spec.C_sb.T, np.eye(3), atol=1e-15)
+
+
+# ----------------------------------------------------------------------------- time tags, counters, partial lines
+
+RAW_SPEC = dict(
+    accel_columns=("ax", "ay", "az"), gyro_columns=("gx", "gy", "gz"), accel_unit="g", gyro_unit="deg/s",
+    column_names=("ax", "ay", "az", "gx", "gy", "gz", "counter"), sensor_to_body_rpy_deg=(180.0, -6.79, 185.35),
+)  # fmt: skip
+
+
+def test_rtklib_tags_put_the_raw_counter_on_gpst(drive_imu):
+    """The tag file of the raw log gives its start 2025-07-08 19:34:21.854 GPST; the counter
+    fitted to the tags' write times reproduces the derived GPST column (written to 0.1 ms)."""
+    from aidnav.io.readers import read_rtklib_tag
+
+    t0, elapsed, pos = read_rtklib_tag(TAGS)
+    assert t0 == pytest.approx(gpst("2025/07/08", "19:34:21.854"), abs=1e-6)
+    assert int(pos[-1]) == 2530622 and len(RAW_IMU.read_bytes()) > 0  # README: CRLF count of the original
+    spec = ImuLogSpec(time_column="counter", time_unit="count", seconds_per_count=1e-3, tag_file=TAGS, **RAW_SPEC)
+    imu, info = read_imu_log(RAW_IMU, spec)
+    assert info.time_source == "column fitted to tags" and info.skipped_lines == ()
+    assert np.abs(imu.t_s - drive_imu.t_s).max() < 6e-5
+    assert 0.5e-3 < info.tag_residual_s < 1.5e-3  # README: residual sigma 1.0 ms
+    assert info.mean_rate_hz == pytest.approx(100.0, abs=0.01)
+    # without the counter every line takes its write time: late by the logging, jittered by ms
+    tags_only, info2 = read_imu_log(RAW_IMU, ImuLogSpec(time_column=None, tag_file=TAGS, **RAW_SPEC))
+    assert info2.time_source == "tags"
+    assert np.abs(tags_only.t_s - imu.t_s).max() < 0.02 and abs(np.mean(tags_only.t_s - imu.t_s)) < 1e-3
+
+
+def test_a_counter_with_an_epoch_of_any_magnitude(drive_imu):
+    """``time_origin_s`` anchors a ms counter since power-up on GPST (1.75e9 s): the times are
+    the counter's to float64 resolution."""
+    spec = ImuLogSpec(time_column="counter", time_unit="count", seconds_per_count=1e-3, time_origin_s=1752003000.0, time_offset_s=-0.25, **RAW_SPEC)
+    imu, _ = read_imu_log(RAW_IMU, spec)
+    counter = np.loadtxt(read_text(RAW_IMU).splitlines()[:3], delimiter=",")[:, 6]
+    np.testing.assert_allclose(imu.t_s[:3], 1752003000.0 - 0.25 + 1e-3 * counter, rtol=0, atol=5e-7)
+
+
+def test_a_partial_first_and_last_line_are_skipped_and_reported(tmp_path):
+    lines = read_text(RAW_IMU).splitlines()[:50]
+    p = tmp_path / "cut.csv"
+    p.write_text("\n".join([lines[0][8:], *lines[1:-1], lines[-1][:11]]) + "\n")  # cut inside the first and last lines
+    spec = ImuLogSpec(time_column="counter", time_unit="count", seconds_per_count=1e-3, **RAW_SPEC)
+    imu, info = read_imu_log(p, spec)
+    assert len(imu) == 48 and info.skipped_lines == (1, 50)
+    # a bad line in the middle is still an error naming it
+    p.write_text("\n".join([*lines[:20], lines[20][:11], *lines[21:]]) + "\n")
+    with pytest.raises(DataError, match=r"line 21: expected 7 fields"):
+        read_imu_log(p, spec)
+
+
+def test_the_spec_checks_time_origin_and_tags():
+    base = {"accel_columns": ("ax", "ay", "az"), "gyro_columns": ("gx", "gy", "gz")}
+    with pytest.raises(ConfigError, match="time_column"):
+        ImuLogSpec(time_column=None, **base)
+    with pytest.raises(ConfigError, match="time_origin_s"):
+        ImuLogSpec(time_column="t", tag_file="x.tag", time_origin_s=1.0, **base)

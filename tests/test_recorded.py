@@ -19,8 +19,7 @@ from aidnav.units import DEG
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO / "scenarios" / "real-drive.toml"
-DRIVE = Path("/work/shared/data/real/rtklibexplorer-drive-0708")
-needs_drive = pytest.mark.skipif(not (DRIVE / "gnss_1934_sf.pos").exists(), reason="real drive data not present")
+DRIVE = REPO / "data" / "rtklibexplorer-drive-0708"
 
 
 def _raw() -> dict:
@@ -83,7 +82,6 @@ def test_a_missing_file_names_the_key_and_the_resolved_path(tmp_path):
         load_recorded(cfg, SCENARIO.parent)
 
 
-@needs_drive
 def test_relative_paths_resolve_from_the_scenario_folder(monkeypatch, tmp_path):
     """A scenario naming the drive by paths relative to its own folder reads the same files
     whatever the working folder (the loader makes them absolute before validation)."""
@@ -93,7 +91,7 @@ def test_relative_paths_resolve_from_the_scenario_folder(monkeypatch, tmp_path):
     folder.mkdir()
     text = SCENARIO.read_text()
     rel = os.path.relpath(DRIVE, folder)
-    (folder / "drive.toml").write_text(text.replace(str(DRIVE), rel))
+    (folder / "drive.toml").write_text(text.replace("../data/rtklibexplorer-drive-0708", rel))
     raw = tomllib.loads((folder / "drive.toml").read_text())
     assert raw["data"]["imu"]["file"].startswith("../")
     resolved = resolve_data_paths(raw, folder)
@@ -140,7 +138,6 @@ def drive():
     return cfg, load_recorded(cfg, SCENARIO.parent)
 
 
-@needs_drive
 def test_loaded_drive_alignment_and_time_base(drive):
     cfg, d = drive
     al = d.alignment
@@ -166,12 +163,11 @@ def test_loaded_drive_alignment_and_time_base(drive):
     assert not np.any((ref.t_s > t_fix[g]) & (ref.t_s < t_fix[g + 1]))
 
 
-@needs_drive
 def test_hermite_reference_reproduces_held_out_rtk_epochs():
     """Interpolating the RTK track from every other epoch predicts the held-out ones to the RTK noise."""
     from aidnav.io.readers import read_rtklib_pos
 
-    fixes, info = read_rtklib_pos(DRIVE / "gnss_1934_sf.pos")
+    fixes, info = read_rtklib_pos(DRIVE / "gnss_1934_sf.pos.gz")
     lat, lon, _ = frames.ecef_to_geodetic(fixes.r_e)
     v_e = np.einsum("nij,nj->ni", frames.C_en(lat, lon), info.v_n_mps)
     even, odd = slice(0, None, 2), slice(1, None, 2)
@@ -185,7 +181,6 @@ def test_hermite_reference_reproduces_held_out_rtk_epochs():
     assert np.median(np.linalg.norm(lin - fixes.r_e[odd][k], axis=1)) > np.median(err)
 
 
-@needs_drive
 def test_time_offset_of_the_drive_matches_the_scenario_value():
     """The offset against the position time base (differenced fixes) is the scenario's; the
     .pos file's own velocities are late by about 0.14 s (RTKLIB's kinematic filter)."""
@@ -195,9 +190,9 @@ def test_time_offset_of_the_drive_matches_the_scenario_value():
     cfg = load_scenario(SCENARIO)
     c = cfg.data.imu
     spec = ImuLogSpec(c.time_column, c.accel_columns, c.gyro_columns, c.accel_unit, c.gyro_unit, sensor_to_body_rpy_deg=c.sensor_to_body_rpy_deg)
-    imu = read_imu_log(resolve_data_file("imu", c.file, SCENARIO.parent), spec)
+    imu, _ = read_imu_log(resolve_data_file("imu", c.file, SCENARIO.parent), spec)
     imu = type(imu)(uniform_clock(imu.t_s), imu.f_b, imu.omega_ib_b)
-    fixes, info = read_rtklib_pos(DRIVE / "gnss_1934_sf.pos")
+    fixes, info = read_rtklib_pos(DRIVE / "gnss_1934_sf.pos.gz")
     est = estimate_time_offset(imu, gnss_velocity(fixes))
     print(f"real drive time offset: {est.offset_s:.4f} +- {est.sigma_s:.4f} s over {est.windows} windows")
     assert est.windows > 500 and est.sigma_s < 0.01
@@ -233,7 +228,6 @@ def _horizontal_errors(res, d, t0, t1):
     return e_n, P_n
 
 
-@needs_drive
 def test_ekf_on_the_drive_with_all_fixes_is_consistent(drive):
     cfg, d = drive
     res = _run(cfg, d, d.fixes)
@@ -268,7 +262,6 @@ def test_ekf_on_the_drive_with_all_fixes_is_consistent(drive):
     assert fast.sum() > 100 and abs(slip.mean()) < cfg.data.alignment.sideslip_deg and slip.std() < cfg.data.alignment.sideslip_deg
 
 
-@needs_drive
 @pytest.mark.parametrize(
     "start_s, length_s",
     [
@@ -294,7 +287,6 @@ def test_ekf_coasting_through_a_gnss_gap_stays_inside_three_sigma(drive, start_s
     assert eh[-1] > 1.0  # the gap is real: the error grows without the fixes
 
 
-@needs_drive
 def test_a_window_after_the_first_stop_aligns_at_the_next_one():
     """``start_s`` cuts the first static window away: the alignment takes the next stop
     (README: 200-206 s), and the record starts there."""

@@ -30,12 +30,26 @@ Plain IMU CSV logs
 A comma-separated table, ``#`` comment lines, one header line of column names (or none, with
 the names given in the spec), one line per sample. :class:`ImuLogSpec` declares the time
 column and its unit, the accelerometer and gyro columns and their units, and the rotation
-from the sensor axes to the body axes (forward, right, down).
+from the sensor axes to the body axes (forward, right, down). A first or last line cut while
+it was written is skipped and reported (:class:`ImuLogInfo`); any other bad line is an error.
+
+The sample times come from, in this order of preference:
+
+* an RTKLIB time-tag file beside the log (``tag_file``, :func:`read_rtklib_tag`) and a counter
+  column: the counter fitted by a straight line to the tags' write times;
+* the tag file alone: each line's write time;
+* a time column: ``time_origin_s + seconds_per_unit * column`` (the origin places a counter
+  since power-up on the GPS time scale, any magnitude).
+
+``time_offset_s`` (a latency) is added in each case. Any file ending in ``.gz`` is read as
+gzip.
 """
 
 from __future__ import annotations
 
+import gzip
 import re
+import struct
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -43,7 +57,6 @@ import numpy as np
 
 from aidnav import frames
 from aidnav.errors import ConfigError, DataError, field_error
-from aidnav.io.export import line_number, locate_bad_field, parse_header
 from aidnav.records import FrozenArrays, ImuSamples, PositionFixes
 from aidnav.units import DEG, G0
 
@@ -51,11 +64,16 @@ __all__ = [
     "ACCEL_UNITS",
     "GPS_EPOCH_UNIX_S",
     "GYRO_UNITS",
+    "ImuLogInfo",
     "ImuLogSpec",
     "RtkSolutionInfo",
     "TIME_UNITS",
+    "read_bytes",
     "read_imu_log",
     "read_rtklib_pos",
+    "read_rtklib_tag",
+    "read_text",
+    "tag_times",
 ]
 
 GPS_EPOCH_UNIX_S = 315964800.0
@@ -75,6 +93,16 @@ _HEADER_UNITS = {
     "time": {"s": "s", "ms": "ms", "us": "us", "ns": "ns"},
 }
 """Unit spellings recognised in column names (``acc_x_g``, ``gyro_z_dps``, ``t[ms]``, ``wz (rad/s)``)."""
+
+
+def read_bytes(path: Path) -> bytes:
+    """The content of a file, decompressed if its name ends in ``.gz``."""
+    return gzip.decompress(path.read_bytes()) if path.suffix == ".gz" else path.read_bytes()
+
+
+def read_text(path: Path) -> str:
+    """The text of a file (UTF-8, undecodable bytes replaced), decompressed if ``*.gz``."""
+    return read_bytes(path).decode("utf-8", errors="replace")
 
 
 # ----------------------------------------------------------------------------- RTKLIB .pos
@@ -128,20 +156,19 @@ def _pos_header(path: Path) -> tuple[list[str], list[str | None], int, list[str]
     units: list[str | None] = []
     header_line = -1
     comments: list[str] = []
-    with path.open("r", encoding="utf-8", errors="replace") as fh:
-        for i, line in enumerate(fh):
-            if not line.startswith("%"):
-                if line.strip():
-                    break
-                continue
-            tokens = line[1:].split()
-            if tokens and tokens[0] in _POS_TIME_SYSTEMS:
-                parsed = [_NAME_UNIT.match(t) for t in tokens]
-                names = [m.group(1) if m else t for m, t in zip(parsed, tokens)]
-                units = [m.group(2) if m else None for m in parsed]
-                header_line = i
-            else:
-                comments.append(line[1:].strip())
+    for i, line in enumerate(read_text(path).splitlines()):
+        if not line.startswith("%"):
+            if line.strip():
+                break
+            continue
+        tokens = line[1:].split()
+        if tokens and tokens[0] in _POS_TIME_SYSTEMS:
+            parsed = [_NAME_UNIT.match(t) for t in tokens]
+            names = [m.group(1) if m else t for m, t in zip(parsed, tokens)]
+            units = [m.group(2) if m else None for m in parsed]
+            header_line = i
+        else:
+            comments.append(line[1:].strip())
     if names is None:
         raise DataError(f"{path}: expected a '%  GPST  latitude(deg) ...' column header line (RTKLIB .pos), got none")
     return names, units, header_line, comments
@@ -225,21 +252,20 @@ def read_rtklib_pos(path, quality: tuple[int, ...] | None = (1,)) -> tuple[Posit
     rows: list[list[float]] = []
     lines: list[int] = []
     field_names = ["GPST date/week", "GPST time/tow", *names[1:]]
-    with path.open("r", encoding="utf-8", errors="replace") as fh:
-        for i, line in enumerate(fh):
-            if i <= header_line or line.startswith("%") or not line.strip():
-                continue
-            tokens = line.split()
-            if len(tokens) != n_fields:
-                raise DataError(f"{path}: line {i + 1}: expected {n_fields} fields (GPST in two, then {', '.join(names[1:])}), got {len(tokens)}")
-            try:
-                values = [float(t) for t in tokens[2:]]
-            except ValueError:
-                bad = next(k for k, t in enumerate(tokens[2:]) if not _is_number(t))
-                raise DataError(f"{path}: line {i + 1}, column {names[bad + 1]}: expected a number, got {tokens[bad + 2]!r}") from None
-            time_text.append(f"{tokens[0]} {tokens[1]}")
-            rows.append(values)
-            lines.append(i + 1)
+    for i, line in enumerate(read_text(path).splitlines()):
+        if i <= header_line or line.startswith("%") or not line.strip():
+            continue
+        tokens = line.split()
+        if len(tokens) != n_fields:
+            raise DataError(f"{path}: line {i + 1}: expected {n_fields} fields (GPST in two, then {', '.join(names[1:])}), got {len(tokens)}")
+        try:
+            values = [float(t) for t in tokens[2:]]
+        except ValueError:
+            bad = next(k for k, t in enumerate(tokens[2:]) if not _is_number(t))
+            raise DataError(f"{path}: line {i + 1}, column {names[bad + 1]}: expected a number, got {tokens[bad + 2]!r}") from None
+        time_text.append(f"{tokens[0]} {tokens[1]}")
+        rows.append(values)
+        lines.append(i + 1)
     if not rows:
         raise DataError(f"{path}: expected solution lines after the header (line {header_line + 1}), got none")
     data = np.array(rows)
@@ -346,8 +372,9 @@ class ImuLogSpec:
 
     Attributes
     ----------
-    time_column : str
-        Column of the sample times (or of a sample counter).
+    time_column : str or None
+        Column of the sample times (or of a sample counter); None only with ``tag_file`` (the
+        times are then the tags' write times of the lines).
     accel_columns : (str, str, str)
         Specific-force columns along the sensor x, y, z axes.
     gyro_columns : (str, str, str)
@@ -359,9 +386,16 @@ class ImuLogSpec:
         Unit of ``time_column``; ``count`` is a counter of ``seconds_per_count`` ticks.
     seconds_per_count : float, optional
         Tick of a counter time column [s] (required with ``time_unit = "count"``).
+    time_origin_s : float
+        Time of a zero in the time column [s], any magnitude (the GPST of a counter's zero);
+        not with ``tag_file``, whose start is the origin.
     time_offset_s : float
-        Added to the converted time column [s] (e.g. a logging latency, or the GPST of
-        counter zero).
+        Added to the times [s]: a logging latency, ``t_true = t_tag + time_offset_s``.
+    tag_file : str or Path, optional
+        An RTKLIB time-tag file of the log (:func:`read_rtklib_tag`). With a time column the
+        column is fitted to the tags' write times by a straight line ``t = a + b * column``
+        (the sensor's ticks on the GPS time scale, the clock's rate error included); without
+        one each line gets its write time.
     sensor_to_body_rpy_deg : (float, float, float)
         Roll, pitch, yaw [deg] that turn the sensor axes into the body axes (forward, right,
         down), applied like attitude angles (yaw about z, pitch about the new y, roll about
@@ -372,7 +406,7 @@ class ImuLogSpec:
         Names of the columns of a file without a header line; None: the first line that is
         not a ``#`` comment is the header.
     max_gap_factor : float
-        A time step longer than this many median steps is rejected as a gap.
+        A time step longer than this many mean steps is rejected as a gap.
 
     Raises
     ------
@@ -381,14 +415,16 @@ class ImuLogSpec:
         non-positive gap factor.
     """
 
-    time_column: str
+    time_column: str | None
     accel_columns: tuple[str, str, str]
     gyro_columns: tuple[str, str, str]
     accel_unit: str = "m/s^2"
     gyro_unit: str = "rad/s"
     time_unit: str = "s"
     seconds_per_count: float | None = None
+    time_origin_s: float = 0.0
     time_offset_s: float = 0.0
+    tag_file: str | Path | None = None
     sensor_to_body_rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
     column_names: tuple[str, ...] | None = None
     max_gap_factor: float = 5.0
@@ -401,8 +437,12 @@ class ImuLogSpec:
             v = getattr(self, name)
             if not (isinstance(v, tuple) and len(v) == 3 and all(isinstance(c, str) and c for c in v)):
                 raise field_error(name, "three column names (x, y, z)", v)
-        if not (isinstance(self.time_column, str) and self.time_column):
+        if self.time_column is None and self.tag_file is None:
+            raise field_error("time_column", "a column name (or a tag_file)", self.time_column)
+        if self.time_column is not None and not (isinstance(self.time_column, str) and self.time_column):
             raise field_error("time_column", "a column name", self.time_column)
+        if self.tag_file is not None and self.time_origin_s != 0.0:
+            raise field_error("time_origin_s", "0 with a tag_file (the tags give the origin)", self.time_origin_s)
         for name, table in (("accel_unit", ACCEL_UNITS), ("gyro_unit", GYRO_UNITS), ("time_unit", TIME_UNITS)):
             if getattr(self, name) not in table:
                 raise field_error(name, f"one of {list(table)}", getattr(self, name))
@@ -415,13 +455,14 @@ class ImuLogSpec:
         if not (isinstance(rpy, tuple) and len(rpy) == 3 and np.isfinite(np.asarray(rpy, dtype=float)).all()):
             raise field_error("sensor_to_body_rpy_deg", "three finite angles (roll, pitch, yaw) [deg]", rpy)
         if self.column_names is not None:
-            missing = [c for c in (self.time_column, *self.accel_columns, *self.gyro_columns) if c not in self.column_names]
+            missing = [c for c in (self.time_column, *self.accel_columns, *self.gyro_columns) if c is not None and c not in self.column_names]
             if missing:
                 raise field_error("column_names", f"names including {missing[0]!r}", self.column_names)
         if not (np.isfinite(self.max_gap_factor) and self.max_gap_factor > 1.0):
             raise field_error("max_gap_factor", "> 1 (median time steps)", self.max_gap_factor)
-        if not np.isfinite(self.time_offset_s):
-            raise field_error("time_offset_s", "a finite number [s]", self.time_offset_s)
+        for name in ("time_offset_s", "time_origin_s"):
+            if not np.isfinite(getattr(self, name)):
+                raise field_error(name, "a finite number [s]", getattr(self, name))
 
     @property
     def C_sb(self) -> np.ndarray:
@@ -434,6 +475,10 @@ class ImuLogSpec:
         """Factor from the time column to seconds."""
         return self.seconds_per_count if self.time_unit == "count" else TIME_UNITS[self.time_unit]
 
+    @property
+    def tag_path(self) -> Path | None:
+        return None if self.tag_file is None else Path(self.tag_file)
+
 
 def _header_unit(name: str, quantity: str) -> str | None:
     """The unit a column name declares (``acc_x_g``, ``t[ms]``, ``wz (rad/s)``), if recognised."""
@@ -445,40 +490,91 @@ def _header_unit(name: str, quantity: str) -> str | None:
     return known.get(suffix) if suffix else None
 
 
-def read_imu_log(path, spec: ImuLogSpec) -> ImuSamples:
+@dataclass(frozen=True)
+class ImuLogInfo:
+    """What :func:`read_imu_log` found beyond the samples.
+
+    Attributes
+    ----------
+    skipped_lines : tuple of int
+        1-based file lines dropped as partial (a first or last data line with a wrong field
+        count or a field that is no number: a log cut while a line was written).
+    mean_rate_hz : float
+        ``(n - 1) / (t_last - t_first)`` [Hz].
+    time_source : {"column", "tags", "column fitted to tags"}
+        Where the sample times come from.
+    tag_residual_s : float
+        With a tag file and a time column: RMS of the tag write times about the fitted line
+        ``t = a + b * column`` [s] (NaN otherwise).
+    """
+
+    skipped_lines: tuple[int, ...]
+    mean_rate_hz: float
+    time_source: str
+    tag_residual_s: float = float("nan")
+
+
+def _data_lines(path: Path, spec: ImuLogSpec) -> tuple[list[str], list[str], int, np.ndarray]:
+    """Header, the text of the data lines, the 0-based header index (-1: none) and each data
+    line's 0-based index in the file."""
+    lines = read_text(path).split("\n")
+    body = [i for i, line in enumerate(lines) if line.strip() and not line.lstrip().startswith("#")]
+    if spec.column_names is None:
+        if not body:
+            raise DataError(f"{path}: expected a header line of column names, got none")
+        header_line, body = body[0], body[1:]
+        header = [c.strip() for c in lines[header_line].split(",")]
+    else:
+        header, header_line = list(spec.column_names), -1
+    return header, [lines[i] for i in body], header_line, np.asarray(body, dtype=np.int64)
+
+
+def _bad_line(text: str, header: list[str]) -> str | None:
+    """Why a data line cannot be read (``: wrong field count`` or ``, column X: no number``), or None."""
+    fields = text.split(",")
+    if len(fields) != len(header):
+        return f": expected {len(header)} fields ({', '.join(header)}), got {len(fields)}"
+    for name, field in zip(header, fields):
+        if not _is_number(field.strip()):
+            return f", column {name}: expected a number, got {field.strip()!r}"
+    return None
+
+
+def read_imu_log(path, spec: ImuLogSpec) -> tuple[ImuSamples, ImuLogInfo]:
     """Read a plain IMU CSV log into body-frame SI samples.
 
     Parameters
     ----------
     path : str or Path
-        Comma-separated file, ``#`` comments; a header line unless ``spec.column_names``.
+        Comma-separated file (``*.gz`` read as gzip), ``#`` comments; a header line unless
+        ``spec.column_names``.
     spec : ImuLogSpec
-        Columns, units and the sensor-to-body rotation.
+        Columns, units, time base and the sensor-to-body rotation.
 
     Returns
     -------
-    ImuSamples
-        ``t_s = time_offset_s + seconds_per_unit * time`` [s]; ``f_b`` [m/s^2] and
-        ``omega_ib_b`` [rad/s] rotated into the body axes.
+    imu : ImuSamples
+        ``t_s`` [s] (module notes: a time column, a counter anchored at ``time_origin_s``, or
+        RTKLIB time tags), plus ``time_offset_s``; ``f_b`` [m/s^2] and ``omega_ib_b`` [rad/s]
+        rotated into the body axes.
+    info : ImuLogInfo
+        Skipped partial lines, the mean rate, the time source.
 
     Raises
     ------
     DataError
         A declared column missing; a column whose name declares another unit than the spec
-        (``acc_x_g`` read as m/s^2); a line with a wrong field count or a field that is no
-        number; a NaN or infinity; time not strictly increasing; a gap of more than
-        ``max_gap_factor`` median steps. The message names the file, the line and the column.
+        (``acc_x_g`` read as m/s^2); a line (other than a partial first or last one) with a
+        wrong field count or a field that is no number; a NaN or infinity; time not strictly
+        increasing; a gap of more than ``max_gap_factor`` mean steps; tags that do not cover
+        the log. The message names the file, the line and the column.
     """
     path = Path(path)
     if not isinstance(spec, ImuLogSpec):
         raise ConfigError(f"spec: expected an ImuLogSpec, got {type(spec).__name__}")
-    _, first, first_line = parse_header(path)
-    if spec.column_names is None:
-        header, header_line = first, first_line
-    else:
-        header, header_line = list(spec.column_names), first_line - 1
+    header, text, header_line, line_index = _data_lines(path, spec)
     where = f"{path}: line {header_line + 1}" if spec.column_names is None else f"{path}: spec.column_names"
-    roles = [("time", spec.time_column, spec.time_unit)]
+    roles = [("time", spec.time_column, spec.time_unit)] if spec.time_column is not None else []
     roles += [("accel", c, spec.accel_unit) for c in spec.accel_columns]
     roles += [("gyro", c, spec.gyro_unit) for c in spec.gyro_columns]
     for quantity, name, unit in roles:
@@ -487,40 +583,141 @@ def read_imu_log(path, spec: ImuLogSpec) -> ImuSamples:
         declared = _header_unit(name, quantity)
         if declared is not None and declared != unit and not (quantity == "time" and unit == "count"):
             raise DataError(f"{where}, column {name}: expected unit {unit!r} (the spec), got a column name declaring {declared!r}")
-    index = [header.index(name) for _, name, _ in roles]
+    skipped = []
+    for end in (0, -1):  # a log cut while a line was written
+        if text and _bad_line(text[end], header) is not None:
+            skipped.append(int(line_index[end]) + 1)
+            text, line_index = (text[1:], line_index[1:]) if end == 0 else (text[:-1], line_index[:-1])
+    if len(text) < 2:
+        raise DataError(f"{path}: expected at least 2 samples after line {header_line + 1}, got {len(text)}")
     try:
-        raw = np.loadtxt(path, delimiter=",", comments="#", skiprows=header_line + 1, ndmin=2)
+        raw = np.loadtxt(text, delimiter=",", ndmin=2)
     except ValueError:
-        raise locate_bad_field(path, header, header_line) from None
-    if raw.size == 0:
-        raise DataError(f"{path}: expected at least 2 samples after line {header_line + 1}, got none")
-    if raw.shape[1] != len(header):
-        raise locate_bad_field(path, header, header_line)
-    data = raw[:, index]
+        raw = None
+    if raw is None or raw.shape[1] != len(header):
+        k = next(k for k, line in enumerate(text) if _bad_line(line, header) is not None)
+        raise DataError(f"{path}: line {line_index[k] + 1}{_bad_line(text[k], header)}")
     names = [name for _, name, _ in roles]
+    data = raw[:, [header.index(name) for name in names]]
     bad = ~np.isfinite(data)
     if bad.any():
         r, c = np.argwhere(bad)[0]
-        raise DataError(f"{path}: line {line_number(path, header_line, r)}, column {names[c]}: expected a finite number, got {float(data[r, c])!r}")
-    t_s = spec.time_offset_s + spec.seconds_per_unit * data[:, 0]
-    if len(t_s) < 2:
-        raise DataError(f"{path}: expected at least 2 samples, got {len(t_s)}")
+        raise DataError(f"{path}: line {line_index[r] + 1}, column {names[c]}: expected a finite number, got {float(data[r, c])!r}")
+    t_col = data[:, 0] * spec.seconds_per_unit if spec.time_column is not None else None
+    residual = float("nan")
+    if spec.tag_file is not None:
+        t_write = tag_times(spec.tag_path, path, line_index)
+        if t_col is None:
+            t_s, source = t_write + spec.time_offset_s, "tags"
+        else:  # the sensor's own ticks, put on the tags' time scale by a straight line
+            x = t_col - t_col[0]
+            A = np.column_stack([np.ones_like(x), x])
+            coef, *_ = np.linalg.lstsq(A, t_write - t_write[0], rcond=None)
+            resid = t_write - t_write[0] - A @ coef
+            residual = float(np.sqrt(np.mean(resid**2)))
+            t_s, source = t_write[0] + coef[0] + coef[1] * x + spec.time_offset_s, "column fitted to tags"
+    else:
+        t_s, source = spec.time_origin_s + spec.time_offset_s + t_col, "column"
+    time_name = spec.time_column or "tags"
     dt = np.diff(t_s)
     if (dt <= 0).any():
         r = int(np.argmax(dt <= 0)) + 1
         raise DataError(
-            f"{path}: line {line_number(path, header_line, r)}, column {spec.time_column}: "
-            f"expected time > {float(data[r - 1, 0])!r} (strictly increasing), got {float(data[r, 0])!r}"
+            f"{path}: line {line_index[r] + 1}, column {time_name}: "
+            f"expected time > {float(t_s[r - 1])!r} s (strictly increasing), got {float(t_s[r])!r} s"
         )
-    limit = spec.max_gap_factor * float(np.median(dt))
+    mean_step = float(t_s[-1] - t_s[0]) / (len(t_s) - 1)
+    limit = spec.max_gap_factor * mean_step
     if (dt > limit).any():
         r = int(np.argmax(dt > limit)) + 1
         raise DataError(
-            f"{path}: line {line_number(path, header_line, r)}, column {spec.time_column}: "
-            f"expected a step <= {limit!r} s ({spec.max_gap_factor} median steps), got a gap of {float(dt[r - 1])!r} s"
+            f"{path}: line {line_index[r] + 1}, column {time_name}: "
+            f"expected a step <= {limit!r} s ({spec.max_gap_factor} mean steps), got a gap of {float(dt[r - 1])!r} s"
         )
     C_sb = spec.C_sb
-    f_s = data[:, 1:4] * ACCEL_UNITS[spec.accel_unit]
-    omega_s = data[:, 4:7] * GYRO_UNITS[spec.gyro_unit]
+    j = 1 if spec.time_column is not None else 0
+    f_s = data[:, j : j + 3] * ACCEL_UNITS[spec.accel_unit]
+    omega_s = data[:, j + 3 : j + 6] * GYRO_UNITS[spec.gyro_unit]
     # f_b = C_sb^T f_s, row by row: f_b_row = f_s_row @ C_sb
-    return ImuSamples(t_s=t_s, f_b=f_s @ C_sb, omega_ib_b=omega_s @ C_sb)
+    info = ImuLogInfo(tuple(skipped), 1.0 / mean_step, source, residual)
+    return ImuSamples(t_s=t_s, f_b=f_s @ C_sb, omega_ib_b=omega_s @ C_sb), info
+
+
+# ----------------------------------------------------------------------------- RTKLIB time tags
+
+_TAG_HEADER = 60
+_TAG_START = struct.Struct("<IId")  # tick_f, time_time, time_sec
+
+
+def read_rtklib_tag(path) -> tuple[float, np.ndarray, np.ndarray]:
+    """Read an RTKLIB time-tag file (``.tag``, written beside a log by ``str2str -t``).
+
+    Layout: a 60-byte ASCII header (``TIMETAG RTKLIB ...``), ``uint32 tick_f``, ``uint32
+    time_time``, ``float64 time_sec`` (the start, GPST seconds since 1970 on the GPS scale,
+    ``time_time + time_sec``), then records of ``uint32`` milliseconds since the start and
+    ``uint32`` bytes of the log written by then (little-endian).
+
+    Returns
+    -------
+    t0_s : float
+        Start time [s] (GPST since 1970).
+    elapsed_s : (m,) ndarray
+        Time of each record since the start [s].
+    byte_pos : (m,) ndarray
+        Bytes of the log written at that time.
+
+    Raises
+    ------
+    DataError
+        No ``TIMETAG`` header, a truncated start, or no records.
+    """
+    path = Path(path)
+    buf = read_bytes(path)
+    if not buf.startswith(b"TIMETAG"):
+        raise DataError(f"{path}: expected an RTKLIB time-tag file (header 'TIMETAG RTKLIB ...'), got {buf[:16]!r}")
+    start = _TAG_HEADER + _TAG_START.size
+    if len(buf) < start + 8:
+        raise DataError(f"{path}: expected a start time and at least one record after the header, got {len(buf)} bytes")
+    _, time_time, time_sec = _TAG_START.unpack_from(buf, _TAG_HEADER)
+    n = (len(buf) - start) // 8
+    rec = np.frombuffer(buf, dtype="<u4", count=2 * n, offset=start).reshape(n, 2).astype(float)
+    return float(time_time) + float(time_sec), rec[:, 0] * 1e-3, rec[:, 1]
+
+
+def tag_times(tag_path, log_path, line_index) -> np.ndarray:
+    """Write time of each given line of a log from its RTKLIB time tags [s].
+
+    A line counts as written when the tags' byte count passes its end; between records the
+    time is interpolated linearly in bytes. A log stored with LF line ends whose tags count the
+    CRLF original (the tags' last count exceeds the file by up to its number of lines) has one
+    byte added per line before it.
+
+    Parameters
+    ----------
+    tag_path, log_path : str or Path
+        The ``.tag`` file and its log (either may be ``*.gz``).
+    line_index : (n,) array_like of int
+        0-based line numbers in the log.
+
+    Raises
+    ------
+    DataError
+        Tags that stop before the log or count more bytes than a CRLF copy of it would have,
+        or lines outside the tagged span.
+    """
+    t0, elapsed, pos = read_rtklib_tag(tag_path)
+    buf = np.frombuffer(read_bytes(Path(log_path)), dtype=np.uint8)
+    ends = np.flatnonzero(buf == 10) + 1
+    if len(buf) and buf[-1] != 10:
+        ends = np.append(ends, len(buf))
+    if pos[-1] > len(buf):
+        if pos[-1] > len(buf) + len(ends):
+            raise DataError(f"{tag_path}: expected byte counts up to the log's {len(buf)} bytes, got {int(pos[-1])}")
+        ends = ends + np.arange(1, len(ends) + 1)
+    k = np.asarray(line_index, dtype=np.int64)
+    e = ends[k].astype(float)
+    outside = (e < pos[0]) | (e > pos[-1])
+    if outside.any():
+        j = int(np.argmax(outside))
+        raise DataError(f"{log_path}: line {k[j] + 1}: expected a line inside the tagged bytes [{int(pos[0])}, {int(pos[-1])}], ends at byte {int(e[j])}")
+    return t0 + np.interp(e, pos, elapsed)

@@ -121,6 +121,8 @@ class RecordedData:
         First IMU time [s].
     velocity : GnssVelocity or None
         Antenna velocities of the fix source (from the receiver or differenced).
+    notes : tuple of str
+        What the readers skipped (partial lines), one line each.
     """
 
     imu: ImuSamples
@@ -136,6 +138,7 @@ class RecordedData:
     time_offset_s: float
     t0_s: float
     velocity: GnssVelocity | None = None
+    notes: tuple[str, ...] = ()
 
     def __post_init__(self):
         for name in ("fix_lever_arm_b_m", "P_nav", "gyro_bias_removed_b_radps"):
@@ -168,8 +171,11 @@ def uniform_clock(t_s) -> np.ndarray:
     A sensor sampling on its own clock and logged with quantised or jittered tags has its
     true sample instants on a line ``t = a + b n``; integrating with the jittered steps
     would turn every step error ``d dt`` into a velocity error ``f d dt`` (1 cm/s for 1 ms
-    against gravity). Each step is counted as ``round(dt / median)`` sample periods (so a
-    dropped sample keeps its slot), and the line is fitted to the tags.
+    against gravity). Each step is counted as ``round(dt / mean step)`` sample periods (so a
+    dropped sample keeps its slot; the median of steps quantised to 1 ms can be a whole
+    millisecond off the period), and the line is fitted to the tags. A clock whose rate
+    drifts is not one line: keep its tags (``uniform_clock = false``, the integration takes
+    the actual steps).
 
     Parameters
     ----------
@@ -184,22 +190,26 @@ def uniform_clock(t_s) -> np.ndarray:
     Raises
     ------
     DataError
-        A tag further than :data:`MAX_CLOCK_RESIDUAL_STEPS` median steps from the line (the
-        tags do not come from one uniform clock).
+        A tag further than :data:`MAX_CLOCK_RESIDUAL_STEPS` mean steps from the line (the
+        tags do not come from one uniform clock); the message gives the range of the rate
+        over ten equal stretches of the record.
     """
     t = np.asarray(t_s, dtype=float)
     dt = np.diff(t)
-    step = float(np.median(dt))
+    step = float(t[-1] - t[0]) / (len(t) - 1)
     n = np.concatenate([[0.0], np.cumsum(np.maximum(np.round(dt / step), 1.0))])
     t_rel = t - t[0]
     b, a = np.polyfit(n, t_rel, 1)
     resid = t_rel - (a + b * n)
     k = int(np.argmax(np.abs(resid)))
     if abs(resid[k]) > MAX_CLOCK_RESIDUAL_STEPS * step:
+        edges = np.linspace(0, len(t) - 1, 11).astype(int)
+        rates = np.diff(n[edges]) / np.diff(t[edges])
         raise field_error(
             "data.imu.uniform_clock",
             f"tags within {MAX_CLOCK_RESIDUAL_STEPS} steps ({MAX_CLOCK_RESIDUAL_STEPS * step:.3g} s) of one uniform clock",
-            f"sample {k} off by {resid[k]:.3g} s",
+            f"sample {k} off by {resid[k]:.3g} s; the rate drifts between {rates.min():.4g} and {rates.max():.4g} Hz over tenths "
+            "of the record (keep the tags: uniform_clock = false)",
             DataError,
         )
     return t[0] + a + b * n
@@ -220,8 +230,10 @@ def initial_covariance(P0, P_nav) -> np.ndarray:
 # ----------------------------------------------------------------------------- readers
 
 
-def _read_imu(cfg, base_dir) -> ImuSamples:
+def _read_imu(cfg, base_dir) -> tuple[ImuSamples, tuple[str, ...]]:
+    """The IMU record of ``[data.imu]`` and notes on what was skipped."""
     path = resolve_data_file("imu", cfg.file, base_dir)
+    notes: tuple[str, ...] = ()
     if cfg.format == "imu-log":
         spec = ImuLogSpec(
             time_column=cfg.time_column,
@@ -231,12 +243,16 @@ def _read_imu(cfg, base_dir) -> ImuSamples:
             gyro_unit=cfg.gyro_unit,
             time_unit=cfg.time_unit,
             seconds_per_count=cfg.seconds_per_count,
+            time_origin_s=cfg.time_origin_s,
             time_offset_s=cfg.time_offset_s,
+            tag_file=None if cfg.tag_file is None else resolve_data_file("imu", cfg.tag_file, base_dir),
             sensor_to_body_rpy_deg=cfg.sensor_to_body_rpy_deg,
             column_names=cfg.column_names,
             max_gap_factor=cfg.max_gap_factor,
         )
-        imu = read_imu_log(path, spec)
+        imu, info = read_imu_log(path, spec)
+        if info.skipped_lines:
+            notes = (f"data.imu: skipped {len(info.skipped_lines)} partial line(s) of {path.name}: {list(info.skipped_lines)}",)
     else:
         raw = read_sensor_file(path, "imu")
         imu = ImuSamples(raw.t_s + cfg.time_offset_s, raw.f_b, raw.omega_ib_b)
@@ -248,7 +264,7 @@ def _read_imu(cfg, base_dir) -> ImuSamples:
         keep &= t - t[0] <= cfg.end_s
     if keep.sum() < 2:
         raise field_error("data.imu.start_s", f"a window holding IMU samples (record of {t[-1] - t[0]:.6g} s)", (cfg.start_s, cfg.end_s))
-    return ImuSamples(t[keep], imu.f_b[keep], imu.omega_ib_b[keep])
+    return ImuSamples(t[keep], imu.f_b[keep], imu.omega_ib_b[keep]), notes
 
 
 def read_imu_table(cfg, base_dir) -> ImuSamples:
@@ -398,10 +414,10 @@ def load_recorded(cfg, base_dir=".") -> RecordedData:
     data = getattr(cfg, "data", None)
     if data is None:
         raise ConfigError("data: expected a [data] section (a recorded scenario), got none")
-    imu = _read_imu(data.imu, base_dir)
-    rate = 1.0 / float(np.median(np.diff(imu.t_s)))
+    imu, notes = _read_imu(data.imu, base_dir)
+    rate = (len(imu) - 1) / float(imu.t_s[-1] - imu.t_s[0])
     if abs(rate / cfg.sensors.imu.rate_hz - 1.0) > 0.05:
-        raise field_error("sensors.imu.rate_hz", f"the recorded rate {rate:.4g} Hz within 5 %", cfg.sensors.imu.rate_hz)
+        raise field_error("sensors.imu.rate_hz", f"the recorded mean rate {rate:.4g} Hz within 5 %", cfg.sensors.imu.rate_hz)
     fixes = velocity = None
     if data.fixes is not None:
         fixes, velocity = _read_track("fixes", data.fixes, base_dir, data.fixes.velocity == "receiver")
@@ -413,7 +429,7 @@ def load_recorded(cfg, base_dir=".") -> RecordedData:
             imu=imu, fixes=fixes, baro=_read_optional("baro", data.baro, base_dir), gradiometer=_read_optional("gradiometer", data.gradiometer, base_dir),
             reference=_reference(data.reference, base_dir, imu), fix_lever_arm_b_m=lever,
             initial=_reference_state(data.reference, base_dir, imu), P_nav=None, alignment=None,
-            gyro_bias_removed_b_radps=np.zeros(3), time_offset_s=float(data.imu.time_offset_s), t0_s=float(imu.t_s[0]), velocity=velocity,
+            gyro_bias_removed_b_radps=np.zeros(3), time_offset_s=float(data.imu.time_offset_s), t0_s=float(imu.t_s[0]), velocity=velocity, notes=notes,
         )  # fmt: skip
 
     a = data.alignment
@@ -447,4 +463,5 @@ def load_recorded(cfg, base_dir=".") -> RecordedData:
         time_offset_s=float(data.imu.time_offset_s),
         t0_s=float(imu.t_s[0]),
         velocity=velocity,
+        notes=notes,
     )

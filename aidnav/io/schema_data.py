@@ -10,7 +10,8 @@ Tables
 ``[data.imu]`` (required)
     ``file``, ``format`` (``"imu-log"``: a plain CSV log read with the column/unit/rotation
     keys of :class:`aidnav.io.readers.ImuLogSpec`; ``"aidnav-csv"``: aidnav's own
-    ``imu.csv``), ``time_offset_s`` (added to the tags, ``t_true = t_tag + offset``),
+    ``imu.csv``), ``tag_file`` (an RTKLIB time-tag file of the log), ``time_origin_s`` (the
+    time of a zero counter), ``time_offset_s`` (added to the tags, ``t_true = t_tag + offset``),
     ``uniform_clock`` (replace jittered tags by the least-squares line through them, see
     :func:`aidnav.io.recorded.uniform_clock`), an optional ``start_s`` / ``end_s`` window in
     seconds from the first sample.
@@ -27,7 +28,7 @@ Tables
 ``[data.alignment]``
     Parameters of :func:`aidnav.ins.alignment.coarse_alignment`.
 
-File names are relative to the scenario file (absolute names are taken as they are):
+File names (``file``, ``tag_file``) are relative to the scenario file (absolute names are taken as they are):
 :func:`resolve_data_paths` makes them absolute in the raw tables before validation (for the
 scenario loader, which knows the file), and :func:`aidnav.io.recorded.resolve_data_file`
 resolves a name against a folder and names the key of a missing file.
@@ -46,6 +47,8 @@ from aidnav.io.base import StrictModel
 
 DATA_FILE_TABLES = ("imu", "fixes", "baro", "gradiometer", "reference")
 """The ``[data.*]`` tables that name a file."""
+FILE_KEYS = ("file", "tag_file")
+"""The keys of those tables that name a file."""
 
 
 def resolve_data_paths(raw: dict, scenario_dir) -> dict:
@@ -70,8 +73,9 @@ def resolve_data_paths(raw: dict, scenario_dir) -> dict:
         return out
     for key in DATA_FILE_TABLES:
         table = data.get(key)
-        if isinstance(table, dict) and isinstance(table.get("file"), str) and table["file"] and not Path(table["file"]).is_absolute():
-            table["file"] = str(Path(scenario_dir) / table["file"])
+        for name in FILE_KEYS:
+            if isinstance(table, dict) and isinstance(table.get(name), str) and table[name] and not Path(table[name]).is_absolute():
+                table[name] = str(Path(scenario_dir) / table[name])
     return out
 
 
@@ -105,10 +109,18 @@ class ImuDataConfig(_FileTable):
         writes (CSV, or the ``imu`` group of an HDF5 file).
     time_column, accel_columns, gyro_columns, accel_unit, gyro_unit, time_unit,
     seconds_per_count, sensor_to_body_rpy_deg, column_names, max_gap_factor
-        The :class:`aidnav.io.readers.ImuLogSpec` fields (``imu-log`` only; ``time_column``,
-        ``accel_columns`` and ``gyro_columns`` required there).
+        The :class:`aidnav.io.readers.ImuLogSpec` fields (``imu-log`` only; ``accel_columns``
+        and ``gyro_columns`` required there, ``time_column`` unless ``tag_file``).
+    tag_file : str, optional
+        RTKLIB time-tag file of the log (``imu-log`` only), relative to the scenario file: with
+        a counter column the counter is fitted to the tags' write times, without one each line
+        takes its write time.
+    time_origin_s : float
+        Time of a zero in the time column [s], any magnitude: the GPST (seconds since 1970) of
+        a counter's zero. Not with ``tag_file``.
     time_offset_s : float
-        Added to the sample tags [s]: ``t_true = t_tag + time_offset_s``.
+        Added to the sample times [s]: ``t_true = t_tag + time_offset_s`` (a latency, within
+        +-10 s; an epoch goes in ``time_origin_s``).
     uniform_clock : bool
         Replace the tags by the least-squares line through them (a sensor sampling on its
         own clock, logged with jittered or quantised tags).
@@ -127,6 +139,8 @@ class ImuDataConfig(_FileTable):
     sensor_to_body_rpy_deg: Vector3 = [0.0, 0.0, 0.0]
     column_names: list[str] | None = None
     max_gap_factor: float = Field(5.0, gt=1.0)
+    tag_file: str | None = Field(None, min_length=1)
+    time_origin_s: float = 0.0
     time_offset_s: float = Field(0.0, ge=-10.0, le=10.0)
     uniform_clock: bool = False
     start_s: float | None = Field(None, ge=0.0)
@@ -137,14 +151,16 @@ class ImuDataConfig(_FileTable):
         log_keys = ("time_column", "accel_columns", "gyro_columns")
         if self.format == "imu-log":
             for key in log_keys:
-                if getattr(self, key) is None:
+                if getattr(self, key) is None and not (key == "time_column" and self.tag_file is not None):
                     raise field_error(f"imu.{key}", "a value (format = 'imu-log')", None)
             if (self.time_unit == "count") != (self.seconds_per_count is not None):
                 raise field_error("imu.seconds_per_count", "a tick > 0 exactly when time_unit = 'count'", self.seconds_per_count)
         else:
-            given = [k for k in (*log_keys, "seconds_per_count", "column_names") if getattr(self, k) is not None]
+            given = [k for k in (*log_keys, "seconds_per_count", "column_names", "tag_file") if getattr(self, k) is not None]
             if given:
                 raise field_error(f"imu.{given[0]}", f"no log-reader keys with format = {self.format!r}", getattr(self, given[0]))
+        if self.tag_file is not None and self.time_origin_s != 0.0:
+            raise field_error("imu.time_origin_s", "0 with a tag_file (the tags give the origin)", self.time_origin_s)
         if self.start_s is not None and self.end_s is not None and not self.end_s > self.start_s:
             raise field_error("imu.end_s", f"> start_s = {self.start_s!r}", self.end_s)
         return self
