@@ -316,3 +316,21 @@ def test_a_recorded_run_without_reference_reports_sigmas_and_innovations_only(tm
     assert "pos_rms_m" not in run and "nees_mean" not in run
     assert 0.0 < run["sigma_hpos_max_m"] < 1.0 and 0.5 < run["nis_mean"] < 5.0
     assert (tmp_path / "report.html").exists() and not (tmp_path / "figures" / "errors-ekf.png").exists()
+
+
+def test_fix_sigmas_by_quality_with_a_floor_and_a_fix_time_offset():
+    """sigma = max(floor, sigma_file * sigma_scale * quality_sigma_scale[Q]); t = t_tag + time_offset_s."""
+    from aidnav.io.readers import read_rtklib_pos
+
+    over = ["data.fixes.quality=[1, 2]", "data.fixes.quality_sigma_scale={float = 10.0}", "data.fixes.sigma_floor_m=0.02",
+            "data.fixes.sigma_scale=1.5", "data.fixes.time_offset_s=-0.12"]  # fmt: skip
+    d = load_recorded(load_scenario(SCENARIO, over))
+    file_fixes, info = read_rtklib_pos(DRIVE / "gnss_1934_sf.pos.gz", quality=(1, 2))
+    np.testing.assert_allclose(d.fixes.t_s, file_fixes.t_s - 0.12, rtol=0, atol=1e-9)
+    factor = np.where(info.quality == 2, 15.0, 1.5)[:, None]
+    np.testing.assert_allclose(d.fixes.sigma_n_m, np.maximum(file_fixes.sigma_n_m * factor, 0.02), rtol=1e-12)
+    assert (info.quality == 2).sum() == 8 and (d.fixes.sigma_n_m[info.quality == 2] > 0.1).all()
+    with pytest.raises(ConfigError, match=r"quality_sigma_scale\.floaty"):
+        load_scenario(SCENARIO, ["data.fixes.quality_sigma_scale={floaty = 2.0}"])
+    with pytest.raises(ConfigError, match=r"fixes\.sigma_m: expected the fixes' sigma"):
+        load_scenario(SCENARIO, ['data.fixes.format="nmea"'])

@@ -137,6 +137,10 @@ class RtkSolutionInfo(FrozenArrays):
     def has_velocity(self) -> bool:
         return bool(np.isfinite(self.v_n_mps).all()) and len(self.t_s) > 0
 
+    def take(self, sel) -> RtkSolutionInfo:
+        """The same record at the epochs ``sel`` (indices, a slice or a boolean mask)."""
+        return RtkSolutionInfo(**{f.name: getattr(self, f.name)[sel] for f in fields(self)})
+
 
 _POS_TIME_SYSTEMS = ("GPST", "UTC", "JST")
 _POS_LAYOUTS = {

@@ -43,8 +43,9 @@ from aidnav.errors import ConfigError, DataError, field_error
 from aidnav.ins.alignment import Alignment, GnssVelocity, coarse_alignment, gnss_velocity
 from aidnav.io.export import read_sensor_file
 from aidnav.io.readers import ImuLogSpec, read_imu_log, read_rtklib_pos
+from aidnav.io.receivers import read_nmea, read_ubx_nav_pvt
 from aidnav.io.scenario import format_validation_error
-from aidnav.io.schema_data import ImuDataConfig
+from aidnav.io.schema_data import QUALITY_NAMES, ImuDataConfig
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory
 
 __all__ = [
@@ -270,7 +271,7 @@ def _read_imu(cfg, base_dir) -> tuple[ImuSamples, tuple[str, ...]]:
 def read_imu_table(cfg, base_dir) -> ImuSamples:
     """The IMU record of one ``[data.imu]`` table (:class:`aidnav.io.schema_data.ImuDataConfig`),
     its ``file`` relative to ``base_dir``."""
-    return _read_imu(cfg, base_dir)
+    return _read_imu(cfg, base_dir)[0]
 
 
 def read_imu_options(path, options: dict | None = None) -> ImuSamples:
@@ -296,17 +297,42 @@ def read_imu_options(path, options: dict | None = None) -> ImuSamples:
     return read_imu_table(cfg, Path.cwd())
 
 
+def _solution(key: str, cfg, path: Path):
+    """The fixes and solution info of a receiver's file, the statuses of ``cfg.quality`` kept."""
+    if cfg.format == "rtklib-pos":
+        return read_rtklib_pos(path, quality=tuple(cfg.quality))
+    fixes, info = read_ubx_nav_pvt(path) if cfg.format == "ubx" else read_nmea(path, cfg.sigma_m, cfg.date)
+    keep = np.isin(info.quality, cfg.quality)
+    if not keep.any():
+        raise field_error(f"data.{key}.quality", f"statuses with epochs in {path.name} ({sorted(set(info.quality.astype(int).tolist()))})", list(cfg.quality), DataError)
+    return fixes.take(keep), info.take(keep)
+
+
+def _scaled_sigmas(cfg, fixes: PositionFixes, quality) -> PositionFixes:
+    """The fixes with ``max(floor, sigma * sigma_scale * quality_sigma_scale[Q])`` per axis,
+    ``sigma`` the file's or ``sigma_m``, and ``time_offset_s`` added to the times."""
+    sigma = fixes.sigma_n_m if cfg.sigma_m is None else np.broadcast_to(np.asarray(cfg.sigma_m, dtype=float), fixes.sigma_n_m.shape)
+    factor = np.full(len(fixes), float(cfg.sigma_scale))
+    if quality is not None:
+        for name, k in cfg.quality_sigma_scale.items():
+            factor[quality == QUALITY_NAMES[name]] *= k
+    return PositionFixes(fixes.t_s + cfg.time_offset_s, fixes.r_e, np.maximum(sigma * factor[:, None], cfg.sigma_floor_m))
+
+
 def _read_track(key: str, cfg, base_dir, receiver_velocity: bool = True):
     """Positions (PositionFixes) and velocities (GnssVelocity) of a fixes or reference table:
-    the receiver's velocities when asked for and present, else differenced positions."""
+    the receiver's velocities when asked for and present, else differenced positions. The
+    sigmas and times of ``[data.fixes]`` are adjusted as it says (:func:`_scaled_sigmas`)."""
     path = resolve_data_file(key, cfg.file, base_dir)
-    if cfg.format == "rtklib-pos":
-        fixes, info = read_rtklib_pos(path, quality=tuple(cfg.quality))
+    if cfg.format in ("rtklib-pos", "ubx", "nmea"):
+        fixes, info = _solution(key, cfg, path)
+        if key == "fixes":
+            fixes = _scaled_sigmas(cfg, fixes, info.quality)
         v = info.v_n_mps if info.has_velocity and receiver_velocity else None
         return fixes, gnss_velocity(fixes, v, info.sigma_v_n_mps if v is not None else None)
     if key == "reference":
         return read_sensor_file(path, "truth"), None
-    fixes = read_sensor_file(path, "fixes")
+    fixes = _scaled_sigmas(cfg, read_sensor_file(path, "fixes"), None)
     return fixes, gnss_velocity(fixes)
 
 
@@ -421,7 +447,6 @@ def load_recorded(cfg, base_dir=".") -> RecordedData:
     fixes = velocity = None
     if data.fixes is not None:
         fixes, velocity = _read_track("fixes", data.fixes, base_dir, data.fixes.velocity == "receiver")
-        fixes = PositionFixes(fixes.t_s, fixes.r_e, fixes.sigma_n_m * data.fixes.sigma_scale)
     lever = np.asarray(data.fixes.lever_arm_b_m if data.fixes is not None else (0.0, 0.0, 0.0), dtype=float)
     if data.initial.source == "reference":
         imu = _cut(imu, 0, cfg.scenario.duration_s)

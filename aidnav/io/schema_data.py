@@ -37,9 +37,11 @@ resolves a name against a folder and names the key of a missing file.
 from __future__ import annotations
 
 import copy
+import datetime as dt
 from pathlib import Path
 from typing import Annotated, Literal
 
+import numpy as np
 from pydantic import ConfigDict, Field, model_validator
 
 from aidnav.errors import field_error
@@ -166,35 +168,76 @@ class ImuDataConfig(_FileTable):
         return self
 
 
+QUALITY_NAMES = {"fix": 1, "float": 2, "sbas": 3, "dgps": 4, "single": 5, "ppp": 6}
+"""Names of the RTKLIB solution statuses Q (UBX and NMEA statuses are mapped onto them)."""
+
+
 class FixesDataConfig(_FileTable):
     """``[data.fixes]``: recorded position fixes (GNSS).
+
+    The sigma of a fix is ``max(sigma_floor_m, sigma * sigma_scale * quality_sigma_scale[Q])``
+    per NED axis, with ``sigma`` the file's (or ``sigma_m``).
 
     Attributes
     ----------
     file : str
-    format : {"rtklib-pos", "aidnav-csv"}
+    format : {"rtklib-pos", "ubx", "nmea", "aidnav-csv", "aidnav-hdf5"}
+        RTKLIB solution, u-blox UBX (``NAV-PVT``), NMEA (``GGA`` with ``RMC``/``VTG``), or the
+        files of ``aidnav simulate`` (:mod:`aidnav.io.receivers`, :mod:`aidnav.io.readers`).
     quality : list of int
-        RTKLIB solution statuses kept (1 fix, 2 float, ..., 6 PPP); ``rtklib-pos`` only.
+        Solution statuses kept (RTKLIB Q: 1 fix, 2 float, 3 SBAS, 4 DGPS, 5 single, 6 PPP);
+        not for the aidnav formats.
+    time_offset_s : float
+        Added to the fix times [s], ``t_true = t_tag + time_offset_s`` (a receiver that tags its
+        fixes 0.12 s late needs -0.12), within +-10 s.
     lever_arm_b_m : (3,) float
         Antenna position relative to the IMU, body axes (forward, right, down) [m].
+    sigma_m : float or (3,) float, optional
+        One-sigma of every fix per NED axis [m], in place of the file's; required for NMEA
+        (``GGA`` has none).
     sigma_scale : float
-        Factor on the sigmas of the file, > 0.
+        Factor on the sigmas, > 0.
+    quality_sigma_scale : table of float
+        Factor on the sigmas per status name (``fix``, ``float``, ``sbas``, ``dgps``,
+        ``single``, ``ppp``); statuses not named keep 1.
+    sigma_floor_m : float
+        Smallest sigma per axis [m] (an RTK filter's formal sigma of a few millimetres is
+        optimistic for a car's antenna).
+    date : str, optional
+        UTC date ``YYYY-MM-DD`` of an NMEA log without ``RMC`` sentences.
     velocity : {"positions", "receiver"}
         Velocity the alignment takes its static window and heading from: central
         differences of the fixes (no lag), or the receiver's own (RTKLIB ``vn, ve, vu``;
         on the rtklibexplorer drive these lag the positions by about 0.14 s).
     """
 
-    format: Literal["rtklib-pos", "aidnav-csv", "aidnav-hdf5"]
+    format: Literal["rtklib-pos", "ubx", "nmea", "aidnav-csv", "aidnav-hdf5"]
     quality: list[int] = [1]
+    time_offset_s: float = Field(0.0, ge=-10.0, le=10.0)
     lever_arm_b_m: Vector3 = [0.0, 0.0, 0.0]
+    sigma_m: float | Vector3 | None = None
     sigma_scale: float = Field(1.0, gt=0.0, le=1000.0)
+    quality_sigma_scale: dict[str, float] = {}
+    sigma_floor_m: float = Field(0.0, ge=0.0, le=1000.0)
+    date: str | None = None
     velocity: Literal["positions", "receiver"] = "positions"
 
     @model_validator(mode="after")
     def _quality(self) -> FixesDataConfig:
         if not self.quality or any(q not in range(1, 7) for q in self.quality):
             raise field_error("fixes.quality", "RTKLIB statuses among 1..6", list(self.quality))
+        for name, k in self.quality_sigma_scale.items():
+            if name not in QUALITY_NAMES or not 0.0 < k <= 1000.0:
+                raise field_error(f"fixes.quality_sigma_scale.{name}", f"a factor in (0, 1000] for one of {list(QUALITY_NAMES)}", k)
+        if self.sigma_m is not None and not all(0.0 < x <= 1000.0 for x in np.atleast_1d(self.sigma_m)):
+            raise field_error("fixes.sigma_m", "sigmas in (0, 1000] m", self.sigma_m)
+        if self.format == "nmea" and self.sigma_m is None:
+            raise field_error("fixes.sigma_m", "the fixes' sigma (NMEA GGA gives none)", None)
+        if self.date is not None:
+            try:
+                dt.date.fromisoformat(self.date)
+            except ValueError:
+                raise field_error("fixes.date", "a date YYYY-MM-DD", self.date) from None
         if any(abs(x) > 100.0 for x in self.lever_arm_b_m):
             raise field_error("fixes.lever_arm_b_m", "components within +-100 m", list(self.lever_arm_b_m))
         return self
@@ -212,16 +255,16 @@ class ReferenceDataConfig(_FileTable):
     Attributes
     ----------
     file : str
-    format : {"rtklib-pos", "aidnav-csv"}
-        An RTKLIB solution (positions and velocities; the attitude is not scored) or an
-        aidnav ``truth.csv``.
+    format : {"rtklib-pos", "ubx", "aidnav-csv", "aidnav-hdf5"}
+        An RTKLIB solution or a u-blox ``NAV-PVT`` log (positions and velocities; the attitude
+        is not scored), or an aidnav truth file.
     quality : list of int
-        RTKLIB statuses kept (``rtklib-pos`` only).
+        Statuses kept (``rtklib-pos`` and ``ubx``).
     lever_arm_b_m : (3,) float
         Reference point relative to the IMU, body axes [m] (the antenna of an RTK track).
     """
 
-    format: Literal["rtklib-pos", "aidnav-csv", "aidnav-hdf5"]
+    format: Literal["rtklib-pos", "ubx", "aidnav-csv", "aidnav-hdf5"]
     quality: list[int] = [1]
     lever_arm_b_m: Vector3 = [0.0, 0.0, 0.0]
 
