@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from aidnav import earth, frames
-from aidnav.errors import DataError
+from aidnav.errors import ConfigError, DataError
 from aidnav.ins.alignment import (
     GnssVelocity,
     coarse_alignment,
@@ -17,6 +20,8 @@ from aidnav.ins.alignment import (
 )
 from aidnav.records import ImuSamples, PositionFixes
 from aidnav.units import DEG
+
+DRIVE_SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "real-drive.toml"
 
 LAT, LON, H = 40.1 * DEG, -105.15 * DEG, 1600.0
 G = 9.7990  # plumb-line gravity magnitude at the site (only its size enters the levelling check)
@@ -78,7 +83,7 @@ def test_alignment_recovers_roll_pitch_to_the_noise_level_and_heading_from_the_c
     roll, pitch, heading0 = 2.0 * DEG, -3.0 * DEG, 40.0 * DEG
     sigma_f = 0.02
     imu, fixes, vel, psi0, C_nb = _car(roll, pitch, heading0, sigma_f=sigma_f, rng=rng)
-    al = coarse_alignment(imu, fixes, vel, max_static_speed_mps=0.05, min_static_s=5.0, sideslip_sigma_rad=0.0)
+    al = coarse_alignment(imu, fixes, vel, max_static_speed_mps=0.05, min_static_s=5.0, min_course_speed_mps=3.0, sideslip_sigma_rad=0.0)
     n_static = int(np.sum((imu.t_s >= al.static_window_s[0]) & (imu.t_s <= al.static_window_s[1])))
     sigma_tilt = sigma_f / (G * np.sqrt(n_static))  # white accelerometer noise of the mean, over g
     assert abs(al.roll_rad - roll) < 4 * sigma_tilt
@@ -173,3 +178,96 @@ def test_time_offset_outside_the_search_interval_is_an_error():
     imu, vel = _turning_drive(0.4, np.random.default_rng(12))
     with pytest.raises(DataError, match="edge"):
         estimate_time_offset(imu, vel, search_s=(-0.2, 0.2))
+
+
+# ----------------------------------------------------------------------------- in motion, given attitude, reference
+
+
+@pytest.fixture(scope="module")
+def drive_ekf_attitude():
+    """Roll, pitch, heading of the EKF started from the static alignment of the real drive (the comparison for motion alignments)."""
+    import dataclasses
+
+    from aidnav.estimation.ekf import run_ekf, settings_from_config
+    from aidnav.ins import make_gravity_source
+    from aidnav.io.recorded import initial_covariance, load_recorded
+    from aidnav.io.scenario import load_scenario
+
+    cfg = load_scenario(DRIVE_SCENARIO, ["scenario.duration_s=80"])
+    d = load_recorded(cfg)
+    s = settings_from_config(cfg.estimators["ekf"], cfg.sensors, baro=False)
+    s = dataclasses.replace(s, initial_covariance=initial_covariance(s.initial_covariance, d.P_nav), fix_lever_arm_b_m=d.fix_lever_arm_b_m)
+    tr = run_ekf(d.imu, d.initial, make_gravity_source("normal"), s, fixes=d.fixes).trajectory
+
+    def at(t):
+        k = int(np.argmin(np.abs(tr.t_s - t)))
+        lat, lon, _ = frames.ecef_to_geodetic(tr.r_e[k : k + 1])
+        C_nb = frames.C_en(lat, lon)[0].T @ tr.C_eb[k]
+        return np.array([np.arctan2(C_nb[2, 1], C_nb[2, 2]), -np.arcsin(C_nb[2, 0]), np.arctan2(C_nb[1, 0], C_nb[0, 0])])
+
+    return at
+
+
+@pytest.mark.parametrize("start_s, speed", [(45.0, None), (45.0, 1.0), (60.0, None)])
+def test_a_record_that_never_stops_aligns_in_motion(drive_ekf_attitude, start_s, speed):
+    """Cut before the car's next stop, the drive has no static window: the alignment in motion
+    (GNSS velocity increments against the integrated specific force, forward axis along the
+    velocity) agrees with the EKF's attitude there within its sigmas."""
+    from aidnav.io.recorded import load_recorded
+    from aidnav.io.scenario import load_scenario
+
+    over = [f"data.imu.start_s={start_s}", "data.imu.end_s=140"] + ([f"data.alignment.min_course_speed_mps={speed}"] if speed else [])
+    a = load_recorded(load_scenario(DRIVE_SCENARIO, over)).alignment
+    assert a.static_window_s is None
+    est = np.array([a.roll_rad, a.pitch_rad, a.heading_rad])
+    diff = np.angle(np.exp(1j * (est - drive_ekf_attitude(a.t_start_s))))
+    # the tilt sigma is the accelerometer bias over g (20 mg: 1.15 deg); the EKF's own is below 0.3 deg there
+    assert np.all(np.abs(diff) < 3.0 * np.hypot(a.sigma_att_n_rad, 0.3 * DEG)), (np.degrees(diff), np.degrees(a.sigma_att_n_rad))
+
+
+def test_the_course_speed_threshold_follows_the_velocity_sigma():
+    from aidnav.ins.alignment import AUTO_COURSE_SIGMA_RAD, GnssVelocity, course_speed_threshold
+
+    sig = np.full((50, 3), 0.02)
+    v = GnssVelocity(np.arange(50.0), np.zeros((50, 3)), sig)
+    assert course_speed_threshold(v) == pytest.approx(np.hypot(0.02, 0.02) / AUTO_COURSE_SIGMA_RAD)  # 0.57 m/s: walking
+    assert course_speed_threshold(GnssVelocity(v.t_s, v.v_n_mps, sig / 100), 0.05) == 0.1  # floor: twice the static speed
+
+
+def test_a_given_attitude_starts_at_the_first_sample_inside_the_fixes():
+    from aidnav.io.recorded import load_recorded
+    from aidnav.io.scenario import load_scenario
+
+    d = load_recorded(load_scenario(DRIVE_SCENARIO, ['data.initial.source="attitude"', "data.initial.rpy_deg=[1.0, -2.0, 30.0]"]))
+    assert d.initial.t_s[0] == d.imu.t_s[0] >= d.fixes.t_s[0]
+    lat, lon, _ = frames.ecef_to_geodetic(d.initial.r_e)
+    C_nb = frames.C_en(lat, lon)[0].T @ d.initial.C_eb[0]
+    np.testing.assert_allclose(C_nb, frames.C_nb_from_euler(1.0 * DEG, -2.0 * DEG, 30.0 * DEG)[0], atol=1e-7)  # NED at the antenna, 5 cm away
+    np.testing.assert_allclose(d.alignment.sigma_att_n_rad, np.array([1.0, 1.0, 5.0]) * DEG)
+    with pytest.raises(ConfigError, match="initial.rpy_deg"):
+        load_scenario(DRIVE_SCENARIO, ['data.initial.source="attitude"'])
+
+
+def test_the_reference_state_is_interpolated_to_any_epoch(tmp_path):
+    """A truth file whose epochs miss the first IMU sample (by 2e-7 s or by half a step) gives
+    the state there: Hermite position and velocity, slerped attitude of a constant turn."""
+    from types import SimpleNamespace
+
+    from aidnav.io.export import write_sensor_csv
+    from aidnav.io.recorded import _reference_state
+    from aidnav.records import ImuSamples, Trajectory
+
+    t = 1.7e9 + np.arange(0.0, 10.0, 0.1)
+    w = 0.1  # rad/s about the ECEF z axis, 20 m/s along a circle
+    r = np.column_stack([200.0 * np.cos(w * (t - t[0])) + 6.4e6, 200.0 * np.sin(w * (t - t[0])), np.zeros_like(t)])
+    v = np.column_stack([-20.0 * np.sin(w * (t - t[0])), 20.0 * np.cos(w * (t - t[0])), np.zeros_like(t)])
+    C = Rotation.from_rotvec(np.outer(w * (t - t[0]), [0.0, 0.0, 1.0])).as_matrix()
+    path = write_sensor_csv(tmp_path / "truth.csv", Trajectory(t, r, v, C))
+    for t0 in (t[10] + 2e-7, t[10] + 0.05):
+        imu = ImuSamples(np.array([t0, t0 + 0.01]), np.zeros((2, 3)), np.zeros((2, 3)))
+        s = _reference_state(SimpleNamespace(file=str(path)), tmp_path, imu)
+        dt = t0 - t[0]
+        np.testing.assert_allclose(s.r_e[0], [200.0 * np.cos(w * dt) + 6.4e6, 200.0 * np.sin(w * dt), 0.0], atol=2e-4)  # (w dt)^4 term
+        np.testing.assert_allclose(s.C_eb[0], Rotation.from_rotvec([0.0, 0.0, w * dt]).as_matrix(), atol=1e-9)
+    with pytest.raises(DataError, match=r"data\.reference: expected a truth track covering the first IMU sample"):
+        _reference_state(SimpleNamespace(file=str(path)), tmp_path, ImuSamples(np.array([t[0] - 1, t[0]]), np.zeros((2, 3)), np.zeros((2, 3))))

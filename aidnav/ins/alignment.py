@@ -23,6 +23,20 @@ Start instant
     The filter starts at the last IMU sample of the static window: the vehicle is still at
     rest (velocity known to the scatter of the GNSS velocity at rest), the levelling is fresh,
     and the heading taken a few seconds later costs only the gyro drift over those seconds.
+In motion
+    A record that never stops is aligned while it moves (:func:`motion_alignment`), at the
+    first moving GNSS epoch: over the next ``course_fixes`` epochs the velocity increments the
+    GNSS measured, ``dv_n - g_n dt``, equal the specific force the accelerometers integrated,
+    carried to the start body axes by the gyros; and the body forward axis points along the
+    velocity. Both vector sets fix the attitude (Wahba's problem, solved by SVD), the gravity
+    one the tilt and the forward one the heading. Coriolis and transport-rate terms (below
+    1e-3 m/s^2 on land) are neglected.
+Course speed
+    The course of one GNSS velocity has the sigma ``sigma_v_h / speed``. Without a configured
+    ``min_course_speed_mps`` the threshold is the speed at which that sigma is
+    :data:`AUTO_COURSE_SIGMA_RAD` for the median horizontal velocity sigma of the record
+    (:func:`course_speed_threshold`): 0.8 m/s for RTK positions differenced at 4 Hz (walking
+    speed), several m/s for a single-point receiver.
 
 Initial sigmas
 --------------
@@ -69,13 +83,18 @@ __all__ = [
     "GnssVelocity",
     "TimeOffset",
     "coarse_alignment",
+    "course_speed_threshold",
     "detect_static_window",
+    "given_attitude",
+    "motion_alignment",
     "estimate_time_offset",
     "gnss_velocity",
     "level",
     "navigation_covariance_e",
 ]
 
+AUTO_COURSE_SIGMA_RAD = 0.05
+"""Course sigma of one GNSS epoch at the automatic course-speed threshold [rad] (2.9 deg)."""
 MIN_SIGMA_V_MPS = 1e-3
 """Floor of the initial velocity sigma at rest [m/s]."""
 DEFAULT_SIGMA_V_MPS = 0.1
@@ -169,15 +188,31 @@ def detect_static_window(t_s, speed_mps, *, max_speed_mps: float = 0.05, min_dur
     DataError
         No such window.
     """
+    window = _static_window(t_s, speed_mps, max_speed_mps, min_duration_s)
+    if window is not None:
+        return window
+    raise field_error(
+        "static window", f"a span of >= {min_duration_s} s with the speed below {max_speed_mps} m/s", "none in the record", DataError
+    )
+
+
+def _static_window(t_s, speed_mps, max_speed_mps: float, min_duration_s: float) -> tuple[float, float] | None:
     t = np.asarray(t_s, dtype=float)
     still = np.asarray(speed_mps, dtype=float) < max_speed_mps
     edges = np.flatnonzero(np.diff(np.concatenate([[0], still.astype(int), [0]])))
     for a, b in zip(edges[::2], edges[1::2] - 1):
         if t[b] - t[a] >= min_duration_s:
             return float(t[a]), float(t[b])
-    raise field_error(
-        "static window", f"a span of >= {min_duration_s} s with the speed below {max_speed_mps} m/s", "none in the record", DataError
-    )
+    return None
+
+
+def course_speed_threshold(velocity: GnssVelocity, max_static_speed_mps: float = 0.05) -> float:
+    """Speed above which the GNSS course is the body heading [m/s] (module notes, "Course speed").
+
+    ``median(sigma_v_h) / AUTO_COURSE_SIGMA_RAD``, at least twice ``max_static_speed_mps``.
+    """
+    sigma_h = np.hypot(velocity.sigma_v_n_mps[:, 0], velocity.sigma_v_n_mps[:, 1])
+    return float(max(np.median(sigma_h) / AUTO_COURSE_SIGMA_RAD, 2.0 * max_static_speed_mps))
 
 
 def level(f_b) -> tuple[float, float]:
@@ -239,14 +274,16 @@ class Alignment:
         One-sigma of the error angle about north, east, down [rad] (tilts, heading).
     roll_rad, pitch_rad, heading_rad : float
         Attitude at the start instant [rad].
-    static_window_s : (float, float)
-        First and last GNSS epoch of the static window [s].
+    static_window_s : (float, float) or None
+        First and last GNSS epoch of the static window [s]; None for an alignment in motion or
+        a given attitude.
     course_t_s : (m,) ndarray
         Epochs of the GNSS velocities the heading was taken from [s].
     gyro_static_mean_b_radps : (3,) ndarray
-        Mean gyro output over the static window (bias plus Earth rate) [rad/s], body axes.
+        Mean gyro output over the static window (bias plus Earth rate) [rad/s], body axes
+        (zeros without a static window).
     f_static_mean_b_mps2 : (3,) ndarray
-        Mean specific force over the static window [m/s^2], body axes.
+        Mean specific force over the static window [m/s^2], body axes (NaN without one).
     """
 
     initial: Trajectory
@@ -257,7 +294,7 @@ class Alignment:
     roll_rad: float
     pitch_rad: float
     heading_rad: float
-    static_window_s: tuple[float, float]
+    static_window_s: tuple[float, float] | None
     course_t_s: np.ndarray
     gyro_static_mean_b_radps: np.ndarray
     f_static_mean_b_mps2: np.ndarray
@@ -275,13 +312,15 @@ def coarse_alignment(
     *,
     lever_arm_b_m=(0.0, 0.0, 0.0),
     accel_bias_sigma_mps2: float = 0.0,
+    gyro_bias_sigma_radps: float = 0.0,
     max_static_speed_mps: float = 0.05,
     min_static_s: float = 5.0,
-    min_course_speed_mps: float = 3.0,
+    min_course_speed_mps: float | None = None,
     course_fixes: int = 8,
     sideslip_sigma_rad: float = 0.01,
 ) -> Alignment:
-    """Initial state of a land vehicle from its first static window and its first motion.
+    """Initial state of a land vehicle from its first static window and its first motion, or
+    (a record without a static window) from its motion alone (:func:`motion_alignment`).
 
     Parameters
     ----------
@@ -295,10 +334,13 @@ def coarse_alignment(
         Antenna position relative to the IMU, body axes [m].
     accel_bias_sigma_mps2 : float
         Sigma of a horizontal accelerometer bias [m/s^2]; it tilts the levelling by ``b / g``.
+    gyro_bias_sigma_radps : float
+        Sigma of the gyro bias [rad/s], for the heading drift of an alignment in motion.
     max_static_speed_mps, min_static_s : float
         Static-window detection (:func:`detect_static_window`).
-    min_course_speed_mps : float
-        Speed above which the velocity heading is taken as the body heading [m/s].
+    min_course_speed_mps : float, optional
+        Speed above which the velocity heading is taken as the body heading [m/s]; None:
+        :func:`course_speed_threshold`.
     course_fixes : int
         Number of velocity epochs above that speed averaged for the heading.
     sideslip_sigma_rad : float
@@ -307,19 +349,26 @@ def coarse_alignment(
     Returns
     -------
     Alignment
-        The state at the last IMU sample of the static window.
+        The state at the last IMU sample of the static window (at the first moving epoch
+        without one).
 
     Raises
     ------
     DataError
-        No static window, the IMU not covering it, or too few moving epochs after it.
+        The IMU not covering the static window, or too few moving epochs after it.
     """
     lever = np.asarray(lever_arm_b_m, dtype=float).reshape(3)
     t_imu = imu.t_s
+    if min_course_speed_mps is None:
+        min_course_speed_mps = course_speed_threshold(velocity, max_static_speed_mps)
     span = (velocity.t_s >= t_imu[0]) & (velocity.t_s <= t_imu[-1])
-    t_a, t_b = detect_static_window(
-        velocity.t_s[span], velocity.speed_mps[span], max_speed_mps=max_static_speed_mps, min_duration_s=min_static_s
-    )
+    window = _static_window(velocity.t_s[span], velocity.speed_mps[span], max_static_speed_mps, min_static_s)
+    if window is None:
+        return motion_alignment(
+            imu, fixes, velocity, lever_arm_b_m=lever, accel_bias_sigma_mps2=accel_bias_sigma_mps2, gyro_bias_sigma_radps=gyro_bias_sigma_radps,
+            min_course_speed_mps=min_course_speed_mps, course_fixes=course_fixes, sideslip_sigma_rad=sideslip_sigma_rad,
+        )  # fmt: skip
+    t_a, t_b = window
     static = (t_imu >= t_a) & (t_imu <= t_b)
     if static.sum() < 10 or t_imu[static][-1] - t_imu[static][0] < 0.5 * min_static_s:
         raise field_error(
@@ -358,12 +407,8 @@ def coarse_alignment(
 
     # state at the start instant
     C_nb = frames.C_nb_from_euler(roll, pitch, head)[0]
-    r_ant = np.array([np.interp(t0, fixes.t_s, fixes.r_e[:, j]) for j in range(3)])
-    C_en = frames.C_en_at(r_ant[None])[0]
-    C_eb = C_en @ C_nb
-    r_e = r_ant - C_eb @ lever
-    v_n = np.array([np.interp(t0, velocity.t_s, velocity.v_n_mps[:, j]) for j in range(3)])
-    v_e = C_en @ v_n
+    initial, v_n, sigma_pos = _state_at(t0, fixes, velocity, C_nb, lever)
+    r_e = initial.r_e[0]
 
     # tilt about north and east: the horizontal body axes rotated by the heading (a small
     # tilt error about body x / y is the error of the mean f_y / f_x over g)
@@ -372,12 +417,10 @@ def coarse_alignment(
     c, s = np.cos(head), np.sin(head)
     sigma_tilt_n = np.sqrt(np.array([c * c, s * s]) * sigma_tilt_b[0] ** 2 + np.array([s * s, c * c]) * sigma_tilt_b[1] ** 2)
     sigma_att = np.array([sigma_tilt_n[0], sigma_tilt_n[1], sigma_head])
-    sigma_pos = np.array([np.interp(t0, fixes.t_s, fixes.sigma_n_m[:, j]) for j in range(3)])
     sigma_pos = np.sqrt(sigma_pos**2 + (np.linalg.norm(lever[:2]) * sigma_head) ** 2)
     v_static = velocity.v_n_mps[(velocity.t_s >= t_a) & (velocity.t_s <= t_b)]
     sigma_vel = np.maximum(v_static.std(axis=0) if len(v_static) > 1 else np.abs(v_n), MIN_SIGMA_V_MPS)
 
-    initial = Trajectory(np.array([t0]), r_e[None], v_e[None], C_eb[None])
     return Alignment(
         initial=initial,
         P_nav=navigation_covariance_e(r_e, sigma_pos, sigma_vel, sigma_att),
@@ -392,6 +435,146 @@ def coarse_alignment(
         gyro_static_mean_b_radps=w_mean,
         f_static_mean_b_mps2=f_mean,
     )
+
+
+def _state_at(t0: float, fixes: PositionFixes, velocity: GnssVelocity, C_nb: np.ndarray, lever: np.ndarray):
+    """The IMU's state at ``t0`` from the antenna track and an attitude ``C_nb``; the NED
+    velocity and the fix sigma there."""
+    r_ant = np.array([np.interp(t0, fixes.t_s, fixes.r_e[:, j]) for j in range(3)])
+    C_en = frames.C_en_at(r_ant[None])[0]
+    C_eb = C_en @ C_nb
+    v_n = np.array([np.interp(t0, velocity.t_s, velocity.v_n_mps[:, j]) for j in range(3)])
+    sigma_pos = np.array([np.interp(t0, fixes.t_s, fixes.sigma_n_m[:, j]) for j in range(3)])
+    return Trajectory(np.array([t0]), (r_ant - C_eb @ lever)[None], (C_en @ v_n)[None], C_eb[None]), v_n, sigma_pos
+
+
+def _wahba(n_vectors: np.ndarray, b_vectors: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """The rotation ``C`` minimising ``sum w |n - C b|^2`` over unit vector pairs (SVD solution)."""
+    n = n_vectors / np.linalg.norm(n_vectors, axis=1, keepdims=True)
+    b = b_vectors / np.linalg.norm(b_vectors, axis=1, keepdims=True)
+    U, _, Vt = np.linalg.svd(np.einsum("k,ki,kj->ij", weights, n, b))
+    return U @ np.diag([1.0, 1.0, np.linalg.det(U) * np.linalg.det(Vt)]) @ Vt
+
+
+def _euler(C_nb: np.ndarray) -> tuple[float, float, float]:
+    """Roll, pitch, heading [rad] of ``C_nb`` (z-y-x convention of :func:`aidnav.frames.C_nb_from_euler`)."""
+    return float(np.arctan2(C_nb[2, 1], C_nb[2, 2])), float(-np.arcsin(np.clip(C_nb[2, 0], -1.0, 1.0))), float(np.arctan2(C_nb[1, 0], C_nb[0, 0]))
+
+
+def motion_alignment(
+    imu: ImuSamples,
+    fixes: PositionFixes,
+    velocity: GnssVelocity,
+    *,
+    lever_arm_b_m=(0.0, 0.0, 0.0),
+    accel_bias_sigma_mps2: float = 0.0,
+    gyro_bias_sigma_radps: float = 0.0,
+    min_course_speed_mps: float | None = None,
+    course_fixes: int = 8,
+    sideslip_sigma_rad: float = 0.01,
+) -> Alignment:
+    """Initial state of a moving land vehicle or pedestrian from GNSS velocity (module notes, "In motion").
+
+    Parameters
+    ----------
+    imu, fixes, velocity, lever_arm_b_m, accel_bias_sigma_mps2, sideslip_sigma_rad
+        As :func:`coarse_alignment`.
+    gyro_bias_sigma_radps : float
+        Gyro bias sigma [rad/s]: the body rotation over the window drifts by it.
+    min_course_speed_mps : float, optional
+        Speed above which the forward axis is along the velocity [m/s]; None:
+        :func:`course_speed_threshold`.
+    course_fixes : int
+        Consecutive GNSS epochs above that speed used (at least 2).
+
+    Returns
+    -------
+    Alignment
+        The state at the first IMU sample at or after the first of those epochs.
+
+    Raises
+    ------
+    DataError
+        No run of ``course_fixes`` consecutive epochs above the speed inside the IMU record.
+    """
+    lever = np.asarray(lever_arm_b_m, dtype=float).reshape(3)
+    if min_course_speed_mps is None:
+        min_course_speed_mps = course_speed_threshold(velocity)
+    n_use = max(int(course_fixes), 2)
+    t_v, t_imu = velocity.t_s, imu.t_s
+    moving = (velocity.speed_mps > min_course_speed_mps) & (t_v >= t_imu[0]) & (t_v < t_imu[-1])
+    dt_v = float(np.median(np.diff(t_v)))
+    run = np.convolve(moving.astype(int), np.ones(n_use, int), mode="valid") == n_use
+    gaps = np.concatenate([np.diff(t_v) > 1.5 * dt_v, [True]])
+    ok = np.flatnonzero(run & ~np.array([gaps[j : j + n_use - 1].any() for j in range(len(run))]))
+    if not len(ok):
+        raise field_error("velocity", f"{n_use} consecutive epochs above {min_course_speed_mps:.3g} m/s inside the IMU record", "none", DataError)
+    use = np.arange(ok[0], ok[0] + n_use)
+    t_c = t_v[use]
+    k0 = int(np.searchsorted(t_imu, t_c[0]))
+    k1 = int(np.searchsorted(t_imu, t_c[-1]))
+    t0 = float(t_imu[k0])
+    C_rel = _relative_rotations(imu, k0, k1, np.zeros(3))  # C_b0_bk
+    f_b0 = np.einsum("kij,kj->ki", C_rel, imu.f_b[k0 : k1 + 1])
+    tt = t_imu[k0 : k1 + 1]
+    dv_b0 = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (f_b0[1:] + f_b0[:-1]) * np.diff(tt)[:, None], axis=0)])
+    g = float(np.linalg.norm(gravity(NormalField(), fixes.r_e[:1])[0]))
+    span = t_c[-1] - t_c[0]
+    # gravity pair: the velocity change less gravity = the integrated specific force (NED / b0)
+    n_g = velocity.v_n_mps[use[-1]] - velocity.v_n_mps[use[0]] - np.array([0.0, 0.0, g]) * span
+    b_g = np.array([np.interp(t_c[-1], tt, dv_b0[:, j]) - np.interp(t_c[0], tt, dv_b0[:, j]) for j in range(3)])
+    sigma_v = velocity.sigma_v_n_mps[use]
+    sigma_tilt = float(np.sqrt(np.sum(sigma_v[[0, -1], :2] ** 2) / 2.0 + (accel_bias_sigma_mps2 * span) ** 2) / (g * span))
+    # forward pairs: the body x axis along the velocity
+    k_c = np.clip(np.searchsorted(t_imu, t_c) - k0, 0, k1 - k0)
+    b_f = C_rel[k_c][:, :, 0]
+    v_h = velocity.speed_mps[use]
+    sigma_course = np.hypot(sigma_v[:, 0], sigma_v[:, 1]) / v_h
+    sigma_fwd = np.sqrt(sigma_course**2 + sideslip_sigma_rad**2)
+    C_nb = _wahba(np.vstack([n_g, velocity.v_n_mps[use]]), np.vstack([b_g, b_f]), np.concatenate([[sigma_tilt**-2], sigma_fwd**-2]))
+    roll, pitch, head = _euler(C_nb)
+    sigma_head = float(np.sqrt(np.mean(sigma_course**2) / n_use + sideslip_sigma_rad**2 + (gyro_bias_sigma_radps * span) ** 2))
+    initial, v_n, sigma_pos = _state_at(t0, fixes, velocity, C_nb, lever)
+    sigma_att = np.array([sigma_tilt, sigma_tilt, sigma_head])
+    sigma_pos = np.sqrt(sigma_pos**2 + (np.linalg.norm(lever[:2]) * sigma_head) ** 2)
+    sigma_vel = np.maximum(np.array([np.interp(t0, t_v, velocity.sigma_v_n_mps[:, j]) for j in range(3)]), MIN_SIGMA_V_MPS)
+    return Alignment(
+        initial=initial, P_nav=navigation_covariance_e(initial.r_e[0], sigma_pos, sigma_vel, sigma_att), sigma_pos_n_m=sigma_pos,
+        sigma_vel_n_mps=sigma_vel, sigma_att_n_rad=sigma_att, roll_rad=roll, pitch_rad=pitch, heading_rad=head, static_window_s=None,
+        course_t_s=t_c, gyro_static_mean_b_radps=np.zeros(3), f_static_mean_b_mps2=np.full(3, np.nan),
+    )  # fmt: skip
+
+
+def given_attitude(imu: ImuSamples, fixes: PositionFixes, velocity: GnssVelocity, rpy_rad, sigma_att_n_rad, *, lever_arm_b_m=(0.0, 0.0, 0.0)) -> Alignment:
+    """Initial state from a known attitude at the first IMU sample inside the GNSS track.
+
+    Parameters
+    ----------
+    imu, fixes, velocity, lever_arm_b_m
+        As :func:`coarse_alignment`.
+    rpy_rad : (3,) array_like
+        Roll, pitch, heading of the body [rad] at that sample.
+    sigma_att_n_rad : (3,) array_like
+        Sigma of the error angle about north, east, down [rad].
+
+    Raises
+    ------
+    DataError
+        No IMU sample inside the GNSS track.
+    """
+    k = np.flatnonzero((imu.t_s >= fixes.t_s[0]) & (imu.t_s <= fixes.t_s[-1]))
+    if not len(k):
+        raise field_error("fixes", f"a track overlapping the IMU record [{imu.t_s[0]!r}, {imu.t_s[-1]!r}] s", f"[{fixes.t_s[0]!r}, {fixes.t_s[-1]!r}] s", DataError)
+    t0 = float(imu.t_s[k[0]])
+    roll, pitch, head = (float(a) for a in rpy_rad)
+    initial, _, sigma_pos = _state_at(t0, fixes, velocity, frames.C_nb_from_euler(roll, pitch, head)[0], np.asarray(lever_arm_b_m, dtype=float))
+    sigma_att = np.asarray(sigma_att_n_rad, dtype=float)
+    sigma_vel = np.maximum(np.array([np.interp(t0, velocity.t_s, velocity.sigma_v_n_mps[:, j]) for j in range(3)]), MIN_SIGMA_V_MPS)
+    return Alignment(
+        initial=initial, P_nav=navigation_covariance_e(initial.r_e[0], sigma_pos, sigma_vel, sigma_att), sigma_pos_n_m=sigma_pos,
+        sigma_vel_n_mps=sigma_vel, sigma_att_n_rad=sigma_att, roll_rad=roll, pitch_rad=pitch, heading_rad=head, static_window_s=None,
+        course_t_s=np.array([t0]), gyro_static_mean_b_radps=np.zeros(3), f_static_mean_b_mps2=np.full(3, np.nan),
+    )  # fmt: skip
 
 
 # ----------------------------------------------------------------------------- time offset

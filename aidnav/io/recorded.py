@@ -37,10 +37,11 @@ from pathlib import Path
 import numpy as np
 from pydantic import ValidationError
 from scipy.interpolate import CubicHermiteSpline
+from scipy.spatial.transform import Rotation, Slerp
 
 from aidnav import frames, units
 from aidnav.errors import ConfigError, DataError, field_error
-from aidnav.ins.alignment import Alignment, GnssVelocity, coarse_alignment, gnss_velocity
+from aidnav.ins.alignment import Alignment, GnssVelocity, coarse_alignment, given_attitude, gnss_velocity
 from aidnav.io.export import read_sensor_file
 from aidnav.io.readers import ImuLogSpec, read_imu_log, read_rtklib_pos
 from aidnav.io.receivers import read_nmea, read_ubx_nav_pvt
@@ -388,12 +389,17 @@ def _reference(cfg, base_dir, imu: ImuSamples) -> ReferenceTrack:
 
 
 def _reference_state(cfg, base_dir, imu: ImuSamples) -> Trajectory:
-    """The reference truth's state at the first IMU sample (which must be one of its epochs)."""
+    """The reference truth's state at the first IMU sample: position and velocity by cubic
+    Hermite interpolation (:func:`interpolate_track`), attitude by spherical linear
+    interpolation between the neighbouring epochs."""
     truth = read_sensor_file(resolve_data_file("reference", cfg.file, base_dir), "truth")
-    j = int(np.argmin(np.abs(truth.t_s - imu.t_s[0])))
-    if abs(truth.t_s[j] - imu.t_s[0]) > 1e-9 * max(1.0, abs(imu.t_s[0])):
-        raise field_error("data.reference", f"an epoch at the first IMU sample t = {float(imu.t_s[0])!r} s", f"nearest {float(truth.t_s[j])!r} s", DataError)
-    return truth.take(slice(j, j + 1))
+    t0 = float(imu.t_s[0])
+    if not truth.t_s[0] <= t0 <= truth.t_s[-1]:
+        raise field_error("data.reference", f"a truth track covering the first IMU sample t = {t0!r} s", f"[{truth.t_s[0]!r}, {truth.t_s[-1]!r}] s", DataError)
+    _, r, v = interpolate_track(truth.t_s, truth.r_e, truth.v_e, np.array([t0]))
+    j = int(np.clip(np.searchsorted(truth.t_s, t0), 1, len(truth.t_s) - 1))
+    slerp = Slerp(truth.t_s[j - 1 : j + 1], Rotation.from_matrix(truth.C_eb[j - 1 : j + 1]))
+    return Trajectory(np.array([t0]), r, v, slerp([t0]).as_matrix())
 
 
 def _read_optional(key: str, cfg, base_dir):
@@ -459,18 +465,25 @@ def load_recorded(cfg, base_dir=".") -> RecordedData:
 
     a = data.alignment
     p = imu_params(cfg.sensors.imu)
-    alignment = coarse_alignment(
-        imu,
-        fixes,
-        velocity,
-        lever_arm_b_m=data.fixes.lever_arm_b_m,
-        accel_bias_sigma_mps2=float(np.max(np.asarray(p.accel.bias)[:2])),
-        max_static_speed_mps=a.max_static_speed_mps,
-        min_static_s=a.min_static_s,
-        min_course_speed_mps=a.min_course_speed_mps,
-        course_fixes=a.course_fixes,
-        sideslip_sigma_rad=a.sideslip_deg * units.DEG,
-    )
+    if data.initial.source == "attitude":
+        alignment = given_attitude(
+            imu, fixes, velocity, np.asarray(data.initial.rpy_deg) * units.DEG, np.asarray(data.initial.sigma_att_deg) * units.DEG,
+            lever_arm_b_m=data.fixes.lever_arm_b_m,
+        )  # fmt: skip
+    else:
+        alignment = coarse_alignment(
+            imu,
+            fixes,
+            velocity,
+            lever_arm_b_m=data.fixes.lever_arm_b_m,
+            accel_bias_sigma_mps2=float(np.max(np.asarray(p.accel.bias)[:2])),
+            gyro_bias_sigma_radps=float(np.max(np.asarray(p.gyro.bias))),
+            max_static_speed_mps=a.max_static_speed_mps,
+            min_static_s=a.min_static_s,
+            min_course_speed_mps=a.min_course_speed_mps,
+            course_fixes=a.course_fixes,
+            sideslip_sigma_rad=a.sideslip_deg * units.DEG,
+        )
     bias = alignment.gyro_static_mean_b_radps if a.remove_static_gyro_bias else np.zeros(3)
     imu = _cut(imu, int(np.searchsorted(imu.t_s, alignment.t_start_s)), cfg.scenario.duration_s)
     imu = ImuSamples(imu.t_s, imu.f_b, imu.omega_ib_b - bias)

@@ -274,15 +274,31 @@ class InitialConfig(_Table):
 
     Attributes
     ----------
-    source : {"alignment", "reference"}
-        ``alignment``: the coarse alignment of ``[data.alignment]`` (a land vehicle at rest,
-        then moving), with its covariance as the navigation block of the filters' ``P0``;
-        ``reference``: the ``[data.reference]`` truth (an aidnav truth file, with attitude) at
-        the first IMU sample, with the filters' own ``P0`` -- the start of a simulated run, for
-        re-running a simulation from its exported files.
+    source : {"alignment", "reference", "attitude"}
+        ``alignment``: the coarse alignment of ``[data.alignment]`` (a land vehicle or a
+        pedestrian: at rest, then moving, or moving only), with its covariance as the
+        navigation block of the filters' ``P0``; ``reference``: the ``[data.reference]``
+        truth (an aidnav truth file, with attitude) interpolated to the first IMU sample, with
+        the filters' own ``P0`` -- the start of a simulated run, for re-running a simulation
+        from its exported files; ``attitude``: ``rpy_deg`` at the first IMU sample inside the
+        fixes, position and velocity from the fixes.
+    rpy_deg : (3,) float, optional
+        Roll, pitch, heading [deg] (``source = "attitude"``).
+    sigma_att_deg : (3,) float
+        Sigma of the attitude error about north, east, down [deg] (``source = "attitude"``).
     """
 
-    source: Literal["alignment", "reference"] = "alignment"
+    source: Literal["alignment", "reference", "attitude"] = "alignment"
+    rpy_deg: Vector3 | None = None
+    sigma_att_deg: Vector3 = [1.0, 1.0, 5.0]
+
+    @model_validator(mode="after")
+    def _attitude(self) -> InitialConfig:
+        if (self.source == "attitude") != (self.rpy_deg is not None):
+            raise field_error("initial.rpy_deg", "roll, pitch, heading exactly when source = 'attitude'", self.rpy_deg)
+        if not all(0.0 < x <= 180.0 for x in self.sigma_att_deg):
+            raise field_error("initial.sigma_att_deg", "sigmas in (0, 180] deg", list(self.sigma_att_deg))
+        return self
 
 
 class AlignmentConfig(_Table):
@@ -294,8 +310,11 @@ class AlignmentConfig(_Table):
         GNSS speed below which the vehicle is at rest [m/s].
     min_static_s : float
         Shortest static window [s].
-    min_course_speed_mps : float
-        Speed above which the GNSS course is the body heading [m/s].
+    min_course_speed_mps : float, optional
+        Speed above which the GNSS course is the body heading [m/s]; not given: the speed at
+        which one epoch's course sigma is 0.05 rad
+        (:func:`aidnav.ins.alignment.course_speed_threshold`; 0.8 m/s for RTK at 4 Hz). A
+        record without a static window is aligned in motion above it.
     course_fixes : int
         GNSS epochs averaged for the heading.
     sideslip_deg : float
@@ -307,7 +326,7 @@ class AlignmentConfig(_Table):
 
     max_static_speed_mps: float = Field(0.05, gt=0.0, le=1.0)
     min_static_s: float = Field(5.0, gt=0.0)
-    min_course_speed_mps: float = Field(3.0, gt=0.0)
+    min_course_speed_mps: float | None = Field(None, gt=0.0)
     course_fixes: int = Field(8, ge=1)
     sideslip_deg: float = Field(0.5, ge=0.0, le=10.0)
     remove_static_gyro_bias: bool = True
@@ -326,7 +345,7 @@ class DataConfig(_Table):
 
     @model_validator(mode="after")
     def _initialisable(self) -> DataConfig:
-        if self.initial.source == "alignment" and self.fixes is None:
+        if self.initial.source in ("alignment", "attitude") and self.fixes is None:
             raise field_error("fixes", "a [data.fixes] table (the alignment needs the GNSS track)", None)
         if self.initial.source == "reference" and (self.reference is None or self.reference.format == "rtklib-pos"):
             raise field_error(
