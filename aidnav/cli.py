@@ -7,7 +7,7 @@
     aidnav allan LOG [--out DIR] [--imu KEY=VALUE ...]
     aidnav studies grafarend1979 --out DIR [--no-modern]
     aidnav studies vertical SCENARIO.toml --out DIR [--tau S] [--set ...]
-    aidnav studies outages SCENARIO.toml --out DIR [--lengths S ...] [--set ...]
+    aidnav studies outages SCENARIO.toml --out DIR [--lengths S ...] [--gap START END] [--settle S] [--tail S] [--max-gaps N] [--set ...]
     aidnav studies gradiometer-class SCENARIO.toml --out DIR [--scales S ...] [--target X] [--seeds N] [--workers K] [--scheduler ADDRESS] [--set ...]
     aidnav report DIR
     aidnav budget SCENARIO.toml --out DIR [--estimator NAME] [--set ...]
@@ -194,7 +194,8 @@ def _studies_outages(args: argparse.Namespace) -> int:
     from aidnav.analysis.outages import outages_study
 
     cfg = load_scenario(args.scenario, args.set)
-    outages_study(cfg, args.out, lengths_s=args.lengths, progress=print)
+    outages_study(cfg, args.out, lengths_s=args.lengths, progress=print, settle_s=args.settle, tail_s=args.tail, max_gaps=args.max_gaps,
+                  gaps_s=None if args.gap is None else [args.gap])  # fmt: skip
     print(f"study: {args.out / 'outages.json'}")
     return EXIT_OK
 
@@ -249,6 +250,10 @@ def _add_studies(commands: argparse._SubParsersAction) -> None:
         "DIR/outages.json.",
     )
     o.add_argument("--lengths", type=float, nargs="+", default=[15.0, 30.0, 60.0], metavar="S", help="gap lengths [s] (default 15 30 60)")
+    o.add_argument("--settle", type=float, default=60.0, metavar="S", help="fixes kept from the start before the first gap [s] (default 60)")
+    o.add_argument("--tail", type=float, default=20.0, metavar="S", help="fixes kept after the last gap [s] (default 20)")
+    o.add_argument("--max-gaps", type=int, default=8, metavar="N", help="gaps per length at most (default 8)")
+    o.add_argument("--gap", type=float, nargs=2, metavar=("START", "END"), help="one chosen gap [s from the first IMU sample] instead of --lengths")
     c = _add_scenario_command(
         studies,
         "gradiometer-class",

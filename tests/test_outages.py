@@ -80,3 +80,30 @@ def test_real_drive_smoothers_cut_the_gap_error_and_the_ekf_sigma_covers(tmp_pat
             assert entry[smoother]["median_m"] * 3.0 <= ekf["median_m"], (length, smoother, entry[smoother]["median_m"], ekf["median_m"])
     # longer gaps, larger drift
     assert result["15"]["ekf"]["median_m"] < result["30"]["ekf"]["median_m"] < result["60"]["ekf"]["median_m"]
+
+
+def test_recorded_data_honours_the_configured_outages():
+    """``sensors.fixes.outages_s`` removes the fixes of recorded data too, in seconds from the first IMU sample."""
+    from aidnav.io.recorded import load_recorded
+
+    full = load_recorded(load_scenario("scenarios/real-drive.toml"))
+    cut = load_recorded(load_scenario("scenarios/real-drive.toml", ["sensors.fixes.outages_s=[[100.0, 130.0], [300.0, 315.0]]"]))
+    t = cut.fixes.t_s - cut.imu.t_s[0]
+    assert not np.any(((t >= 100.0) & (t < 130.0)) | ((t >= 300.0) & (t < 315.0)))
+    assert len(full.fixes) - len(cut.fixes) == 45 * 4  # 4 Hz
+    np.testing.assert_array_equal(full.imu.t_s, cut.imu.t_s)
+
+
+def test_a_length_that_does_not_fit_is_skipped_and_a_chosen_gap_is_scored(tmp_path):
+    cfg = load_scenario("scenarios/cruise-fixes.toml", ["scenario.duration_s=400", "sensors.fixes.interval_s=1", "estimators.ekf-normal-gravity.covariance_step_s=1.0"])
+    cfg = cfg.model_copy(update={"estimators": {"ekf": cfg.estimators["ekf-normal-gravity"]}})
+    lines = []
+    result = outages_study(cfg, tmp_path, lengths_s=(15.0, 600.0), progress=lines.append, settle_s=30.0)
+    assert json.loads((tmp_path / "outages.json").read_text()) == result
+    assert result["15"]["ekf"]["gaps_s"][0][0] >= 30.0  # the settle margin as given, relative times
+    reason = result["600"]["skipped"]
+    assert "fits between 30.0 s and" in reason and "600.0 s" in reason and any("skipped" in l for l in lines)
+    chosen = outages_study(cfg, tmp_path, gaps_s=[(100.0, 130.0)])
+    assert list(chosen) == ["chosen"] and chosen["chosen"]["ekf"]["gaps_s"] == [[100.0, 130.0]]
+    with pytest.raises(ConfigError, match=r"outages\.gap: expected start < end within the fixes"):
+        outages_study(cfg, tmp_path, gaps_s=[(390.0, 500.0)])

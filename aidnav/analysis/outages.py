@@ -11,7 +11,10 @@ Windows
 For a gap length ``L`` the windows are ``L`` long and separated by ``R = max(L, 30 s)`` of fixes
 (for the filter to settle again), laid end to end from ``settle_s`` after the first fix to
 ``tail_s`` before the last one (a smoother needs fixes after the gap), at most ``max_gaps``
-of them, centred in that span.
+of them, centred in that span (``settle_s``, ``tail_s`` and ``max_gaps`` are arguments of the
+study). A length that does not fit is skipped with the reason in its entry; the others are
+still run and written. Instead of lengths, the study takes chosen gaps (``gaps_s``, in seconds
+from the first IMU sample).
 
 Scores
 ------
@@ -54,7 +57,8 @@ def outage_windows(t_first_s: float, t_last_s: float, length_s: float, *, settle
     n = min(max_gaps, int(np.floor((b - a + recovery) / (length_s + recovery))))
     if n < 1:
         raise ConfigError(
-            f"outages.length_s: expected a gap that fits between {a:.1f} s and {b:.1f} s of the record, got {length_s!r} s"
+            f"outages.length_s: expected a gap that fits between {a:.1f} s and {b:.1f} s of the record "
+            f"({settle_s:g} s to settle, {tail_s:g} s after), got {length_s!r} s"
         )
     used = n * length_s + (n - 1) * recovery
     start = a + 0.5 * (b - a - used)
@@ -90,7 +94,9 @@ def score_gaps(t_s: np.ndarray, dr_n_m: np.ndarray, sigma_r_n_m: np.ndarray | No
     return out
 
 
-def outages_study(cfg, out_dir: Path, lengths_s=(15.0, 30.0, 60.0), progress=None) -> dict:
+def outages_study(
+    cfg, out_dir: Path, lengths_s=(15.0, 30.0, 60.0), progress=None, *, settle_s: float = 60.0, tail_s: float = 20.0, max_gaps: int = 8, gaps_s=None
+) -> dict:
     """Run the study on a scenario and write ``out_dir/outages.json``.
 
     Parameters
@@ -101,12 +107,22 @@ def outages_study(cfg, out_dir: Path, lengths_s=(15.0, 30.0, 60.0), progress=Non
     lengths_s : sequence of float
         Gap lengths [s].
     progress : callable, optional
-        Called with one line of text per finished gap length.
+        Called with one line of text per finished (or skipped) gap length.
+    settle_s, tail_s, max_gaps
+        Window layout (:func:`outage_windows`).
+    gaps_s : sequence of (float, float), optional
+        Chosen gaps ``[start_s, end_s)`` in seconds from the first IMU sample, scored as one
+        entry ``"chosen"`` instead of the lengths.
 
     Returns
     -------
     dict
-        The content of ``outages.json``.
+        The content of ``outages.json``; a skipped length has ``{"skipped": reason}``.
+
+    Raises
+    ------
+    ConfigError
+        No fixes, no reference, or a chosen gap outside the record.
     """
     from aidnav.pipeline import build_inputs, run_estimators  # the heavy stages load when the study runs
 
@@ -115,20 +131,36 @@ def outages_study(cfg, out_dir: Path, lengths_s=(15.0, 30.0, 60.0), progress=Non
         raise ConfigError(f"outages: expected a scenario with at least 2 position fixes, got {0 if data.fixes is None else len(data.fixes)}")
     if data.recorded and data.reference is None:
         raise ConfigError("outages: expected a reference to score against ([data.reference] for recorded data), got none")
-    t_origin = float(data.imu.t_s[0])  # gap times are reported from the start of the IMU record
-    t0 = max(float(data.fixes.t_s[0]), t_origin)
-    t1 = min(float(data.fixes.t_s[-1]), float(data.imu.t_s[-1]))
+    t_origin = float(data.imu.t_s[0])  # gap times are counted from the start of the IMU record
+    t0 = max(float(data.fixes.t_s[0]), t_origin) - t_origin
+    t1 = min(float(data.fixes.t_s[-1]), float(data.imu.t_s[-1])) - t_origin
+    if gaps_s is not None:
+        chosen = [(float(a), float(b)) for a, b in gaps_s]
+        for a, b in chosen:
+            if not t0 <= a < b <= t1:
+                raise ConfigError(f"outages.gap: expected start < end within the fixes, {t0:.1f} to {t1:.1f} s of the record, got [{a!r}, {b!r}] s")
+        plans = {"chosen": chosen}
+    else:
+        plans = {}
+        for length in lengths_s:
+            try:
+                plans[f"{length:g}"] = outage_windows(t0, t1, float(length), settle_s=settle_s, tail_s=tail_s, max_gaps=max_gaps)
+            except ConfigError as exc:
+                plans[f"{length:g}"] = str(exc)
     result = {}
-    for length in lengths_s:
-        windows = outage_windows(t0, t1, float(length))
-        windows_rel = [(a - t_origin, b - t_origin) for a, b in windows]
-        gapped = replace(data, fixes=without_fixes(data.fixes, windows))
+    for key, windows in plans.items():
+        if isinstance(windows, str):
+            result[key] = {"skipped": windows}
+            if progress is not None:
+                progress(f"{key} s gaps: skipped: {windows}")
+            continue
+        gapped = replace(data, fixes=without_fixes(data.fixes, [(a + t_origin, b + t_origin) for a, b in windows]))
         entry = {}
         for name, arrays, _ in run_estimators(cfg, truth, gapped):
-            entry[name] = score_gaps(arrays["t_s"] - t_origin, arrays["dr_n_m"], arrays.get("sigma_r_n_m"), windows_rel)
-        result[f"{length:g}"] = entry
+            entry[name] = score_gaps(arrays["t_s"] - t_origin, arrays["dr_n_m"], arrays.get("sigma_r_n_m"), windows)
+        result[key] = entry
         if progress is not None:
-            progress(f"{length:g} s gaps: " + ", ".join(f"{n} median {v['median_m']:.3g} m" for n, v in entry.items()))
+            progress(f"{key} gaps: " + ", ".join(f"{n} median {v['median_m']:.3g} m" for n, v in entry.items()))
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out_dir / "outages.json", result)

@@ -103,7 +103,8 @@ class RecordedData:
         Starting at the alignment instant (``initial.t_s[0] == imu.t_s[0]``), static gyro
         mean removed if so configured.
     fixes : PositionFixes or None
-        Antenna positions with their (scaled) sigmas.
+        Antenna positions with their (scaled) sigmas, without those inside the
+        ``sensors.fixes.outages_s`` windows (seconds from ``imu.t_s[0]``).
     baro, gradiometer : optional records
     reference : ReferenceTrack or None
     fix_lever_arm_b_m : (3,) ndarray
@@ -407,6 +408,17 @@ def _read_optional(key: str, cfg, base_dir):
     return read_sensor_file(resolve_data_file(key, cfg.file, base_dir), key) if cfg is not None else None
 
 
+def _without_outages(fixes: PositionFixes | None, outages_s, t0_s: float) -> PositionFixes | None:
+    """The fixes outside the ``sensors.fixes.outages_s`` windows ``[start_s, end_s)``, in seconds from ``t0_s``."""
+    if fixes is None or not outages_s:
+        return fixes
+    t = fixes.t_s - t0_s
+    keep = np.ones(len(fixes), bool)
+    for start, end in outages_s:
+        keep &= ~((t >= start) & (t < end))
+    return fixes.take(keep)
+
+
 def _cut(imu: ImuSamples, k0: int, duration_s: float) -> ImuSamples:
     """The samples from index ``k0`` on, at most ``duration_s`` of them."""
     k1 = int(np.searchsorted(imu.t_s, float(imu.t_s[k0]) + float(duration_s), side="right"))
@@ -454,10 +466,11 @@ def load_recorded(cfg, base_dir=".") -> RecordedData:
     if data.fixes is not None:
         fixes, velocity = _read_track("fixes", data.fixes, base_dir, data.fixes.velocity == "receiver")
     lever = np.asarray(data.fixes.lever_arm_b_m if data.fixes is not None else (0.0, 0.0, 0.0), dtype=float)
+    outages = cfg.sensors.fixes.outages_s
     if data.initial.source == "reference":
         imu = _cut(imu, 0, cfg.scenario.duration_s)
         return RecordedData(
-            imu=imu, fixes=fixes, baro=_read_optional("baro", data.baro, base_dir), gradiometer=_read_optional("gradiometer", data.gradiometer, base_dir),
+            imu=imu, fixes=_without_outages(fixes, outages, float(imu.t_s[0])), baro=_read_optional("baro", data.baro, base_dir), gradiometer=_read_optional("gradiometer", data.gradiometer, base_dir),
             reference=_reference(data.reference, base_dir, imu), fix_lever_arm_b_m=lever,
             initial=_reference_state(data.reference, base_dir, imu), P_nav=None, alignment=None,
             gyro_bias_removed_b_radps=np.zeros(3), time_offset_s=float(data.imu.time_offset_s), t0_s=float(imu.t_s[0]), velocity=velocity, notes=notes,
@@ -489,7 +502,7 @@ def load_recorded(cfg, base_dir=".") -> RecordedData:
     imu = ImuSamples(imu.t_s, imu.f_b, imu.omega_ib_b - bias)
     return RecordedData(
         imu=imu,
-        fixes=fixes,
+        fixes=_without_outages(fixes, outages, float(imu.t_s[0])),
         baro=_read_optional("baro", data.baro, base_dir),
         gradiometer=_read_optional("gradiometer", data.gradiometer, base_dir),
         reference=_reference(data.reference, base_dir, imu) if data.reference else None,
