@@ -22,6 +22,7 @@ nav:
   - Install: install.md
   - Quick start: quickstart.md
   - Trajectories: trajectories.md
+  - Your own data: your-own-data.md
   - Conventions: reference/conventions.md
   - Scenario reference: reference/scenario.md
   - Models: reference/models.md

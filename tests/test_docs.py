@@ -248,3 +248,24 @@ def test_write_reference_writes_every_page(tmp_path):
     assert sorted(p.name for p in paths) == ["cli.md", "conventions.md", "models.md", "scenario.md"]
     assert all(p.read_text(encoding="utf-8").startswith("# ") for p in paths)
     assert sorted(p.name for p in (tmp_path / "reference").iterdir()) == sorted(p.name for p in paths)
+
+
+def test_the_own_data_page_examples_are_valid_tables():
+    """Every TOML example of "Your own data" parses and validates as the [data] table it shows."""
+    import re
+    import tomllib
+
+    from aidnav.io.schema_data import DataConfig
+
+    page = (REPO / "docs" / "your-own-data.md").read_text(encoding="utf-8")
+    blocks = re.findall(r"```toml\n(.*?)```", page, flags=re.S)
+    assert len(blocks) >= 8
+    seen = set()
+    for block in blocks:
+        tables = tomllib.loads(block)["data"]
+        for key, table in tables.items():
+            field = DataConfig.model_fields[key].annotation
+            model = next(a for a in getattr(field, "__args__", (field,)) if a is not type(None))
+            model.model_validate(table)
+            seen.add((key, table.get("format", table.get("source"))))
+    assert {("imu", "imu-log"), ("fixes", "rtklib-pos"), ("fixes", "ubx"), ("fixes", "nmea"), ("initial", "attitude")} <= seen
