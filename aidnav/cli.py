@@ -9,6 +9,7 @@
     aidnav studies vertical SCENARIO.toml --out DIR [--tau S] [--set ...]
     aidnav studies outages SCENARIO.toml --out DIR [--lengths S ...] [--gap START END] [--settle S] [--tail S] [--max-gaps N] [--set ...]
     aidnav studies gradiometer-class SCENARIO.toml --out DIR [--scales S ...] [--target X] [--seeds N] [--workers K] [--scheduler ADDRESS] [--set ...]
+    aidnav time-offset SCENARIO.toml --out DIR [--min-speed MPS] [--window S] [--search LO HI] [--set ...]
     aidnav report DIR
     aidnav budget SCENARIO.toml --out DIR [--estimator NAME] [--set ...]
     aidnav montecarlo SCENARIO.toml --runs N --out DIR [--workers K] [--scheduler ADDRESS] [--seed S] [--set ...]
@@ -29,7 +30,7 @@ from typing import Any
 
 from aidnav import __version__
 from aidnav.errors import AidnavError
-from aidnav.io.results import RUN_METRICS
+from aidnav.io.results import RUN_METRICS, write_json_atomic
 from aidnav.io.scenario import load_scenario
 
 EXIT_OK = 0
@@ -200,6 +201,18 @@ def _studies_outages(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _time_offset(args: argparse.Namespace) -> int:
+    from aidnav.analysis.time_offset import time_offset_study
+
+    r = time_offset_study(load_scenario(args.scenario, args.set), min_speed_mps=args.min_speed, window_s=args.window, search_s=args.search)
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(args.out / "time_offset.json", r)
+    print(f"time offset: {args.out / 'time_offset.json'}")
+    print(f"IMU-GNSS time offset left: {r['residual_s']:+.4f} +- {r['sigma_s']:.4f} s over {r['windows']} windows (course/yaw scale {r['scale']:.4f})")
+    print(f"set data.imu.time_offset_s = {r['time_offset_s']:.4f}")
+    return EXIT_OK
+
+
 def _studies_gradiometer_class(args: argparse.Namespace) -> int:
     from aidnav.analysis.gradiometer_class import RESULT_FILE, gradiometer_class_study
 
@@ -209,6 +222,22 @@ def _studies_gradiometer_class(args: argparse.Namespace) -> int:
     )
     print(f"study: {args.out / RESULT_FILE}")
     return EXIT_OK
+
+
+def _add_time_offset(commands: argparse._SubParsersAction) -> None:
+    p = _add_scenario_command(
+        commands,
+        "time-offset",
+        _time_offset,
+        help="estimate the IMU-GNSS time offset of a recorded scenario",
+        description="Read the [data] of SCENARIO.toml as a run does and compare the GNSS course with the IMU yaw "
+        "rate over short windows: the time offset still left in the data with its sigma, and the "
+        "data.imu.time_offset_s to configure. A record whose turns do not resolve the offset (a straight "
+        "road) is refused. Writes DIR/time_offset.json.",
+    )
+    p.add_argument("--min-speed", type=float, default=3.0, metavar="MPS", help="speed above which the course is used [m/s] (default 3)")
+    p.add_argument("--window", type=float, default=0.5, metavar="S", help="window length [s] (default 0.5)")
+    p.add_argument("--search", type=float, nargs=2, default=[-0.5, 0.5], metavar=("LO", "HI"), help="offsets searched [s] (default -0.5 0.5)")
 
 
 def _add_studies(commands: argparse._SubParsersAction) -> None:
@@ -348,7 +377,7 @@ def _add_budget(commands: argparse._SubParsersAction) -> None:
     p.add_argument("--estimator", default=None, metavar="NAME", help="EKF estimator of the scenario (default: the first)")
 
 
-_COMMANDS = (_add_run, _add_simulate, _add_allan, _add_studies, _add_report, _add_montecarlo, _add_budget)
+_COMMANDS = (_add_run, _add_simulate, _add_allan, _add_time_offset, _add_studies, _add_report, _add_montecarlo, _add_budget)
 """One entry per subcommand: a function adding its parser to the subparsers."""
 
 

@@ -334,3 +334,35 @@ def test_fix_sigmas_by_quality_with_a_floor_and_a_fix_time_offset():
         load_scenario(SCENARIO, ["data.fixes.quality_sigma_scale={floaty = 2.0}"])
     with pytest.raises(ConfigError, match=r"fixes\.sigma_m: expected the fixes' sigma"):
         load_scenario(SCENARIO, ['data.fixes.format="nmea"'])
+
+
+def test_the_time_offset_command_gives_the_offset_left_and_the_value_to_set(tmp_path, capsys):
+    """Run on the drive with no offset configured, the command finds the scenario's value; run
+    with that value it finds nothing left (within its sigma)."""
+    import json
+
+    from aidnav.cli import main
+
+    assert main(["time-offset", str(SCENARIO), "--out", str(tmp_path / "a"), "--set", "data.imu.time_offset_s=0.0"]) == 0
+    raw = json.loads((tmp_path / "a" / "time_offset.json").read_text())
+    assert abs(raw["residual_s"] - (-0.255)) < 3 * raw["sigma_s"] + 0.003 and raw["time_offset_s"] == raw["residual_s"]
+    assert "set data.imu.time_offset_s = " in capsys.readouterr().out
+    assert main(["time-offset", str(SCENARIO), "--out", str(tmp_path / "b")]) == 0
+    left = json.loads((tmp_path / "b" / "time_offset.json").read_text())
+    assert abs(left["residual_s"]) < 3 * left["sigma_s"] + 0.003
+    assert left["time_offset_s"] == pytest.approx(raw["time_offset_s"], abs=2 * raw["sigma_s"])
+
+
+def test_the_time_offset_of_a_straight_road_is_refused():
+    """Constant heading: the course carries no timing; the estimator refuses instead of returning noise."""
+    from aidnav.ins.alignment import GnssVelocity, estimate_time_offset
+    from aidnav.records import ImuSamples
+
+    rng = np.random.default_rng(4)
+    t = 1.7e9 + np.arange(0.0, 300.0, 0.01)
+    f_b = np.tile([0.0, 0.0, -9.8], (len(t), 1)) + 0.05 * rng.standard_normal((len(t), 3))
+    w = 0.002 * rng.standard_normal((len(t), 3))
+    tv = t[::25]
+    v = np.column_stack([np.full(len(tv), 12.0), np.full(len(tv), 5.0), np.zeros(len(tv))]) + 0.02 * rng.standard_normal((len(tv), 3))
+    with pytest.raises(DataError, match=r"time offset: expected a sigma <= 0\.02 s|search_s: expected an interval with the misfit minimum inside"):
+        estimate_time_offset(ImuSamples(t, f_b, w), GnssVelocity(tv, v, np.full((len(tv), 3), 0.02)))

@@ -616,6 +616,7 @@ def estimate_time_offset(
     window_s: float = 0.5,
     search_s: tuple[float, float] = (-0.5, 0.5),
     grid_step_s: float = 0.005,
+    max_sigma_s: float = 0.02,
 ) -> TimeOffset:
     """IMU-to-GNSS time offset from the GNSS course and the IMU yaw rate.
 
@@ -633,6 +634,9 @@ def estimate_time_offset(
         Offsets searched [s].
     grid_step_s : float
         Step of the grid search before the parabolic refinement [s].
+    max_sigma_s : float
+        Largest sigma of an offset that is returned [s]: a record whose turns do not resolve the
+        offset better (a straight road) is refused.
 
     Returns
     -------
@@ -641,7 +645,14 @@ def estimate_time_offset(
     Raises
     ------
     DataError
-        Fewer than 20 usable windows, or the optimum on the edge of ``search_s``.
+        The offset unobservable: fewer than 20 usable windows, the optimum on the edge of
+        ``search_s``, a sigma above ``max_sigma_s``, or a second minimum of the misfit as deep
+        within two sigma of the first's (the course and the yaw rate repeat themselves).
+
+    Notes
+    -----
+    Windows whose residual at a first optimum exceeds 4 robust sigmas (1.4826 times the median
+    absolute residual; a course error at low speed, a slip) are dropped and the fit repeated.
     """
     lo, hi = (float(search_s[0]), float(search_s[1]))
     if not hi > lo:
@@ -666,22 +677,33 @@ def estimate_time_offset(
     va, vb = velocity.v_n_mps[a, :2], velocity.v_n_mps[b, :2]
     d_course = np.arctan2(va[:, 0] * vb[:, 1] - va[:, 1] * vb[:, 0], np.sum(va * vb, axis=1))
     span = t[b] - t[a]
+    grid = np.arange(lo, hi + 0.5 * grid_step_s, grid_step_s)
 
-    def fit(offset: float):
+    def fit(offset: float, use):
         d_yaw = np.interp(t[b] - offset, imu.t_s, yaw) - np.interp(t[a] - offset, imu.t_s, yaw)
-        A = np.column_stack([d_yaw, span])
-        coef, *_ = np.linalg.lstsq(A, d_course, rcond=None)
-        res = d_course - A @ coef
+        A = np.column_stack([d_yaw, span])[use]
+        coef, *_ = np.linalg.lstsq(A, d_course[use], rcond=None)
+        res = d_course[use] - A @ coef
         return float(res @ res), coef, res
 
-    grid = np.arange(lo, hi + 0.5 * grid_step_s, grid_step_s)
-    cost = np.array([fit(o)[0] for o in grid])
-    j = int(np.argmin(cost))
-    if j == 0 or j == len(grid) - 1:
-        raise field_error("search_s", "an interval with the misfit minimum inside", f"the minimum at its edge {grid[j]!r} s", DataError)
-    c0, c1, c2 = cost[j - 1], cost[j], cost[j + 1]
-    offset = float(grid[j] + 0.5 * grid_step_s * (c0 - c2) / (c0 - 2.0 * c1 + c2))
-    ss, coef, res = fit(offset)
+    def optimum(use):
+        cost = np.array([fit(o, use)[0] for o in grid])
+        j = int(np.argmin(cost))
+        if j == 0 or j == len(grid) - 1:
+            raise field_error("search_s", "an interval with the misfit minimum inside", f"the minimum at its edge {grid[j]!r} s", DataError)
+        c0, c1, c2 = cost[j - 1], cost[j], cost[j + 1]
+        return float(grid[j] + 0.5 * grid_step_s * (c0 - c2) / (c0 - 2.0 * c1 + c2)), cost
+
+    every = np.ones(len(a), bool)
+    first, _ = optimum(every)
+    res_all = d_course - np.column_stack([np.interp(t[b] - first, imu.t_s, yaw) - np.interp(t[a] - first, imu.t_s, yaw), span]) @ fit(first, every)[1]
+    keep = np.abs(res_all) <= 4.0 * 1.4826 * float(np.median(np.abs(res_all)))
+    a, b, d_course, span = a[keep], b[keep], d_course[keep], span[keep]
+    if len(a) < 20:
+        raise field_error("velocity", f">= 20 windows of {window_s} s above {min_speed_mps} m/s after dropping outliers", len(a), DataError)
+    every = np.ones(len(a), bool)
+    offset, cost = optimum(every)
+    ss, coef, res = fit(offset, every)
     # Gauss-Newton sigma: d res / d offset = scale * (w_down(t_b - o) - w_down(t_a - o))
     # Consecutive windows share an epoch, so the course noise makes neighbouring residuals
     # anticorrelated (lag-one MA); the sandwich variance with the lag-0 and lag-1
@@ -694,4 +716,11 @@ def estimate_time_offset(
     gamma1 = float(np.sum(res[chained] * res[chained + 1])) / max(len(chained), 1)
     var = (gamma0 * JJ + 2.0 * gamma1 * float(np.sum(J[chained] * J[chained + 1]))) / JJ**2
     sigma = float(np.sqrt(max(var, 0.25 * gamma0 / JJ)))
+    if not sigma <= max_sigma_s:
+        raise field_error("time offset", f"a sigma <= {max_sigma_s!r} s (turns that resolve it)", f"{offset:.3f} +- {sigma:.3f} s over {len(a)} windows", DataError)
+    # a second minimum within 2 sigma of the cost (chi-square 4 in units of the residual variance)
+    local = np.flatnonzero((cost[1:-1] <= cost[:-2]) & (cost[1:-1] <= cost[2:])) + 1
+    rival = [g for g in grid[local] if abs(g - offset) > 3.0 * sigma + 2.0 * grid_step_s and cost[np.searchsorted(grid, g)] - ss < 4.0 * gamma0]
+    if rival:
+        raise field_error("time offset", "one minimum of the misfit", f"minima at {offset:.3f} s and {rival[0]:.3f} s alike", DataError)
     return TimeOffset(offset, sigma, float(coef[0]), float(coef[1]), float(np.sqrt(ss / len(a))), int(len(a)))
