@@ -404,3 +404,36 @@ def test_the_spec_checks_time_origin_and_tags():
         ImuLogSpec(time_column=None, **base)
     with pytest.raises(ConfigError, match="time_origin_s"):
         ImuLogSpec(time_column="t", tag_file="x.tag", time_origin_s=1.0, **base)
+
+
+# ----------------------------------------------------------------------------- arrays
+
+
+def test_numpy_and_hdf5_arrays_read_as_the_csv_log(tmp_path, drive_imu):
+    """The drive's IMU columns stored as .npz keys, a .npy table and 2-D HDF5 datasets give the CSV's samples."""
+    import h5py
+
+    from aidnav.io.readers import read_imu_arrays
+
+    lines = read_text(IMU).splitlines()
+    names = lines[0].split(",")
+    table = np.loadtxt(lines[1:], delimiter=",")
+    np.savez(tmp_path / "imu.npz", **{n: table[:, k] for k, n in enumerate(names)})
+    np.save(tmp_path / "imu.npy", table)
+    with h5py.File(tmp_path / "imu.h5", "w") as fh:
+        fh["imu/t"] = table[:, 0]
+        fh["imu/acc_g"] = table[:, 1:4]
+        fh["imu/gyro_dps"] = table[:, 4:7]
+    spec_npz = DRIVE_SPEC
+    spec_npy = ImuLogSpec(**{**{f: getattr(DRIVE_SPEC, f) for f in DRIVE_SPEC.__dataclass_fields__}, "column_names": tuple(names)})
+    spec_h5 = ImuLogSpec("imu/t", ("imu/acc_g[0]", "imu/acc_g[1]", "imu/acc_g[2]"), ("imu/gyro_dps[0]", "imu/gyro_dps[1]", "imu/gyro_dps[2]"),
+                         accel_unit="g", gyro_unit="deg/s", sensor_to_body_rpy_deg=(180.0, -6.79, 185.35))  # fmt: skip
+    for name, spec in (("imu.npz", spec_npz), ("imu.npy", spec_npy), ("imu.h5", spec_h5)):
+        imu, info = read_imu_arrays(tmp_path / name, spec)
+        np.testing.assert_array_equal(imu.t_s, drive_imu.t_s)
+        np.testing.assert_array_equal(imu.f_b, drive_imu.f_b)
+        np.testing.assert_array_equal(imu.omega_ib_b, drive_imu.omega_ib_b)
+    with pytest.raises(DataError, match=r"imu\.h5: expected an array 'imu/accel'"):
+        read_imu_arrays(tmp_path / "imu.h5", ImuLogSpec("imu/t", ("imu/accel[0]", "imu/acc_g[1]", "imu/acc_g[2]"), spec_h5.gyro_columns))
+    with pytest.raises(DataError, match=r"imu/acc_g\[3\]: expected a 2-D array with a column 3"):
+        read_imu_arrays(tmp_path / "imu.h5", ImuLogSpec("imu/t", ("imu/acc_g[3]", "imu/acc_g[1]", "imu/acc_g[2]"), spec_h5.gyro_columns))

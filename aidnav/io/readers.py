@@ -68,7 +68,9 @@ __all__ = [
     "ImuLogSpec",
     "RtkSolutionInfo",
     "TIME_UNITS",
+    "array_columns",
     "read_bytes",
+    "read_imu_arrays",
     "read_imu_log",
     "read_rtklib_pos",
     "read_rtklib_tag",
@@ -603,14 +605,23 @@ def read_imu_log(path, spec: ImuLogSpec) -> tuple[ImuSamples, ImuLogInfo]:
         raise DataError(f"{path}: line {line_index[k] + 1}{_bad_line(text[k], header)}")
     names = [name for _, name, _ in roles]
     data = raw[:, [header.index(name) for name in names]]
+    return _imu_from_columns(path, spec, data, names, line_index + 1, "line", tuple(skipped))
+
+
+def _imu_from_columns(path: Path, spec: ImuLogSpec, data: np.ndarray, names: list[str], rows: np.ndarray, row_word: str, skipped=()) -> tuple[ImuSamples, ImuLogInfo]:
+    """Samples from the (n, 6 or 7) columns of a log (time first, unless tags give it): units,
+    time base, clock checks, rotation to the body axes. ``rows`` are the file's line numbers (or
+    the arrays' row indices) for the messages."""
     bad = ~np.isfinite(data)
     if bad.any():
         r, c = np.argwhere(bad)[0]
-        raise DataError(f"{path}: line {line_index[r] + 1}, column {names[c]}: expected a finite number, got {float(data[r, c])!r}")
+        raise DataError(f"{path}: {row_word} {rows[r]}, column {names[c]}: expected a finite number, got {float(data[r, c])!r}")
+    if len(data) < 2:
+        raise DataError(f"{path}: expected at least 2 samples, got {len(data)}")
     t_col = data[:, 0] * spec.seconds_per_unit if spec.time_column is not None else None
     residual = float("nan")
     if spec.tag_file is not None:
-        t_write = tag_times(spec.tag_path, path, line_index)
+        t_write = tag_times(spec.tag_path, path, rows - 1)
         if t_col is None:
             t_s, source = t_write + spec.time_offset_s, "tags"
         else:  # the sensor's own ticks, put on the tags' time scale by a straight line
@@ -627,7 +638,7 @@ def read_imu_log(path, spec: ImuLogSpec) -> tuple[ImuSamples, ImuLogInfo]:
     if (dt <= 0).any():
         r = int(np.argmax(dt <= 0)) + 1
         raise DataError(
-            f"{path}: line {line_index[r] + 1}, column {time_name}: "
+            f"{path}: {row_word} {rows[r]}, column {time_name}: "
             f"expected time > {float(t_s[r - 1])!r} s (strictly increasing), got {float(t_s[r])!r} s"
         )
     mean_step = float(t_s[-1] - t_s[0]) / (len(t_s) - 1)
@@ -635,7 +646,7 @@ def read_imu_log(path, spec: ImuLogSpec) -> tuple[ImuSamples, ImuLogInfo]:
     if (dt > limit).any():
         r = int(np.argmax(dt > limit)) + 1
         raise DataError(
-            f"{path}: line {line_index[r] + 1}, column {time_name}: "
+            f"{path}: {row_word} {rows[r]}, column {time_name}: "
             f"expected a step <= {limit!r} s ({spec.max_gap_factor} mean steps), got a gap of {float(dt[r - 1])!r} s"
         )
     C_sb = spec.C_sb
@@ -645,6 +656,85 @@ def read_imu_log(path, spec: ImuLogSpec) -> tuple[ImuSamples, ImuLogInfo]:
     # f_b = C_sb^T f_s, row by row: f_b_row = f_s_row @ C_sb
     info = ImuLogInfo(tuple(skipped), 1.0 / mean_step, source, residual)
     return ImuSamples(t_s=t_s, f_b=f_s @ C_sb, omega_ib_b=omega_s @ C_sb), info
+
+
+_COLUMN_OF = re.compile(r"^(.+)\[(\d+)\]$")
+
+
+def array_columns(path, names, column_names=None) -> np.ndarray:
+    """Columns of NumPy or HDF5 arrays, chosen by name, as an (n, len(names)) float array.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``*.npz`` (arrays by key), ``*.h5`` / ``*.hdf5`` (datasets by path, ``"imu/accel"``) or
+        ``*.npy`` (one 2-D array whose columns ``column_names`` names).
+    names : sequence of str
+        A 1-D array's name, or ``"name[k]"`` for column ``k`` of a 2-D array.
+    column_names : sequence of str, optional
+        The columns of a ``*.npy`` array.
+
+    Raises
+    ------
+    DataError
+        An unknown suffix or name, a column out of range, arrays of different lengths.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".npy":
+        a = np.load(path, allow_pickle=False)
+        if a.ndim != 2 or column_names is None or a.shape[1] != len(column_names):
+            raise DataError(f"{path}: expected a 2-D array with the {0 if column_names is None else len(column_names)} columns of column_names, got shape {a.shape}")
+        arrays = {n: a[:, k] for k, n in enumerate(column_names)}
+        get = arrays.get
+    elif suffix == ".npz":
+        z = np.load(path, allow_pickle=False)
+        arrays = {k: z[k] for k in z.files}
+        get = arrays.get
+    elif suffix in (".h5", ".hdf5"):
+        import h5py
+
+        fh = h5py.File(path, "r")
+        arrays = fh
+
+        def get(key):
+            return np.asarray(fh[key]) if key in fh and isinstance(fh[key], h5py.Dataset) else None
+    else:
+        raise DataError(f"{path}: expected a .npy, .npz, .h5 or .hdf5 file, got {suffix!r}")
+    try:
+        cols = []
+        for name in names:
+            m = _COLUMN_OF.match(name)
+            a = get(m.group(1) if m else name)
+            if a is None:
+                raise DataError(f"{path}: expected an array {(m.group(1) if m else name)!r}, got {sorted(arrays.keys()) if hasattr(arrays, 'keys') else []}")
+            a = np.asarray(a, dtype=float)
+            if m:
+                k = int(m.group(2))
+                if a.ndim != 2 or k >= a.shape[1]:
+                    raise DataError(f"{path}: {name}: expected a 2-D array with a column {k}, got shape {a.shape}")
+                a = a[:, k]
+            elif a.ndim != 1:
+                raise DataError(f"{path}: {name}: expected a 1-D array (or name[k] for a column), got shape {a.shape}")
+            cols.append(a)
+    finally:
+        if suffix in (".h5", ".hdf5"):
+            fh.close()
+    n = {len(c) for c in cols}
+    if len(n) != 1:
+        raise DataError(f"{path}: expected arrays of one length, got lengths {dict(zip(names, map(len, cols)))}")
+    return np.column_stack(cols)
+
+
+def read_imu_arrays(path, spec: ImuLogSpec) -> tuple[ImuSamples, ImuLogInfo]:
+    """Read IMU samples from NumPy or HDF5 arrays (:func:`array_columns`) with the columns,
+    units, time base and axes of ``spec`` (as :func:`read_imu_log`; no tag file)."""
+    path = Path(path)
+    if spec.tag_file is not None:
+        raise ConfigError("tag_file: expected none with arrays (a tag file times the lines of a text log)")
+    names = ([spec.time_column] if spec.time_column is not None else []) + list(spec.accel_columns) + list(spec.gyro_columns)
+    data = array_columns(path, names, spec.column_names)
+    return _imu_from_columns(path, spec, data, names, np.arange(len(data)), "row")
 
 
 # ----------------------------------------------------------------------------- RTKLIB time tags

@@ -43,7 +43,7 @@ from aidnav import frames, units
 from aidnav.errors import ConfigError, DataError, field_error
 from aidnav.ins.alignment import Alignment, GnssVelocity, coarse_alignment, given_attitude, gnss_velocity
 from aidnav.io.export import read_sensor_file
-from aidnav.io.readers import ImuLogSpec, read_imu_log, read_rtklib_pos
+from aidnav.io.readers import ImuLogSpec, read_imu_arrays, read_imu_log, read_rtklib_pos
 from aidnav.io.receivers import read_nmea, read_ubx_nav_pvt
 from aidnav.io.scenario import format_validation_error
 from aidnav.io.schema_data import QUALITY_NAMES, ImuDataConfig
@@ -237,7 +237,7 @@ def _read_imu(cfg, base_dir) -> tuple[ImuSamples, tuple[str, ...]]:
     """The IMU record of ``[data.imu]`` and notes on what was skipped."""
     path = resolve_data_file("imu", cfg.file, base_dir)
     notes: tuple[str, ...] = ()
-    if cfg.format == "imu-log":
+    if cfg.format in ("imu-log", "arrays"):
         spec = ImuLogSpec(
             time_column=cfg.time_column,
             accel_columns=cfg.accel_columns,
@@ -253,7 +253,7 @@ def _read_imu(cfg, base_dir) -> tuple[ImuSamples, tuple[str, ...]]:
             column_names=cfg.column_names,
             max_gap_factor=cfg.max_gap_factor,
         )
-        imu, info = read_imu_log(path, spec)
+        imu, info = (read_imu_log if cfg.format == "imu-log" else read_imu_arrays)(path, spec)
         if info.skipped_lines:
             notes = (f"data.imu: skipped {len(info.skipped_lines)} partial line(s) of {path.name}: {list(info.skipped_lines)}",)
     else:

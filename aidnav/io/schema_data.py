@@ -106,12 +106,15 @@ class ImuDataConfig(_FileTable):
     ----------
     file : str
         The log, relative to the scenario file.
-    format : {"imu-log", "aidnav-csv", "aidnav-hdf5"}
-        A plain IMU log with declared columns, units and axes, or the files ``aidnav simulate``
-        writes (CSV, or the ``imu`` group of an HDF5 file).
+    format : {"imu-log", "arrays", "aidnav-csv", "aidnav-hdf5"}
+        A plain IMU log with declared columns, units and axes; NumPy or HDF5 arrays with the
+        same keys, the columns naming arrays (``*.npz`` keys, HDF5 dataset paths, ``name[k]``
+        for column ``k`` of a 2-D array, or the ``column_names`` of a ``*.npy`` table,
+        :func:`aidnav.io.readers.array_columns`); or the files ``aidnav simulate`` writes
+        (CSV, or the ``imu`` group of an HDF5 file).
     time_column, accel_columns, gyro_columns, accel_unit, gyro_unit, time_unit,
     seconds_per_count, sensor_to_body_rpy_deg, column_names, max_gap_factor
-        The :class:`aidnav.io.readers.ImuLogSpec` fields (``imu-log`` only; ``accel_columns``
+        The :class:`aidnav.io.readers.ImuLogSpec` fields (``imu-log`` and ``arrays`` only; ``accel_columns``
         and ``gyro_columns`` required there, ``time_column`` unless ``tag_file``).
     tag_file : str, optional
         RTKLIB time-tag file of the log (``imu-log`` only), relative to the scenario file: with
@@ -130,7 +133,7 @@ class ImuDataConfig(_FileTable):
         Window kept, in seconds from the first sample (after the offset).
     """
 
-    format: Literal["imu-log", "aidnav-csv", "aidnav-hdf5"]
+    format: Literal["imu-log", "arrays", "aidnav-csv", "aidnav-hdf5"]
     time_column: str | None = None
     accel_columns: Columns3 | None = None
     gyro_columns: Columns3 | None = None
@@ -151,10 +154,10 @@ class ImuDataConfig(_FileTable):
     @model_validator(mode="after")
     def _consistent(self) -> ImuDataConfig:
         log_keys = ("time_column", "accel_columns", "gyro_columns")
-        if self.format == "imu-log":
+        if self.format in ("imu-log", "arrays"):
             for key in log_keys:
                 if getattr(self, key) is None and not (key == "time_column" and self.tag_file is not None):
-                    raise field_error(f"imu.{key}", "a value (format = 'imu-log')", None)
+                    raise field_error(f"imu.{key}", f"a value (format = {self.format!r})", None)
             if (self.time_unit == "count") != (self.seconds_per_count is not None):
                 raise field_error("imu.seconds_per_count", "a tick > 0 exactly when time_unit = 'count'", self.seconds_per_count)
         else:
