@@ -437,3 +437,19 @@ def test_numpy_and_hdf5_arrays_read_as_the_csv_log(tmp_path, drive_imu):
         read_imu_arrays(tmp_path / "imu.h5", ImuLogSpec("imu/t", ("imu/accel[0]", "imu/acc_g[1]", "imu/acc_g[2]"), spec_h5.gyro_columns))
     with pytest.raises(DataError, match=r"imu/acc_g\[3\]: expected a 2-D array with a column 3"):
         read_imu_arrays(tmp_path / "imu.h5", ImuLogSpec("imu/t", ("imu/acc_g[3]", "imu/acc_g[1]", "imu/acc_g[2]"), spec_h5.gyro_columns))
+
+
+def test_fixes_from_arrays_in_either_frame(tmp_path):
+    from aidnav.io.readers import read_fix_arrays
+
+    fixes, _ = read_rtklib_pos(POS)
+    lat, lon, h = frames.ecef_to_geodetic(fixes.r_e)
+    np.savez(tmp_path / "fixes.npz", t=fixes.t_s, lat=lat / DEG, lon=lon / DEG, h=h, xyz=fixes.r_e, sig=fixes.sigma_n_m)
+    llh = read_fix_arrays(tmp_path / "fixes.npz", "t", ("lat", "lon", "h"), "llh-deg", ("sig[0]", "sig[1]", "sig[2]"))
+    xyz = read_fix_arrays(tmp_path / "fixes.npz", "t", ("xyz[0]", "xyz[1]", "xyz[2]"), "ecef-m", sigma_m=0.05)
+    np.testing.assert_allclose(llh.r_e, fixes.r_e, rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(xyz.r_e, fixes.r_e)
+    np.testing.assert_array_equal(llh.sigma_n_m, fixes.sigma_n_m)
+    assert (xyz.sigma_n_m == 0.05).all()
+    with pytest.raises(DataError, match="sigma_columns or sigma_m"):
+        read_fix_arrays(tmp_path / "fixes.npz", "t", ("lat", "lon", "h"), "llh-deg")

@@ -70,6 +70,7 @@ __all__ = [
     "TIME_UNITS",
     "array_columns",
     "read_bytes",
+    "read_fix_arrays",
     "read_imu_arrays",
     "read_imu_log",
     "read_rtklib_pos",
@@ -735,6 +736,50 @@ def read_imu_arrays(path, spec: ImuLogSpec) -> tuple[ImuSamples, ImuLogInfo]:
     names = ([spec.time_column] if spec.time_column is not None else []) + list(spec.accel_columns) + list(spec.gyro_columns)
     data = array_columns(path, names, spec.column_names)
     return _imu_from_columns(path, spec, data, names, np.arange(len(data)), "row")
+
+
+def read_fix_arrays(path, time_column: str, position_columns, position_frame: str, sigma_columns=None, sigma_m=None) -> PositionFixes:
+    """Position fixes from NumPy or HDF5 arrays chosen by name (:func:`array_columns`).
+
+    Parameters
+    ----------
+    path : str or Path
+    time_column : str
+        GPST seconds since 1970 (or the time scale of the IMU) [s].
+    position_columns : (str, str, str)
+        Latitude, longitude [deg] and ellipsoidal height [m] (``position_frame = "llh-deg"``) or
+        ECEF x, y, z [m] (``"ecef-m"``).
+    position_frame : {"llh-deg", "ecef-m"}
+    sigma_columns : (str, str, str), optional
+        One-sigma north, east, down [m] per fix.
+    sigma_m : float or (3,), optional
+        One sigma for every fix [m] (without ``sigma_columns``).
+
+    Raises
+    ------
+    DataError
+        What :func:`array_columns` rejects; no sigmas; a non-finite value; time not increasing.
+    ConfigError
+        An unknown frame.
+    """
+    path = Path(path)
+    if position_frame not in ("llh-deg", "ecef-m"):
+        raise field_error("position_frame", "one of ['llh-deg', 'ecef-m']", position_frame)
+    names = [time_column, *position_columns, *(sigma_columns or ())]
+    a = array_columns(path, names)
+    bad = ~np.isfinite(a)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise DataError(f"{path}: row {r}, column {names[c]}: expected a finite number, got {float(a[r, c])!r}")
+    _check_increasing(path, a[:, 0], np.arange(len(a)), time_column)
+    r_e = frames.geodetic_to_ecef(a[:, 1] * DEG, a[:, 2] * DEG, a[:, 3]) if position_frame == "llh-deg" else a[:, 1:4]
+    if sigma_columns is not None:
+        sigma = a[:, 4:7]
+    elif sigma_m is not None:
+        sigma = np.broadcast_to(np.asarray(sigma_m, dtype=float), (len(a), 3))
+    else:
+        raise DataError(f"{path}: expected sigma_columns or sigma_m (one-sigma of the fixes [m]), got neither")
+    return PositionFixes(t_s=a[:, 0], r_e=r_e, sigma_n_m=sigma)
 
 
 # ----------------------------------------------------------------------------- RTKLIB time tags

@@ -43,7 +43,7 @@ from aidnav import frames, units
 from aidnav.errors import ConfigError, DataError, field_error
 from aidnav.ins.alignment import Alignment, GnssVelocity, coarse_alignment, given_attitude, gnss_velocity
 from aidnav.io.export import read_sensor_file
-from aidnav.io.readers import ImuLogSpec, read_imu_arrays, read_imu_log, read_rtklib_pos
+from aidnav.io.readers import ImuLogSpec, read_fix_arrays, read_imu_arrays, read_imu_log, read_rtklib_pos
 from aidnav.io.receivers import read_nmea, read_ubx_nav_pvt
 from aidnav.io.scenario import format_validation_error
 from aidnav.io.schema_data import QUALITY_NAMES, ImuDataConfig
@@ -332,6 +332,10 @@ def _read_track(key: str, cfg, base_dir, receiver_velocity: bool = True):
             fixes = _scaled_sigmas(cfg, fixes, info.quality)
         v = info.v_n_mps if info.has_velocity and receiver_velocity else None
         return fixes, gnss_velocity(fixes, v, info.sigma_v_n_mps if v is not None else None)
+    if cfg.format == "arrays":
+        fixes = read_fix_arrays(path, cfg.time_column, cfg.position_columns, cfg.position_frame, cfg.sigma_columns, cfg.sigma_m)
+        fixes = _scaled_sigmas(cfg, fixes, None)
+        return fixes, gnss_velocity(fixes)
     if key == "reference":
         return read_sensor_file(path, "truth"), None
     fixes = _scaled_sigmas(cfg, read_sensor_file(path, "fixes"), None)

@@ -208,14 +208,22 @@ class FixesDataConfig(_FileTable):
         optimistic for a car's antenna).
     date : str, optional
         UTC date ``YYYY-MM-DD`` of an NMEA log without ``RMC`` sentences.
+    time_column, position_columns, position_frame, sigma_columns
+        Arrays of ``format = "arrays"`` (:func:`aidnav.io.readers.read_fix_arrays`): the time
+        [s], the position (``"llh-deg"``: latitude and longitude [deg], ellipsoidal height [m];
+        ``"ecef-m"``: ECEF [m]) and, optionally, the NED sigmas [m] (else ``sigma_m``).
     velocity : {"positions", "receiver"}
         Velocity the alignment takes its static window and heading from: central
         differences of the fixes (no lag), or the receiver's own (RTKLIB ``vn, ve, vu``;
         on the rtklibexplorer drive these lag the positions by about 0.14 s).
     """
 
-    format: Literal["rtklib-pos", "ubx", "nmea", "aidnav-csv", "aidnav-hdf5"]
+    format: Literal["rtklib-pos", "ubx", "nmea", "arrays", "aidnav-csv", "aidnav-hdf5"]
     quality: list[int] = [1]
+    time_column: str | None = None
+    position_columns: Columns3 | None = None
+    position_frame: Literal["llh-deg", "ecef-m"] = "llh-deg"
+    sigma_columns: Columns3 | None = None
     time_offset_s: float = Field(0.0, ge=-10.0, le=10.0)
     lever_arm_b_m: Vector3 = [0.0, 0.0, 0.0]
     sigma_m: float | Vector3 | None = None
@@ -236,6 +244,12 @@ class FixesDataConfig(_FileTable):
             raise field_error("fixes.sigma_m", "sigmas in (0, 1000] m", self.sigma_m)
         if self.format == "nmea" and self.sigma_m is None:
             raise field_error("fixes.sigma_m", "the fixes' sigma (NMEA GGA gives none)", None)
+        if self.format == "arrays":
+            for key in ("time_column", "position_columns"):
+                if getattr(self, key) is None:
+                    raise field_error(f"fixes.{key}", "a value (format = 'arrays')", None)
+            if self.sigma_columns is None and self.sigma_m is None:
+                raise field_error("fixes.sigma_m", "sigma_columns or sigma_m with format = 'arrays'", None)
         if self.date is not None:
             try:
                 dt.date.fromisoformat(self.date)
