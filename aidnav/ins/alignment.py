@@ -456,11 +456,6 @@ def _wahba(n_vectors: np.ndarray, b_vectors: np.ndarray, weights: np.ndarray) ->
     return U @ np.diag([1.0, 1.0, np.linalg.det(U) * np.linalg.det(Vt)]) @ Vt
 
 
-def _euler(C_nb: np.ndarray) -> tuple[float, float, float]:
-    """Roll, pitch, heading [rad] of ``C_nb`` (z-y-x convention of :func:`aidnav.frames.C_nb_from_euler`)."""
-    return float(np.arctan2(C_nb[2, 1], C_nb[2, 2])), float(-np.arcsin(np.clip(C_nb[2, 0], -1.0, 1.0))), float(np.arctan2(C_nb[1, 0], C_nb[0, 0]))
-
-
 def motion_alignment(
     imu: ImuSamples,
     fixes: PositionFixes,
@@ -532,7 +527,7 @@ def motion_alignment(
     sigma_course = np.hypot(sigma_v[:, 0], sigma_v[:, 1]) / v_h
     sigma_fwd = np.sqrt(sigma_course**2 + sideslip_sigma_rad**2)
     C_nb = _wahba(np.vstack([n_g, velocity.v_n_mps[use]]), np.vstack([b_g, b_f]), np.concatenate([[sigma_tilt**-2], sigma_fwd**-2]))
-    roll, pitch, head = _euler(C_nb)
+    roll, pitch, head = (float(np.ravel(a)[0]) for a in frames.euler_from_C_nb(C_nb[None]))
     sigma_head = float(np.sqrt(np.mean(sigma_course**2) / n_use + sideslip_sigma_rad**2 + (gyro_bias_sigma_radps * span) ** 2))
     initial, v_n, sigma_pos = _state_at(t0, fixes, velocity, C_nb, lever)
     sigma_att = np.array([sigma_tilt, sigma_tilt, sigma_head])
