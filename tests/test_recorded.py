@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import re
 import tomllib
 from pathlib import Path
 
@@ -366,3 +367,18 @@ def test_the_time_offset_of_a_straight_road_is_refused():
     v = np.column_stack([np.full(len(tv), 12.0), np.full(len(tv), 5.0), np.zeros(len(tv))]) + 0.02 * rng.standard_normal((len(tv), 3))
     with pytest.raises(DataError, match=r"time offset: expected a sigma <= 0\.02 s|search_s: expected an interval with the misfit minimum inside"):
         estimate_time_offset(ImuSamples(t, f_b, w), GnssVelocity(tv, v, np.full((len(tv), 3), 0.02)))
+
+
+def test_a_drifting_clock_is_refused_by_the_uniform_clock_with_its_rates():
+    """A sampling rate drifting from 150.6 to 156.6 Hz, tags quantised to 1 ms: the uniform clock
+    refuses and says how the rate drifts; every 9 ms step is counted as one sample (mean step
+    6.5 ms), not two (the median step of 6 or 7 ms would count 9/6 = 1.5 as 2)."""
+    rate = np.linspace(150.6, 156.6, 30000)
+    t = 1.75e9 + np.concatenate([[0.0], np.cumsum(1.0 / rate[1:])])
+    tags = np.floor(t * 1000.0) / 1000.0
+    with pytest.raises(DataError, match=r"the rate drifts between 15\d\.\d+ and 15\d\.\d+ Hz") as exc:
+        uniform_clock(tags)
+    lo, hi = map(float, re.search(r"between ([\d.]+) and ([\d.]+) Hz", str(exc.value)).groups())
+    assert 150.0 < lo < 151.5 and 155.7 < hi < 157.0
+    mean_rate = (len(tags) - 1) / (tags[-1] - tags[0])
+    assert mean_rate == pytest.approx(153.6, abs=0.1) and round(float(np.median(np.diff(tags))) * 1000.0) in (6, 7)
