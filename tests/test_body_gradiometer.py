@@ -2,7 +2,7 @@
 
 The INS restores the rotation terms of a body-fixed unit's tensors with its own gyro rates and
 attitude (:class:`aidnav.ins.GradiometerGravity`), so gyro and attitude errors enter the
-integrated gravitation: ``eps' += C_eb M dw_b + ([(Gamma v) x] - Gamma [v x]) psi``
+integrated gravitation: ``dgamma' += C_eb M dw_b + ([(Gamma v) x] - Gamma [v x]) psi``
 (:mod:`aidnav.estimation.error_model`). Oracles: the nonlinear mechanization of a perturbed
 record through a coordinated turn (the linear model's ``Phi`` must predict it, the model of a
 stabilised unit must not); the moments of point-sampled white noise; the chi-square band of
@@ -52,14 +52,13 @@ def turn():
 
 
 def _run(imu, grad, initial):
-    """The trajectory of the INS with gradiometer gravity and its final ``eps = gamma_hat - gamma(r_hat)``."""
+    """The trajectory of the INS with gradiometer gravity and its final integrated gravitation ``gamma_hat``."""
     p = Strapdown(imu, GradiometerGravity(grad, NORMAL.gravitation(initial.r_e)[0])).run(initial)
-    eps = p.gamma_e[-1] - NORMAL.gravitation(p.trajectory.r_e[-1:])[0]
-    return p.trajectory, eps
+    return p.trajectory, p.gamma_e[-1]
 
 
 def _error(ref, eps_ref, out, eps_out) -> np.ndarray:
-    """``(dr, dv, psi, eps)`` of ``out`` relative to ``ref`` at the last sample, ``C_out = (I - [psi x]) C_ref``."""
+    """``(dr, dv, psi, dgamma)`` of ``out`` relative to ``ref`` at the last sample, ``C_out = (I - [psi x]) C_ref``."""
     psi = -frames.dcm_to_rotvec(out.C_eb[-1] @ ref.C_eb[-1].T)[0]
     return np.concatenate([out.r_e[-1] - ref.r_e[-1], out.v_e[-1] - ref.v_e[-1], psi, eps_out - eps_ref])
 
@@ -114,7 +113,7 @@ CASES = {
 @pytest.mark.parametrize("case", list(CASES))
 def test_gyro_and_attitude_errors_enter_the_integrated_gravity_as_the_model_says(turn, case):
     """Each error alone through the turn: ``Phi x0`` of the body-mount model matches the nonlinear
-    error growth of ``(dr, dv, psi, eps)`` to 2 % plus floors, with ``eps`` far above its floor;
+    error growth of ``(dr, dv, psi, dgamma)`` to 2 % plus floors, with ``dgamma`` far above its floor;
     for the gyro errors a stabilised unit's model (no restoration coupling) misses the position
     error by more than 10 %."""
     imu, grad, initial = turn
@@ -129,7 +128,7 @@ def test_gyro_and_attitude_errors_enter_the_integrated_gravity_as_the_model_says
         layout, x0 = StateLayout((*blocks, spec)), np.concatenate([np.zeros(12), value])
     pred = _predicted(layout, "body", imu, ref, x0)
     assert np.linalg.norm(actual[:3]) > 1.0  # the perturbation does propagate
-    for i, (name, floor) in enumerate(zip(("dr", "dv", "psi", "eps"), FLOORS)):
+    for i, (name, floor) in enumerate(zip(("dr", "dv", "psi", "dgamma"), FLOORS)):
         p, a = pred[3 * i : 3 * i + 3], actual[3 * i : 3 * i + 3]
         assert np.linalg.norm(p - a) <= 0.02 * np.linalg.norm(a) + floor, f"{name}: predicted {p}, mechanized {a}"
     assert np.linalg.norm(actual[9:12]) > 100.0 * FLOORS[3]
@@ -188,8 +187,10 @@ def test_the_body_terms_touch_only_the_gravity_rows_and_the_sampling_columns():
     rows[g] = False
     np.testing.assert_array_equal(body[0][rows], stab[0][rows])
     np.testing.assert_array_equal(body[1][rows, :m], stab[1][rows])
-    assert not body[1][rows, m:].any() and body[1][g, m:].any() and not stab[0][g].any()
-    # the same gyro white noise drives psi and eps; the point-sampled part only eps
+    assert not body[1][rows, m:].any() and body[1][g, m:].any()
+    np.testing.assert_array_equal(stab[0][g][:, layout.slice("vel")], args[4])  # a stabilised unit: Gamma dv only
+    assert not np.delete(stab[0][g], np.r_[layout.slice("vel")], axis=1).any()
+    # the same gyro white noise drives psi and dgamma; the point-sampled part only dgamma
     np.testing.assert_array_equal(body[1][g, 3:6], body[1][g, m:])
     np.testing.assert_allclose(np.diag(body[2])[m:], 9e-12)
 

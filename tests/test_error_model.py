@@ -129,11 +129,14 @@ def nonlinear_error_rate(layout, source, x, w, params=None):
     f_hat = (np.eye(3) + K_a) @ F_B + blk.get("acc_bias", zero3) + blk.get("acc_bias_instability", zero3) + w_acc
     w_hat = (np.eye(3) + K_g) @ W_B + blk.get("gyro_bias", zero3) + blk.get("gyro_bias_instability", zero3) + w_gyro
     x_g = blk.get("gravity", zero3)
+    # normal gravity: the field at r_hat plus the anomaly state; gradiometer gravity: the
+    # integrated gravitation gamma(r) + x_g, whatever r_hat
+    gamma_hat = gamma(R0) + x_g if source == "gradiometer" else gamma(r_hat) + x_g
 
     out = np.zeros_like(x)
     out[layout.slice("pos")] = v_hat - V0
     acc_true = C0 @ F_B + gamma(R0) - 2 * OMEGA @ V0 - OMEGA @ OMEGA @ R0
-    acc_ins = C_hat @ f_hat + gamma(r_hat) + x_g - 2 * OMEGA @ v_hat - OMEGA @ OMEGA @ r_hat
+    acc_ins = C_hat @ f_hat + gamma_hat - 2 * OMEGA @ v_hat - OMEGA @ OMEGA @ r_hat
     out[layout.slice("vel")] = acc_ins - acc_true
 
     # attitude: E = C_hat C^T = Exp(-psi); psi(t + h) along E(t + h) = E Exp(h W), W = E^T dE/dt
@@ -160,7 +163,8 @@ def nonlinear_error_rate(layout, source, x, w, params=None):
         S = params.gradiometer_noise_density  # components n_m = S w
         n_m = S @ np.array([noise[f"gradiometer.w{j}"] for j in range(S.shape[1])])
         dGamma_m = trace_free(blk["gradiometer_bias"] + n_m)
-        out[layout.slice("gravity")] += C_EM @ dGamma_m @ C_EM.T @ v_hat
+        # gamma_hat' = (Gamma(r) + dGamma) v_hat against gamma(r)' = Gamma(r) v
+        out[layout.slice("gravity")] += Gamma(R0) @ (v_hat - V0) + C_EM @ dGamma_m @ C_EM.T @ v_hat
     return out
 
 
@@ -556,17 +560,31 @@ def rk4_path(y0, rate, dt, steps):
     return np.array(out)
 
 
+def joint_rate(layout, source):
+    """Rates of the truth and the INS side by side, each (r, v, C, g, sensor errors): :func:`full_rate`
+    with the truth's position as the gradiometer's."""
+    rate = full_rate(layout, source)
+
+    def joint(y):
+        half = len(y) // 2
+        return np.concatenate([rate(y[:half], y[:3]), rate(y[half:], y[:3])])
+
+    return joint
+
+
 def full_rate(layout, source):
-    """Rates of (r, v, C, x_g, sensor errors) of the full nonlinear ECEF INS with constant body inputs.
+    """Rates of (r, v, C, g, sensor errors) of the full nonlinear ECEF INS with constant body inputs.
 
     The sensor errors (every block after ``att`` except ``gravity``, in layout order)
     follow their deterministic process (constant, or -x/tau for a Gauss-Markov block)
-    and corrupt the INS inputs as (I + K) y + b; ``x_g`` is added to the INS gravitation.
+    and corrupt the INS inputs as (I + K) y + b. Normal gravity: ``g = x_g`` is added to
+    the field at ``r``. Gradiometer gravity: ``g`` is the gravitation itself, integrated
+    from the tensor (with its bias) at the true position ``r_ref`` (the second argument).
     """
     sensors = [b for b in layout.blocks[3:] if b.name != "gravity"]
     start = dict(zip([b.name for b in sensors], 18 + np.cumsum([0] + [b.size for b in sensors[:-1]])))
 
-    def rate(y):
+    def rate(y, r_ref):
         r, v, C, x_g = y[0:3], y[3:6], y[6:15].reshape(3, 3), y[15:18]
         s = {b.name: y[start[b.name] : start[b.name] + b.size] for b in sensors}
         zero3 = np.zeros(3)
@@ -576,10 +594,11 @@ def full_rate(layout, source):
         w = (np.eye(3) + K_g) @ W_B + s.get("gyro_bias", zero3) + s.get("gyro_bias_instability", zero3)
         out = np.zeros_like(y)
         out[0:3] = v
-        out[3:6] = C @ f + gamma(r) + x_g - 2 * OMEGA @ v - OMEGA @ OMEGA @ r
+        g = x_g if source == "gradiometer" else gamma(r) + x_g
+        out[3:6] = C @ f + g - 2 * OMEGA @ v - OMEGA @ OMEGA @ r
         out[6:15] = (C @ frames.skew(w) - OMEGA @ C).ravel()
         if source == "gradiometer":
-            out[15:18] = C_EM @ trace_free(s["gradiometer_bias"]) @ C_EM.T @ v
+            out[15:18] = (Gamma(r_ref) + C_EM @ trace_free(s["gradiometer_bias"]) @ C_EM.T) @ v
         for b in layout.blocks[3:]:
             if b.process == "gauss_markov":
                 tau = b.tau_s if b.tau_s is not None else b.correlation_length_m / np.linalg.norm(v)
@@ -601,11 +620,12 @@ def test_linear_model_predicts_the_nonlinear_error_growth(source, name):
     sens = x0[9:].copy()
     sens_nl = np.delete(sens, np.s_[layout.slice("gravity").start - 9 : layout.slice("gravity").stop - 9])
     dt, steps = 0.1, 600  # 60 s; Phi over 0.2 s uses the truth at the midpoint
-    y_true = np.concatenate([R0, V0, C0.ravel(), np.zeros(3), np.zeros_like(sens_nl)])
+    g0 = gamma(R0) if source == "gradiometer" else np.zeros(3)
+    y_true = np.concatenate([R0, V0, C0.ravel(), g0, np.zeros_like(sens_nl)])
     C_hat0 = Rotation.from_rotvec(-x0[6:9]).as_matrix() @ C0
-    y_ins = np.concatenate([R0 + x0[0:3], V0 + x0[3:6], C_hat0.ravel(), x0[layout.slice("gravity")], sens_nl])
-    truth = rk4_path(y_true, full_rate(layout, source), dt, steps)
-    ins = rk4_path(y_ins, full_rate(layout, source), dt, steps)
+    y_ins = np.concatenate([R0 + x0[0:3], V0 + x0[3:6], C_hat0.ravel(), g0 + x0[layout.slice("gravity")], sens_nl])
+    both = rk4_path(np.concatenate([y_true, y_ins]), joint_rate(layout, source), dt, steps)
+    truth, ins = both[:, : len(y_true)], both[:, len(y_true) :]
     mid = truth[1::2]
     F, G, Qc = model.continuous(mid[:, 3:6], mid[:, 6:15].reshape(-1, 3, 3), F_B, W_B,
                                 np.stack([Gamma(r) for r in mid[:, 0:3]]), C_em=C_EM)
@@ -621,7 +641,8 @@ def test_linear_model_predicts_the_nonlinear_error_growth(source, name):
         err = np.linalg.norm(lin[sl] - nl[sl])
         assert err <= 2e-4 * np.linalg.norm(nl[sl]) + {"pos": 1e-6, "vel": 1e-8, "att": 1e-12}[part], (part, lin[sl], nl[sl])
     g = layout.slice("gravity")
-    np.testing.assert_allclose(x[g], ins[-1, 15:18] - truth[-1, 15:18], rtol=2e-4, atol=1e-12)
+    dg = ins[-1, 15:18] - truth[-1, 15:18]
+    assert np.linalg.norm(x[g] - dg) <= 2e-4 * np.linalg.norm(dg) + 1e-12, (x[g], dg)
 
 
 def test_with_normal_gravity_the_gradiometer_bias_is_uncoupled():

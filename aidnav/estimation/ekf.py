@@ -31,9 +31,9 @@ Cycle
    zeroed (signs of :mod:`aidnav.estimation.states`): ``r_hat -= dr``, ``v_hat -= dv``,
    ``C_hat = Exp(psi) C_hat``; the IMU compensation takes the bias, scale and misalignment
    corrections; ``b_hat_baro += db``. With gradiometer gravity the integrated gravitation
-   is corrected by ``gamma_hat -= Gamma dr + d gamma`` (moving ``r_hat`` by ``-dr`` moves the
-   gravitation it stands for by ``-Gamma dr``); a field source is re-evaluated at the
-   corrected position. The compensated samples ``k - 1`` and ``k`` the next INS step
+   takes its error state, ``gamma_hat -= d gamma`` (the whole error ``gamma_hat - gamma(r)``,
+   which the position reset leaves alone; without a ``gravity`` block ``gamma_hat -= Gamma
+   dr``); a field source is re-evaluated at the corrected position. The compensated samples ``k - 1`` and ``k`` the next INS step
    starts from are recompensated.
 
    Two blocks have no nominal quantity in the INS to absorb them and are kept in the
@@ -735,11 +735,11 @@ def run_ekf(
         state.v_e = state.v_e - x[sv]
         state.C_eb = frames.rotvec_to_dcm(x[sa])[0] @ state.C_eb
         if is_grad:
-            dgamma = state.Gamma_e @ dr
-            if "gravity" in layout:
-                dgamma = dgamma + x[layout.slice("gravity")]
+            if "gravity" in layout:  # the whole gravitation error
+                state.gamma_e = state.gamma_e - x[layout.slice("gravity")]
                 x[layout.slice("gravity")] = 0.0
-            state.gamma_e = state.gamma_e - dgamma
+            else:  # dgamma = Gamma dr moves with r_hat
+                state.gamma_e = state.gamma_e - state.Gamma_e @ dr
         else:
             strap.refresh_gravity(state)
         x[sp], x[sv], x[sa] = 0.0, 0.0, 0.0

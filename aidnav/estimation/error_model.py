@@ -43,35 +43,40 @@ mechanization of ``C_hat`` driven by ``w_hat = w + dw``::
 so ``psi' = -Omega psi - C_eb dw_b``. (With the opposite convention
 ``C_hat = (I + [psi x]) C`` both signs flip: ``dv' = -[f_e x] psi``, ``psi' = -Omega psi + C dw``.)
 
-*Gravity.* ``dgamma = Gamma dr + x_g`` with ``Gamma = d gamma / d r`` the gravitation tensor
-passed as ``Gamma_e``, so ``dv'`` gets ``(Gamma - Omega Omega) dr + x_g``. The meaning of
-the ``gravity`` state ``x_g`` depends on the INS gravity source:
+*Gravity.* With ``Gamma = d gamma / d r`` the gravitation tensor passed as ``Gamma_e``,
+the meaning of the ``gravity`` state ``x_g`` depends on the INS gravity source:
 
 ``truth``
     The INS evaluates the true field at ``r_hat``: ``dgamma = Gamma dr`` exactly to first
-    order; a ``gravity`` block is refused.
+    order, so ``dv'`` gets ``(Gamma - Omega Omega) dr``; a ``gravity`` block is refused.
 ``normal``
     ``gamma_hat = gamma_normal(r_hat)`` while the truth has the anomaly ``dg(r)``:
-    ``dgamma = Gamma_normal dr - dg(r)``. The unmodelled anomaly seen along the track is a
-    Gauss-Markov ``x_g`` (sigma tens of mGal, ``tau = correlation length / speed``; give the
-    block ``correlation_length_m`` to have ``tau`` follow the speed).
+    ``dgamma = Gamma_normal dr - dg(r) = Gamma dr + x_g``. The unmodelled anomaly seen along
+    the track is a Gauss-Markov ``x_g`` (sigma tens of mGal, ``tau = correlation length /
+    speed``; give the block ``correlation_length_m`` to have ``tau`` follow the speed).
 ``gradiometer``
-    ``gamma_hat`` is integrated along the INS path from the measured tensor
-    ``Gamma_tilde = Gamma + dGamma`` (noise ``n`` and bias ``B``):
-    ``gamma_hat' = Gamma_tilde v_hat``. Along that same path ``d gamma(r_hat)/dt =
-    Gamma(r_hat) v_hat``, so ``eps = gamma_hat - gamma(r_hat)`` obeys ``eps' = dGamma v_hat``
-    and ``dgamma = gamma(r_hat) - gamma(r) + eps = Gamma dr + eps``. The position coupling
-    is therefore the same ``Gamma dr`` as for the true field: integrated gravity does not
-    stabilise the vertical channel (the report's ``dG = Gamma dR``). (Taking the
-    gradiometer at the true position instead gives ``dgamma' = Gamma dv + dGamma v_hat``,
-    which differs from the above by ``(dGamma/dt) dr``, the change of the tensor along
-    the track times the position error: second order for a slowly varying field.)
-    Hence ``x_g = eps`` with
-    ``eps' = C_em (B_m + n_m) C_me v_hat``; ``B_m`` is the ``gradiometer_bias`` block
+    ``gamma_hat`` is integrated along the INS path from the tensor measured on the true
+    path, ``Gamma_tilde = Gamma(r) + dGamma`` (noise ``n`` and bias ``B``):
+    ``gamma_hat' = Gamma_tilde v_hat``, while ``gamma(r)' = Gamma(r) v``. The state is the
+    whole gravitation error ``x_g = dgamma = gamma_hat - gamma(r)``::
+
+        dgamma' = Gamma dv + dGamma v_hat,     dv' = ... + dgamma - Omega Omega dr
+
+    exact to first order: ``dv'`` has no ``Gamma dr`` (the INS never evaluates a field at
+    ``r_hat``); the position error feeds back only through the velocity, so integrated
+    gravity does not stabilise the vertical channel (the report's ``dG = Gamma dR`` for a
+    constant tensor). (Writing instead ``dgamma = Gamma dr + eps`` with ``eps = gamma_hat -
+    gamma(r_hat)`` needs ``eps' = dGamma v_hat - ((d Gamma / d r) dr) v_hat``: the tensor
+    turns at ``v / R`` in ECEF and the anomalies change along the track, a first-order term
+    that over an hour of free-inertial flight changes the position error by per cents to tens
+    of per cent.) Without a ``gravity`` block the model takes ``dgamma = Gamma dr``, as for
+    the true field. The growth of ``x_g`` is
+    ``dGamma v_hat = C_em (B_m + n_m) C_me v_hat``; ``B_m`` is the ``gradiometer_bias`` block
     and ``n_m = S w`` the white noise of the independent trace-free components
     ``xx, xy, xz, yy, yz`` (``zz = -xx - yy``), instrument axes m, with ``w`` unit white
     noise and ``S`` from ``gradiometer_noise_density``.
-    ``sigma0`` of ``gravity`` is the error of the initial gravity vector. With normal
+    ``sigma0`` of ``gravity`` is the error of the initial gravity vector (known at the true
+    start, so independent of the initial position error). With normal
     gravity a ``gradiometer_bias`` block has no coupling here: it follows its own process
     model and enters only the gradient-map measurement
     (:func:`aidnav.estimation.measurements.gradient_map_match`).
@@ -86,12 +91,12 @@ the ``gravity`` state ``x_g`` depends on the INS gravity source:
         dev(W_hat W_hat) - dev(W W) = dev(W dW + dW W) = dw w^T + w dw^T - 2/3 (w . dw) I
         C_hat Gamma_b C_hat^T - C Gamma_b C^T = Gamma_e Psi - Psi Gamma_e
 
-    so that ``eps'`` gains, with ``v_b = C_be v_hat`` and ``w = omega_ib_b``::
+    so that ``dgamma'`` gains, with ``v_b = C_be v_hat`` and ``w = omega_ib_b``::
 
-        eps' += C_eb M dw_b + ([(Gamma_e v) x] - Gamma_e [v x]) psi
+        dgamma' += C_eb M dw_b + ([(Gamma_e v) x] - Gamma_e [v x]) psi
         M = (w . v_b) I + w v_b^T - 2/3 v_b w^T
 
-    The gyro blocks (bias, instability, scale, misalignment) enter ``eps`` through the
+    The gyro blocks (bias, instability, scale, misalignment) enter ``dgamma`` through the
     same ``dw_b`` as ``psi``, and so does the gyro white noise: the columns ``gyro.x..z``
     drive both, which correlates them. The restoration takes point samples of the rate
     at the gradiometer instants; their noise is that white noise plus an independent
@@ -102,7 +107,8 @@ the ``gravity`` state ``x_g`` depends on the INS gravity source:
 *Sensor blocks* follow their own process models (constant, random walk, Gauss-Markov).
 
 The model neglects products of residuals with each other, with ``K_hat`` and with
-``psi`` (first-order EKF), and the time derivative of ``Gamma`` along the track.
+``psi`` (first-order EKF); for normal gravity (and for gradiometer gravity without a
+``gravity`` block) also the change of ``Gamma`` along the track within ``Gamma dr``.
 
 Discretisation
 --------------
@@ -297,7 +303,8 @@ class ErrorModel:
             + [s("gravity").start if self.needs_C_em else -1]
             + [s("gradiometer_bias").start if "gradiometer_bias" in layout else -1]
             + [s(b).start if b in layout else -1 for b in ("acc_bias_instability", "gyro_bias_instability")]
-            + [s("gravity").start if body else -1, sampling],
+            + [s("gravity").start if body else -1, sampling]
+            + [s("gravity").start if self._gradiometer else -1],
             dtype=np.int64,
         )
         self._qc = np.concatenate(qc)
@@ -409,8 +416,9 @@ def _fill_model(F, G, qc, v_e, C_eb, f_b, w_b, Gamma_e, C_em, S_grad, off, sp_st
     ``off`` holds the first index of pos, vel, att, acc_bias, gyro_bias, acc_scale,
     gyro_scale, acc_misalignment, gyro_misalignment, gravity (when driven by the
     gradiometer), gradiometer_bias, acc_bias_instability, gyro_bias_instability and
-    gravity (body-fixed gradiometer), then the first ``gyro_sampling`` noise column;
-    -1 for an absent block. Noise columns: 0-2
+    gravity (body-fixed gradiometer), then the first ``gyro_sampling`` noise column, then
+    gravity (gradiometer gravity: the whole gravitation error); -1 for an absent block.
+    Noise columns: 0-2
     accelerometer, 3-5 gyro, then the ``S_grad.shape[1]`` gradiometer inputs (whose
     components are ``S_grad w``). Returns False (and stops) at a non-finite input.
     """
@@ -427,9 +435,13 @@ def _fill_model(F, G, qc, v_e, C_eb, f_b, w_b, Gamma_e, C_em, S_grad, off, sp_st
             return False
         C = C_eb[k]
         f_e = C @ f_b[k]
+        gt = off[15]
         for i in range(3):
             for j in range(3):
-                F[k, v + i, p + j] += Gamma_e[k, i, j]
+                if gt >= 0:  # dgamma' = Gamma dv + ...
+                    F[k, gt + i, v + j] = Gamma_e[k, i, j]
+                else:  # dgamma = Gamma dr + ...
+                    F[k, v + i, p + j] += Gamma_e[k, i, j]
                 G[k, v + i, j] = C[i, j]
                 G[k, a + i, 3 + j] = -C[i, j]
         F[k, v + 0, a + 1] = -f_e[2]

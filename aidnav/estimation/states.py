@@ -20,7 +20,9 @@ name                       size  state (components) [unit]
 ``gyro_scale``             3     residual gyro scale factors [-]
 ``acc_misalignment``       6     off-diagonal accelerometer matrix terms [rad]
 ``gyro_misalignment``      6     off-diagonal gyro matrix terms [rad]
-``gravity``                3     gravitation error not in ``Gamma dr``, ECEF [m/s^2]
+``gravity``                3     gravitation error, ECEF [m/s^2]: normal gravity the
+                                 anomaly beside ``Gamma dr``, gradiometer gravity the
+                                 whole ``gamma_hat - gamma(r)``
 ``gradiometer_bias``       5     trace-free gradient bias, instrument axes [1/s^2]
 ``baro_bias``              1     barometric height bias [m]
 =========================  ====  ========================================================
