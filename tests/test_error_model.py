@@ -13,8 +13,9 @@ from scipy.spatial.transform import Rotation
 
 from aidnav import earth, frames, units
 from aidnav.errors import ConfigError, DataError
-from aidnav.estimation.error_model import ErrorModel, ErrorModelParams, continuous_model, discretize
+from aidnav.estimation.error_model import TAYLOR_MAX_ORDER, ErrorModel, ErrorModelParams, _taylor, continuous_model, discretize
 from aidnav.estimation.states import BlockSpec, StateLayout
+from aidnav.io.schema import EkfEstimator
 
 OMEGA = frames.skew(earth.OMEGA_IE_E)
 
@@ -416,11 +417,11 @@ def test_Qd_symmetric_positive_semidefinite(full_model):
 
 
 def test_taylor_series_matches_van_loan_per_step_and_over_an_hour(full_model):
-    """Order 3 at 0.1 s: each step and 36 000 chained steps agree with Van Loan."""
+    """At 0.1 s: each step and 36 000 chained steps agree with Van Loan."""
     layout, F, G, Qc = full_model
     dt = 0.1
     Phi_vl, Qd_vl = discretize(F, G, Qc, dt)
-    Phi_ts, Qd_ts = discretize(F, G, Qc, dt, "taylor", 3)
+    Phi_ts, Qd_ts = discretize(F, G, Qc, dt, "taylor", scale=np.sqrt(np.diag(layout.initial_covariance())))
     d = np.sqrt(np.diag(Qd_vl))
     d[d == 0] = 1.0
     assert np.abs((Qd_ts - Qd_vl) / np.outer(d, d)).max() < 1e-5
@@ -441,14 +442,50 @@ def test_taylor_series_matches_van_loan_per_step_and_over_an_hour(full_model):
     np.testing.assert_allclose(np.sqrt(np.diag(P_ts)), np.sqrt(np.diag(P_vl)), rtol=1e-9)
 
 
-def test_taylor_low_order_is_worse_and_high_order_converges(full_model):
-    layout, F, G, Qc = full_model
-    _, Qd_vl = discretize(F, G, Qc, 0.1)
-    d = np.sqrt(np.diag(Qd_vl))
+def _substeps(F, G, Qc, dt_s, k=100):
+    """``Phi`` and ``Qd`` of ``k`` chained Van Loan sub-steps of ``dt_s / k``."""
+    Ps, Qs = discretize(F, G, Qc, dt_s / k)
+    Phi, Qd = np.eye(len(F)), np.zeros_like(Ps)
+    for _ in range(k):
+        Phi, Qd = Ps @ Phi, Ps @ Qd @ Ps.T + Qs
+    return Phi, Qd
+
+
+@pytest.mark.parametrize("mounting", ["stabilised", "body"])
+def test_every_method_holds_at_the_largest_allowed_step(mounting):
+    """At the schema's largest covariance step, 10 s, both methods equal 100 chained sub-steps to
+    1e-3 (correlation-scaled ``Qd``, sigma-scaled ``Phi``), with and without a scale; a fixed
+    third-order series would not (it drops the dt^5 chain gyro noise -> psi -> dv -> dr:
+    0.6 % or more of the position ``Qd`` there). The body-fixed gradiometer has the longest chains."""
+    layout = all_blocks("gradiometer")
+    params = ErrorModelParams(
+        gravity="gradiometer", acc_noise_density=30 * units.MICRO_G_PER_SQRT_HZ, gyro_noise_density=0.002 * units.DEG_PER_SQRT_H,
+        gradiometer_noise_density=1 * units.EOTVOS, gradiometer_mounting=mounting, gyro_sampling_noise_density=3e-6 if mounting == "body" else 0.0,
+    )  # fmt: skip
+    F, G, Qc = ErrorModel(layout, params).continuous(V0, C0, F_B, W_B, Gamma(R0), C_em=C_EM)
+    dt = EkfEstimator.model_fields["covariance_step_s"].metadata[-1].le
+    assert dt == 10.0
+    Phi_ref, Qd_ref = _substeps(F, G, Qc, dt)
+    d = np.sqrt(np.diag(Qd_ref))
     d[d == 0] = 1.0
-    err = [np.linalg.norm((discretize(F, G, Qc, 0.1, "taylor", k)[1] - Qd_vl) / np.outer(d, d)) for k in (1, 2, 3, 6)]
-    assert err[0] > err[1] > err[2] > err[3]
-    assert err[3] < 1e-12
+
+    def errors(Phi, Qd):
+        return np.abs((Qd - Qd_ref) / np.outer(d, d)).max(), np.abs(scaled_phi(Phi - Phi_ref, layout)).max()
+
+    sigma0 = np.sqrt(np.diag(layout.initial_covariance()))
+    for result in (discretize(F, G, Qc, dt), discretize(F, G, Qc, dt, "taylor"), discretize(F, G, Qc, dt, "taylor", scale=sigma0)):
+        assert max(errors(*result)) < 1e-3
+    third = _taylor(F[None], G[None], Qc[None], dt, 1e-300, 3, sigma0)  # three terms, no convergence test
+    assert errors(third[0][0], third[1][0])[0] > 1e-3
+
+
+def test_taylor_falls_back_on_van_loan_where_it_does_not_converge():
+    """A Gauss-Markov state with ``dt / tau = 20``: the series would need some 60 terms."""
+    F, G, Qc = np.array([[-2.0]]), np.eye(1), np.array([[4.0]])
+    Phi, Qd = discretize(F, G, Qc, 10.0, "taylor")
+    assert not _taylor(F[None], G[None], Qc[None], 10.0, 1e-10, TAYLOR_MAX_ORDER, np.zeros(1))[2][0]
+    assert Phi[0, 0] == pytest.approx(np.exp(-20.0), rel=1e-9)
+    assert Qd[0, 0] == pytest.approx(1.0 - np.exp(-40.0), rel=1e-12)
 
 
 def test_discretize_vectorised_and_bad_input(full_model):
@@ -464,10 +501,10 @@ def test_discretize_vectorised_and_bad_input(full_model):
         discretize(F, G, Qc, -0.1)
     with pytest.raises(ConfigError, match="method.*'pade'"):
         discretize(F, G, Qc, 0.1, "pade")
-    with pytest.raises(ConfigError, match="order"):
-        discretize(F, G, Qc, 0.1, "taylor", 0)
-    with pytest.raises(ConfigError, match="van-loan"):  # tau = 0.5 s is too short for the series at 0.1 s
-        discretize(np.array([[-2.0]]), np.eye(1), np.eye(1), 0.1, "taylor")
+    with pytest.raises(ConfigError, match="tol"):
+        discretize(F, G, Qc, 0.1, "taylor", 0.0)
+    with pytest.raises(ConfigError, match=r"discretize\.scale"):
+        discretize(F, G, Qc, 0.1, "taylor", scale=np.ones(3))
     with pytest.raises(DataError, match="discretize"):
         discretize(F, G[:, :3], Qc, 0.1)
 

@@ -2,10 +2,11 @@ r"""Closed-loop error-state EKF on the ECEF strapdown mechanization.
 
 The INS (:class:`aidnav.ins.Strapdown`) runs at the IMU rate on compensated samples
 ``(I + K_hat)^-1 (y_tilde - b_hat)``; the error state of :mod:`aidnav.estimation.states`
-is propagated with the model of :mod:`aidnav.estimation.error_model`, discretised (third-order
-Taylor series, checked against Van Loan) at the covariance step, and corrected by position
-fixes, barometric heights and gradient-map matching (:mod:`aidnav.estimation.measurements`)
-through the gated Joseph-form update of :mod:`aidnav.estimation.kalman`.
+is propagated with the model of :mod:`aidnav.estimation.error_model`, discretised (Taylor
+series summed to convergence, Van Loan where it does not converge) at the covariance step,
+and corrected by position fixes, barometric heights and gradient-map matching
+(:mod:`aidnav.estimation.measurements`) through the gated Joseph-form update of
+:mod:`aidnav.estimation.kalman`.
 
 Cycle
 -----
@@ -699,6 +700,7 @@ def run_ekf(
     for e in events:
         by_k.setdefault(e[0], []).append(e)
     sp, sv, sa = layout.slice("pos"), layout.slice("vel"), layout.slice("att")
+    scale = np.sqrt(np.diag(settings.initial_covariance))  # typical state sizes, for the series' convergence
 
     comp = _Compensation(layout)
     state = strap.initial_state(initial)
@@ -839,7 +841,7 @@ def run_ekf(
             Qd = np.empty_like(F)
             for dt in np.unique(np.round(dts, 12)):
                 sel = np.flatnonzero(np.abs(dts - dt) <= 1e-9)
-                Phi[sel], Qd[sel] = discretize(F[sel], G[sel], Qc[sel], float(dts[sel[0]]), method="taylor")
+                Phi[sel], Qd[sel] = discretize(F[sel], G[sel], Qc[sel], float(dts[sel[0]]), method="taylor", scale=scale)
             for s in range(len(ka)):
                 x = Phi[s] @ x
                 P = predict(P, Phi[s], Qd[s])

@@ -115,8 +115,8 @@ Discretisation
 :func:`discretize` computes ``Phi = exp(F dt)`` and
 ``Qd = integral_0^dt Phi(s) G Qc G^T Phi(s)^T ds`` either exactly by Van Loan's
 method (``scipy.linalg.expm`` of the block matrix ``[[-F, G Qc G^T], [0, F^T]] dt``)
-or by its Taylor series to a chosen order, which is several times faster; see
-:func:`discretize` for the accuracy of each.
+or by its Taylor series summed to convergence (Van Loan where it does not converge),
+which is several times faster; see :func:`discretize`.
 """
 
 from __future__ import annotations
@@ -130,7 +130,7 @@ import numpy as np
 import scipy.linalg
 
 from aidnav.earth import OMEGA_IE_E
-from aidnav.errors import ConfigError, DataError, field_error
+from aidnav.errors import DataError, field_error
 from aidnav.estimation.states import GRADIENT_COMPONENTS, MISALIGNMENT_PAIRS, StateLayout, per_component
 from aidnav.frames import skew
 
@@ -531,33 +531,51 @@ def _skew(u):
 
 
 @numba.njit(cache=True)
-def _taylor(F, G, Qc, dt_s, order):
-    """Taylor series of ``Phi`` and ``Qd`` to ``order`` for each of the ``k`` steps ``(k, n, n)``.
+def _taylor(F, G, Qc, dt_s, tol, max_order, scale):
+    """Taylor series of ``Phi`` and ``Qd`` for each of the ``k`` steps ``(k, n, n)``, to convergence.
 
-    Also returns ``max |F_ii|``, the fastest decay rate, for the validity check.
+    Terms are added until two consecutive orders change no entry by more than ``tol``: of
+    ``|Phi_ij| + scale_i / scale_j`` for ``Phi`` (``scale`` all zero: of ``|Phi_ij|``), of
+    ``sqrt(Qd_ii Qd_jj)`` for ``Qd``. Returns ``Phi``, ``Qd`` and per step whether that
+    happened within ``max_order`` terms.
     """
     k, n = F.shape[0], F.shape[1]
+    floor = np.zeros((n, n))
+    for a in range(n):
+        for b in range(n):
+            if scale[b] > 0:
+                floor[a, b] = scale[a] / scale[b]
     Phi = np.empty_like(F)
     Qd = np.empty_like(F)
-    rate = 0.0
+    done = np.zeros(k, dtype=np.bool_)
     for s in range(k):
-        for i in range(n):
-            rate = max(rate, abs(F[s, i, i]))
         A = F[s] * dt_s
         term_phi = np.eye(n)
         phi = np.eye(n)
         term_q = (G[s] @ Qc[s] @ G[s].T) * dt_s
         qd = term_q.copy()
-        for j in range(1, order + 1):
+        quiet = 0
+        for j in range(1, max_order + 1):
             term_phi = (A @ term_phi) / j
             phi += term_phi
-            if j < order:
-                aq = A @ term_q
-                term_q = (aq + aq.T) / (j + 1)
-                qd += term_q
+            aq = A @ term_q
+            term_q = (aq + aq.T) / (j + 1)
+            qd += term_q
+            small = True
+            for a in range(n):
+                for b in range(n):
+                    if abs(term_phi[a, b]) > tol * (abs(phi[a, b]) + floor[a, b]) or term_q[a, b] ** 2 > tol**2 * abs(qd[a, a] * qd[b, b]):
+                        small = False
+                        break
+                if not small:
+                    break
+            quiet = quiet + 1 if small else 0
+            if quiet == 2:
+                done[s] = True
+                break
         Phi[s] = phi
         Qd[s] = 0.5 * (qd + qd.T)
-    return Phi, Qd, rate
+    return Phi, Qd, done
 
 
 def continuous_model(layout, v_e, C_eb, f_b, omega_ib_b, Gamma_e, params, C_em=None):
@@ -570,7 +588,11 @@ def continuous_model(layout, v_e, C_eb, f_b, omega_ib_b, Gamma_e, params, C_em=N
     return ErrorModel(layout, params).continuous(v_e, C_eb, f_b, omega_ib_b, Gamma_e, C_em)
 
 
-def discretize(F, G, Qc, dt_s: float, method: Literal["van-loan", "taylor"] = "van-loan", order: int = 3):
+TAYLOR_MAX_ORDER = 30
+"""Most terms of the Taylor series before :func:`discretize` falls back on Van Loan."""
+
+
+def discretize(F, G, Qc, dt_s: float, method: Literal["van-loan", "taylor"] = "van-loan", tol: float = 1e-10, scale=None):
     """Transition matrix and process-noise covariance of one step ``dt_s``.
 
     ``Phi = exp(F dt)`` and ``Qd = integral_0^dt exp(F s) G Qc G^T exp(F s)^T ds``
@@ -589,15 +611,24 @@ def discretize(F, G, Qc, dt_s: float, method: Literal["van-loan", "taylor"] = "v
         ``Qd = Phi B12`` (about 200 us for ``n = 33`` here, single-threaded BLAS).
         ``"taylor"``: ``Phi = sum_k (F dt)^k / k!`` and ``Qd = sum_k dt^k/k! M_k`` with
         ``M_1 = Q``, ``M_{k+1} = F M_k + M_k F^T`` (the Taylor series of the Lyapunov
-        solution), ``k <= order`` (``2 order`` matrix products). The navigation part of
-        ``F`` is nearly nilpotent (sensor -> psi -> dv -> dr), so order 3 captures every
-        chain term and leaves only products with the small loop terms
-        (``Gamma - Omega^2``, Coriolis, ``1/tau``); it requires ``dt / tau <= 0.1``.
-        For the 42-state model of a banked aircraft at 0.1 s, order 3 reproduces the
-        Van Loan sigmas after 1 h of chained steps to 2e-12 (order 2: 3e-8) at about
-        30 us per step (compiled; a stack of steps costs one call).
-    order : int
-        Series order for ``"taylor"`` (>= 1).
+        solution, two matrix products a term), summed until two consecutive terms change
+        no entry by more than ``tol``: for ``Qd`` relative to ``sqrt(Qd_ii Qd_jj)``, for
+        ``Phi`` relative to ``|Phi_ij| + scale_i / scale_j`` (the entry, or the response of
+        state ``i`` in its typical size to a typical error of state ``j``; without
+        ``scale`` the entry alone, which takes more terms for the entries that long
+        chains of small loop terms open). The navigation part of ``F`` is nearly
+        nilpotent (sensor -> psi -> dv -> dr, longer through a body-fixed gradiometer's
+        gravity), so the series stops once the longest chain that matters is in and the
+        loop terms (``Gamma - Omega^2``, Coriolis, ``1/tau``) have decayed (at 1 s a fixed third order leaves out the ``dt^5``
+        chain gyro noise -> psi -> dv -> dr, 5 % of the position's ``Qd``). A step whose
+        series has not converged after :data:`TAYLOR_MAX_ORDER` terms (``dt / tau`` of a
+        few, or more) is discretised by Van Loan instead. Compiled; a stack of steps
+        costs one call.
+    tol : float
+        Convergence tolerance of ``"taylor"``, in (0, 1).
+    scale : (n,) array_like, optional
+        Typical size of each state (e.g. its initial sigma) [state units], >= 0, for the
+        ``"taylor"`` convergence test of ``Phi``.
 
     Returns
     -------
@@ -608,7 +639,7 @@ def discretize(F, G, Qc, dt_s: float, method: Literal["van-loan", "taylor"] = "v
     Raises
     ------
     ConfigError
-        Bad ``dt_s``, ``method`` or ``order``; ``"taylor"`` with ``dt_s * max|F_ii| > 0.1``.
+        Bad ``dt_s``, ``method`` or ``tol``.
     """
     if not (np.isfinite(dt_s) and dt_s > 0):
         raise field_error("discretize.dt_s", "a finite step > 0 [s]", dt_s)
@@ -618,26 +649,36 @@ def discretize(F, G, Qc, dt_s: float, method: Literal["van-loan", "taylor"] = "v
         raise DataError(f"discretize: expected F (..., n, n), G (..., n, m), Qc (..., m, m), got {F.shape}, {G.shape}, {Qc.shape}")
     batch = np.broadcast_shapes(F.shape[:-2], G.shape[:-2], Qc.shape[:-2])
     if method == "van-loan":
-        Q = G @ Qc @ np.swapaxes(G, -1, -2)
-        A = np.zeros(batch + (2 * n, 2 * n))
-        A[..., :n, :n] = -F * dt_s
-        A[..., :n, n:] = Q * dt_s
-        A[..., n:, n:] = np.swapaxes(F, -1, -2) * dt_s
-        B = scipy.linalg.expm(A)
-        Phi = np.swapaxes(B[..., n:, n:], -1, -2)
-        Qd = Phi @ B[..., :n, n:]
-        return Phi, 0.5 * (Qd + np.swapaxes(Qd, -1, -2))
+        return _van_loan(F, G, Qc, dt_s)
     if method == "taylor":
-        if not (isinstance(order, int) and order >= 1):
-            raise field_error("discretize.order", "an integer >= 1", order)
+        if not (np.isfinite(tol) and 0 < tol < 1):
+            raise field_error("discretize.tol", "a tolerance in (0, 1)", tol)
+        sc = np.zeros(n) if scale is None else np.asarray(scale, dtype=float)
+        if sc.shape != (n,) or not np.isfinite(sc).all() or (sc < 0).any():
+            raise field_error("discretize.scale", f"({n},) finite values >= 0", getattr(scale, "shape", scale))
         k = math.prod(batch)
-        Phi, Qd, rate = _taylor(_flat(F, batch, k), _flat(G, batch, k), _flat(Qc, batch, k), float(dt_s), order)
-        if rate * dt_s > 0.1:
-            raise ConfigError(
-                f"discretize.dt_s: expected dt_s * max|F_ii| <= 0.1 for the Taylor series (use 'van-loan'), got {rate * dt_s!r}"
-            )
+        F, G, Qc = (_flat(a, batch, k) for a in (F, G, Qc))
+        Phi, Qd, done = _taylor(F, G, Qc, float(dt_s), float(tol), TAYLOR_MAX_ORDER, sc)
+        if not done.all():
+            slow = np.flatnonzero(~done)
+            Phi[slow], Qd[slow] = _van_loan(F[slow], G[slow], Qc[slow], dt_s)
         return Phi.reshape(batch + (n, n)), Qd.reshape(batch + (n, n))
     raise field_error("discretize.method", "'van-loan' or 'taylor'", method)
+
+
+def _van_loan(F, G, Qc, dt_s):
+    """Exact ``Phi`` and ``Qd`` by the matrix exponential of the ``2n x 2n`` block matrix (leading axes broadcast)."""
+    n = F.shape[-1]
+    batch = np.broadcast_shapes(F.shape[:-2], G.shape[:-2], Qc.shape[:-2])
+    Q = G @ Qc @ np.swapaxes(G, -1, -2)
+    A = np.zeros(batch + (2 * n, 2 * n))
+    A[..., :n, :n] = -F * dt_s
+    A[..., :n, n:] = Q * dt_s
+    A[..., n:, n:] = np.swapaxes(F, -1, -2) * dt_s
+    B = scipy.linalg.expm(A)
+    Phi = np.swapaxes(B[..., n:, n:], -1, -2)
+    Qd = Phi @ B[..., :n, n:]
+    return Phi, 0.5 * (Qd + np.swapaxes(Qd, -1, -2))
 
 
 def _flat(a: np.ndarray, batch: tuple[int, ...], k: int, core: int = 2) -> np.ndarray:
