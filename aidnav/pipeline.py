@@ -37,7 +37,7 @@ from aidnav.sensors.imu import corrupt_imu, imu_params
 from aidnav.truth import Accelerate, Climb, Grade, Level, RoadTurn, Start, Static, TabulatedMotion, Turn, build_profile, read_motion_file
 from aidnav.units import ARCSEC, DEG, EOTVOS, MGAL
 
-STREAMS = ("clock", "imu", "gradiometer", "baro", "fixes", "init", "map", "field")
+STREAMS = ("clock", "imu", "gradiometer", "baro", "fixes", "init", "map", "field", "known_gravity")
 """Random streams, one per stage, spawned in this order from the scenario seed.
 
 New stages are appended, so adding one never changes the numbers of the others. ``init``
@@ -586,7 +586,7 @@ def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth):
         node_interval_s=est_cfg.node_interval_s,
         gravity_field=field,
         gravity_sigma_mps2=est_cfg.gravity_sigma_mgal * MGAL,
-        gradient_noise_density=float(np.max(s.gradiometer.noise_E_per_sqrt_Hz)) * EOTVOS if est_cfg.gravity == "gradiometer" else 0.0,
+        gradient_noise_density=np.asarray(s.gradiometer.noise_E_per_sqrt_Hz) * EOTVOS if est_cfg.gravity == "gradiometer" else 0.0,
         baro_noise_m=max(s.baro.noise_m, 1e-3),
         baro_bias_sigma_m=max(s.baro.bias_sigma_m, abs(s.baro.bias_m), 1e-3),
         baro_bias_tau_s=s.baro.bias_tau_s,
@@ -610,24 +610,34 @@ def within(record, t_s: np.ndarray):
     return None if record is None else record.take((record.t_s >= t_s[0]) & (record.t_s <= t_s[-1]))
 
 
-def _gravity_recovery(res, truth: Truth) -> tuple[dict, dict]:
-    """Estimated and true disturbance and deflections along the track (arrays, summary figures)."""
-    from aidnav.estimation.smoother import estimated_disturbance
+def _gravity_recovery(res, truth: Truth | None) -> tuple[dict, dict]:
+    """The gravity products along the track (estimate and sigma, with a simulated truth also the
+    true values) as arrays, and their summary figures."""
+    from aidnav.estimation.smoother import gravity_products
 
-    xi_est, eta_est, dg_est = estimated_disturbance(res)
-    xi, eta, dg = disturbance(truth.anomaly, res.r_gravity_e)
+    gp = gravity_products(res)
     arrays = dict(
-        gravity_t_s=res.t_gravity_s, dg_est_mgal=dg_est / MGAL, dg_true_mgal=dg / MGAL,
-        xi_est_arcsec=xi_est / ARCSEC, xi_true_arcsec=xi / ARCSEC, eta_est_arcsec=eta_est / ARCSEC, eta_true_arcsec=eta / ARCSEC,
+        gravity_t_s=gp.t_s, dg_est_mgal=gp.dg_mps2 / MGAL, xi_est_arcsec=gp.xi_rad / ARCSEC, eta_est_arcsec=gp.eta_rad / ARCSEC,
+        sigma_dg_mgal=gp.sigma_dg_mps2 / MGAL, sigma_xi_arcsec=gp.sigma_xi_rad / ARCSEC, sigma_eta_arcsec=gp.sigma_eta_rad / ARCSEC,
     )  # fmt: skip
     rms = lambda x: float(np.sqrt(np.mean(np.square(x))))  # noqa: E731
     figures = {
-        "disturbance_rms_error_mgal": rms(dg_est - dg) / MGAL,
-        "xi_rms_error_arcsec": rms(xi_est - xi) / ARCSEC,
-        "eta_rms_error_arcsec": rms(eta_est - eta) / ARCSEC,
+        "resolution_m": gp.spacing_m,
+        "disturbance_sigma_rms_mgal": rms(gp.sigma_dg_mps2) / MGAL,
+        "xi_sigma_rms_arcsec": rms(gp.sigma_xi_rad) / ARCSEC,
+        "eta_sigma_rms_arcsec": rms(gp.sigma_eta_rad) / ARCSEC,
+    }
+    if truth is None:
+        return arrays, figures
+    xi, eta, dg = disturbance(truth.anomaly, gp.r_e)
+    arrays.update(dg_true_mgal=dg / MGAL, xi_true_arcsec=xi / ARCSEC, eta_true_arcsec=eta / ARCSEC)
+    figures.update({
+        "disturbance_rms_error_mgal": rms(gp.dg_mps2 - dg) / MGAL,
+        "xi_rms_error_arcsec": rms(gp.xi_rad - xi) / ARCSEC,
+        "eta_rms_error_arcsec": rms(gp.eta_rad - eta) / ARCSEC,
         "disturbance_rms_mgal": rms(dg) / MGAL,
         "deflection_rms_arcsec": rms(np.hypot(xi, eta)) / ARCSEC,
-    }
+    })  # fmt: skip
     return arrays, figures
 
 
@@ -647,7 +657,9 @@ def run_smoother_estimator(est_cfg, cfg, truth: Truth, data: SensorData, filtere
     if est_cfg.gravity == "gradiometer":
         ref = data.truth_at_imu
         ends = [0, len(ref) - 1]
-        known = KnownGravity(ref.t_s[ends], truth.field.gravitation(ref.r_e[ends]), np.full(2, est_cfg.known_gravity_sigma_mgal * MGAL))
+        sigma = est_cfg.known_gravity_sigma_mgal * MGAL  # the true gravitation at both ends, drawn with its sigma
+        gamma = truth.field.gravitation(ref.r_e[ends]) + rngs(cfg.scenario.seed)["known_gravity"].normal(0.0, sigma, (2, 3))
+        known = KnownGravity(ref.t_s[ends], gamma, np.full(2, sigma))
     init = filtered.result.trajectory
     fixes = None if fixes is None else fixes_at_imu(within(fixes, data.imu.t_s), data.fix_lever_arm_b_m, init)
     t0 = time.perf_counter()
@@ -680,9 +692,8 @@ def run_smoother_estimator(est_cfg, cfg, truth: Truth, data: SensorData, filtere
         nees_k = nees(sc.err.dr_n_m, res.P_r_n_m2[keep])
         arrays["nees"] = nees_k[idx]
         figures.update(error_summary(sc.err), nees_mean=float(nees_k.mean()), nees_dof=3)
-    if truth is not None:
-        g_arrays, figures["gravity"] = _gravity_recovery(res, truth)
-        arrays.update(g_arrays)
+    g_arrays, figures["gravity"] = _gravity_recovery(res, truth)
+    arrays.update(g_arrays)
     return arrays, figures
 
 

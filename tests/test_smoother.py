@@ -11,6 +11,8 @@ from aidnav.analysis.metrics import nav_errors
 from aidnav.errors import DataError, EstimationError
 from aidnav.errors import ConfigError
 from aidnav.estimation.smoother import (
+    LinkTensors,
+    gravity_products,
     ImuNoise,
     KnownGravity,
     SmootherParams,
@@ -19,6 +21,7 @@ from aidnav.estimation.smoother import (
     smooth,
     trace_free_jacobian,
     trace_free_tensor,
+    window_weights,
 )
 from aidnav.estimation.states import GRADIENT_COMPONENTS
 from aidnav.gravity import FieldSum, disturbance
@@ -27,7 +30,7 @@ from aidnav.io.scenario import load_scenario
 from aidnav.pipeline import build_truth, initial_state, simulate_sensors
 from aidnav.records import ImuSamples, PositionFixes, Trajectory
 from aidnav.sensors.imu import imu_params
-from aidnav.sensors.gradiometer import tensor_from_float_outputs
+from aidnav.sensors.gradiometer import corrupt_gradients, tensor_from_float_outputs
 from aidnav.units import ARCSEC, EOTVOS, MGAL
 
 SCENARIO = "scenarios/free-inertial.toml"
@@ -312,7 +315,7 @@ def test_gradiometer_bias_is_estimated(biased_mission, biased_plain, biased_cons
     assert RMS(dg_err["bias"] / res.sigma_gamma_n_mps2[:, 2]) < 2.0
     e = nav_errors(res.trajectory, _at_nodes(ref, res.trajectory.t_s)).dr_n_m
     assert np.abs(e / res.sigma_r_n_m).max() < 4.0
-    assert 0.3 < _nees(res, ref).mean() < 9.0 < _nees(plain, ref).mean()
+    assert 0.3 < _nees(res, ref).mean() < 6.0 < _nees(plain, ref).mean()
 
 
 def test_gauss_markov_bias_of_long_correlation_time_is_a_constant(biased_mission, biased_const):
@@ -353,3 +356,122 @@ def test_nees_consistent_over_monte_carlo():
     lo, hi = stats.chi2.ppf([0.0005, 0.9995], dof)
     print(f"summed NEES over {len(seeds)} seeds at mid and 3/4 mission: {total}, 99.9 % bounds ({lo:.1f}, {hi:.1f})")
     assert np.all((total > lo) & (total < hi)), (total, lo, hi)
+
+
+def test_window_weights_average_the_linear_interpolant():
+    """Rows sum to one and return the exact mean of a piecewise-linear signal, windows of any
+    placement between, on and beyond the samples."""
+    rng = np.random.default_rng(5)
+    t = np.cumsum(rng.uniform(0.05, 0.15, 60))
+    y = rng.normal(size=60)
+    a = np.array([t[0] - 0.03, t[3], t[10] + 0.02, t[20] + 0.01, t[-5]])
+    b = np.array([t[2] + 0.01, t[4], t[10] + 0.07, t[33], t[-1] + 0.05])
+    c = window_weights(t, a, b)
+    np.testing.assert_allclose(np.asarray(c.sum(axis=1)).ravel(), 1.0, rtol=1e-12)
+    fine = lambda x: np.interp(x, t, y, left=np.nan, right=np.nan)  # noqa: E731
+    for k in (1, 2, 3):
+        x = np.linspace(a[k], b[k], 200001)
+        np.testing.assert_allclose((c @ y)[k], np.trapezoid(fine(x), x) / (b[k] - a[k]), rtol=1e-8)
+    lin = 2.0 + 3.0 * t  # beyond the samples: linear extrapolation
+    np.testing.assert_allclose(c @ lin, 2.0 + 1.5 * (a + b), rtol=1e-12)
+
+
+@pytest.mark.parametrize("mounting, node_interval_s", [("stabilised", 1.0), ("stabilised", 2.0), ("body", 1.0)])
+def test_gradient_link_noise_is_what_the_link_carries(mounting, node_interval_s):
+    """Monte Carlo of the gradient links alone: the modelled covariance of ``mean tensor @ dr``
+    over each link equals the realised one, for a single link and for sums of 30 links (what the
+    gravitation integrates), within 10 %. White float-output noise of 1 E/sqrt(Hz) at 10 Hz; for a
+    body-fixed unit also the gyro white noise in the restored rotation terms (in the turns it
+    dominates). The modelled figure used to be 18 (1 s nodes) and 36 (2 s) times too small: point
+    tensors with the noise of an interval mean."""
+    over = ["scenario.duration_s=240", "sensors.gradiometer.preset=perfect", f"sensors.gradiometer.mounting={mounting}"]
+    cfg = load_scenario(SCENARIO, over)
+    noisy_cfg = load_scenario(SCENARIO, [*over, "sensors.gradiometer.noise_E_per_sqrt_Hz=1.0"]).sensors.gradiometer
+    truth = build_truth(cfg)
+    data = simulate_sensors(cfg, truth)
+    ref, imu, ideal = data.truth_at_imu, data.imu, data.gradiometer
+    t = ref.t_s[:: int(round(node_interval_s / 0.01))]
+    t_mid = 0.5 * (t[1:] + t[:-1])
+    a, b = t_mid[:-1], t_mid[1:]
+    r_mid = np.stack([np.interp(t_mid, ref.t_s, ref.r_e[:, i]) for i in range(3)], axis=1)
+    dr = np.diff(r_mid, axis=0)
+    q, N = 1.0 * EOTVOS, 1e-6  # output noise [1/s^2 sqrt(s)], gyro white noise [rad/sqrt(s)] (in a turn ~300 E a sample)
+    gyro = N if mounting == "body" else 0.0
+    model = LinkTensors.build(imu, ideal, ref, a, b, q, gyro)
+    cov = model.link_covariance(dr)
+    clean = model.mean_e()
+    rng = np.random.default_rng(17)
+    err = []
+    for _ in range(300):
+        noisy, _ = corrupt_gradients(ideal, noisy_cfg, rng)
+        imu_k = imu if mounting == "stabilised" else ImuSamples(imu.t_s, imu.f_b, imu.omega_ib_b + rng.normal(0.0, N / np.sqrt(0.01), imu.omega_ib_b.shape))
+        err.append(np.einsum("nij,nj->ni", LinkTensors.build(imu_k, noisy, ref, a, b, q, gyro).mean_e() - clean, dr))
+    err = np.array(err)  # (runs, links, 3)
+    realised = np.einsum("rni,rnj->nij", err, err) / len(err)
+    ratio = np.trace(realised.sum(axis=0)) / np.trace(cov.sum(axis=0))
+    m = 30 * (len(dr) // 30)
+    sums = err[:, :m].reshape(len(err), -1, 30, 3).sum(axis=2)
+    ratio_sum = np.mean(sums**2) * 3 / np.trace(cov[:m].reshape(-1, 30, 3, 3).sum(axis=1), axis1=1, axis2=2).mean()
+    print(f"{mounting}, {node_interval_s:g} s: realised / modelled link variance {ratio:.3f}, of 30-link sums {ratio_sum:.3f}")
+    assert 0.9 < ratio < 1.1 and 0.9 < ratio_sum < 1.1
+
+
+# a gradiometer whose only error is white noise (3 E/sqrt(Hz), three times the airborne class): the
+# gravitation's error is then the links' random walk (0.5 mGal in the middle of 5 min, against 0.1 mGal
+# for an ideal gradiometer)
+WHITE_GRADIOMETER = ("sensors.gradiometer.preset=perfect", "sensors.gradiometer.noise_E_per_sqrt_Hz=3.0")
+
+
+def _white_gradiometer_run(duration_s: float, seed: int):
+    """Gradiometer-mode run on white-noise gradients, the known gravitation drawn with its sigma.
+
+    Returns the position NEES at the nodes, the gravitation NEES at the midpoints (against the
+    gravitation at the true midpoint, 3 dof) and the products' normalised errors (3, n - 1):
+    disturbance, xi, eta at the estimated midpoints.
+    """
+    cfg, truth, data, fixes, start, ins, noise = _mission(duration_s, seed, WHITE_GRADIOMETER)
+    ref = data.truth_at_imu
+    sigma = 0.1 * MGAL
+    gamma = truth.field.gravitation(ref.r_e[[0, -1]]) + np.random.default_rng(seed + 104729).normal(0.0, sigma, (2, 3))
+    prm = SmootherParams(noise, [start], baro_noise_m=0.1, baro_bias_sigma_m=2.0, gradient_noise_density=3.0 * EOTVOS)
+    res = smooth(data.imu, ins, fixes, data.baro, data.gradiometer, prm, KnownGravity(ref.t_s[[0, -1]], gamma, np.full(2, sigma)))
+    node = _at_nodes(ref, res.trajectory.t_s)
+    r_mid = 0.5 * (node.r_e[1:] + node.r_e[:-1])
+    e_g = np.einsum("nji,nj->ni", frames.C_en_at(r_mid), res.gamma_e - truth.field.gravitation(r_mid))
+    nees_g = np.einsum("ni,nij,nj->n", e_g, np.linalg.inv(res.P_gamma_n_mps2), e_g)
+    gp = gravity_products(res)
+    xi, eta, dg = disturbance(truth.anomaly, gp.r_e)
+    z = np.stack([(gp.dg_mps2 - dg) / gp.sigma_dg_mps2, (gp.xi_rad - xi) / gp.sigma_xi_rad, (gp.eta_rad - eta) / gp.sigma_eta_rad])
+    return _nees(res, ref), nees_g, z
+
+
+def test_white_gradiometer_noise_is_consistent_fast():
+    """Four seeds of 10 min with the gradiometer's white noise dominating the gravitation error:
+    the position and gravitation NEES and the products' squared normalised errors average to
+    their degrees of freedom, within the loose bounds of four records correlated over minutes
+    (the 20-seed test below is the strict one; the point-tensor link model, 18x too confident,
+    fails both)."""
+    runs = [_white_gradiometer_run(600.0, seed) for seed in range(200, 204)]
+    pos, grav = (np.mean([r[i].mean() for r in runs]) / 3.0 for i in (0, 1))
+    z2 = np.mean([np.mean(r[2] ** 2, axis=1) for r in runs], axis=0)
+    print(f"NEES / dof: position {pos:.2f}, gravitation {grav:.2f}; mean z^2 of disturbance, xi, eta {np.round(z2, 2)}")
+    assert 0.4 < pos < 1.8 and 0.5 < grav < 1.6
+    assert np.all((0.25 < z2) & (z2 < 2.5))
+
+
+@pytest.mark.slow
+def test_white_gradiometer_noise_is_consistent_over_20_seeds():
+    """20 seeds of 20 min: at every epoch the NEES summed over the seeds (position and gravitation,
+    3 x 20 dof; each gravity product, 20 dof) is inside its two-sided 95 % band at >= 90 % of the
+    epochs."""
+    runs = [_white_gradiometer_run(1200.0, seed) for seed in range(300, 320)]
+    m = len(runs)
+    checks = {"position": (np.sum([r[0] for r in runs], axis=0), 3 * m), "gravitation": (np.sum([r[1] for r in runs], axis=0), 3 * m)}
+    for i, name in enumerate(("disturbance", "xi", "eta")):
+        checks[name] = (np.sum([r[2][i] ** 2 for r in runs], axis=0), m)
+    inside = {}
+    for name, (total, dof) in checks.items():
+        lo, hi = stats.chi2.ppf([0.025, 0.975], dof)
+        inside[name] = float(np.mean((total > lo) & (total < hi)))
+    print(f"fraction of epochs inside the 95 % band over {m} seeds: {inside}")
+    assert all(f >= 0.9 for f in inside.values()), inside

@@ -30,13 +30,20 @@ gravitation at the interval midpoint.
   linearized with the field's tensor (tie of sigma ``gravity_sigma_mps2``): a gravitation held
   fixed per interval would drop the coupling ``delta gamma = Gamma delta r``, hence the
   Schuler and vertical-channel error dynamics and the covariances; this tie keeps them.
-* Gravitation, gradiometer mode: ``G_{k+1} - G_k = Gamma_{k+1} (r_mid,k+1 - r_mid,k)`` with the
-  measured tensor at node ``k + 1`` (the report's eq. 5.2.4 in its central form); the
+* Gravitation, gradiometer mode: ``G_{k+1} - G_k = Gamma_k (r_mid,k+1 - r_mid,k)`` with
+  ``Gamma_k`` the measured tensor averaged over the link's time span ``[t_mid,k, t_mid,k+1]``
+  (the report's eq. 5.2.4 with the mean tensor; :class:`LinkTensors`); the
   midpoint difference is evaluated from the current positions and linearized through
   ``(r_mid,k+1 - r_mid,k) ~ v_{k+1} (t_mid,k+1 - t_mid,k)`` (three variables per factor). Its
-  sigma combines the white gradient noise over the link and a floor. Gravitation known at
-  some instants (:class:`KnownGravity`, e.g. at the start and the end) is tied to the
-  adjacent interval.
+  covariance (3 x 3) is what the mean carries: the float-output noise of every sample in
+  the span rebuilt into the tensor and rotated to ECEF, for a body-fixed unit also the gyro
+  noise of the restored rotation terms, plus a floor. Gravitation known at some instants
+  (:class:`KnownGravity`, e.g. at the start and the end) is tied to the adjacent interval
+  through the mean tensor over the half interval between the node and the midpoint, the
+  noise of that mean added to the known value's. A body-fixed unit's rotation terms are
+  restored from the gyro rates less the current gyro-bias estimate at every linearization
+  (as the EKF restores them from its compensated rates), without a Jacobian with respect
+  to that bias.
 * Gradiometer bias (``SmootherParams.gradiometer_bias_sigma``): the measured tensor is
   ``Gamma + B_e``, ``B_e = C_em B_m C_me`` with the trace-free ``B_m`` (components ``xx, xy,
   xz, yy, yz``, instrument axes; ``C_em = C_eb C_bm`` with the current attitude for a
@@ -89,15 +96,17 @@ from typing import Any, Sequence
 
 import gtsam
 import numpy as np
+import scipy.sparse as sp
 from scipy.spatial.transform import Rotation, Slerp
 
 from aidnav import frames
 from aidnav.earth import OMEGA_IE_E
 from aidnav.errors import ConfigError, DataError, EstimationError
 from aidnav.estimation.states import GRADIENT_COMPONENTS, per_component
-from aidnav.gravity import NormalField, gravity, integrate_gradients
+from aidnav.gravity import NormalField, gravity
 from aidnav.ins import GradiometerGravity, check_imu_steps
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory, nearest_sample
+from aidnav.sensors.gradiometer import tensor_from_float_outputs
 
 _X, _V, _B, _G, _H = (gtsam.symbol_shorthand.X, gtsam.symbol_shorthand.V, gtsam.symbol_shorthand.B,
                       gtsam.symbol_shorthand.G, gtsam.symbol_shorthand.H)  # fmt: skip
@@ -248,8 +257,9 @@ class SmootherParams:
     gravity_sigma_mps2 : float
         Field mode: sigma of each interval's tie to the model [m/s^2] (the model's error;
         ``1e-8`` for an exact field).
-    gradient_noise_density : float
-        Gradiometer mode: white noise of the gravitation tensor [1/s^2 * sqrt(s)] (``q`` in E/sqrt(Hz) times 1e-9).
+    gradient_noise_density : float or (6,) array_like
+        Gradiometer mode: white noise of each float output [1/s^2 * sqrt(s)] (``q`` in
+        E/sqrt(Hz) times 1e-9), rebuilt into the tensor's noise by :class:`LinkTensors`.
     gravity_link_sigma_mps2 : float
         Gradiometer mode: floor of each link's sigma [m/s^2] (discretization).
     gradiometer_bias_sigma : (5,) array_like or float, optional
@@ -313,8 +323,7 @@ class SmootherParams:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"SmootherParams.{name}: expected a finite value > 0, got {value!r}")
-        if not (math.isfinite(self.gradient_noise_density) and self.gradient_noise_density >= 0):
-            raise ConfigError(f"SmootherParams.gradient_noise_density: expected a finite value >= 0, got {self.gradient_noise_density!r}")
+        object.__setattr__(self, "gradient_noise_density", per_component("SmootherParams.gradient_noise_density", self.gradient_noise_density, 6))
         if int(self.max_iterations) != self.max_iterations or self.max_iterations < 1:
             raise ConfigError(f"SmootherParams.max_iterations: expected an integer >= 1, got {self.max_iterations!r}")
         gm = per_component("SmootherParams.gradiometer_bias_gm_sigma", self.gradiometer_bias_gm_sigma, 5)
@@ -351,7 +360,7 @@ class SmootherResult:
     sigma_r_n_m : (n, 3) position sigma, NED [m]
     sigma_v_n_mps : (n, 3) velocity sigma, NED [m/s]
     sigma_psi_n_rad : (n, 3) attitude-error sigma, NED [rad]
-    sigma_gamma_n_mps2 : (n - 1, 3) gravitation sigma, NED at the midpoints [m/s^2] (gradiometer mode)
+    sigma_gamma_n_mps2 : (n - 1, 3) gravitation sigma, NED at the midpoints [m/s^2]
     iterations : int
         Gauss-Newton iterations done.
     chi2 : float
@@ -366,6 +375,15 @@ class SmootherResult:
         components ``xx, xy, xz, yy, yz``, instrument axes (one value repeated for a constant bias).
     sigma_gradiometer_bias_m : (n, 5) or None
         Its sigma [1/s^2] (None without covariances).
+    P_gamma_n_mps2 : (n - 1, 3, 3) or None
+        Covariance of ``gamma_e`` [m^2/s^4], NED at the midpoints: of its error against the
+        gravitation at the true midpoint.
+    P_anomaly_n_mps2 : (n - 1, 3, 3) or None
+        Covariance of the anomalous gravitation ``gamma_e - gamma_normal(r_gravity_e)`` at the
+        estimated midpoints [m^2/s^4], NED: ``gamma_e``'s error less ``Gamma_normal`` times the
+        midpoint's position error (that of the interval's first node; the anomaly's own
+        gradient, tens of E against 3000 E, neglected). The covariance of the gravity products
+        (:func:`gravity_products`).
     """
 
     trajectory: Trajectory
@@ -386,6 +404,8 @@ class SmootherResult:
     timings_s: dict = field(default_factory=dict)
     gradiometer_bias_m: np.ndarray | None = None
     sigma_gradiometer_bias_m: np.ndarray | None = None
+    P_gamma_n_mps2: np.ndarray | None = None
+    P_anomaly_n_mps2: np.ndarray | None = None
 
     def __post_init__(self):
         for name in self.__dataclass_fields__:
@@ -410,6 +430,47 @@ def estimated_disturbance(result: SmootherResult) -> tuple[np.ndarray, np.ndarra
     d_n = np.einsum("nji,nj->ni", frames.C_en_at(r), result.gamma_e - normal.gravitation(r))
     g = np.linalg.norm(gravity(normal, r), axis=1)
     return -d_n[:, 0] / g, -d_n[:, 1] / g, d_n[:, 2]
+
+
+@dataclass(frozen=True, eq=False)
+class GravityProducts:
+    """Gravity disturbance and deflections of the vertical along the track, with their sigmas.
+
+    One value per node interval, at its estimated midpoint: the along-track resolution is
+    the node spacing (``spacing_m``, 250 m at 250 m/s with 1 s nodes). The sigmas are of the
+    anomalous gravitation at the estimated midpoint (``P_anomaly_n_mps2`` of the result), so
+    they include the error of the location through the normal gradient.
+
+    Attributes
+    ----------
+    t_s : (m,) midpoint times [s]; r_e : (m, 3) estimated midpoints [m], ECEF
+    xi_rad, eta_rad : (m,) north and east deflections [rad]; dg_mps2 : (m,) disturbance, positive down [m/s^2]
+    sigma_xi_rad, sigma_eta_rad, sigma_dg_mps2 : (m,) their sigmas
+    spacing_m : float
+        Median along-track distance between the values [m].
+    """
+
+    t_s: np.ndarray
+    r_e: np.ndarray
+    xi_rad: np.ndarray
+    eta_rad: np.ndarray
+    dg_mps2: np.ndarray
+    sigma_xi_rad: np.ndarray
+    sigma_eta_rad: np.ndarray
+    sigma_dg_mps2: np.ndarray
+    spacing_m: float
+
+
+def gravity_products(result: SmootherResult) -> GravityProducts:
+    """The geodetic products of a smoother run with covariances (:func:`estimated_disturbance` and their sigmas)."""
+    if result.P_anomaly_n_mps2 is None:
+        raise ConfigError("SmootherParams.covariances: expected True for gravity products with sigmas, got False")
+    xi, eta, dg = estimated_disturbance(result)
+    r = result.r_gravity_e
+    g = np.linalg.norm(gravity(NormalField(), r), axis=1)
+    s = np.sqrt(np.einsum("nii->ni", result.P_anomaly_n_mps2))
+    spacing = float(np.median(np.linalg.norm(np.diff(r, axis=0), axis=1))) if len(r) > 1 else 0.0
+    return GravityProducts(result.t_gravity_s, r, xi, eta, dg, s[:, 0] / g, s[:, 1] / g, s[:, 2], spacing)
 
 
 # --------------------------------------------------------------------------------------------
@@ -458,18 +519,149 @@ def interpolate_trajectory(traj: Trajectory, t_s: np.ndarray) -> Trajectory:
     return Trajectory(np.array(t_s), r, v, C)
 
 
-def node_gradients(imu: ImuSamples, gradiometer: GradiometerSamples, t_s: np.ndarray, C_eb: np.ndarray) -> np.ndarray:
-    """Gravitation tensor [1/s^2], ECEF, at the node times.
+def window_weights(t_s: np.ndarray, a_s: np.ndarray, b_s: np.ndarray) -> sp.csr_matrix:
+    """Weights ``c (m, n)`` of the mean over ``[a_s[k], b_s[k]]`` of the linear interpolant of samples at ``t_s``.
+
+    ``(c @ y)[k]`` is the time average over window ``k`` of the piecewise-linear function through
+    ``(t_s, y)`` (extrapolated linearly beyond the first and the last sample); rows sum to one.
+    """
+    n = len(t_s)
+    seg = lambda x: np.clip(np.searchsorted(t_s, x, side="right") - 1, 0, n - 2)  # noqa: E731
+    sa, sb = seg(a_s), seg(b_s)
+    h = np.diff(t_s)
+    rows, cols, vals = [], [], []
+
+    def partial(s, x, sign):  # integral over [t_s[s], x] of the two hats of segment s
+        tau = x - t_s[s]
+        q = tau**2 / (2.0 * h[s])
+        k = np.arange(len(x))
+        rows.extend([k, k])
+        cols.extend([s, s + 1])
+        vals.extend([sign * (tau - q), sign * q])
+
+    partial(sb, b_s, 1.0)
+    partial(sa, a_s, -1.0)
+    count = sb - sa  # whole segments between
+    k = np.repeat(np.arange(len(a_s)), count)
+    s = np.repeat(sa, count) + (np.arange(count.sum()) - np.repeat(np.cumsum(count) - count, count))
+    rows.extend([k, k])
+    cols.extend([s, s + 1])
+    vals.extend([0.5 * h[s], 0.5 * h[s]])
+    c = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(len(a_s), n))
+    c.sum_duplicates()
+    return sp.csr_matrix(sp.diags(1.0 / (b_s - a_s)) @ c)
+
+
+@dataclass(frozen=True, eq=False)
+class LinkTensors:
+    """Compensated gravitation tensors of a gradiometer record averaged over time windows, and
+    the covariance of what those means carry into a gradient link.
 
     The sensed tensors are compensated as :class:`aidnav.ins.GradiometerGravity` does
-    (symmetric part; ``+ Omega_ib^2`` for a body-fixed unit), interpolated linearly in time in
-    the body (body-fixed) or inertial (stabilised) frame, and rotated to ECEF with the
-    attitude ``C_eb`` at the nodes or the Earth rotation angle.
+    (symmetric part; for a body-fixed unit its trace-free part plus ``dev(Omega_ib_b^2)``,
+    restored from the gyro rates less a gyro bias, as
+    :meth:`aidnav.ins.gravity_source.BoundGravity.restore_rotation`), rotated to ECEF sample
+    by sample (the attitude of the initial trajectory or the Earth rotation angle) and
+    averaged over each window as the mean of their linear interpolant (:func:`window_weights`).
+
+    Noise (:meth:`link_covariance`): white float-output noise of density ``q`` is a sample
+    of standard deviation ``q / sqrt(h)`` per output (``h`` the sample interval), rebuilt
+    into the tensor by the instrument's least squares
+    (:func:`aidnav.sensors.gradiometer.tensor_from_float_outputs`); for a body-fixed unit
+    the restored ``dev(Omega^2)`` adds the white gyro noise of the point-sampled rate
+    (``N / sqrt(h_imu)`` per axis, to first order: ``dev(dW dW)`` is ``N^2 / h_imu``, 0.01 E
+    at 1e-6 rad/sqrt(s) and 100 Hz; the correlation of that noise with the attitude the IMU
+    factors integrate is neglected). A sample shared by two adjacent windows (a window edge
+    between samples) is counted with its whole weight in each: the covariance of a sum of
+    links, what the gravitation's random walk integrates, is then exact, and a single
+    link's is overstated by about ``1 / (4 N)`` for ``N`` samples per window (2.5 % at
+    1 s with 10 Hz samples).
+
+    Attributes
+    ----------
+    weights : (m, n_g) sparse window weights (rows: windows, columns: samples)
+    span_s : (m,) window lengths [s]
+    bound : BoundGravity
+        The compensated samples (``grad_t_s``, ``grad_T`` in the body or ECI frame; for a
+        body-fixed unit ``grad_omega`` and :meth:`~aidnav.ins.gravity_source.BoundGravity.restore_rotation`).
+    R_ef : (n_g, 3, 3) sample-frame-to-ECEF rotations; C_fm : (3, 3) instrument-to-sample-frame rotation
+    sigma_out : (6,) standard deviation of a float-output sample [1/s^2]
+    sigma_rate : standard deviation of a sampled gyro rate [rad/s] (0 for a stabilised unit)
     """
-    bound = GradiometerGravity(gradiometer, np.zeros(3)).bind(imu)
-    T = np.stack([np.interp(t_s, bound.grad_t_s, bound.grad_T[:, i, j]) for i in range(3) for j in range(3)], axis=1).reshape(-1, 3, 3)
-    R = C_eb if gradiometer.mounting == "body" else np.swapaxes(frames.C_ie(t_s), 1, 2)
-    return R @ T @ np.swapaxes(R, 1, 2)
+
+    weights: Any
+    span_s: np.ndarray
+    bound: Any
+    R_ef: np.ndarray
+    C_fm: np.ndarray
+    sigma_out: np.ndarray
+    sigma_rate: float
+
+    @classmethod
+    def build(cls, imu: ImuSamples, gradiometer: GradiometerSamples, attitude: Trajectory, a_s, b_s,
+              output_noise_density, gyro_noise_density: float = 0.0) -> LinkTensors:  # fmt: skip
+        """Windows ``[a_s[k], b_s[k]]`` [s] of ``gradiometer`` (mounting of the record) over ``imu``.
+
+        ``attitude`` spans the record (body-fixed unit: its ``C_eb`` rotates the samples);
+        ``output_noise_density`` [1/s^2 sqrt(s)], one or six (float outputs), and
+        ``gyro_noise_density`` [rad/sqrt(s)] are white-noise densities.
+        """
+        bound = GradiometerGravity(gradiometer, np.zeros(3)).bind(imu)
+        t = bound.grad_t_s
+        body = gradiometer.mounting == "body"
+        R_ef = interpolate_trajectory(attitude, np.clip(t, attitude.t_s[0], attitude.t_s[-1])).C_eb if body else np.swapaxes(frames.C_ie(t), 1, 2)
+        C_fm = gradiometer.C_bm if body else gradiometer.C_im
+        h_g = float(np.median(np.diff(gradiometer.t_s)))
+        q = np.broadcast_to(np.asarray(output_noise_density, dtype=float), (6,))
+        h_imu = float(np.median(np.diff(imu.t_s)))
+        a, b = np.asarray(a_s, dtype=float), np.asarray(b_s, dtype=float)
+        return cls(window_weights(t, a, b), b - a, bound, R_ef, C_fm, q / math.sqrt(h_g), gyro_noise_density / math.sqrt(h_imu) if body else 0.0)
+
+    def mean_e(self, t_s: np.ndarray | None = None, gyro_bias_b: np.ndarray | None = None) -> np.ndarray:
+        """Window means of the tensor [1/s^2], ECEF (m, 3, 3).
+
+        A body-fixed unit with ``gyro_bias_b`` (k, 3) [rad/s] at the times ``t_s`` (k,): its
+        rotation terms first restored from the rates less that bias (interpolated linearly).
+        """
+        b = self.bound
+        if b.grad_omega is not None and gyro_bias_b is not None:
+            bias = lambda t: np.stack([np.interp(t, t_s, gyro_bias_b[:, i]) for i in range(3)], axis=1)  # noqa: E731
+            b.restore_rotation(b.grad_t_s[0], b.grad_t_s[-1], lambda w, t: w - bias(t))
+        T_e = self.R_ef @ b.grad_T @ np.swapaxes(self.R_ef, 1, 2)
+        return np.asarray(self.weights @ T_e.reshape(-1, 9)).reshape(-1, 3, 3)
+
+    def link_covariance(self, dr_e: np.ndarray) -> np.ndarray:
+        """Covariance (m, 3, 3) [m^2/s^4] of the noise of ``mean_e()[k] @ dr_e[k]`` (``dr_e`` (m, 3) [m], ECEF)."""
+        c = self.weights.tocoo()
+        k, s = c.row, c.col
+        # a sample counted with its whole weight over the windows, in the units of window k
+        whole = np.asarray((sp.diags(self.span_s) @ self.weights).sum(axis=0)).ravel()
+        p = c.data * whole[s] / self.span_s[k]
+        R_em = self.R_ef[s] @ self.C_fm
+        u_m = np.einsum("nji,nj->ni", R_em, dr_e[k])
+        Eu = np.einsum("jab,nb->nja", _REBUILD, u_m)  # (nnz, 6, 3): the link noise of a unit sample of each output
+        Q = np.einsum("nja,j,njb->nab", Eu, self.sigma_out**2, Eu)
+        Q = R_em @ Q @ np.swapaxes(R_em, 1, 2)
+        if self.sigma_rate > 0.0:
+            R = self.R_ef[s]
+            u_b = np.einsum("nji,nj->ni", R, dr_e[k])
+            W = frames.skew(self.bound.grad_omega[s])
+            K = np.einsum("nab,ibc->inac", W, _SKEW_BASIS)
+            M = np.einsum("inab,nb->nai", _trace_free(K + np.swapaxes(K, -1, -2)), u_b)  # d(dev(W W) u) / d omega
+            Q = Q + self.sigma_rate**2 * R @ M @ np.swapaxes(M, 1, 2) @ np.swapaxes(R, 1, 2)
+        out = np.zeros((len(self.span_s), 3, 3))
+        np.add.at(out, k, p[:, None, None] * Q)
+        return out
+
+
+_REBUILD = tensor_from_float_outputs(np.eye(6), 0.0)
+"""The instrument's rebuilt tensor of a unit sample of each float output (6, 3, 3)."""
+_SKEW_BASIS = frames.skew(np.eye(3))
+
+
+def _trace_free(A: np.ndarray) -> np.ndarray:
+    """``A - tr(A)/3 I`` of tensors ``A (..., 3, 3)``."""
+    return A - np.trace(A, axis1=-2, axis2=-1)[..., None, None] / 3.0 * np.eye(3)
 
 
 # --------------------------------------------------------------------------------------------
@@ -556,6 +748,16 @@ class _Linear:
         return float(np.sum(self.b**2))
 
 
+def _apply(W: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``W[k] @ x[k]`` for matrices (m, 3, 3) and vectors (m, 3)."""
+    return np.einsum("nij,nj->ni", W, x)
+
+
+def _whitener(cov: np.ndarray) -> np.ndarray:
+    """``W`` with ``W^T W = cov^-1`` (``W = L^-1``, ``L L^T = cov``) for covariances (m, 3, 3)."""
+    return np.linalg.inv(np.linalg.cholesky(cov))
+
+
 def _pose_jac_position(C: np.ndarray) -> np.ndarray:
     """d r_e / d xi of a Pose3 retraction ``xi = (rotation, translation)``: ``[0, C_eb]``, (n, 3, 6)."""
     J = np.zeros((len(C), 3, 6))
@@ -612,7 +814,7 @@ class _State:
 class _Problem:
     """The graph of one smoothing run: nonlinear IMU factors and the relinearized linear factors."""
 
-    def __init__(self, imu, init: Trajectory, nodes, fixes, baro, gradiometer, known_gravity, params: SmootherParams):
+    def __init__(self, imu, init: Trajectory, nodes, fixes, baro, gradiometer, known_gravity, params: SmootherParams, attitude: Trajectory):
         self.p = params
         self.t = np.array(imu.t_s[nodes])
         self.n = n = len(nodes)
@@ -631,13 +833,28 @@ class _Problem:
         if self.gradiometer:
             if known_gravity is None:
                 raise ConfigError("known_gravity: expected the gravitation known at some instants for the gradiometer mode, got None")
-            self.Gamma_node = node_gradients(imu, gradiometer, self.t, init.C_eb)
             self.known_node = self._anchored("KnownGravity.t_s", known_gravity.t_s, imu_dt)
             # the interval each is tied to (the one starting at the node, the last one at the end)
-            self.known_interval = np.minimum(self.known_node, n - 2)
-            self.known_sign = np.where(self.known_interval == self.known_node, 0.5, -0.5)  # r_mid - r_j = +-(r_{k+1} - r_k) / 2
+            self.known_interval = kk = np.minimum(self.known_node, n - 2)
+            self.known_sign = np.where(kk == self.known_node, 0.5, -0.5)  # r_mid - r_j = +-(r_{k+1} - r_k) / 2
             self.known = known_gravity
             self.mounting, self.C_bm = gradiometer.mounting, gradiometer.C_bm
+            # tensor windows: each link between interval midpoints, then each tie's node-to-midpoint half interval
+            self.n_links = max(n - 2, 0)
+            t_j, t_m = self.t[self.known_node], self.t_mid[kk]
+            self.windows = LinkTensors.build(
+                imu, gradiometer, attitude, np.concatenate([self.t_mid[:-1], np.minimum(t_j, t_m)]),
+                np.concatenate([self.t_mid[1:], np.maximum(t_j, t_m)]), params.gradient_noise_density, params.imu.gyro_white_rad_sqrt_s,
+            )  # fmt: skip
+            G = self.windows.mean_e()
+            self.Gamma_link, self.Gamma_known = G[: self.n_links], G[self.n_links :]
+            # whitening of the links and ties, their noise evaluated on the initial trajectory
+            r_mid0 = 0.5 * (init.r_e[1:] + init.r_e[:-1])
+            cov = self.windows.link_covariance(np.concatenate([np.diff(r_mid0, axis=0), self.known_sign[:, None] * (init.r_e[kk + 1] - init.r_e[kk])]))
+            cov[: self.n_links] += params.gravity_link_sigma_mps2**2 * np.eye(3)
+            cov[self.n_links :] += known_gravity.sigma_mps2[:, None, None] ** 2 * np.eye(3)
+            W = _whitener(cov)
+            self.W_link, self.W_known = W[: self.n_links], W[self.n_links :]
             if self.mounting == "stabilised":
                 self.C_em_node = np.swapaxes(frames.C_ie(self.t), 1, 2) @ gradiometer.C_im
         elif params.gravity_field is None:
@@ -829,60 +1046,56 @@ class _Problem:
                             [w * I3, A0, A1], b)]  # fmt: skip
         out = []
         B_e = self._bias_e(s) if self.grad_bias else None
+        split = 1.0 if B_e is None else math.sqrt(2.0)  # split factors: each half of the covariance (see the module docstring)
+        Gamma_link, Gamma_known = self._tensors(s)
         if n > 2:
-            # links G_{k+1} - G_k = (Gamma_{k+1} - B_e,k+1) (r_mid,k+1 - r_mid,k), through v_{k+1} for the Jacobian
+            # links G_{k+1} - G_k = (Gamma_k - B_e,k+1) (r_mid,k+1 - r_mid,k), Gamma_k the window mean, through v_{k+1} for the Jacobian
             j = np.arange(n - 2)
             dt_mid = self.t_mid[1:] - self.t_mid[:-1]
             dr_mid = r_mid[1:] - r_mid[:-1]
-            Gamma = self.Gamma_node[1:-1]
-            sig = np.sqrt(self.p.gravity_link_sigma_mps2**2 + (self.p.gradient_noise_density**2 / dt_mid) * np.sum(dr_mid**2, axis=1) / 3.0)
+            W = split * self.W_link
             if B_e is None:
-                w = (1.0 / sig)[:, None, None]
-                res = s.gamma[1:] - s.gamma[:-1] - np.einsum("nij,nj->ni", Gamma, dr_mid)
-                out.append(
-                    _Linear(
-                        [self.kG[j], self.kG[j + 1], self.kV[j + 1]],
-                        [-w * I3[:-1], w * I3[:-1], -w * Gamma * dt_mid[:, None, None]],
-                        -res / sig[:, None],
-                    )
-                )
+                res = s.gamma[1:] - s.gamma[:-1] - np.einsum("nij,nj->ni", Gamma_link, dr_mid)
+                out.append(_Linear([self.kG[j], self.kG[j + 1], self.kV[j + 1]],
+                                   [-W, W, -W @ Gamma_link * dt_mid[:, None, None]], -_apply(W, res)))  # fmt: skip
             else:
-                # split through the increments U_k, each half with sigma / sqrt(2): exact (see the module docstring)
-                sig = sig / math.sqrt(2.0)
-                w = (1.0 / sig)[:, None, None]
-                Gamma = Gamma - B_e[1:-1]
+                Gamma = Gamma_link - B_e[1:-1]
                 C_em = self._C_em(s)[1:-1]
-                u_m = np.einsum("nji,nj->ni", C_em, dr_mid)
-                A_D = C_em @ trace_free_jacobian(u_m)
+                A_D = C_em @ trace_free_jacobian(np.einsum("nji,nj->ni", C_em, dr_mid))
                 res_a = s.gamma[1:] - s.gamma[:-1] - s.dgamma
                 res_b = s.dgamma - np.einsum("nij,nj->ni", Gamma, dr_mid)
-                out.append(_Linear([self.kG[j], self.kG[j + 1], self.kU[j]],
-                                   [-w * I3[:-1], w * I3[:-1], -w * I3[:-1]], -res_a / sig[:, None]))  # fmt: skip
+                out.append(_Linear([self.kG[j], self.kG[j + 1], self.kU[j]], [-W, W, -W], -_apply(W, res_a)))
                 out.append(_Linear([self.kU[j], self.kV[j + 1], self.kD[j + 1]],
-                                   [w * I3[:-1], -w * Gamma * dt_mid[:, None, None], w * A_D], -res_b / sig[:, None]))  # fmt: skip
-        # known gravitation at nodes: tied to the adjacent interval, G_k = gamma_known + (Gamma - B_e) (r_mid,k - r_j)
+                                   [W, -W @ Gamma * dt_mid[:, None, None], W @ A_D], -_apply(W, res_b)))  # fmt: skip
+        # known gravitation at nodes: tied to the adjacent interval, G_k = gamma_known + (Gamma - B_e) (r_mid,k - r_j),
+        # Gamma the mean over the half interval between the node and the midpoint
         kg = self.known
         j, kk, sign = self.known_node, self.known_interval, self.known_sign
-        Gamma = self.Gamma_node[j]
-        I3k = np.broadcast_to(np.eye(3), (len(kk), 3, 3))
-        sig = kg.sigma_mps2 if B_e is None else kg.sigma_mps2 / math.sqrt(2.0)
-        w = (1.0 / sig)[:, None, None]
+        W = split * self.W_known
         dr = self.known_lever(s)
-        Gamma_dr = np.einsum("nij,nj->ni", Gamma, dr)
-        A_k = w * sign[:, None, None] * Gamma @ _pose_jac_position(s.C[kk])
-        A_k1 = -w * sign[:, None, None] * Gamma @ _pose_jac_position(s.C[kk + 1])
+        Gamma_dr = np.einsum("nij,nj->ni", Gamma_known, dr)
+        A_k = sign[:, None, None] * W @ Gamma_known @ _pose_jac_position(s.C[kk])
+        A_k1 = -sign[:, None, None] * W @ Gamma_known @ _pose_jac_position(s.C[kk + 1])
         if B_e is None:
             res = s.gamma[kk] - kg.gamma_e - Gamma_dr
-            out.append(_Linear([self.kG[kk], self.kX[kk], self.kX[kk + 1]], [w * I3k, A_k, A_k1], -res / sig[:, None]))
+            out.append(_Linear([self.kG[kk], self.kX[kk], self.kX[kk + 1]], [W, A_k, A_k1], -_apply(W, res)))
             return out
         # with a bias: split like the links, through W_i = Gamma dr (the position Jacobian of B_e dr dropped, see the module docstring)
         C_em = self._C_em(s)[j]
         A_D = C_em @ trace_free_jacobian(np.einsum("nji,nj->ni", C_em, dr))
         res_a = s.dgamma_known - Gamma_dr
         res_b = s.gamma[kk] - kg.gamma_e - s.dgamma_known + np.einsum("nij,nj->ni", B_e[j], dr)
-        out.append(_Linear([self.kW, self.kX[kk], self.kX[kk + 1]], [w * I3k, A_k, A_k1], -res_a / sig[:, None]))
-        out.append(_Linear([self.kG[kk], self.kW, self.kD[j]], [w * I3k, -w * I3k, w * A_D], -res_b / sig[:, None]))
+        out.append(_Linear([self.kW, self.kX[kk], self.kX[kk + 1]], [W, A_k, A_k1], -_apply(W, res_a)))
+        out.append(_Linear([self.kG[kk], self.kW, self.kD[j]], [W, -W, W @ A_D], -_apply(W, res_b)))
         return out
+
+    def _tensors(self, s: _State) -> tuple[np.ndarray, np.ndarray]:
+        """Window-mean tensors of the links and the known-gravity ties [1/s^2], ECEF; a body-fixed
+        unit's rotation terms restored from the rates compensated with the current gyro bias."""
+        if self.mounting == "body":
+            G = self.windows.mean_e(self.t, s.bias[:, 3:])
+            return G[: self.n_links], G[self.n_links :]
+        return self.Gamma_link, self.Gamma_known
 
     def known_lever(self, s: _State) -> np.ndarray:
         """``r_mid,k - r_j`` of the known-gravity ties (m, 3) [m], ECEF."""
@@ -942,15 +1155,12 @@ def _initial_gravity(problem: _Problem, init: Trajectory, known: KnownGravity | 
     r_mid = 0.5 * (init.r_e[1:] + init.r_e[:-1])
     if not problem.gradiometer:
         return problem.p.gravity_field.gravitation(r_mid)
-    Gm = 0.5 * (problem.Gamma_node[1:] + problem.Gamma_node[:-1])
-    j0 = int(problem.known_node[0])
-    k0 = min(j0, problem.n - 2)
-    start = known.gamma_e[0] + Gm[k0] @ (r_mid[k0] - init.r_e[j0])
-    fwd = integrate_gradients(r_mid[k0:], Gm[k0:], start)
-    if k0 == 0:
-        return fwd
-    back = integrate_gradients(r_mid[: k0 + 1][::-1], Gm[: k0 + 1][::-1], start)[::-1]
-    return np.concatenate([back[:-1], fwd])
+    # the links' increments from the first known value, G_{k+1} = G_k + Gamma_k (r_mid,k+1 - r_mid,k)
+    step = np.einsum("nij,nj->ni", problem.Gamma_link, np.diff(r_mid, axis=0))
+    k0 = int(problem.known_interval[0])
+    start = known.gamma_e[0] + problem.Gamma_known[0] @ (r_mid[k0] - init.r_e[problem.known_node[0]])
+    path = np.concatenate([np.zeros((1, 3)), np.cumsum(step, axis=0)])
+    return start + path - path[k0]
 
 
 # --------------------------------------------------------------------------------------------
@@ -1009,7 +1219,7 @@ def smooth(
     ])  # fmt: skip
     nodes = node_indices(imu.t_s, params.node_interval_s, anchors)
     init = interpolate_trajectory(initial, imu.t_s[nodes])
-    problem = _Problem(imu, init, nodes, fixes, baro, gradiometer, known_gravity, params)
+    problem = _Problem(imu, init, nodes, fixes, baro, gradiometer, known_gravity, params, initial)
     t_pre = time.perf_counter()
     pims = preintegrate(imu, nodes, params.imu, params.integration_noise_m2_per_s)
     t_build = time.perf_counter()
@@ -1020,14 +1230,14 @@ def smooth(
     if problem.grad_bias:
         state.dgamma, state.grad_c = np.diff(gamma0, axis=0), np.zeros(5)
         state.grad_b = np.zeros((problem.n_bias_groups, 5)) if problem.grad_gm else None
-        state.dgamma_known = np.einsum("nij,nj->ni", problem.Gamma_node[problem.known_node], problem.known_lever(state))
+        state.dgamma_known = np.einsum("nij,nj->ni", problem.Gamma_known, problem.known_lever(state))
     values = problem.values(state)
     t_opt = time.perf_counter()
     values, state, linear, iterations = _gauss_newton(problem, graph, values, state)
     chi2 = 2.0 * graph.error(values) + sum(x.chi2 for x in linear)
     rows = 15 * len(pims) + sum(x.b.size for x in linear)
     t_cov = time.perf_counter()
-    cov = _covariances(problem, graph, linear, values, state) if params.covariances else (None,) * 6
+    cov = _covariances(problem, graph, linear, values, state) if params.covariances else (None,) * 8
     t_end = time.perf_counter()
     timings = {
         "preintegration_s": t_build - t_pre,
@@ -1040,7 +1250,7 @@ def smooth(
     return SmootherResult(
         traj, state.bias[:, :3].copy(), state.bias[:, 3:].copy(), state.baro_bias, problem.t_mid.copy(),
         0.5 * (state.r[1:] + state.r[:-1]), state.gamma, *cov[:5], iterations, float(chi2), int(rows - problem.unknowns()), timings,
-        grad_bias, cov[5],
+        grad_bias, cov[7], cov[5], cov[6],
     )  # fmt: skip
 
 
@@ -1124,18 +1334,28 @@ def _covariances(problem: _Problem, graph, linear, values, state):
     isam.update(full, values)
     n = problem.n
     C_ne = np.swapaxes(frames.C_en_at(state.r), 1, 2)
-    C_ne_mid = np.swapaxes(frames.C_en_at(0.5 * (state.r[1:] + state.r[:-1])), 1, 2)
+    r_mid = 0.5 * (state.r[1:] + state.r[:-1])
+    C_ne_mid = np.swapaxes(frames.C_en_at(r_mid), 1, 2)
+    Gamma_n = NormalField().gradient(r_mid)
     P_r, P_psi, P_v = np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty((n, 3, 3))
-    sig_gamma = np.empty((n - 1, 3)) if problem.gradiometer else None
+    P_g, P_a = np.empty((n - 1, 3, 3)), np.empty((n - 1, 3, 3))
     for k in range(n):
-        # separate marginals: on a 3600-node chain they are faster than one joint query per node
-        P = isam.marginalCovariance(_X(k))
+        # separate marginals: on a 3600-node chain they are faster than one joint query per node;
+        # the pose and the interval's gravitation jointly, for the anomaly's covariance
+        if k < n - 1:
+            J = isam.jointMarginalCovariance([_X(k), _G(k)])
+            P, Pgg, Pxg = J.at(_X(k), _X(k)), J.at(_G(k), _G(k)), J.at(_X(k), _G(k))
+            P_rg = state.C[k] @ Pxg[3:]
+            Prr = state.C[k] @ P[3:, 3:] @ state.C[k].T
+            GP = Gamma_n[k] @ P_rg
+            P_g[k] = C_ne_mid[k] @ Pgg @ C_ne_mid[k].T
+            P_a[k] = C_ne_mid[k] @ (Pgg - GP - GP.T + Gamma_n[k] @ Prr @ Gamma_n[k].T) @ C_ne_mid[k].T
+        else:
+            P = isam.marginalCovariance(_X(k))
         T = C_ne[k] @ state.C[k]
         P_r[k] = T @ P[3:, 3:] @ T.T
         P_psi[k] = T @ P[:3, :3] @ T.T
         P_v[k] = C_ne[k] @ isam.marginalCovariance(_V(k)) @ C_ne[k].T
-        if sig_gamma is not None and k < n - 1:
-            sig_gamma[k] = np.sqrt(np.diag(C_ne_mid[k] @ isam.marginalCovariance(_G(k)) @ C_ne_mid[k].T))
     diag = lambda P: np.sqrt(np.einsum("nii->ni", P))  # noqa: E731
     sig_bias = None
     if problem.grad_bias:
@@ -1143,7 +1363,7 @@ def _covariances(problem: _Problem, graph, linear, values, state):
             sig_bias = diag(np.array([isam.marginalCovariance(_D(i)) for i in range(problem.n_bias_groups)]))[problem.bias_group]
         else:
             sig_bias = np.broadcast_to(diag(isam.marginalCovariance(_C(0))[None]), (n, 5)).copy()
-    return P_r, diag(P_r), diag(P_v), diag(P_psi), sig_gamma, sig_bias
+    return P_r, diag(P_r), diag(P_v), diag(P_psi), diag(P_g), P_g, P_a, sig_bias
 
 
 def _orthonormal(C: np.ndarray) -> np.ndarray:

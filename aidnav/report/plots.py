@@ -332,11 +332,14 @@ GRAVITY_PRODUCTS = (
     ("eta", "deflection η, east-west [arcsec]"),
 )
 _GRAVITY_KEYS = {"dg": ("dg_est_mgal", "dg_true_mgal"), "xi": ("xi_est_arcsec", "xi_true_arcsec"), "eta": ("eta_est_arcsec", "eta_true_arcsec")}
+_GRAVITY_SIGMA_KEYS = {"dg": "sigma_dg_mgal", "xi": "sigma_xi_arcsec", "eta": "sigma_eta_arcsec"}
+"""Sigma of each product, where the estimator gives one (the gradiometer-mode smoother)."""
 
 
 def gravity_figure(estimates: list[Series]) -> Figure | None:
     """The gravity products along the track: disturbance and deflections of the vertical,
-    every estimator's estimate against the truth; ``None`` if no estimator recovers them."""
+    every estimator's estimate (±σ where it has one) against the truth; ``None`` if no
+    estimator recovers them."""
     drawn = [s for s in estimates if s.get("gravity_t_s", rows="gravity_t_s") is not None]
     if not drawn:
         return None
@@ -348,10 +351,15 @@ def gravity_figure(estimates: list[Series]) -> Figure | None:
         truth_drawn = False
         for j, s in enumerate(drawn):
             t = s.need("gravity_t_s", rows="gravity_t_s") / div
-            if not truth_drawn:
-                ax.plot(t, s.need(true_key, rows="gravity_t_s"), color="black", lw=2.0, label="truth")
+            true = s.get(true_key, rows="gravity_t_s")  # None for recorded data
+            if not truth_drawn and true is not None:
+                ax.plot(t, true, color="black", lw=2.0, label="truth")
                 truth_drawn = True
-            ax.plot(t, s.need(est_key, rows="gravity_t_s"), color=f"C{j % 10}", lw=1.0, label=f"{s.name} ({s.source})")
+            est = s.need(est_key, rows="gravity_t_s")
+            ax.plot(t, est, color=f"C{j % 10}", lw=1.0, label=f"{s.name} ({s.source})")
+            sigma = s.get(_GRAVITY_SIGMA_KEYS[key], rows="gravity_t_s")
+            if sigma is not None:
+                ax.fill_between(t, est - sigma, est + sigma, color=f"C{j % 10}", alpha=0.2, lw=0, label=f"{s.name} ±σ")
         ax.set_ylabel(label, fontsize="small")
         ax.grid(True, alpha=0.3)
     axes[0].legend(**_LEGEND)
