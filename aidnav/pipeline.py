@@ -586,6 +586,7 @@ def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth):
         node_interval_s=est_cfg.node_interval_s,
         gravity_field=field,
         gravity_sigma_mps2=est_cfg.gravity_sigma_mgal * MGAL,
+        gravity_correlation_length_m=est_cfg.gravity_correlation_length_m if est_cfg.gravity == "normal" else None,
         gradient_noise_density=np.asarray(s.gradiometer.noise_E_per_sqrt_Hz) * EOTVOS if est_cfg.gravity == "gradiometer" else 0.0,
         baro_noise_m=max(s.baro.noise_m, 1e-3),
         baro_bias_sigma_m=max(s.baro.bias_sigma_m, abs(s.baro.bias_m), 1e-3),
@@ -616,17 +617,13 @@ def _gravity_recovery(res, truth: Truth | None) -> tuple[dict, dict]:
     from aidnav.estimation.smoother import gravity_products
 
     gp = gravity_products(res)
-    arrays = dict(
-        gravity_t_s=gp.t_s, dg_est_mgal=gp.dg_mps2 / MGAL, xi_est_arcsec=gp.xi_rad / ARCSEC, eta_est_arcsec=gp.eta_rad / ARCSEC,
-        sigma_dg_mgal=gp.sigma_dg_mps2 / MGAL, sigma_xi_arcsec=gp.sigma_xi_rad / ARCSEC, sigma_eta_arcsec=gp.sigma_eta_rad / ARCSEC,
-    )  # fmt: skip
+    arrays = dict(gravity_t_s=gp.t_s, dg_est_mgal=gp.dg_mps2 / MGAL, xi_est_arcsec=gp.xi_rad / ARCSEC, eta_est_arcsec=gp.eta_rad / ARCSEC)
     rms = lambda x: float(np.sqrt(np.mean(np.square(x))))  # noqa: E731
-    figures = {
-        "resolution_m": gp.spacing_m,
-        "disturbance_sigma_rms_mgal": rms(gp.sigma_dg_mps2) / MGAL,
-        "xi_sigma_rms_arcsec": rms(gp.sigma_xi_rad) / ARCSEC,
-        "eta_sigma_rms_arcsec": rms(gp.sigma_eta_rad) / ARCSEC,
-    }
+    figures = {"resolution_m": gp.spacing_m}
+    if gp.sigma_dg_mps2 is not None:
+        arrays.update(sigma_dg_mgal=gp.sigma_dg_mps2 / MGAL, sigma_xi_arcsec=gp.sigma_xi_rad / ARCSEC, sigma_eta_arcsec=gp.sigma_eta_rad / ARCSEC)
+        figures.update(disturbance_sigma_rms_mgal=rms(gp.sigma_dg_mps2) / MGAL, xi_sigma_rms_arcsec=rms(gp.sigma_xi_rad) / ARCSEC,
+                       eta_sigma_rms_arcsec=rms(gp.sigma_eta_rad) / ARCSEC)  # fmt: skip
     if truth is None:
         return arrays, figures
     xi, eta, dg = disturbance(truth.anomaly, gp.r_e)

@@ -24,7 +24,7 @@ from aidnav.estimation.smoother import (
     window_weights,
 )
 from aidnav.estimation.states import GRADIENT_COMPONENTS
-from aidnav.gravity import FieldSum, disturbance
+from aidnav.gravity import FieldSum, NormalField, disturbance
 from aidnav.ins import make_gravity_source, mechanize
 from aidnav.io.scenario import load_scenario
 from aidnav.pipeline import build_truth, initial_state, simulate_sensors
@@ -475,3 +475,24 @@ def test_white_gradiometer_noise_is_consistent_over_20_seeds():
         inside[name] = float(np.mean((total > lo) & (total < hi)))
     print(f"fraction of epochs inside the 95 % band over {m} seeds: {inside}")
     assert all(f >= 0.9 for f in inside.values()), inside
+
+
+def test_correlated_anomaly_of_vanishing_length_is_the_white_tie(mission):
+    """Field mode over the normal field: the anomaly as a Gauss-Markov chain in along-track
+    distance with a correlation length far below the node spacing is white per interval, so the
+    graph with the anomaly variables gives the white tie's solution and covariances; with 20 km
+    the anomaly an interval shares with its neighbours widens the position sigma (the white tie
+    averages 30 mGal of independent errors away and is overconfident)."""
+    cfg, truth, data, fixes, start, ins, noise = mission
+    kw = dict(gravity_field=NormalField(), gravity_sigma_mps2=30.0 * MGAL, baro_noise_m=0.1, baro_bias_sigma_m=2.0)
+    white = smooth(data.imu, ins, fixes, data.baro, params=SmootherParams(noise, [start], **kw))
+    short = smooth(data.imu, ins, fixes, data.baro, params=SmootherParams(noise, [start], gravity_correlation_length_m=1e-6, **kw))
+    long = smooth(data.imu, ins, fixes, data.baro, params=SmootherParams(noise, [start], gravity_correlation_length_m=20e3, **kw))
+    assert np.abs(short.trajectory.r_e - white.trajectory.r_e).max() < 1e-2  # the convergence tolerance
+    np.testing.assert_allclose(short.sigma_r_n_m, white.sigma_r_n_m, rtol=1e-3)  # the tie's Jacobian through one node
+    assert short.dof == white.dof and abs(short.chi2 - white.chi2) < 1e-6 * white.chi2 + 1e-6
+    ratio = long.sigma_r_n_m[:, :2].max() / white.sigma_r_n_m[:, :2].max()
+    print(f"horizontal sigma peak, 20 km correlated anomaly / white: {ratio:.2f}")
+    assert ratio > 1.2  # 1.28 on this track
+    with pytest.raises(ConfigError, match="gravity_correlation_length_m"):
+        SmootherParams(noise, [start], gravity_correlation_length_m=0.0)

@@ -29,7 +29,11 @@ gravitation at the interval midpoint.
 * Gravitation, field mode: ``G_k = gamma(r_mid,k)``, ``r_mid,k = (r_k + r_{k+1}) / 2``,
   linearized with the field's tensor (tie of sigma ``gravity_sigma_mps2``): a gravitation held
   fixed per interval would drop the coupling ``delta gamma = Gamma delta r``, hence the
-  Schuler and vertical-channel error dynamics and the covariances; this tie keeps them.
+  Schuler and vertical-channel error dynamics and the covariances; this tie keeps them. With
+  ``gravity_correlation_length_m`` the model's error is an anomaly correlated along the track
+  (first-order Gauss-Markov in distance, as the EKF's gravity block): ``G_k = gamma(r_mid,k) +
+  A_k`` with an anomaly variable ``A_k`` per interval and the chain ``A_{k+1} = phi_k A_k + w_k``
+  (white per interval over an anomaly correlated along 20-60 km is overconfident).
 * Gravitation, gradiometer mode: ``G_{k+1} - G_k = Gamma_k (r_mid,k+1 - r_mid,k)`` with
   ``Gamma_k`` the measured tensor averaged over the link's time span ``[t_mid,k, t_mid,k+1]``
   (the report's eq. 5.2.4 with the mean tensor; :class:`LinkTensors`); the
@@ -112,6 +116,7 @@ _X, _V, _B, _G, _H = (gtsam.symbol_shorthand.X, gtsam.symbol_shorthand.V, gtsam.
                       gtsam.symbol_shorthand.G, gtsam.symbol_shorthand.H)  # fmt: skip
 # with a gradiometer bias: link increments U, known-gravity levers W, the bias's constant C and Gauss-Markov D
 _U, _W, _C, _D = gtsam.symbol_shorthand.U, gtsam.symbol_shorthand.W, gtsam.symbol_shorthand.C, gtsam.symbol_shorthand.D
+_A = gtsam.symbol_shorthand.A  # field mode with a correlated anomaly: the anomaly of each interval
 
 
 # --------------------------------------------------------------------------------------------
@@ -257,6 +262,11 @@ class SmootherParams:
     gravity_sigma_mps2 : float
         Field mode: sigma of each interval's tie to the model [m/s^2] (the model's error;
         ``1e-8`` for an exact field).
+    gravity_correlation_length_m : float, optional
+        Field mode: the model's error (the anomaly) is a first-order Gauss-Markov process in
+        along-track distance of sigma ``gravity_sigma_mps2`` and this correlation length [m],
+        as the EKF's gravity block for normal gravity; None: white per interval (an exact
+        field). The tie ``G_k = f(r_mid,k) + A_k`` is stiff (sigma ``gravity_link_sigma_mps2``).
     gradient_noise_density : float or (6,) array_like
         Gradiometer mode: white noise of each float output [1/s^2 * sqrt(s)] (``q`` in
         E/sqrt(Hz) times 1e-9), rebuilt into the tensor's noise by :class:`LinkTensors`.
@@ -297,6 +307,7 @@ class SmootherParams:
     node_interval_s: float = 1.0
     gravity_field: Any = None
     gravity_sigma_mps2: float = 1e-8
+    gravity_correlation_length_m: float | None = None
     gradient_noise_density: float = 0.0
     gravity_link_sigma_mps2: float = 1e-8
     gradiometer_bias_sigma: Any = None
@@ -316,6 +327,8 @@ class SmootherParams:
         object.__setattr__(self, "priors", tuple(self.priors))
         if not self.priors:
             raise ConfigError("SmootherParams.priors: expected at least one StatePrior (the start), got none")
+        if self.gravity_correlation_length_m is not None and not (math.isfinite(self.gravity_correlation_length_m) and self.gravity_correlation_length_m > 0):
+            raise ConfigError(f"SmootherParams.gravity_correlation_length_m: expected a finite length > 0 [m] or None, got {self.gravity_correlation_length_m!r}")
         positive = ("node_interval_s", "gravity_sigma_mps2", "gravity_link_sigma_mps2", "baro_noise_m", "baro_bias_sigma_m",
                     "baro_bias_tau_s", "integration_noise_m2_per_s", "tolerance_m", "contradiction_chi2", "gradiometer_bias_tau_s",
                     "gradiometer_bias_interval_s")  # fmt: skip
@@ -360,7 +373,7 @@ class SmootherResult:
     sigma_r_n_m : (n, 3) position sigma, NED [m]
     sigma_v_n_mps : (n, 3) velocity sigma, NED [m/s]
     sigma_psi_n_rad : (n, 3) attitude-error sigma, NED [rad]
-    sigma_gamma_n_mps2 : (n - 1, 3) gravitation sigma, NED at the midpoints [m/s^2]
+    sigma_gamma_n_mps2 : (n - 1, 3) gravitation sigma, NED at the midpoints [m/s^2] (gradiometer mode)
     iterations : int
         Gauss-Newton iterations done.
     chi2 : float
@@ -376,10 +389,10 @@ class SmootherResult:
     sigma_gradiometer_bias_m : (n, 5) or None
         Its sigma [1/s^2] (None without covariances).
     P_gamma_n_mps2 : (n - 1, 3, 3) or None
-        Covariance of ``gamma_e`` [m^2/s^4], NED at the midpoints: of its error against the
-        gravitation at the true midpoint.
+        Gradiometer mode: covariance of ``gamma_e`` [m^2/s^4], NED at the midpoints, of its
+        error against the gravitation at the true midpoint.
     P_anomaly_n_mps2 : (n - 1, 3, 3) or None
-        Covariance of the anomalous gravitation ``gamma_e - gamma_normal(r_gravity_e)`` at the
+        Gradiometer mode: covariance of the anomalous gravitation ``gamma_e - gamma_normal(r_gravity_e)`` at the
         estimated midpoints [m^2/s^4], NED: ``gamma_e``'s error less ``Gamma_normal`` times the
         midpoint's position error (that of the interval's first node; the anomaly's own
         gradient, tens of E against 3000 E, neglected). The covariance of the gravity products
@@ -445,7 +458,7 @@ class GravityProducts:
     ----------
     t_s : (m,) midpoint times [s]; r_e : (m, 3) estimated midpoints [m], ECEF
     xi_rad, eta_rad : (m,) north and east deflections [rad]; dg_mps2 : (m,) disturbance, positive down [m/s^2]
-    sigma_xi_rad, sigma_eta_rad, sigma_dg_mps2 : (m,) their sigmas
+    sigma_xi_rad, sigma_eta_rad, sigma_dg_mps2 : (m,) their sigmas (gradiometer mode; None otherwise)
     spacing_m : float
         Median along-track distance between the values [m].
     """
@@ -462,14 +475,15 @@ class GravityProducts:
 
 
 def gravity_products(result: SmootherResult) -> GravityProducts:
-    """The geodetic products of a smoother run with covariances (:func:`estimated_disturbance` and their sigmas)."""
-    if result.P_anomaly_n_mps2 is None:
-        raise ConfigError("SmootherParams.covariances: expected True for gravity products with sigmas, got False")
+    """The geodetic products of a smoother run (:func:`estimated_disturbance`) with their sigmas
+    (None without ``P_anomaly_n_mps2``: field mode, or no covariances)."""
     xi, eta, dg = estimated_disturbance(result)
     r = result.r_gravity_e
+    spacing = float(np.median(np.linalg.norm(np.diff(r, axis=0), axis=1))) if len(r) > 1 else 0.0
+    if result.P_anomaly_n_mps2 is None:
+        return GravityProducts(result.t_gravity_s, r, xi, eta, dg, None, None, None, spacing)
     g = np.linalg.norm(gravity(NormalField(), r), axis=1)
     s = np.sqrt(np.einsum("nii->ni", result.P_anomaly_n_mps2))
-    spacing = float(np.median(np.linalg.norm(np.diff(r, axis=0), axis=1))) if len(r) > 1 else 0.0
     return GravityProducts(result.t_gravity_s, r, xi, eta, dg, s[:, 0] / g, s[:, 1] / g, s[:, 2], spacing)
 
 
@@ -808,6 +822,7 @@ class _State:
     dgamma: np.ndarray | None = None  # (n - 2, 3) link increments U_k (with a gradiometer bias)
     grad_c: np.ndarray | None = None  # (5,) constant part of B_m
     grad_b: np.ndarray | None = None  # (number of bias variables, 5) B_m (with a Gauss-Markov part)
+    anomaly: np.ndarray | None = None  # (n - 1, 3) A_k, field mode with a correlation length
     dgamma_known: np.ndarray | None = None  # (m, 3) W_i of the known-gravity ties (with a gradiometer bias)
 
 
@@ -863,6 +878,12 @@ class _Problem:
             raise ConfigError("known_gravity: expected None without a gradiometer (the field gives the gravitation), got KnownGravity")
         elif params.gradiometer_bias_sigma is not None:
             raise ConfigError("SmootherParams.gradiometer_bias_sigma: expected None without a gradiometer, got a sigma")
+        # field mode with a correlated anomaly: A_k per interval, correlation over the initial track's distances
+        self.correlated = not self.gradiometer and params.gravity_correlation_length_m is not None
+        if self.correlated:
+            self.kA = np.array([_A(k) for k in range(n - 1)], dtype=np.int64)
+            r_mid0 = 0.5 * (init.r_e[1:] + init.r_e[:-1])
+            self.anomaly_phi = np.exp(-np.linalg.norm(np.diff(r_mid0, axis=0), axis=1) / params.gravity_correlation_length_m)
         # gradiometer bias: a constant C (one variable) plus, with a Gauss-Markov part, the bias D_i
         # every gradiometer_bias_interval_s (node k uses D of its group bias_group[k])
         self.grad_bias = self.gradiometer and params.gradiometer_bias_sigma is not None
@@ -919,6 +940,8 @@ class _Problem:
                 vals.insert(_H(k), np.array([s.baro_bias[k]]))
         for k in range(self.n - 1):
             vals.insert(_G(k), s.gamma[k])
+            if s.anomaly is not None:
+                vals.insert(_A(k), s.anomaly[k])
         if self.grad_bias:
             for keys, x in ((self.kU, s.dgamma), (self.kW, s.dgamma_known)):
                 for key, xk in zip(keys, x):
@@ -936,6 +959,8 @@ class _Problem:
         bias = np.array([vals.atConstantBias(_B(k)).vector() for k in range(self.n)])
         gamma = np.array([vals.atVector(_G(k)) for k in range(self.n - 1)])
         hb = np.array([vals.atVector(_H(k))[0] for k in range(self.n)]) if self.baro is not None else None
+        if self.correlated:
+            return _State(r, v, C, bias, gamma, hb, anomaly=np.array([vals.atVector(_A(k)) for k in range(self.n - 1)]))
         if not self.grad_bias:
             return _State(r, v, C, bias, gamma, hb)
         dgamma = np.array([vals.atVector(int(key)) for key in self.kU]).reshape(-1, 3)
@@ -1035,6 +1060,8 @@ class _Problem:
         k = np.arange(n - 1)
         r_mid = 0.5 * (s.r[1:] + s.r[:-1])
         I3 = np.broadcast_to(np.eye(3), (n - 1, 3, 3))
+        if self.correlated:
+            return self._correlated_anomaly(s, r_mid)
         if not self.gradiometer:
             f = self.p.gravity_field
             w = 1.0 / self.p.gravity_sigma_mps2
@@ -1087,6 +1114,26 @@ class _Problem:
         res_b = s.gamma[kk] - kg.gamma_e - s.dgamma_known + np.einsum("nij,nj->ni", B_e[j], dr)
         out.append(_Linear([self.kW, self.kX[kk], self.kX[kk + 1]], [W, A_k, A_k1], -_apply(W, res_a)))
         out.append(_Linear([self.kG[kk], self.kW, self.kD[j]], [W, -W, W @ A_D], -_apply(W, res_b)))
+        return out
+
+    def _correlated_anomaly(self, s: _State, r_mid: np.ndarray) -> list[_Linear]:
+        """Field mode with a correlation length: ``G_k = f(r_mid,k) + A_k`` (a stiff tie, its position
+        Jacobian through the interval's first node), ``A_0`` of sigma ``gravity_sigma_mps2`` and the
+        chain ``A_{k+1} = phi_k A_k + w_k``, ``phi_k = exp(-ds_k / L)`` over the along-track distance."""
+        p, f = self.p, self.p.gravity_field
+        m = self.n - 1
+        k = np.arange(m)
+        I3 = np.broadcast_to(np.eye(3), (m, 3, 3))
+        w = 1.0 / p.gravity_link_sigma_mps2
+        A_x = -w * f.gradient(r_mid) @ _pose_jac_position(s.C[:-1])
+        tie = _Linear([self.kG[k], self.kA[k], self.kX[k]], [w * I3, -w * I3, A_x], -w * (s.gamma - s.anomaly - f.gravitation(r_mid)))
+        w0 = 1.0 / p.gravity_sigma_mps2
+        out = [tie, _Linear([self.kA[:1]], [w0 * I3[:1]], -w0 * s.anomaly[:1])]
+        if m > 1:
+            phi = self.anomaly_phi[:, None, None]
+            wq = (1.0 / (p.gravity_sigma_mps2 * np.sqrt(1.0 - self.anomaly_phi**2)))[:, None, None]
+            res = s.anomaly[1:] - self.anomaly_phi[:, None] * s.anomaly[:-1]
+            out.append(_Linear([self.kA[:-1], self.kA[1:]], [-wq * phi * I3[1:], wq * I3[1:]], -wq[:, :, 0] * res))
         return out
 
     def _tensors(self, s: _State) -> tuple[np.ndarray, np.ndarray]:
@@ -1147,7 +1194,7 @@ class _Problem:
 
     def unknowns(self) -> int:
         n_link = 3 * (max(self.n - 2, 0) + len(self.kW)) + 5 * (1 + self.n_bias_groups) if self.grad_bias else 0
-        return self.n * (15 + (1 if self.baro is not None else 0)) + 3 * (self.n - 1) + n_link
+        return self.n * (15 + (1 if self.baro is not None else 0)) + 3 * (self.n - 1) * (2 if self.correlated else 1) + n_link
 
 
 def _initial_gravity(problem: _Problem, init: Trajectory, known: KnownGravity | None) -> np.ndarray:
@@ -1227,6 +1274,8 @@ def smooth(
     gamma0 = _initial_gravity(problem, init, known_gravity)
     state = _State(init.r_e.copy(), init.v_e.copy(), init.C_eb.copy(), np.zeros((problem.n, 6)), gamma0,
                    np.zeros(problem.n) if baro is not None else None)  # fmt: skip
+    if problem.correlated:
+        state.anomaly = np.zeros_like(gamma0)
     if problem.grad_bias:
         state.dgamma, state.grad_c = np.diff(gamma0, axis=0), np.zeros(5)
         state.grad_b = np.zeros((problem.n_bias_groups, 5)) if problem.grad_gm else None
@@ -1338,11 +1387,11 @@ def _covariances(problem: _Problem, graph, linear, values, state):
     C_ne_mid = np.swapaxes(frames.C_en_at(r_mid), 1, 2)
     Gamma_n = NormalField().gradient(r_mid)
     P_r, P_psi, P_v = np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty((n, 3, 3))
-    P_g, P_a = np.empty((n - 1, 3, 3)), np.empty((n - 1, 3, 3))
+    P_g, P_a = (np.empty((n - 1, 3, 3)), np.empty((n - 1, 3, 3))) if problem.gradiometer else (None, None)
     for k in range(n):
         # separate marginals: on a 3600-node chain they are faster than one joint query per node;
-        # the pose and the interval's gravitation jointly, for the anomaly's covariance
-        if k < n - 1:
+        # gradiometer mode: the pose and the interval's gravitation jointly, for the anomaly's covariance
+        if P_g is not None and k < n - 1:
             J = isam.jointMarginalCovariance([_X(k), _G(k)])
             P, Pgg, Pxg = J.at(_X(k), _X(k)), J.at(_G(k), _G(k)), J.at(_X(k), _G(k))
             P_rg = state.C[k] @ Pxg[3:]
@@ -1363,7 +1412,7 @@ def _covariances(problem: _Problem, graph, linear, values, state):
             sig_bias = diag(np.array([isam.marginalCovariance(_D(i)) for i in range(problem.n_bias_groups)]))[problem.bias_group]
         else:
             sig_bias = np.broadcast_to(diag(isam.marginalCovariance(_C(0))[None]), (n, 5)).copy()
-    return P_r, diag(P_r), diag(P_v), diag(P_psi), diag(P_g), P_g, P_a, sig_bias
+    return P_r, diag(P_r), diag(P_v), diag(P_psi), None if P_g is None else diag(P_g), P_g, P_a, sig_bias
 
 
 def _orthonormal(C: np.ndarray) -> np.ndarray:

@@ -711,6 +711,10 @@ class SmootherEstimator(_EstimatorBase):
     gravity_sigma_mgal : float
         Field mode: sigma of each interval's tie to the field [mGal] (the model's error:
         about the anomaly RMS for ``normal``; 1e-3 for ``truth``).
+    gravity_correlation_length_m : float
+        ``gravity = "normal"``: the model's error is an anomaly correlated along the track, a
+        first-order Gauss-Markov process in distance of that correlation length [m] (the EKF's
+        default for normal gravity); ``truth`` ties each interval independently.
     known_gravity_sigma_mgal : float
         Gradiometer mode: sigma of the gravitation known at the start and the end [mGal].
     max_iterations : int
@@ -722,6 +726,7 @@ class SmootherEstimator(_EstimatorBase):
     aids: list[Literal["baro", "fixes"]] = ["baro", "fixes"]
     node_interval_s: float = Field(1.0, ge=0.1, le=10.0)
     gravity_sigma_mgal: float = Field(30.0, gt=0.0, allow_inf_nan=False)
+    gravity_correlation_length_m: float = Field(20.0e3, gt=0.0, allow_inf_nan=False)
     known_gravity_sigma_mgal: float = Field(0.1, gt=0.0, allow_inf_nan=False)
     max_iterations: int = Field(20, ge=1, le=200)
 
