@@ -822,8 +822,8 @@ class _State:
     dgamma: np.ndarray | None = None  # (n - 2, 3) link increments U_k (with a gradiometer bias)
     grad_c: np.ndarray | None = None  # (5,) constant part of B_m
     grad_b: np.ndarray | None = None  # (number of bias variables, 5) B_m (with a Gauss-Markov part)
-    anomaly: np.ndarray | None = None  # (n - 1, 3) A_k, field mode with a correlation length
     dgamma_known: np.ndarray | None = None  # (m, 3) W_i of the known-gravity ties (with a gradiometer bias)
+    anomaly: np.ndarray | None = None  # (n - 1, 3) A_k, field mode with a correlation length
 
 
 class _Problem:
