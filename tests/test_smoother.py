@@ -382,8 +382,8 @@ def test_gradient_link_noise_is_what_the_link_carries(mounting, node_interval_s)
     over each link equals the realised one, for a single link and for sums of 30 links (what the
     gravitation integrates), within 10 %. White float-output noise of 1 E/sqrt(Hz) at 10 Hz; for a
     body-fixed unit also the gyro white noise in the restored rotation terms (in the turns it
-    dominates). The modelled figure used to be 18 (1 s nodes) and 36 (2 s) times too small: point
-    tensors with the noise of an interval mean."""
+    dominates). Point tensors with the noise of an interval mean give 18 (1 s nodes) and 36 (2 s)
+    times the modelled variance on this track."""
     over = ["scenario.duration_s=240", "sensors.gradiometer.preset=perfect", f"sensors.gradiometer.mounting={mounting}"]
     cfg = load_scenario(SCENARIO, over)
     noisy_cfg = load_scenario(SCENARIO, [*over, "sensors.gradiometer.noise_E_per_sqrt_Hz=1.0"]).sensors.gradiometer
@@ -449,7 +449,7 @@ def test_white_gradiometer_noise_is_consistent_fast():
     """Four seeds of 10 min with the gradiometer's white noise dominating the gravitation error:
     the position and gravitation NEES and the products' squared normalised errors average to
     their degrees of freedom, within the loose bounds of four records correlated over minutes
-    (the 20-seed test below is the strict one; the point-tensor link model, 18x too confident,
+    (the 20-seed test below is the strict one; a point-tensor link model, 18x too confident,
     fails both)."""
     runs = [_white_gradiometer_run(600.0, seed) for seed in range(200, 204)]
     pos, grav = (np.mean([r[i].mean() for r in runs]) / 3.0 for i in (0, 1))
