@@ -132,7 +132,7 @@ def assert_same_run(a, b):
 
 def test_the_key_reaches_the_filter_and_bad_values_are_refused(case):
     cfg = case[0]
-    assert settings_from_config(cfg.estimators[EST], cfg.sensors).gate_reopen_after == 0
+    assert settings_from_config(cfg.estimators[EST], cfg.sensors).gate_reopen_after == 10  # the schema default
     cfg5 = load_scenario(SCENARIO, [*SHORT, f"estimators.{EST}.gate_reopen_after=5"])
     settings = settings_from_config(cfg5.estimators[EST], cfg5.sensors)
     assert settings.gate_reopen_after == 5

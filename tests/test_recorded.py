@@ -382,3 +382,24 @@ def test_a_drifting_clock_is_refused_by_the_uniform_clock_with_its_rates():
     assert 150.0 < lo < 151.5 and 155.7 < hi < 157.0
     mean_rate = (len(tags) - 1) / (tags[-1] - tags[0])
     assert mean_rate == pytest.approx(153.6, abs=0.1) and round(float(np.median(np.diff(tags))) * 1000.0) in (6, 7)
+
+
+def test_the_default_gate_recovers_from_a_burst_of_bad_fixes():
+    """Ten seconds of fixes displaced 4 m (3 m north, 3 m east) on the drive: with re-opening off
+    the EKF rejects the burst and every good fix after it (locked out, tens of metres off); with
+    the default it follows the burst and is back at the RTK track within seconds."""
+    def run(over):
+        cfg = load_scenario(SCENARIO, ["scenario.duration_s=160", *over])
+        d = load_recorded(cfg)
+        t = d.fixes.t_s - d.imu.t_s[0]
+        sel = (t >= 100.0) & (t < 110.0)
+        r = np.array(d.fixes.r_e)
+        r[sel] += np.einsum("nij,j->ni", frames.C_en_at(r[sel]), [3.0, 3.0, 0.0])
+        res = _run(cfg, d, PositionFixes(d.fixes.t_s, r, d.fixes.sigma_n_m))
+        e_n, _ = _horizontal_errors(res, d, d.imu.t_s[0] + 120.0, d.imu.t_s[0] + 160.0)
+        return float(np.hypot(e_n[:, 0], e_n[:, 1]).max()), res
+
+    err_default, res = run([])
+    err_off, _ = run(["estimators.ekf.gate_reopen_after=0"])
+    assert err_off > 10.0  # locked out
+    assert err_default < 0.2 and res.innovations.reopened.sum() >= 1

@@ -642,7 +642,10 @@ class EkfEstimator(_EstimatorBase):
     gate_reopen_after : int
         After this many consecutive rejections of one aid, its next measurement is accepted,
         the navigation covariance first inflated to put it on the gate's edge (the filter has
-        lost its way rather than the aid); 0: never.
+        lost its way rather than the aid); 0: never. The default 10 recovers from a burst of
+        bad fixes that would otherwise lock the filter out for good (on the real drive, ten
+        seconds of fixes 4 m off: 111 m of error at 0, 9 cm after the burst at 10), and is not
+        reached by the isolated outliers a gate is for.
     initial_error_scale : float
         The run starts from the truth plus ``initial_error_scale`` times an error drawn from
         the ``pos``, ``vel``, ``att`` sigma0 (the filter's ``P0`` is not changed); 0 starts
@@ -656,7 +659,7 @@ class EkfEstimator(_EstimatorBase):
     states: list[Union[str, StateBlockConfig]] = ["pos", "vel", "att", "acc_bias", "gyro_bias"]
     covariance_step_s: float = Field(0.1, gt=0.0, le=10.0)
     gate_probability: float = Field(0.999, gt=0.0, lt=1.0)
-    gate_reopen_after: int = Field(0, ge=0)
+    gate_reopen_after: int = Field(10, ge=0)
     initial_error_scale: float = Field(1.0, ge=0.0, le=10.0)
 
     @model_validator(mode="after")
