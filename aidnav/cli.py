@@ -23,6 +23,8 @@ line ``aidnav: error: <message>`` on stderr and exit status 2, never a traceback
 from __future__ import annotations
 
 import argparse
+import logging
+import os
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -396,6 +398,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _quiet_libraries() -> None:
+    """Keep the libraries' chatter off stderr: dask's notes on busy dashboard ports and on
+    workers it stops are not the user's concern (errors still show). The environment variable
+    reaches the worker processes, the logger level this one."""
+    os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "error")
+    logging.getLogger("distributed").setLevel(logging.ERROR)
+
+
 def _os_error_line(exc: OSError) -> str:
     """The one-line message of a file that could not be read or written."""
     if exc.filename is None:
@@ -422,6 +432,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         130 when interrupted.
     """
     parser = build_parser()
+    _quiet_libraries()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version, or a usage error argparse has printed

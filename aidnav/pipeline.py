@@ -26,6 +26,7 @@ from aidnav.io.recorded import initial_covariance, load_recorded
 from aidnav.io.results import ResultsBundle
 from aidnav.io.schema import PointMassAnomaly
 from aidnav.io.scenario import scenario_to_dict
+from aidnav.progress import progress
 from aidnav.report import write_report
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, Motion, PositionFixes, Trajectory, nearest_sample
 from aidnav.sensors.baro import corrupt_baro
@@ -768,7 +769,7 @@ def run_scenario(cfg, out_dir: Path, report: bool = True) -> dict:
         truth, data = build_inputs(cfg)
         bundle.write_arrays("truth", **reference_arrays(cfg, data))
         runs = {}
-        for name, arrays, figures in run_estimators(cfg, truth, data):
+        for name, arrays, figures in progress(run_estimators(cfg, truth, data), cfg.scenario.name, len(cfg.estimators), "estimator"):
             bundle.write_arrays(name, **arrays)
             runs[name] = figures
         t_imu = data.imu.t_s

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import fcntl
 import json
+import os
+import struct
 import subprocess
 import sys
+import termios
 import types
 from pathlib import Path
 
@@ -152,6 +156,30 @@ def test_error_through_a_real_process(tmp_path):
     assert proc.stdout == ""
     assert proc.stderr.splitlines() == ["aidnav: error: trajectory.start.lat_deg: expected <= 90.0, got 95"]
     assert not (tmp_path / "o").exists()  # nothing is written for an invalid scenario
+
+
+def test_progress_on_a_terminal_and_nothing_off_it(tmp_path):
+    """A run shows a progress bar when stderr is a terminal; piped, stderr stays empty."""
+    cmd = [sys.executable, "-m", "aidnav.cli", "run", str(DEFAULT), "--set", "scenario.duration_s=20", "--out"]
+    piped = subprocess.run([*cmd, str(tmp_path / "a")], capture_output=True, text=True, cwd=REPO, timeout=600)
+    assert piped.returncode == 0 and piped.stderr == ""
+    master, slave = os.openpty()
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))  # a terminal of 100 columns
+    tty = subprocess.Popen([*cmd, str(tmp_path / "b")], stdout=subprocess.DEVNULL, stderr=slave, cwd=REPO)
+    os.close(slave)
+    chunks = []
+    while True:  # read while it runs: the terminal keeps little
+        try:
+            chunk = os.read(master, 4096)
+        except OSError:  # the terminal closed with the process: everything is read
+            break
+        if not chunk:
+            break
+        chunks.append(chunk)
+    os.close(master)
+    tty.wait(timeout=600)
+    assert tty.returncode == 0
+    assert "free-inertial" in b"".join(chunks).decode(errors="replace")  # the bar of the estimators
 
 
 def test_usage_errors_and_help(capsys):

@@ -62,6 +62,7 @@ from aidnav.estimation.error_model import ErrorModel, discretize
 from aidnav.estimation.measurements import baro_height, position_fix
 from aidnav.gravity import NormalField
 from aidnav.io.results import write_atomic, write_json_atomic
+from aidnav.progress import progress
 from aidnav.records import Motion
 from aidnav.sensors.ideal import ideal_imu
 
@@ -248,7 +249,7 @@ def error_budget(settings, truth_at_imu: Motion, field, *, fixes=None, baro=None
 
     process_events(0)
     record(0)
-    for c0 in range(0, len(nodes) - 1, CHUNK_STEPS):
+    for c0 in progress(range(0, len(nodes) - 1, CHUNK_STEPS), "budget", unit="chunk"):
         ka, kb = nodes[c0 : c0 + CHUNK_STEPS], nodes[c0 + 1 : c0 + CHUNK_STEPS + 1]
         ka = ka[: len(kb)]
         mid = (ka + kb) // 2

@@ -256,7 +256,7 @@ def _gather(futures: dict, desc: str) -> list[dict]:
 
     results = []
     failed = 0
-    with tqdm(total=len(futures), desc=desc, unit="run", file=sys.stderr, dynamic_ncols=True) as bar:
+    with tqdm(total=len(futures), desc=desc, unit="run", file=sys.stderr, dynamic_ncols=True, disable=not sys.stderr.isatty()) as bar:
         for fut in as_completed(list(futures)):
             try:
                 res = fut.result()

@@ -36,6 +36,7 @@ import numpy as np
 
 from aidnav.errors import ConfigError, DataError
 from aidnav.io.results import write_json_atomic
+from aidnav.progress import progress as progress_bar
 from aidnav.records import PositionFixes
 
 RECOVERY_MIN_S = 30.0
@@ -148,7 +149,7 @@ def outages_study(
             except ConfigError as exc:
                 plans[f"{length:g}"] = str(exc)
     result = {}
-    for key, windows in plans.items():
+    for key, windows in progress_bar(plans.items(), "outages", len(plans), "gap length"):
         if isinstance(windows, str):
             result[key] = {"skipped": windows}
             if progress is not None:

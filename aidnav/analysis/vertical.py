@@ -66,6 +66,7 @@ from aidnav.gravity.gradiometry import integrate_gradients
 from aidnav.io.results import write_json_atomic
 from aidnav.io.scenario import load_scenario
 from aidnav.pipeline import build_truth, rngs, simulate_sensors
+from aidnav.progress import progress
 from aidnav.records import BaroSamples
 from aidnav.sensors.baro import corrupt_baro
 from aidnav.sensors.ideal import ideal_baro, ideal_imu
@@ -460,7 +461,7 @@ def vertical_command(
     own = cfg.sensors.baro.preset if cfg.sensors.baro.enabled else None
     levels: list[str | None] = [None] + [lv for lv in dict.fromkeys(baro_levels) if lv != own]
     cases, series = [], {}
-    for level in levels:
+    for level in progress(levels, "vertical", unit="baro level"):
         t_b, e_b, bcfg = baro_error(scenario_path, overrides, truth, level)
         # the loops see the reading at the end of each step, the filter its update value
         e_step = np.interp(t_grid[1:], t_b, e_b)

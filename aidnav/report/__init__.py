@@ -31,6 +31,7 @@ import numpy as np
 
 from aidnav.errors import DataError
 from aidnav.io.results import ResultsBundle, validate_summary, write_atomic, write_text_atomic
+from aidnav.progress import progress
 from aidnav.report.html import ReportFigure, render_html
 from aidnav.report.plots import (
     NIS_WINDOW,
@@ -129,7 +130,7 @@ def _figures(summary: dict, config: dict, out_dir: Path) -> list[ReportFigure]:
     add(gravity_figure(runs), "gravity.png",
         "Gravity products along the track: the gravity disturbance [mGal] and the deflections of the vertical "
         "[arcsec] each estimator recovers, against the true field's.")  # fmt: skip
-    for s in runs:
+    for s in progress(runs, "report", unit="estimator"):
         for quantity in QUANTITIES:
             has_sigma = QUANTITIES[quantity].sigma in s.arrays
             add(errors_figure(s, quantity), f"{_FILES[quantity]}-{s.name}.png",

@@ -27,6 +27,7 @@ from aidnav.analysis.studies import grafarend1979_sim1 as sim1
 from aidnav.analysis.studies import grafarend1979_sim2 as sim2
 from aidnav.errors import ConfigError
 from aidnav.io.results import write_json_atomic
+from aidnav.progress import progress
 
 __all__ = ["run_studies", "write_figures", "studies_grafarend1979_command"]
 
@@ -45,8 +46,8 @@ def run_studies(*, modern: bool = True, modern_out_dir: Path | None = None) -> d
     modern_out_dir : Path, optional
         Folder for the pipeline's results bundles (required when ``modern``).
     """
-    out = {
-        "sim1": {
+    parts = {
+        "sim1": lambda: {
             "table3": {mode: sim1.table3(mode) for mode in ("report", "correct")},
             "acc_only": {
                 "report": sim1.contribution_traverse("acc", "report"),
@@ -61,25 +62,31 @@ def run_studies(*, modern: bool = True, modern_out_dir: Path | None = None) -> d
             "sweeps": {p: sim1.sweep(p, "report") for p in sim1.SWEEPS},
             "sweeps_correct": {p: sim1.sweep(p, "correct") for p in sim1.SWEEPS},
         },
-        "quantization": {
+        "quantization": lambda: {
             "report": quant.grid_rows("report"),
             "correct": quant.grid_rows("correct"),
             "covariance": {mode: quant.covariance_matrix(mode) for mode in ("report", "correct")},
             "insensitivity_at_60s": {mode: quant.insensitivity_rows(mode) for mode in ("report", "correct")},
         },
-        "sim2": {
+        "sim2": lambda: {
             "dt_study": sim2.dt_study(),
             "covariance_study": sim2.covariance_study(),
             "multipoint": sim2.multipoint_study(),
         },
-        "modern": {"skipped": True},
+        "modern": lambda: {"skipped": True},
     }
     if modern:
         if modern_out_dir is None:
             raise ConfigError("modern_out_dir: expected a folder when modern=True, got None")
         from aidnav.analysis.studies.grafarend1979_modern import modern_study
 
-        out["modern"] = modern_study(Path(modern_out_dir))
+        parts["modern"] = lambda: modern_study(Path(modern_out_dir))
+    out = {}
+    with progress(desc="grafarend1979", total=len(parts), unit="part") as bar:
+        for name, compute in parts.items():
+            bar.set_postfix_str(name, refresh=False)
+            out[name] = compute()
+            bar.update(1)
     return out
 
 
