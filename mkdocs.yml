@@ -6,6 +6,7 @@ repo_name: aidnav
 docs_dir: docs
 site_dir: site
 strict: true
+use_directory_urls: false   # page.html, not page/: links work from file:// without a server
 
 theme:
   name: material

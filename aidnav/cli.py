@@ -177,11 +177,19 @@ def _add_allan(commands: argparse._SubParsersAction) -> None:
 # --------------------------------------------------------------------------- aidnav studies
 
 
+def _report_line(out_dir: Path) -> str:
+    """Write the report of the bundle a command has just written; its line for the console."""
+    from aidnav.report import write_report
+
+    return f"report: {write_report(out_dir)}"
+
+
 def _studies_grafarend1979(args: argparse.Namespace) -> int:
     from aidnav.analysis.studies.grafarend1979 import studies_grafarend1979_command
 
     studies_grafarend1979_command(args.out, modern=not args.no_modern)
     print(f"study: {args.out / 'grafarend1979.json'}")
+    print(_report_line(args.out))
     return EXIT_OK
 
 
@@ -190,6 +198,7 @@ def _studies_vertical(args: argparse.Namespace) -> int:
 
     vertical_command(args.scenario, args.out, overrides=args.set, tau_s=args.tau)
     print(f"study: {args.out / 'vertical.json'}")
+    print(_report_line(args.out))
     return EXIT_OK
 
 
@@ -200,6 +209,7 @@ def _studies_outages(args: argparse.Namespace) -> int:
     outages_study(cfg, args.out, lengths_s=args.lengths, progress=print, settle_s=args.settle, tail_s=args.tail, max_gaps=args.max_gaps,
                   gaps_s=None if args.gap is None else [args.gap])  # fmt: skip
     print(f"study: {args.out / 'outages.json'}")
+    print(_report_line(args.out))
     return EXIT_OK
 
 
@@ -223,6 +233,7 @@ def _studies_gradiometer_class(args: argparse.Namespace) -> int:
         cfg, args.out, scales=args.scales, target=args.target, seeds=args.seeds, workers=args.workers, scheduler=args.scheduler, progress=print
     )
     print(f"study: {args.out / RESULT_FILE}")
+    print(_report_line(args.out))
     return EXIT_OK
 
 
@@ -316,11 +327,11 @@ def _report(args: argparse.Namespace) -> int:
 def _add_report(commands: argparse._SubParsersAction) -> None:
     p = commands.add_parser(
         "report",
-        help="(re)draw the figures and report.html of a results bundle",
-        description="Read the results bundle DIR of a finished run and write DIR/figures/*.png and the "
-        "self-contained DIR/report.html (every `aidnav run` does this already).",
+        help="(re)draw the figures and report.html of a results folder: a run, a Monte Carlo or a study",
+        description="Read the results folder DIR of a finished run, Monte Carlo or study and write DIR/figures/*.png "
+        "and the self-contained DIR/report.html (every command does this already).",
     )
-    p.add_argument("dir", type=Path, metavar="DIR", help="results folder of a finished run")
+    p.add_argument("dir", type=Path, metavar="DIR", help="results folder of a finished run, Monte Carlo or study")
     p.set_defaults(handler=_report)
 
 
@@ -335,6 +346,7 @@ def _montecarlo(args: argparse.Namespace) -> int:
     )
     failed = len(result["failures"])
     print(f"monte carlo: {args.out / 'montecarlo.json'} ({args.runs - failed} runs ok, {failed} failed)")
+    print(_report_line(args.out))
     return EXIT_OK if failed == 0 else EXIT_FAILED_RUNS
 
 
@@ -362,6 +374,7 @@ def _budget(args: argparse.Namespace) -> int:
 
     budget_command(args.scenario, args.out, overrides=args.set, estimator=args.estimator)
     print(f"budget: {args.out / 'budget.json'}")
+    print(_report_line(args.out))
     return EXIT_OK
 
 

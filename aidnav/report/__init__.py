@@ -15,6 +15,8 @@
         figures/innovations-<estimator>.png   normalised innovations and NIS (filters only)
         report.html                           summary table and every figure, embedded
 
+A Monte Carlo or study folder gets its own page (:mod:`aidnav.report.studies`).
+
 Every file is written atomically; PNGs left in ``figures/`` by an earlier run that the new
 report does not draw are removed, so the folder always matches ``report.html``.
 """
@@ -46,6 +48,7 @@ from aidnav.report.plots import (
     track_figure,
     vertical_figure,
 )
+from aidnav.report.studies import bundle_kind, write_study_report
 
 __all__ = ["FIGURES", "REPORT", "write_report", "load_series"]
 
@@ -153,7 +156,8 @@ def write_report(out_dir: Path) -> Path:
     ----------
     out_dir : Path
         A results folder with ``config.json``, ``summary.json`` and ``arrays/`` (truth and one
-        file per run of the summary).
+        file per run of the summary); or the folder of a Monte Carlo or a study, whose report
+        :func:`aidnav.report.studies.write_study_report` writes.
 
     Returns
     -------
@@ -166,6 +170,9 @@ def write_report(out_dir: Path) -> Path:
         A missing or malformed file of the bundle, naming it.
     """
     out_dir = Path(out_dir)
+    kind = bundle_kind(out_dir) if not (out_dir / ResultsBundle.SUMMARY).exists() else "run"
+    if kind != "run":
+        return write_study_report(out_dir, kind)
     summary = _read_json(out_dir / ResultsBundle.SUMMARY)
     validate_summary(summary)
     config = _read_json(out_dir / ResultsBundle.CONFIG)

@@ -16,7 +16,7 @@ from typing import Any
 
 from aidnav.io.results import RUN_METRICS
 
-__all__ = ["ReportFigure", "METRIC_LABELS", "format_number", "metric_label", "numeric_fields", "render_html"]
+__all__ = ["ReportFigure", "METRIC_LABELS", "format_number", "metric_label", "numeric_fields", "render_document", "render_html"]
 
 METRIC_LABELS = {
     "pos_rms_m": "3-D position error, RMS [m]",
@@ -197,11 +197,9 @@ def render_html(summary: Mapping[str, Any], config: Mapping[str, Any], figures: 
         The complete HTML5 document.
     """
     scenario = config.get("scenario", {}) if isinstance(config.get("scenario"), Mapping) else {}
-    name = html.escape(str(summary["scenario"]))
     description = html.escape(str(scenario.get("description", "") or "(no description)"))
     estimators = ", ".join(html.escape(n) for n in summary["runs"])
     body = [
-        f"<h1>aidnav run report: {name}</h1>",
         f'<p class="meta">seed {int(summary["seed"])} · duration {format_number(float(summary["duration_s"]))} s · '
         f"estimators: {estimators}</p>",
         f"<p>{description}</p>",
@@ -210,11 +208,18 @@ def render_html(summary: Mapping[str, Any], config: Mapping[str, Any], figures: 
         "<h2>Rejected measurements</h2>",
         _rejections_table(summary["runs"]),
         "<h2>Figures</h2>",
-        *(_figure(f) for f in figures),
     ]
+    return render_document(f"aidnav run report: {summary['scenario']}", body, figures)
+
+
+def render_document(title: str, body: Sequence[str], figures: Sequence[ReportFigure] = ()) -> str:
+    """A complete self-contained HTML5 page: ``title`` (plain text) as heading, the HTML
+    fragments of ``body``, then every figure embedded."""
+    name = html.escape(title)
+    parts = [f"<h1>{name}</h1>", *(b for b in body if b), *(_figure(f) for f in figures)]
     return (
         '<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
-        f"<title>aidnav report: {name}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n"
-        + "\n".join(body)
+        f"<title>{name}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n"
+        + "\n".join(parts)
         + "\n</body>\n</html>\n"
     )

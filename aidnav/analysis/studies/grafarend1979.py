@@ -36,7 +36,7 @@ FIGURES = ("sim1_sweeps.png", "sim1_traverses.png", "quantization.png", "sim2_st
 
 
 def run_studies(*, modern: bool = True, modern_out_dir: Path | None = None) -> dict:
-    """All studies as the JSON-ready contract of issue 6.
+    """All studies, as the content of ``grafarend1979.json``.
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""The report's questions answered with aidnav's real models (issue 6, item 5).
+"""The report's questions answered with aidnav's real models.
 
 Each :class:`ModernCase` is one run of a scenario with ``--set`` overrides. The free-INS cases fly
 ``scenarios/free-inertial.toml`` (1 h, 250 m/s cruise with turns, climb and descent through an
