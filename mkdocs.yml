@@ -18,6 +18,16 @@ theme:
 extra_css:
   - stylesheets/extra.css
 
+# maths typeset offline: MathJax is copied into site/mathjax/ by docs/hooks.py (no CDN)
+extra_javascript:
+  - javascripts/mathjax-config.js
+  - mathjax/MathJax.js?config=TeX-AMS-MML_HTMLorMML-full
+
+hooks:
+  - docs/hooks.py
+exclude_docs: |
+  hooks.py
+
 nav:
   - Home: index.md
   - Install: install.md
@@ -43,6 +53,8 @@ markdown_extensions:
   - toc:
       permalink: true
   - pymdownx.superfences
+  - pymdownx.arithmatex:
+      generic: true
 
 validation:
   nav:

@@ -26,6 +26,7 @@ import argparse
 import logging
 import os
 import sys
+import warnings
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -412,11 +413,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _quiet_libraries() -> None:
-    """Keep the libraries' chatter off stderr: dask's notes on busy dashboard ports and on
-    workers it stops are not the user's concern (errors still show). The environment variable
-    reaches the worker processes, the logger level this one."""
-    os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "error")
-    logging.getLogger("distributed").setLevel(logging.ERROR)
+    """Keep dask's chatter off stderr: its notes on a busy dashboard port, on workers it stops
+    and on their heartbeats failing while the cluster shuts down are not the user's concern (a
+    run that fails reaches the command through its future). The environment variable reaches
+    the worker processes, the logger level and the warning filter this one."""
+    os.environ.setdefault("DASK_LOGGING__DISTRIBUTED", "critical")
+    os.environ.setdefault("PYTHONWARNINGS", "ignore:Port:UserWarning")  # the workers' dashboards
+    logging.getLogger("distributed").setLevel(logging.CRITICAL)
+    warnings.filterwarnings("ignore", message=r"Port \d+ is already in use", category=UserWarning)
 
 
 def _os_error_line(exc: OSError) -> str:

@@ -222,7 +222,7 @@ def test_rst_constructs_become_markdown():
     assert md.startswith("Summary line with `code` and `ned_to_ecef` and a &lt;tag>.")
     assert "#### Section" in md and "-------" not in md
     assert "Text before a literal block:\n\n```text\nx = 1\ny = 2\n```" in md
-    assert "```latex\na = b\n```" in md
+    assert "$$\na = b\n$$" in md
     assert "| name | meaning |\n|---|---|\n| `a` | first, wrapped |\n| b | second \\| third |" in md
     assert "Term\n:   Its definition, `with a literal` broken over two lines." in md
     assert "* item one\n    continued" in md

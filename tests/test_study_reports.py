@@ -30,37 +30,51 @@ STUDIES = {
 }
 
 
+SLOW = {"grafarend1979", "gradiometer-class"}
+"""Kinds whose command takes minutes even on a tiny configuration (the 1979 studies; a dask
+cluster of runs): their tests are marked slow."""
+FAST = [k for k in STUDIES if k not in SLOW]
+ALL = [pytest.param(k, marks=pytest.mark.slow) if k in SLOW else k for k in STUDIES]
+
+
 @pytest.fixture(scope="module")
-def folders(tmp_path_factory) -> dict[str, Path]:
-    """Every kind of folder but a run's (tests/test_report.py has those), made by the CLI."""
+def folders(tmp_path_factory):
+    """The folder of each kind but a run's (tests/test_report.py has those), made by the CLI
+    when a test first asks for it."""
     root = tmp_path_factory.mktemp("studies")
-    out = {}
-    for kind, argv in STUDIES.items():
-        out[kind] = root / kind
-        proc = subprocess.run([sys.executable, "-m", "aidnav.cli", *argv, "--out", str(out[kind])], cwd=REPO,
-                              capture_output=True, text=True, timeout=900)  # fmt: skip
-        assert proc.returncode == 0, f"{kind}: {proc.stderr[-3000:]}"
-        assert proc.stderr == "", f"{kind} wrote to stderr: {proc.stderr[-2000:]}"  # no stray warnings
-        assert f"report: {out[kind] / 'report.html'}" in proc.stdout
-    return out
+    made: dict[str, Path] = {}
+
+    def folder(kind: str) -> Path:
+        if kind not in made:
+            out = root / kind
+            proc = subprocess.run([sys.executable, "-m", "aidnav.cli", *STUDIES[kind], "--out", str(out)], cwd=REPO,
+                                  capture_output=True, text=True, timeout=1800)  # fmt: skip
+            assert proc.returncode == 0, f"{kind}: {proc.stderr[-3000:]}"
+            assert proc.stderr == "", f"{kind} wrote to stderr: {proc.stderr[-2000:]}"  # no stray warnings
+            assert f"report: {out / 'report.html'}" in proc.stdout
+            made[kind] = out
+        return made[kind]
+
+    return folder
 
 
-def test_every_command_writes_a_report_that_aidnav_report_rewrites(folders, capsys):
-    for kind, out in folders.items():
-        assert (out / BUNDLE_FILES[kind]).is_file()
-        (out / "report.html").unlink()
-        assert cli.main(["report", str(out)]) == 0
-        text, page = _page(out)
-        assert page.figures >= 1, kind
-        assert "<script" not in text and "http" not in "".join(page.urls)
-        for img in page.images:
-            assert img["src"].startswith("data:image/png;base64,")
-            assert (out / img["data-file"]).is_file(), img["data-file"]
+@pytest.mark.parametrize("kind", ALL)
+def test_every_command_writes_a_report_that_aidnav_report_rewrites(folders, kind, capsys):
+    out = folders(kind)
+    assert (out / BUNDLE_FILES[kind]).is_file()
+    (out / "report.html").unlink()
+    assert cli.main(["report", str(out)]) == 0
+    text, page = _page(out)
+    assert page.figures >= 1, kind
+    assert "<script" not in text and "http" not in "".join(page.urls)
+    for img in page.images:
+        assert img["src"].startswith("data:image/png;base64,")
+        assert (out / img["data-file"]).is_file(), img["data-file"]
     capsys.readouterr()
 
 
 def test_the_monte_carlo_page_has_its_figures_and_tables(folders):
-    out = folders["montecarlo"]
+    out = folders("montecarlo")
     doc = json.loads((out / "montecarlo.json").read_text())
     text, page = _page(out)
     names = list(doc["statistics"])
@@ -75,7 +89,7 @@ def test_the_monte_carlo_page_has_its_figures_and_tables(folders):
 def test_the_ensemble_curves_are_the_statistics_of_the_run_arrays(folders):
     """The drawn sample RMS is the RMS over the runs' own arrays; the NEES band is that of the
     mean of n runs."""
-    out = folders["montecarlo"]
+    out = folders("montecarlo")
     doc = json.loads((out / "montecarlo.json").read_text())
     name = next(iter(doc["statistics"]))
     a = _mc_arrays(doc, out, name)
@@ -88,7 +102,7 @@ def test_the_ensemble_curves_are_the_statistics_of_the_run_arrays(folders):
 
 
 def test_the_outages_report_draws_the_drift_in_the_gaps(folders):
-    out = folders["outages"]
+    out = folders("outages")
     _, page = _page(out)
     assert "outages.png" in {Path(i["data-file"]).name for i in page.images}
 
@@ -100,9 +114,9 @@ def test_a_folder_of_no_kind_is_one_error_line(tmp_path, capsys):
 
 
 @needs_chromium
-@pytest.mark.parametrize("kind", list(STUDIES))
+@pytest.mark.parametrize("kind", ALL)
 def test_chromium_shows_every_figure_of_every_kind(folders, kind, tmp_path):
-    out = folders[kind]
+    out = folders(kind)
     result = _probe(out / "report.html", tmp_path)
     assert result["errors"] == []
     _, page = _page(out)

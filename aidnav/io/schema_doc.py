@@ -193,8 +193,10 @@ def rst_to_markdown(text: str, heading: str = "###") -> str:
         if directive:
             body, i = _block(lines, i + 1, _indent(line))
             content = [directive.group(2)] if directive.group(2) else []
-            lang = "latex" if directive.group(1) == "math" else "text"
-            out += ["", f"```{lang}", *content, *body, "```", ""]
+            if directive.group(1) == "math":  # a display equation, typeset by MathJax on the site
+                out += ["", "$$", *content, *body, "$$", ""]
+            else:
+                out += ["", "```text", *content, *body, "```", ""]
             continue
         if stripped.endswith("::") and i + 1 < len(lines):
             intro = stripped[:-2].rstrip()
