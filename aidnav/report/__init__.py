@@ -24,10 +24,8 @@ report does not draw are removed, so the folder always matches ``report.html``.
 from __future__ import annotations
 
 import dataclasses
-import json
 import re
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -48,7 +46,7 @@ from aidnav.report.plots import (
     track_figure,
     vertical_figure,
 )
-from aidnav.report.studies import bundle_kind, write_study_report
+from aidnav.report.studies import bundle_kind, read_json, write_study_report
 
 __all__ = ["FIGURES", "REPORT", "write_report", "load_series"]
 
@@ -56,15 +54,6 @@ FIGURES = "figures"
 REPORT = "report.html"
 _FILE_STEM = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
 """Estimator names that are safe file stems (the rule of :meth:`ResultsBundle.arrays_path`)."""
-
-
-def _read_json(path: Path) -> Any:
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise DataError(f"{path}: expected a file of a finished results bundle, got nothing") from None
-    except json.JSONDecodeError as exc:
-        raise DataError(f"{path}: expected JSON, got a syntax error at line {exc.lineno} ({exc.msg})") from None
 
 
 def load_series(out_dir: Path, name: str, kind: str = "", states: tuple[str, ...] = ()) -> Series:
@@ -173,9 +162,9 @@ def write_report(out_dir: Path) -> Path:
     kind = bundle_kind(out_dir) if not (out_dir / ResultsBundle.SUMMARY).exists() else "run"
     if kind != "run":
         return write_study_report(out_dir, kind)
-    summary = _read_json(out_dir / ResultsBundle.SUMMARY)
+    summary = read_json(out_dir / ResultsBundle.SUMMARY)
     validate_summary(summary)
-    config = _read_json(out_dir / ResultsBundle.CONFIG)
+    config = read_json(out_dir / ResultsBundle.CONFIG)
     if not isinstance(config, dict):
         raise DataError(f"{out_dir / ResultsBundle.CONFIG}: expected a table, got {type(config).__name__}")
     figures = _figures(summary, config, out_dir)

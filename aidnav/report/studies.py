@@ -33,7 +33,7 @@ from aidnav.progress import progress
 from aidnav.report.html import ReportFigure, format_number, numeric_fields, render_document
 from aidnav.report.plots import NED_LABELS, SIGMA_SCALE, figure_png
 
-__all__ = ["BUNDLE_FILES", "bundle_kind", "write_study_report"]
+__all__ = ["BUNDLE_FILES", "bundle_kind", "read_json", "write_study_report"]
 
 BUNDLE_FILES = {
     "run": "summary.json",
@@ -72,9 +72,18 @@ def bundle_kind(out_dir: Path) -> str:
     raise DataError(f"{out_dir}: expected a results folder with one of {sorted(BUNDLE_FILES.values())}, got none")
 
 
-def _read_json(path: Path) -> Any:
+def read_json(path: Path) -> Any:
+    """The JSON file of a bundle.
+
+    Raises
+    ------
+    DataError
+        The file is missing or not JSON, naming it.
+    """
     try:
         return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise DataError(f"{path}: expected a file of a finished results bundle, got nothing") from None
     except json.JSONDecodeError as exc:
         raise DataError(f"{path}: expected JSON, got a syntax error at line {exc.lineno} ({exc.msg})") from None
 
@@ -265,7 +274,7 @@ def write_study_report(out_dir: Path, kind: str | None = None) -> Path:
     """
     out_dir = Path(out_dir)
     kind = kind or bundle_kind(out_dir)
-    doc = _read_json(out_dir / BUNDLE_FILES[kind])
+    doc = read_json(out_dir / BUNDLE_FILES[kind])
     body, figures = _montecarlo(doc, out_dir) if kind == "montecarlo" else _study(kind, doc, out_dir)
     if figures:
         (out_dir / "figures").mkdir(exist_ok=True)
