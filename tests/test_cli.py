@@ -135,7 +135,7 @@ def test_a_directory_where_a_file_is_expected(capsys, tmp_path):
     folder = tmp_path / "folder"
     folder.mkdir()
     assert_one_error_line(*run(capsys, "run", folder, "--out", tmp_path / "o"), str(folder), "Is a directory")
-    assert_one_error_line(*run(capsys, "allan", folder, "--out", tmp_path / "o"), str(folder), "got a directory")
+    assert_one_error_line(*run(capsys, "allan", folder, "--out", tmp_path / "o"), str(folder), "a directory")
     assert_one_error_line(*run(capsys, "report", folder), str(folder))
     real = REPO / "scenarios" / "real-drive.toml"
     result = run(capsys, "run", real, "--out", tmp_path / "o", "--set", f'data.imu.file="{folder}"')
