@@ -37,6 +37,7 @@ nav:
   - Conventions: reference/conventions.md
   - Scenario reference: reference/scenario.md
   - Models: reference/models.md
+  - Aiding measurements: aids.md
   - Studies:
       - The 1979 report: studies/grafarend-1979.md
       - The EKF on the cruise scenarios: studies/ekf-cruise.md

@@ -384,7 +384,7 @@ def _add_budget(commands: argparse._SubParsersAction) -> None:
         commands,
         "budget",
         _budget,
-        help="error budget of an EKF: linear covariance analysis, one error source at a time",
+        help="error budget of an EKF: its covariance split by error source",
         description="Propagate the covariance of an EKF of SCENARIO.toml along the true trajectory, with the "
         "filter's gains, once for every error source alone (initial uncertainty per block, process noise per "
         "sensor, measurement noise per aid); the contributions add up to the total (checked). Writes "

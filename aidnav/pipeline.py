@@ -31,21 +31,22 @@ from aidnav.report import write_report
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, Motion, PositionFixes, Trajectory, nearest_sample
 from aidnav.sensors.baro import corrupt_baro
 from aidnav.sensors.clock import sample_times
-from aidnav.sensors.fixes import simulate_fixes
+from aidnav.sensors.fixes import simulate_fixes, simulate_gnss_velocity
 from aidnav.sensors.gradiometer import corrupt_gradients
 from aidnav.sensors.ideal import ideal_baro, ideal_gradients, ideal_imu
 from aidnav.sensors.imu import corrupt_imu, imu_params
 from aidnav.truth import Accelerate, Climb, Grade, Level, RoadTurn, Start, Static, TabulatedMotion, Turn, build_profile, read_motion_file
 from aidnav.units import ARCSEC, DEG, EOTVOS, MGAL
 
-STREAMS = ("clock", "imu", "gradiometer", "baro", "fixes", "init", "map", "field", "known_gravity")
+STREAMS = ("clock", "imu", "gradiometer", "baro", "fixes", "init", "map", "field", "known_gravity", "gnss_velocity")
 """Random streams, one per stage, spawned in this order from the scenario seed.
 
 New stages are appended, so adding one never changes the numbers of the others. ``init``
 draws the standard-normal vector that scales every EKF's initial navigation error (the
 same draw for every estimator of a run, so that they start from comparable errors); ``map``
 the errors of a gradient map built from the true field (the same map for every estimator);
-``field`` the anomaly weights of ``[gravity.draw]``.
+``field`` the anomaly weights of ``[gravity.draw]``; ``gnss_velocity`` the noise of the
+simulated receiver velocities.
 """
 
 
@@ -82,6 +83,7 @@ class SensorData:
     P_nav: np.ndarray | None = None
     fix_lever_arm_b_m: tuple | np.ndarray = (0.0, 0.0, 0.0)
     notes: tuple[str, ...] = ()
+    gnss_velocity: object | None = None
 
     @property
     def recorded(self) -> bool:
@@ -290,9 +292,12 @@ def simulate_sensors(cfg, truth: Truth) -> SensorData:
     if s.baro.enabled:
         t_b, motion_b = _sampled(truth, s.clock, s.baro.rate_hz, duration, rng["clock"])
         baro, errors["baro"] = corrupt_baro(BaroSamples(t_b, ideal_baro(motion_b).h_m), s.baro, rng["baro"])
+    velocity = None
     if s.fixes.enabled:
         fixes, errors["fix_outliers"] = simulate_fixes(truth_at_imu, s.fixes, rng["fixes"])
-    return SensorData(imu, gradiometer, baro, fixes, truth_at_imu, errors)
+        if any(s.fixes.velocity_sigma_mps):
+            velocity = simulate_gnss_velocity(truth_at_imu, fixes.t_s, s.fixes.velocity_sigma_mps, rng["gnss_velocity"])
+    return SensorData(imu, gradiometer, baro, fixes, truth_at_imu, errors, gnss_velocity=velocity)
 
 
 def initial_state(motion: Motion) -> Trajectory:
@@ -420,14 +425,14 @@ def run_ins_estimator(est_cfg, cfg, truth: Truth, data: SensorData) -> tuple[dic
 
 
 def build_gradient_map(est_cfg, truth: Truth | None, data: SensorData, seed: int):
-    """The map of an EKF's ``"gradient-map"`` aid (:class:`aidnav.gravity.gradient_map.GradientMap`);
+    """The map of an EKF's ``"gradient_map"`` aid (:class:`aidnav.gravity.gradient_map.GradientMap`);
     None without that aid or without gradiometer data.
 
     ``{file = ...}`` reads a map (a relative path from the working directory);
     ``{from_truth = true, ...}`` samples the true field around the true track, with the map
     error drawn from the ``map`` stream.
     """
-    if "gradient-map" not in est_cfg.aids or data.gradiometer is None:
+    if "gradient_map" not in est_cfg.aids or data.gradiometer is None:
         return None
     from aidnav.gravity.gradient_map import GradientMap
 
@@ -442,6 +447,43 @@ def build_gradient_map(est_cfg, truth: Truth | None, data: SensorData, seed: int
 def used_aids(est_cfg, data: SensorData) -> tuple[PositionFixes | None, BaroSamples | None]:
     """The fixes and baro records an estimator uses: those its ``aids`` name and whose sensor delivered data."""
     return (data.fixes if "fixes" in est_cfg.aids else None), (data.baro if "baro" in est_cfg.aids else None)
+
+
+def vehicle_aids(est_cfg, data: SensorData) -> tuple[list, np.ndarray | None]:
+    """The land-vehicle aids an EKF's ``aids`` names (:mod:`aidnav.estimation.vehicle_aids`),
+    and the stops (k, 2) [s] its standstill detector found on the IMU (None without ZUPT/ZARU).
+
+    Raises
+    ------
+    ConfigError
+        ``gnss_velocity`` without receiver velocities in the data.
+    """
+    from aidnav.estimation.standstill import StandstillDetector, epochs_in
+    from aidnav.estimation.vehicle_aids import GnssVelocityAid, NhcAid, ZaruAid, ZuptAid
+    from aidnav.ins.alignment import GnssVelocity
+
+    names, imu = est_cfg.aids, data.imu
+    t = imu.t_s
+    aids, stops = [], None
+    if "gnss_velocity" in names:
+        v = data.gnss_velocity
+        if v is None:
+            raise ConfigError("aids: expected receiver velocities for 'gnss_velocity' (an RTKLIB .pos with vn, ve, vu or simulated fixes), got none")
+        c = est_cfg.gnss_velocity
+        aids.append(GnssVelocityAid(GnssVelocity(v.t_s, v.v_n_mps, v.sigma_v_n_mps * c.sigma_scale), data.fix_lever_arm_b_m, c.latency_s))
+    if "zupt" in names or "zaru" in names:
+        s = est_cfg.standstill
+        detector = StandstillDetector(s.sigma_f_mps2, s.sigma_w_dps * DEG, s.window_s, s.threshold, s.min_duration_s, s.margin_s)
+        stops = detector.stops(t, imu.f_b, imu.omega_ib_b)
+        epochs = epochs_in(stops, t, s.interval_s)
+        if "zupt" in names:
+            aids.append(ZuptAid(epochs, est_cfg.zupt.sigma_mps))
+        if "zaru" in names:
+            aids.append(ZaruAid(epochs, est_cfg.zaru.sigma_dps * DEG))
+    if "nhc" in names:
+        n = est_cfg.nhc
+        aids.append(NhcAid(np.arange(t[0], t[-1], n.interval_s), n.sigma_mps, n.lever_arm_b_m, np.radians(n.mounting_rpy_deg)))
+    return aids, stops
 
 
 @dataclass(frozen=True)
@@ -468,7 +510,7 @@ def score_filter(res, cfg, data: SensorData, wall_s: float, innovation_arrays: b
     when the run has either. Without ``innovation_arrays`` the innovations stay out of the
     arrays (an RTS result: they are its filter's, saved with the filter).
     """
-    from aidnav.estimation.measurements import AID_CODES
+    from aidnav.estimation.aids import AID_CODES
 
     sc, keep = _scored_nodes(data, res.trajectory, res.k)
     est, P_nav = res.trajectory.take(keep), res.P_nav[keep]
@@ -496,9 +538,9 @@ def score_filter(res, cfg, data: SensorData, wall_s: float, innovation_arrays: b
         figures.update(error_summary(sc.err), nees_mean=float(nees_k.mean()), nees_dof=d)
     figures |= {
         "nis_mean": float(inn.nis.mean()) if len(inn.nis) else 0.0,
-        "measurements": {kind: int(np.sum(inn.aid == code)) for kind, code in AID_CODES.items()},
-        "rejected": {kind: int(np.sum(~inn.accepted & (inn.aid == code))) for kind, code in AID_CODES.items()},
-        "reopened": {kind: int(np.sum(inn.reopened & (inn.aid == code))) for kind, code in AID_CODES.items()},
+        "measurements": {kind: int(np.sum(inn.aid == AID_CODES[kind])) for kind in res.aids},
+        "rejected": {kind: int(np.sum(~inn.accepted & (inn.aid == AID_CODES[kind]))) for kind in res.aids},
+        "reopened": {kind: int(np.sum(inn.reopened & (inn.aid == AID_CODES[kind]))) for kind in res.aids},
         "rejected_list": [
             {"t_s": float(inn.t_s[j]), "aid": names[int(inn.aid[j])], "nis": float(inn.nis[j]), "threshold": float(inn.threshold[j])}
             for j in rejected[:MAX_REPORTED_REJECTIONS]
@@ -508,13 +550,14 @@ def score_filter(res, cfg, data: SensorData, wall_s: float, innovation_arrays: b
     return arrays, figures
 
 
-def run_ekf_estimator(est_cfg, cfg, truth: Truth, data: SensorData, z_init: np.ndarray, store_smoothing: bool = False):
+def run_ekf_estimator(est_cfg, cfg, truth: Truth, data: SensorData, z_init: np.ndarray, store_smoothing: bool = False, observer=None):
     """The error-state EKF of one ``[estimators.<name>]`` table.
 
     Aids whose sensor is disabled are skipped. The filter starts from the truth perturbed
     by :func:`perturbed_initial` (recorded data: from the alignment, with its covariance as the
     navigation block of ``P0``) and is scored by :func:`score_filter`. With
-    ``store_smoothing`` it keeps what an RTS pass over it needs.
+    ``store_smoothing`` it keeps what an RTS pass over it needs; an ``observer``
+    (:class:`aidnav.estimation.ekf.CovarianceObserver`) follows its covariance.
 
     Returns
     -------
@@ -532,14 +575,18 @@ def run_ekf_estimator(est_cfg, cfg, truth: Truth, data: SensorData, z_init: np.n
     else:
         initial = perturbed_initial(data.truth_at_imu, settings.initial_covariance[:9, :9], est_cfg.initial_error_scale * z_init)
     gradient_map = build_gradient_map(est_cfg, truth, data, cfg.scenario.seed)
+    extra, stops = vehicle_aids(est_cfg, data)
     t0 = time.perf_counter()
     res = run_ekf(
         data.imu, initial, gravity_source(est_cfg, truth, data, initial.r_e[0]), settings,
         fixes=fixes, baro=baro, gradiometer=data.gradiometer,
-        gradient_map=gradient_map, store_smoothing=store_smoothing,
+        gradient_map=gradient_map, store_smoothing=store_smoothing, observer=observer, aids=extra,
     )  # fmt: skip
     wall = time.perf_counter() - t0
-    return (*score_filter(res, cfg, data, wall), FilterRun(res, initial, settings))
+    arrays, figures = score_filter(res, cfg, data, wall)
+    if stops is not None:
+        figures["stops_s"] = stops.tolist()
+    return arrays, figures, FilterRun(res, initial, settings)
 
 
 def run_rts_estimator(cfg, data: SensorData, filtered: FilterRun) -> tuple[dict, dict]:
@@ -704,6 +751,7 @@ def build_inputs(cfg) -> tuple[Truth | None, SensorData]:
             rec.imu, rec.gradiometer, rec.baro, rec.fixes, None, {},
             reference=rec.reference, initial=rec.initial, P_nav=rec.P_nav, fix_lever_arm_b_m=rec.fix_lever_arm_b_m,
             notes=rec.notes,
+            gnss_velocity=rec.receiver_velocity,
         )  # fmt: skip
     truth = build_truth(cfg)
     return truth, simulate_sensors(cfg, truth)

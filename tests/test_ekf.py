@@ -104,11 +104,11 @@ def test_outlier_fixes_are_listed_in_the_results(tmp_path):
     outliers = data.fixes.t_s[data.errors["fix_outliers"]]
     assert len(outliers) >= 2
     for name, run_ in summary["runs"].items():
-        listed = [r["t_s"] for r in run_["rejected_list"] if r["aid"] == "fix"]
+        listed = [r["t_s"] for r in run_["rejected_list"] if r["aid"] == "fixes"]
         assert set(outliers) <= set(listed), name
-        assert run_["rejected"]["fix"] == len(listed) <= len(outliers) + 1
+        assert run_["rejected"]["fixes"] == len(listed) <= len(outliers) + 1
         arrays = np.load(tmp_path / "arrays" / f"{name}.npz")
-        assert (~arrays["accepted"]).sum() == run_["rejected"]["fix"] + run_["rejected"]["baro"]
+        assert (~arrays["accepted"]).sum() == run_["rejected"]["fixes"] + run_["rejected"]["baro"]
         assert np.isfinite(arrays["nees"]).all() and run_["nees_mean"] > 0 and run_["nis_mean"] > 0
 
 

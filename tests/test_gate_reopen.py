@@ -211,8 +211,8 @@ def test_a_datum_jump_of_the_fixes_is_followed_after_n_rejections_only_with_the_
     v_good = np.linalg.norm(good.trajectory.v_e - ref.v_e[good.k], axis=1)
     assert v_err[-1] < 3.0 * v_good.max()
     _, figures = score_filter(res, cfg, data, 0.0)
-    assert figures["reopened"] == {"fix": 1, "baro": 0, "gradient_map": 0}
-    assert figures["rejected"]["fix"] == N
+    assert figures["reopened"]["fixes"] == 1 and sum(figures["reopened"].values()) == 1
+    assert figures["rejected"]["fixes"] == N
 
 
 def test_a_start_500_m_outside_p0_is_recovered_only_with_the_rule(case):

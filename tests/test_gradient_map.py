@@ -13,8 +13,8 @@ from aidnav import frames
 from aidnav.errors import ConfigError, DataError
 from aidnav.estimation import BlockSpec, StateLayout
 from aidnav.estimation.ekf import run_ekf, settings_from_config
+from aidnav.estimation.aids import AID_CODES
 from aidnav.estimation.measurements import (
-    AID_CODES,
     MIN_SIGMA_GRADIENT,
     GyroAttitude,
     component_map,
@@ -293,7 +293,7 @@ def cruise():
     est = "ekf-gradiometer"
     overrides = [
         f"scenario.duration_s={DURATION_S}",
-        f'estimators.{est}.aids=["baro", "fixes", "gradient-map"]',
+        f'estimators.{est}.aids=["baro", "fixes", "gradient_map"]',
         f"estimators.{est}.gradient_map={{from_truth = true, spacing_m = 1000.0, margin_m = 3000.0, error_E = 0.3}}",
     ]
     cfg = load_scenario(SCENARIO, overrides)
@@ -340,7 +340,7 @@ def test_map_matching_bounds_the_horizontal_error_inside_its_sigma(cruise):
 
 def test_scenario_gradient_map_table_is_validated_and_reaches_the_settings():
     est = "ekf-gradiometer"
-    base = [f'estimators.{est}.aids=["baro", "gradient-map"]']
+    base = [f'estimators.{est}.aids=["baro", "gradient_map"]']
     cfg = load_scenario(SCENARIO, [*base, f"estimators.{est}.gradient_map={{from_truth = true, error_E = 0.5, window_s = 2.0}}"])
     m = cfg.estimators[est].gradient_map
     assert (m.spacing_m, m.margin_m) == (1000.0, 5000.0)
@@ -348,7 +348,7 @@ def test_scenario_gradient_map_table_is_validated_and_reaches_the_settings():
     assert settings.map_window_s == 2.0 and settings.map_sigma == pytest.approx(0.5 * EOTVOS)
     assert np.abs(settings.map_noise_density).max() > 0.0
     for extra, match in [
-        ([], "gradient_map: expected a gradient_map table exactly when aids has 'gradient-map'"),
+        ([], "gradient_map: expected a gradient_map table exactly when aids has 'gradient_map'"),
         ([f'estimators.{est}.gradient_map={{file = "m.npz", from_truth = true}}'], "exactly one of file"),
         ([f'estimators.{est}.gradient_map={{file = "m.npz", spacing_m = 500.0}}'], "spacing_m"),
         ([f"estimators.{est}.gradient_map={{from_truth = true, error_E = -1.0}}"], "error_E"),
@@ -385,14 +385,14 @@ def test_windows_of_a_rolling_body_are_averaged_in_one_inertial_frame():
 
 
 def test_pipeline_map_matching_from_the_scenario_keys(tmp_path):
-    """The "gradient-map" aid set from the command line (`--set`) on cruise-gradiometer, 10 min:
+    """The "gradient_map" aid set from the command line (`--set`) on cruise-gradiometer, 10 min:
     the map is built from the true field around the track, the matches are counted in the
     summary, and the gradiometer EKF's horizontal error is well below the unaided one's."""
     from aidnav.pipeline import run_scenario
 
     base = ["scenario.duration_s=600"]
     with_map = base + [
-        'estimators.ekf-gradiometer.aids=["baro", "fixes", "gradient-map"]',
+        'estimators.ekf-gradiometer.aids=["baro", "fixes", "gradient_map"]',
         "estimators.ekf-gradiometer.gradient_map={from_truth = true, spacing_m = 1000.0, margin_m = 3000.0}",
     ]
     runs = {}
@@ -400,7 +400,7 @@ def test_pipeline_map_matching_from_the_scenario_keys(tmp_path):
         cfg = load_scenario("scenarios/cruise-gradiometer.toml", overrides)
         cfg = cfg.model_copy(update={"estimators": {"ekf-gradiometer": cfg.estimators["ekf-gradiometer"]}})
         runs[name] = run_scenario(cfg, tmp_path / name, report=False)["runs"]["ekf-gradiometer"]
-    assert runs["map"]["measurements"]["gradient_map"] >= 590 and runs["plain"]["measurements"]["gradient_map"] == 0
+    assert runs["map"]["measurements"]["gradient_map"] >= 590 and "gradient_map" not in runs["plain"]["measurements"]  # the summary counts the aids of the run
     assert runs["map"]["hpos_max_m"] < 0.5 * runs["plain"]["hpos_max_m"]
     assert runs["map"]["nees_mean"] < 3.0 * 9
 
@@ -414,7 +414,7 @@ def test_map_matching_with_normal_gravity_needs_the_gradiometer_bias_states(tmp_
 
     over = [
         "scenario.duration_s=1200",
-        'estimators.ekf-normal-gravity.aids=["baro", "fixes", "gradient-map"]',
+        'estimators.ekf-normal-gravity.aids=["baro", "fixes", "gradient_map"]',
         "estimators.ekf-normal-gravity.gradient_map={from_truth = true, spacing_m = 1000.0, margin_m = 3000.0}",
     ]
     out = {}

@@ -211,7 +211,7 @@ def test_the_summary_table_shows_every_number_of_every_run(bundles, kind):
             # four significant digits: a relative rounding error of at most 5e-4
             assert shown == pytest.approx(value, rel=5.01e-4, abs=1e-300), f"{name}.{key}"
     if kind == "ekf":
-        assert {"nees_mean", "nis_mean", "measurements.fix", "measurements.baro"} <= set(table)
+        assert {"nees_mean", "nis_mean", "measurements.fixes", "measurements.baro"} <= set(table)
 
 
 def test_rewriting_removes_stale_figures_and_a_missing_summary_is_an_error(bundles, tmp_path):

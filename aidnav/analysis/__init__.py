@@ -15,7 +15,7 @@ allan
 montecarlo
     Seeded runs of a scenario on dask.distributed and their statistics (``aidnav montecarlo``).
 budget
-    Error budget by linear covariance analysis, one source at a time (``aidnav budget``).
+    Error budget: the EKF's covariance split by error source (``aidnav budget``).
 vertical
     The vertical channel: unaided, baro loops and the Kalman baro-bias filter, analytic and
     simulated (``aidnav studies vertical``).

@@ -1,7 +1,7 @@
 """Fix outages: how far each estimator drifts when the position fixes stop for a while.
 
-``aidnav studies outages SCENARIO.toml --out DIR`` removes the fixes in windows of 15, 30 and
-60 s spread over the record, runs every estimator of the scenario on what is left (the EKF, the
+``aidnav studies outages SCENARIO.toml --out DIR`` removes the fixes (and the receiver's
+velocities) in windows of 15, 30 and 60 s spread over the record, runs every estimator of the scenario on what is left (the EKF, the
 RTS pass over it and the factor-graph smoother, for instance) and scores them against the
 reference (the truth of a simulation, or the reference track of recorded data such as the RTK
 track of the real drive, computed with all its fixes).
@@ -66,12 +66,24 @@ def outage_windows(t_first_s: float, t_last_s: float, length_s: float, *, settle
     return [(start + i * (length_s + recovery), start + i * (length_s + recovery) + length_s) for i in range(n)]
 
 
+def _outside(t_s: np.ndarray, windows) -> np.ndarray:
+    keep = np.ones(len(t_s), dtype=bool)
+    for start, end in windows:
+        keep &= ~((t_s >= start) & (t_s < end))
+    return keep
+
+
 def without_fixes(fixes: PositionFixes, windows) -> PositionFixes:
     """``fixes`` minus those inside any ``[start_s, end_s)`` window."""
-    keep = np.ones(len(fixes), dtype=bool)
-    for start, end in windows:
-        keep &= ~((fixes.t_s >= start) & (fixes.t_s < end))
-    return fixes.take(keep)
+    return fixes.take(_outside(fixes.t_s, windows))
+
+
+def without_velocity(velocity, windows):
+    """GNSS velocities (:class:`aidnav.ins.alignment.GnssVelocity`, or None) minus those inside any window: an outage of the receiver."""
+    if velocity is None:
+        return None
+    keep = _outside(velocity.t_s, windows)
+    return type(velocity)(velocity.t_s[keep], velocity.v_n_mps[keep], velocity.sigma_v_n_mps[keep])
 
 
 def score_gaps(t_s: np.ndarray, dr_n_m: np.ndarray, sigma_r_n_m: np.ndarray | None, windows) -> dict:
@@ -155,7 +167,8 @@ def outages_study(
             if progress is not None:
                 progress(f"{key} s gaps: skipped: {windows}")
             continue
-        gapped = replace(data, fixes=without_fixes(data.fixes, [(a + t_origin, b + t_origin) for a, b in windows]))
+        absolute = [(a + t_origin, b + t_origin) for a, b in windows]
+        gapped = replace(data, fixes=without_fixes(data.fixes, absolute), gnss_velocity=without_velocity(data.gnss_velocity, absolute))
         entry = {}
         for name, arrays, _ in run_estimators(cfg, truth, gapped):
             entry[name] = score_gaps(arrays["t_s"] - t_origin, arrays["dr_n_m"], arrays.get("sigma_r_n_m"), windows)

@@ -4,9 +4,9 @@ The INS (:class:`aidnav.ins.Strapdown`) runs at the IMU rate on compensated samp
 ``(I + K_hat)^-1 (y_tilde - b_hat)``; the error state of :mod:`aidnav.estimation.states`
 is propagated with the model of :mod:`aidnav.estimation.error_model`, discretised (Taylor
 series summed to convergence, Van Loan where it does not converge) at the covariance step,
-and corrected by position fixes, barometric heights and gradient-map matching
-(:mod:`aidnav.estimation.measurements`) through the gated Joseph-form update of
-:mod:`aidnav.estimation.kalman`.
+and corrected by
+the aids of :mod:`aidnav.estimation.aids` (position fixes, barometric heights, gradient-map
+matching, ...) through the gated Joseph-form update of :mod:`aidnav.estimation.kalman`.
 
 Cycle
 -----
@@ -31,7 +31,8 @@ Cycle
 4. *Closed-loop reset.* The correction of every block the INS can absorb is fed back and
    zeroed (signs of :mod:`aidnav.estimation.states`): ``r_hat -= dr``, ``v_hat -= dv``,
    ``C_hat = Exp(psi) C_hat``; the IMU compensation takes the bias, scale and misalignment
-   corrections; ``b_hat_baro += db``. With gradiometer gravity the integrated gravitation
+   corrections; the aid blocks of :data:`AID_FEEDBACK_BLOCKS` (``baro_bias``, the NHC
+   mounting, the odometer scale factor) are added to the aids' nominal values. With gradiometer gravity the integrated gravitation
    takes its error state, ``gamma_hat -= d gamma`` (the whole error ``gamma_hat - gamma(r)``,
    which the position reset leaves alone; without a ``gravity`` block ``gamma_hat -= Gamma
    dr``); a field source is re-evaluated at the corrected position. The compensated samples ``k - 1`` and ``k`` the next INS step
@@ -62,25 +63,15 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from aidnav import frames, units
-from aidnav.earth import OMEGA_IE_E
 from aidnav.errors import DataError, field_error
+from aidnav.estimation.aids import Aid, BaroAid, Event, GradientMapAid, Nominal, PositionFixAid, schedule
 from aidnav.estimation.error_model import ErrorModel, ErrorModelParams, discretize, sampled_rate_noise_density
 from aidnav.estimation.kalman import ChiSquareGate, gate_inflation, predict, update
-from aidnav.estimation.measurements import (
-    AID_CODES,
-    AID_DIMS,
-    GRADIENT_MAP_WINDOW_S,
-    GyroAttitude,
-    Measurement,
-    baro_height,
-    gradient_map_match,
-    gradient_windows,
-    position_fix,
-)
+from aidnav.estimation.measurements import GRADIENT_MAP_WINDOW_S, GyroAttitude, Measurement, gradient_windows
 from aidnav.estimation.states import MISALIGNMENT_PAIRS, BlockSpec, StateLayout
 from aidnav.gravity import NormalField
 from aidnav.ins import GradiometerGravity, Strapdown, check_imu_steps
-from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory, nearest_sample
+from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory
 
 MAX_CHUNK_STEPS = 100
 """Most covariance steps propagated per INS call between measurement nodes."""
@@ -122,6 +113,12 @@ _IMU_BLOCKS = {  # block -> (triad, role)
     "gyro_misalignment": ("gyro", "misalignment"),
 }
 
+DEFAULT_AID_BLOCKS = {"nhc_mounting": 1.0 * units.DEG, "odometer_scale": 0.02}
+"""Default initial sigmas of the land-vehicle aid blocks (random constants): 1 deg of mounting
+pitch and yaw, 2 % of odometer scale factor."""
+AID_FEEDBACK_BLOCKS = ("baro_bias", "nhc_mounting", "odometer_scale")
+"""Aid blocks fed back into the aids' nominal compensation (closed loop), as the IMU blocks are."""
+
 
 # --------------------------------------------------------------------------- settings
 
@@ -153,8 +150,8 @@ class EkfSettings:
         Gradiometer white noise of the map measurement [1/s^2 sqrt(s)] (as
         ``ErrorModelParams.gradiometer_noise_density``); ``None`` takes ``model``'s.
     gate_reopen_after : int
-        After this many consecutive rejections of one aid (``"fix"``, ``"baro"``,
-        ``"gradient_map"``), its next measurement is re-opened; 0: never.
+        After this many consecutive rejections of one aid (counted per aid name), its next
+        measurement is re-opened; 0: never.
 
     Notes
     -----
@@ -318,6 +315,8 @@ def default_block(name: str, gravity: str, sensors) -> BlockSpec:
         if not sigma_gm.any():
             return _block(name, sigma0)
         return _block(name, sigma0, process="gauss_markov", sigma=sigma_gm, tau_s=g.gm_tau_s)
+    if name in DEFAULT_AID_BLOCKS:
+        return _block(name, DEFAULT_AID_BLOCKS[name])
     raise field_error("states", "a known block", name)
 
 
@@ -332,7 +331,7 @@ def settings_from_config(est_cfg, sensors, *, baro: bool = True) -> EkfSettings:
     baro : bool
         Whether baro data will be used; without it a ``baro_bias`` block is dropped.
 
-    With the ``"gradient-map"`` aid the map measurement takes its window and map error
+    With the ``"gradient_map"`` aid the map measurement takes its window and map error
     from ``est_cfg.gradient_map`` and its noise from ``sensors.gradiometer`` (whatever
     the gravity source).
     """
@@ -364,7 +363,7 @@ def settings_from_config(est_cfg, sensors, *, baro: bool = True) -> EkfSettings:
         grad_noise = GRADIENT_REBUILD * (np.asarray(sensors.gradiometer.noise_E_per_sqrt_Hz) * units.EOTVOS)
         if sensors.gradiometer.mounting == "body":
             sampling = sampled_rate_noise_density(p.gyro.white_noise, sensors.imu.rate_hz, sensors.gradiometer.rate_hz)
-    map_cfg = est_cfg.gradient_map if "gradient-map" in est_cfg.aids else None
+    map_cfg = est_cfg.gradient_map if "gradient_map" in est_cfg.aids else None
     map_settings = {}
     if map_cfg is not None:
         map_settings = dict(
@@ -402,7 +401,7 @@ class Innovations:
     Attributes
     ----------
     t_s : (m,) measurement times [s]
-    aid : (m,) int, :data:`aidnav.estimation.measurements.AID_CODES`
+    aid : (m,) int, :data:`aidnav.estimation.aids.AID_CODES`
     dim : (m,) int, measurement dimension
     innovation : (m, w) innovation ``z - H x``, zero-padded beyond ``dim`` [m; 1/s^2 for
         gradient-map measurements]; ``w = 3``, or 5 when gradient-map measurements were scheduled
@@ -449,6 +448,8 @@ class EkfResult:
     smoothing : SmoothingRecord or None
         What a fixed-interval smoother needs (:func:`aidnav.estimation.rts.rts_smooth`);
         only with ``run_ekf(..., store_smoothing=True)``.
+    aids : tuple of str
+        Names of the run's aids.
     """
 
     trajectory: Trajectory
@@ -459,6 +460,7 @@ class EkfResult:
     labels: tuple[str, ...]
     innovations: Innovations
     smoothing: SmoothingRecord | None = None
+    aids: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True, eq=False)
@@ -535,7 +537,7 @@ class _Compensation:
 
     def __init__(self, layout: StateLayout):
         self.layout = layout
-        self.value = {b.name: np.zeros(b.size) for b in layout.blocks if b.name in _IMU_BLOCKS or b.name == "baro_bias"}
+        self.value = {b.name: np.zeros(b.size) for b in layout.blocks if b.name in _IMU_BLOCKS or b.name in AID_FEEDBACK_BLOCKS}
         self.t_ref = {name: 0.0 for name in self.value}
         self.tau = {
             name: (layout[name].tau_s if layout[name].process == "gauss_markov" and layout[name].tau_s is not None else None)
@@ -563,9 +565,6 @@ class _Compensation:
         if self.tau[name] is None:
             return np.broadcast_to(v, (len(t), v.size))
         return v * np.exp(-(t[:, None] - self.t_ref[name]) / self.tau[name])
-
-    def baro_bias(self, t_s: float) -> float:
-        return float(self.current("baro_bias", t_s)[0, 0]) if "baro_bias" in self.value else 0.0
 
     def apply(self, triad: str, raw: np.ndarray, t_s: np.ndarray) -> np.ndarray:
         """``(I + K_hat)^-1 (y_tilde - b_hat)`` for samples ``raw`` (m, 3) at ``t_s`` (m,)."""
@@ -599,22 +598,319 @@ class _Compensation:
 # --------------------------------------------------------------------------- the filter
 
 
-def measurement_events(imu: ImuSamples, fixes: PositionFixes | None, baro: BaroSamples | None, map_t_s: np.ndarray | None = None):
-    """Measurements as (IMU index, order, kind, record index), inside the IMU span, sorted.
+def discretize_steps(F: np.ndarray, G: np.ndarray, Qc: np.ndarray, dts: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``Phi, Qd`` of a stack of covariance steps (k, n, n) of lengths ``dts`` (k,) [s].
 
-    ``map_t_s`` are the times of the gradient-map windows (:class:`GradientWindows`), if any.
+    :func:`~aidnav.estimation.error_model.discretize` (Taylor series to convergence, for
+    typical state sizes ``scale`` (n,)) on each group of steps of one length.
     """
-    out = []
-    t = imu.t_s
-    for kind, t_rec in (("fix", None if fixes is None else fixes.t_s), ("baro", None if baro is None else baro.t_s), ("gradient_map", map_t_s)):
-        if t_rec is None:
-            continue
-        inside = (t_rec >= t[0] - 1e-9) & (t_rec <= t[-1] + 1e-9)
-        idx = np.flatnonzero(inside)
-        k = nearest_sample(t, t_rec[idx])
-        out += [(int(kk), AID_CODES[kind], kind, int(i)) for kk, i in zip(k, idx)]
-    out.sort()
-    return out
+    Phi = np.empty_like(F)
+    Qd = np.empty_like(F)
+    for dt in np.unique(np.round(dts, 12)):
+        sel = np.flatnonzero(np.abs(dts - dt) <= 1e-9)
+        Phi[sel], Qd[sel] = discretize(F[sel], G[sel], Qc[sel], float(dts[sel[0]]), method="taylor", scale=scale)
+    return Phi, Qd
+
+
+def standard_aids(settings: EkfSettings, imu: ImuSamples, *, fixes=None, baro=None, gradiometer=None, gradient_map=None) -> list[Aid]:
+    """The aids of the given records with the parameters of ``settings``.
+
+    Position fixes with ``settings.fix_lever_arm_b_m``, baro samples with
+    ``settings.baro_sigma_m``, and with ``gradient_map`` the gradiometer record averaged over
+    windows of ``settings.map_window_s`` (rotation-free tensors, as the gradiometer gravity
+    source has them; a body-fixed unit's samples carried to the window's body axes with the
+    raw gyros, :class:`~aidnav.estimation.measurements.GyroAttitude`).
+
+    Raises
+    ------
+    DataError
+        A map without a gradiometer record.
+    """
+    aids: list[Aid] = []
+    if fixes is not None:
+        aids.append(PositionFixAid(fixes, settings.fix_lever_arm_b_m))
+    if baro is not None:
+        aids.append(BaroAid(baro, settings.baro_sigma_m))
+    if gradient_map is not None:
+        if gradiometer is None:
+            raise DataError("gradiometer: expected the GradiometerSamples to match against gradient_map, got None")
+        t = imu.t_s
+        bound = GradiometerGravity(gradiometer, np.zeros(3)).bind(imu)
+        carrier = GyroAttitude(t, imu.omega_ib_b) if gradiometer.mounting == "body" else None
+        windows = gradient_windows(bound.grad_t_s, bound.grad_T, settings.map_window_s, float(t[0]), float(t[-1]), carrier)
+        aids.append(GradientMapAid(windows, gradiometer, gradient_map, settings.map_noise_density, settings.map_sigma))
+    return aids
+
+
+class CovarianceObserver:
+    """What follows the filter's covariance step by step (the error budget, :mod:`aidnav.analysis.budget`).
+
+    The filter calls :meth:`start` once, then in the order of the run :meth:`prepare` for
+    each chunk of covariance steps and :meth:`step` for each of its steps, :meth:`inflate` and
+    :meth:`update` at a node's measurements, and :meth:`node` whenever it records a node.
+    Every call sees the filter's own matrices, so an observer that applies the same linear
+    maps to covariances of its own reproduces the filter's.
+    """
+
+    def start(self, model: ErrorModel, P0: np.ndarray, aids) -> None:
+        """Before the first node: the error model, ``P0`` and the aids of the run."""
+
+    def prepare(self, Phi: np.ndarray, F: np.ndarray, G: np.ndarray, Qc: np.ndarray, dts: np.ndarray, scale: np.ndarray) -> None:
+        """A chunk of steps ``P = Phi P Phi^T + Qd(F, G, Qc, dt)`` to come (stacks over the steps; ``scale`` of :func:`discretize_steps`)."""
+
+    def step(self, s: int) -> None:
+        """Step ``s`` of the chunk."""
+
+    def inflate(self, beta: float, blocks: tuple[slice, ...]) -> None:
+        """``P_bb += beta P_bb`` for each block ``b`` (the gate re-open rule)."""
+
+    def update(self, aid: str, H: np.ndarray, R: np.ndarray, P_prior: np.ndarray) -> None:
+        """An accepted measurement of ``aid`` with the filter's prior ``P_prior``."""
+
+    def node(self, P: np.ndarray) -> None:
+        """The filter records a node; ``P`` is its covariance there."""
+
+
+class _Filter:
+    """The state of one EKF run: nominal INS state, compensation, error state ``x``, ``P``, schedule and records."""
+
+    def __init__(self, imu, initial, gravity, settings: EkfSettings, aids, gradiometer, store_smoothing: bool, observer):
+        self.layout = layout = settings.layout
+        self.settings = settings
+        self.model = ErrorModel(layout, settings.model)
+        is_grad = isinstance(gravity, GradiometerGravity)
+        if is_grad != (settings.model.gravity == "gradiometer"):
+            raise field_error("gravity", f"a source matching settings.model.gravity={settings.model.gravity!r}", type(gravity).__name__, DataError)
+        if is_grad and gradiometer is None:
+            raise DataError("gradiometer: expected the GradiometerSamples of the gradiometer gravity source, got None")
+        if is_grad and gradiometer.mounting != settings.model.gradiometer_mounting:
+            expected = f"{gradiometer.mounting!r} (the gradiometer record's)"
+            raise field_error("settings.model.gradiometer_mounting", expected, settings.model.gradiometer_mounting, DataError)
+        check_imu_steps(imu)
+        self.is_grad, self.imu, self.gradiometer, self.aids, self.observer = is_grad, imu, gradiometer, list(aids), observer
+        self.strap = Strapdown(imu, gravity)
+        # a body-fixed gradiometer's Omega^2 is restored from the compensated rates (the model carries the
+        # residual gyro errors): in place, in the kernel arguments Strapdown has bound
+        self.restored = self.strap.bound if is_grad and gradiometer.mounting == "body" else None
+        self.normal = NormalField()
+        self.t = t = imu.t_s
+        step = max(1, int(round(settings.covariance_step_s / check_imu_steps(imu))))
+        self.events = schedule(t, self.aids)
+        self.width = max([3] + [self.aids[e.aid].dim for e in self.events])  # columns of the padded innovation arrays
+        event_k = np.array(sorted({e.k for e in self.events}), dtype=np.int64)
+        self.nodes = np.union1d(np.append(np.arange(0, len(imu), step), len(imu) - 1), event_k)
+        self.by_k: dict[int, list[Event]] = {}
+        for e in self.events:
+            self.by_k.setdefault(e.k, []).append(e)
+        self.comp = _Compensation(layout)
+        self.state = self.strap.initial_state(initial)
+        self.x = np.zeros(layout.size)
+        self.P = np.array(settings.initial_covariance)
+        self.scale = np.sqrt(np.diag(settings.initial_covariance))  # typical state sizes, for the series' convergence
+        self.rec = {"k": [], "r": [], "v": [], "C": [], "x": [], "P_nav": [], "var": [], "version": []}
+        self.inn = {"t": [], "aid": [], "dim": [], "y": [], "s": [], "nis": [], "thr": [], "acc": [], "reo": []}
+        self.rejections = {a.name: 0 for a in self.aids}  # consecutive rejections per aid
+        self.log = _SmoothingLog(len(self.nodes), np.searchsorted(self.nodes, event_k), layout.size) if store_smoothing else None
+        if observer is not None:
+            observer.start(self.model, self.P.copy(), self.aids)
+        self.recompensate(0)
+
+    # ---------------------------------------------------------------- records
+
+    def record(self, k: int, r, v, C) -> None:
+        rec = self.rec
+        if self.log is not None:
+            self.log.P[len(rec["k"])] = self.P
+        rec["k"].append(k)
+        rec["r"].append(r)
+        rec["v"].append(v)
+        rec["C"].append(C)
+        rec["x"].append(self.x.copy())
+        rec["P_nav"].append(self.P[:9, :9].copy())
+        rec["var"].append(np.diag(self.P).copy())
+        rec["version"].append(len(self.comp.history) - 1)
+        if self.observer is not None:
+            self.observer.node(self.P)
+
+    def record_state(self, k: int) -> None:
+        """Record node ``k`` at the nominal state after its measurements."""
+        self.record(k, self.state.r_e, self.state.v_e, self.state.C_eb)
+
+    # ---------------------------------------------------------------- closed loop
+
+    def recompensate(self, k: int) -> None:
+        imu, t, comp, state = self.imu, self.t, self.comp, self.state
+        for attr, triad, raw in (("f_b", "acc", imu.f_b), ("omega_ib_b", "gyro", imu.omega_ib_b)):
+            setattr(state, attr, comp.apply(triad, raw[k : k + 1], t[k : k + 1])[0])
+            if k > 0:
+                setattr(state, attr + "_km1", comp.apply(triad, raw[k - 1 : k], t[k - 1 : k])[0])
+
+    def feed_back(self, k: int) -> None:
+        """Closed-loop reset; the open-loop blocks (normal-gravity ``gravity``, ``gradiometer_bias``) stay in ``x``."""
+        layout, x, state = self.layout, self.x, self.state
+        sp, sv, sa = layout.slice("pos"), layout.slice("vel"), layout.slice("att")
+        x_before = x.copy()
+        dr = x[sp].copy()
+        state.r_e = state.r_e - dr
+        state.v_e = state.v_e - x[sv]
+        state.C_eb = frames.rotvec_to_dcm(x[sa])[0] @ state.C_eb
+        if self.is_grad:
+            if "gravity" in layout:  # the whole gravitation error
+                state.gamma_e = state.gamma_e - x[layout.slice("gravity")]
+                x[layout.slice("gravity")] = 0.0
+            else:  # dgamma = Gamma dr moves with r_hat
+                state.gamma_e = state.gamma_e - state.Gamma_e @ dr
+        else:
+            self.strap.refresh_gravity(state)
+        x[sp], x[sv], x[sa] = 0.0, 0.0, 0.0
+        self.comp.absorb(x, float(self.t[k]))
+        if self.log is not None:
+            self.log.add_reset(x_before - x)
+        self.recompensate(k)
+
+    # ---------------------------------------------------------------- measurements
+
+    def nominal(self, k: int) -> Nominal:
+        comp, layout = self.comp, self.layout
+
+        def compensation(name: str, t_s: float) -> np.ndarray:
+            return comp.current(name, t_s)[0] if name in comp.value else np.zeros(layout[name].size)
+
+        if self.state.k != k:
+            raise DataError(f"ekf: expected the INS at sample {k} to measure there, got sample {self.state.k}")
+        return Nominal(layout, self.state, compensation)
+
+    def measure(self, e: Event) -> Measurement:
+        return self.aids[e.aid].measure(e.i, self.nominal(e.k))
+
+    def gate(self, e: Event) -> ChiSquareGate:
+        g = self.aids[e.aid].gate
+        return self.settings.gate if g is None else g
+
+    def reopen(self, events) -> set:
+        """Inflate ``P`` for the measurements due for re-opening (judged at the node's prior); returns those."""
+        out = set()
+        after = self.settings.gate_reopen_after
+        nav = tuple(self.layout.slice(b) for b in ("pos", "vel", "att"))
+        for e in events:
+            if after and self.rejections[self.aids[e.aid].name] >= after:
+                m = self.measure(e)
+                D = np.zeros_like(self.P)
+                for b in nav:
+                    D[b, b] = self.P[b, b]
+                beta = gate_inflation(self.x, self.P, m.z, m.H, m.R, self.gate(e), D)
+                if beta is not None:
+                    self.P = self.P + beta * D
+                    if self.observer is not None:
+                        self.observer.inflate(beta, nav)
+                    out.add(e)
+        return out
+
+    def process(self, k: int, node: int) -> None:
+        """The measurements processed at IMU sample ``k`` (node index ``node``)."""
+        events = self.by_k.get(k, ())
+        forced = self.reopen(events)
+        if self.log is not None:
+            self.log.before_updates(node, self.x, self.P)
+        inn = self.inn
+        for e in events:
+            m = self.measure(e)
+            P_prior = self.P
+            res = update(self.x, P_prior, m.z, m.H, m.R, None if e in forced else self.gate(e))
+            dim = len(m.z)
+            self.rejections[m.kind] = 0 if res.accepted else self.rejections[m.kind] + 1
+            inn["t"].append(m.t_s)
+            inn["aid"].append(e.code)
+            inn["dim"].append(dim)
+            inn["y"].append(np.pad(res.innovation, (0, self.width - dim)))
+            inn["s"].append(np.pad(np.sqrt(np.diag(res.S)), (0, self.width - dim)))
+            inn["nis"].append(res.nis)
+            inn["thr"].append(self.gate(e).threshold(dim))
+            inn["acc"].append(res.accepted)
+            inn["reo"].append(e in forced)
+            if res.accepted:
+                if self.observer is not None:
+                    self.observer.update(m.kind, m.H, m.R, P_prior)
+                self.x = self.x + res.dx
+                self.P = res.P
+                self.feed_back(k)
+
+    # ---------------------------------------------------------------- propagation
+
+    def chunk_end(self, i: int) -> int:
+        """The node a propagation from node ``i`` ends at: the next with a measurement, or :data:`MAX_CHUNK_STEPS` on."""
+        nodes, j = self.nodes, i + 1
+        while j < len(nodes) - 1 and j - i < MAX_CHUNK_STEPS and int(nodes[j]) not in self.by_k:
+            j += 1
+        return j
+
+    def propagate(self, i: int, j: int) -> None:
+        """INS and covariance from node ``i`` to node ``j``, recording the nodes between."""
+        imu, t, comp, state, nodes = self.imu, self.t, self.comp, self.state, self.nodes
+        k0, k1 = int(nodes[i]), int(nodes[j])
+        ts = t[k0 + 1 : k1 + 1]
+        f_c = comp.apply("acc", imu.f_b[k0 + 1 : k1 + 1], ts)
+        w_c = comp.apply("gyro", imu.omega_ib_b[k0 + 1 : k1 + 1], ts)
+        if self.restored is not None:
+            self.restored.restore_rotation(float(t[k0]), float(t[k1]), lambda w, tt: comp.apply("gyro", w, tt))
+        start = (state.r_e.copy(), state.v_e.copy(), state.C_eb.copy(), state.f_b.copy(), state.omega_ib_b.copy())
+        traj = self.strap.propagate(state, k1, f_c, w_c).trajectory
+        r_all = np.vstack([start[0][None], traj.r_e])
+        v_all = np.vstack([start[1][None], traj.v_e])
+        C_all = np.concatenate([start[2][None], traj.C_eb])
+        f_all = np.vstack([start[3][None], f_c])
+        w_all = np.vstack([start[4][None], w_c])
+        ka, kb = nodes[i:j], nodes[i + 1 : j + 1]
+        mid = (ka + kb) // 2 - k0
+        Gamma = self.normal.gradient(r_all[mid])
+        C_em = self.gradiometer.C_em_at(t[mid + k0], C_all[mid]) if self.model.needs_C_em else None
+        F, G, Qc = self.model.continuous(v_all[mid], C_all[mid], f_all[mid], w_all[mid], Gamma, C_em)
+        dts = t[kb] - t[ka]
+        Phi, Qd = discretize_steps(F, G, Qc, dts, self.scale)
+        if self.observer is not None:
+            self.observer.prepare(Phi, F, G, Qc, dts, self.scale)
+        for s in range(len(ka)):
+            self.x = Phi[s] @ self.x
+            self.P = predict(self.P, Phi[s], Qd[s])
+            if self.observer is not None:
+                self.observer.step(s)
+            kk = int(kb[s]) - k0
+            if s < len(ka) - 1:
+                self.record(int(kb[s]), r_all[kk], v_all[kk], C_all[kk])
+        if not np.isfinite(self.P).all():
+            raise DataError(f"ekf.P: expected a finite covariance, got non-finite values at t = {float(t[k1])!r} s")
+        if self.log is not None:
+            self.log.Phi[i:j] = Phi
+
+    # ---------------------------------------------------------------- output
+
+    def result(self) -> EkfResult:
+        layout, rec, inn, t, w = self.layout, self.rec, self.inn, self.t, self.width
+        sp, sv, sa = layout.slice("pos"), layout.slice("vel"), layout.slice("att")
+        k_nodes = np.array(rec["k"], dtype=np.int64)
+        x_nodes = np.array(rec["x"])
+        C_nodes = np.array(rec["C"])
+        psi = x_nodes[:, sa]
+        moved = np.flatnonzero(np.abs(psi).max(axis=1) > 0.0)
+        if len(moved):
+            C_nodes[moved] = frames.rotvec_to_dcm(psi[moved]) @ C_nodes[moved]
+        trajectory = Trajectory(t[k_nodes], np.array(rec["r"]) - x_nodes[:, sp], np.array(rec["v"]) - x_nodes[:, sv], C_nodes)
+        estimate = x_nodes + self.comp.estimates(np.array(rec["version"]), t[k_nodes])
+        innovations = Innovations(
+            np.array(inn["t"], dtype=float),
+            np.array(inn["aid"], dtype=np.int64),
+            np.array(inn["dim"], dtype=np.int64),
+            np.array(inn["y"], dtype=float).reshape(-1, w),
+            np.array(inn["s"], dtype=float).reshape(-1, w),
+            np.array(inn["nis"], dtype=float),
+            np.array(inn["thr"], dtype=float),
+            np.array(inn["acc"], dtype=bool),
+            np.array(inn["reo"], dtype=bool),
+        )
+        sigma = np.sqrt(np.maximum(np.array(rec["var"]), 0.0))
+        smoothing = None if self.log is None else self.log.freeze(x_nodes)
+        aids = tuple(a.name for a in self.aids)
+        return EkfResult(trajectory, k_nodes, np.array(rec["P_nav"]), sigma, estimate, layout.labels, innovations, smoothing, aids)
 
 
 def run_ekf(
@@ -628,6 +924,8 @@ def run_ekf(
     gradiometer: GradiometerSamples | None = None,
     store_smoothing: bool = False,
     gradient_map=None,
+    aids=(),
+    observer: CovarianceObserver | None = None,
 ) -> EkfResult:
     """Run the closed-loop EKF over the IMU record.
 
@@ -643,7 +941,7 @@ def run_ekf(
         Gravity source of the mechanization; must match ``settings.model.gravity``.
     settings : EkfSettings
     fixes, baro : optional
-        Aiding records; measurements outside the IMU span are not used.
+        Aiding records (:func:`standard_aids`); measurements outside the IMU span are not used.
     gradiometer : GradiometerSamples, optional
         The gradiometer record (its mounting gives ``C_em``); required with gradiometer
         gravity and with ``gradient_map``.
@@ -653,7 +951,11 @@ def run_ekf(
     gradient_map : aidnav.gravity.gradient_map.GradientMap, optional
         Map of the gravitation tensor: the gradiometer record is averaged over windows of
         ``settings.map_window_s`` and each window matched against the map
-        (:func:`aidnav.estimation.measurements.gradient_map_match`).
+        (:class:`aidnav.estimation.aids.GradientMapAid`).
+    aids : sequence of aidnav.estimation.aids.Aid
+        Further aids (each name once, none of those the records above give).
+    observer : CovarianceObserver, optional
+        Follows the covariance (the error budget).
 
     Returns
     -------
@@ -663,219 +965,19 @@ def run_ekf(
     ------
     DataError
         A gap in the IMU record, a mismatch between gravity source and settings, a map
-        without a gradiometer record, a nominal position outside the map, or a covariance
-        that stops being finite.
+        without a gradiometer record, a nominal position outside the map, an aid given twice,
+        or a covariance that stops being finite.
     """
-    layout = settings.layout
-    model = ErrorModel(layout, settings.model)
-    is_grad = isinstance(gravity, GradiometerGravity)
-    if is_grad != (settings.model.gravity == "gradiometer"):
-        raise field_error("gravity", f"a source matching settings.model.gravity={settings.model.gravity!r}", type(gravity).__name__, DataError)
-    if is_grad and gradiometer is None:
-        raise DataError("gradiometer: expected the GradiometerSamples of the gradiometer gravity source, got None")
-    if is_grad and gradiometer.mounting != settings.model.gradiometer_mounting:
-        expected = f"{gradiometer.mounting!r} (the gradiometer record's)"
-        raise field_error("settings.model.gradiometer_mounting", expected, settings.model.gradiometer_mounting, DataError)
-    dt_imu = check_imu_steps(imu)
-    strap = Strapdown(imu, gravity)
-    # a body-fixed gradiometer's Omega^2 is restored from the compensated rates (the model carries the
-    # residual gyro errors): in place, in the kernel arguments Strapdown has bound
-    restored = strap.bound if is_grad and gradiometer.mounting == "body" else None
-    normal = NormalField()
-    n_imu, n = len(imu), layout.size
-    t_imu = imu.t_s
-    step = max(1, int(round(settings.covariance_step_s / dt_imu)))
-    windows = None
-    if gradient_map is not None:
-        if gradiometer is None:
-            raise DataError("gradiometer: expected the GradiometerSamples to match against gradient_map, got None")
-        bound = GradiometerGravity(gradiometer, np.zeros(3)).bind(imu)  # rotation-free tensors, as the gravity source has them
-        carrier = GyroAttitude(t_imu, imu.omega_ib_b) if gradiometer.mounting == "body" else None
-        windows = gradient_windows(bound.grad_t_s, bound.grad_T, settings.map_window_s, float(t_imu[0]), float(t_imu[-1]), carrier)
-    events = measurement_events(imu, fixes, baro, None if windows is None else windows.t_s)
-    width = max([3] + [AID_DIMS[e[2]] for e in events])  # columns of the padded innovation arrays
-    event_k = np.array(sorted({e[0] for e in events}), dtype=np.int64)
-    nodes = np.union1d(np.append(np.arange(0, n_imu, step), n_imu - 1), event_k)
-    by_k: dict[int, list] = {}
-    for e in events:
-        by_k.setdefault(e[0], []).append(e)
-    sp, sv, sa = layout.slice("pos"), layout.slice("vel"), layout.slice("att")
-    scale = np.sqrt(np.diag(settings.initial_covariance))  # typical state sizes, for the series' convergence
-
-    comp = _Compensation(layout)
-    state = strap.initial_state(initial)
-    x = np.zeros(n)
-    P = np.array(settings.initial_covariance)
-    rec = {"k": [], "r": [], "v": [], "C": [], "x": [], "P_nav": [], "var": [], "version": []}
-    inn = {"t": [], "aid": [], "dim": [], "y": [], "s": [], "nis": [], "thr": [], "acc": [], "reo": []}
-    rejections = dict.fromkeys(AID_CODES, 0)  # consecutive rejections per aid
-    log = _SmoothingLog(len(nodes), np.searchsorted(nodes, event_k), n) if store_smoothing else None
-
-    def record(k, r, v, C):
-        if log is not None:
-            log.P[len(rec["k"])] = P
-        rec["k"].append(k)
-        rec["r"].append(r)
-        rec["v"].append(v)
-        rec["C"].append(C)
-        rec["x"].append(x.copy())
-        rec["P_nav"].append(P[:9, :9].copy())
-        rec["var"].append(np.diag(P).copy())
-        rec["version"].append(len(comp.history) - 1)
-
-    def recompensate(k):
-        for attr, triad, raw in (("f_b", "acc", imu.f_b), ("omega_ib_b", "gyro", imu.omega_ib_b)):
-            setattr(state, attr, comp.apply(triad, raw[k : k + 1], t_imu[k : k + 1])[0])
-            if k > 0:
-                setattr(state, attr + "_km1", comp.apply(triad, raw[k - 1 : k], t_imu[k - 1 : k])[0])
-
-    def feed_back(k):
-        """Closed-loop reset; the open-loop blocks (normal-gravity ``gravity``, ``gradiometer_bias``) stay in ``x``."""
-        x_before = x.copy()
-        dr = x[sp].copy()
-        state.r_e = state.r_e - dr
-        state.v_e = state.v_e - x[sv]
-        state.C_eb = frames.rotvec_to_dcm(x[sa])[0] @ state.C_eb
-        if is_grad:
-            if "gravity" in layout:  # the whole gravitation error
-                state.gamma_e = state.gamma_e - x[layout.slice("gravity")]
-                x[layout.slice("gravity")] = 0.0
-            else:  # dgamma = Gamma dr moves with r_hat
-                state.gamma_e = state.gamma_e - state.Gamma_e @ dr
-        else:
-            strap.refresh_gravity(state)
-        x[sp], x[sv], x[sa] = 0.0, 0.0, 0.0
-        comp.absorb(x, float(t_imu[k]))
-        if log is not None:
-            log.add_reset(x_before - x)
-        recompensate(k)
-
-    def measure(e, k) -> Measurement:
-        _, _, kind, i = e
-        if kind == "fix":
-            dt = float(fixes.t_s[i] - t_imu[k])
-            return position_fix(
-                layout, fixes.t_s[i], state.r_e, state.v_e, dt, fixes.r_e[i], fixes.sigma_n_m[i], state.C_eb, settings.fix_lever_arm_b_m
-            )
-        if kind == "gradient_map":
-            t_w = float(windows.t_s[i])
-            omega_eb_b = state.omega_ib_b - state.C_eb.T @ OMEGA_IE_E
-            return gradient_map_match(
-                layout, t_w, state.r_e, state.v_e, state.C_eb, omega_eb_b, t_w - float(t_imu[k]), windows.T_c[i],
-                float(windows.duration_s[i]), gradiometer, gradient_map, settings.map_noise_density, settings.map_sigma,
-            )  # fmt: skip
-        dt = float(baro.t_s[i] - t_imu[k])
-        return baro_height(layout, baro.t_s[i], state.r_e, state.v_e, dt, baro.h_m[i], settings.baro_sigma_m, comp.baro_bias(baro.t_s[i]))
-
-    def reopen(events, k) -> set:
-        """Inflate ``P`` for the measurements due for re-opening (judged at the node's prior); returns those."""
-        nonlocal P
-        out = set()
-        for e in events:
-            if settings.gate_reopen_after and rejections[e[2]] >= settings.gate_reopen_after:
-                m = measure(e, k)
-                D = np.zeros_like(P)
-                for b in (sp, sv, sa):
-                    D[b, b] = P[b, b]
-                beta = gate_inflation(x, P, m.z, m.H, m.R, settings.gate, D)
-                if beta is not None:
-                    P = P + beta * D
-                    out.add(e)
-        return out
-
-    def process_events(k, node):
-        nonlocal x, P
-        events = by_k.get(k, ())
-        forced = reopen(events, k)
-        if log is not None:
-            log.before_updates(node, x, P)
-        for e in events:
-            m = measure(e, k)
-            res = update(x, P, m.z, m.H, m.R, None if e in forced else settings.gate)
-            dim = len(m.z)
-            rejections[m.kind] = 0 if res.accepted else rejections[m.kind] + 1
-            inn["t"].append(m.t_s)
-            inn["aid"].append(AID_CODES[m.kind])
-            inn["dim"].append(dim)
-            inn["y"].append(np.pad(res.innovation, (0, width - dim)))
-            inn["s"].append(np.pad(np.sqrt(np.diag(res.S)), (0, width - dim)))
-            inn["nis"].append(res.nis)
-            inn["thr"].append(settings.gate.threshold(dim))
-            inn["acc"].append(res.accepted)
-            inn["reo"].append(e in forced)
-            if res.accepted:
-                x = x + res.dx
-                P = res.P
-                feed_back(k)
-
-    recompensate(0)
+    std = standard_aids(settings, imu, fixes=fixes, baro=baro, gradiometer=gradiometer, gradient_map=gradient_map)
+    f = _Filter(imu, initial, gravity, settings, std + list(aids), gradiometer, store_smoothing, observer)
     with threadpool_limits(1):
-        process_events(0, 0)
-        record(0, state.r_e, state.v_e, state.C_eb)
+        f.process(0, 0)
+        f.record_state(0)
         i = 0
-        while i < len(nodes) - 1:
-            # the chunk ends at the next node with a measurement, or MAX_CHUNK_STEPS nodes on
-            j = i + 1
-            while j < len(nodes) - 1 and j - i < MAX_CHUNK_STEPS and int(nodes[j]) not in by_k:
-                j += 1
-            k0, k1 = int(nodes[i]), int(nodes[j])
-            ts = t_imu[k0 + 1 : k1 + 1]
-            f_c = comp.apply("acc", imu.f_b[k0 + 1 : k1 + 1], ts)
-            w_c = comp.apply("gyro", imu.omega_ib_b[k0 + 1 : k1 + 1], ts)
-            if restored is not None:
-                restored.restore_rotation(float(t_imu[k0]), float(t_imu[k1]), lambda w, t: comp.apply("gyro", w, t))
-            start = (state.r_e.copy(), state.v_e.copy(), state.C_eb.copy(), state.f_b.copy(), state.omega_ib_b.copy())
-            traj = strap.propagate(state, k1, f_c, w_c).trajectory
-            r_all = np.vstack([start[0][None], traj.r_e])
-            v_all = np.vstack([start[1][None], traj.v_e])
-            C_all = np.concatenate([start[2][None], traj.C_eb])
-            f_all = np.vstack([start[3][None], f_c])
-            w_all = np.vstack([start[4][None], w_c])
-            ka, kb = nodes[i:j], nodes[i + 1 : j + 1]
-            mid = (ka + kb) // 2 - k0
-            Gamma = normal.gradient(r_all[mid])
-            C_em = gradiometer.C_em_at(t_imu[mid + k0], C_all[mid]) if model.needs_C_em else None
-            F, G, Qc = model.continuous(v_all[mid], C_all[mid], f_all[mid], w_all[mid], Gamma, C_em)
-            dts = t_imu[kb] - t_imu[ka]
-            Phi = np.empty_like(F)
-            Qd = np.empty_like(F)
-            for dt in np.unique(np.round(dts, 12)):
-                sel = np.flatnonzero(np.abs(dts - dt) <= 1e-9)
-                Phi[sel], Qd[sel] = discretize(F[sel], G[sel], Qc[sel], float(dts[sel[0]]), method="taylor", scale=scale)
-            for s in range(len(ka)):
-                x = Phi[s] @ x
-                P = predict(P, Phi[s], Qd[s])
-                kk = int(kb[s]) - k0
-                if s < len(ka) - 1:
-                    record(int(kb[s]), r_all[kk], v_all[kk], C_all[kk])
-            if not np.isfinite(P).all():
-                raise DataError(f"ekf.P: expected a finite covariance, got non-finite values at t = {float(t_imu[k1])!r} s")
-            if log is not None:
-                log.Phi[i:j] = Phi
-            process_events(k1, j)
-            record(k1, state.r_e, state.v_e, state.C_eb)
+        while i < len(f.nodes) - 1:
+            j = f.chunk_end(i)
+            f.propagate(i, j)
+            f.process(int(f.nodes[j]), j)
+            f.record_state(int(f.nodes[j]))
             i = j
-
-    k_nodes = np.array(rec["k"], dtype=np.int64)
-    x_nodes = np.array(rec["x"])
-    C_nodes = np.array(rec["C"])
-    psi = x_nodes[:, sa]
-    moved = np.flatnonzero(np.abs(psi).max(axis=1) > 0.0)
-    if len(moved):
-        C_nodes[moved] = frames.rotvec_to_dcm(psi[moved]) @ C_nodes[moved]
-    trajectory = Trajectory(t_imu[k_nodes], np.array(rec["r"]) - x_nodes[:, sp], np.array(rec["v"]) - x_nodes[:, sv], C_nodes)
-    estimate = x_nodes + comp.estimates(np.array(rec["version"]), t_imu[k_nodes])
-    innovations = Innovations(
-        np.array(inn["t"], dtype=float),
-        np.array(inn["aid"], dtype=np.int64),
-        np.array(inn["dim"], dtype=np.int64),
-        np.array(inn["y"], dtype=float).reshape(-1, width),
-        np.array(inn["s"], dtype=float).reshape(-1, width),
-        np.array(inn["nis"], dtype=float),
-        np.array(inn["thr"], dtype=float),
-        np.array(inn["acc"], dtype=bool),
-        np.array(inn["reo"], dtype=bool),
-    )
-    sigma = np.sqrt(np.maximum(np.array(rec["var"]), 0.0))
-    smoothing = None if log is None else log.freeze(x_nodes)
-    return EkfResult(trajectory, k_nodes, np.array(rec["P_nav"]), sigma, estimate, layout.labels, innovations, smoothing)
+    return f.result()

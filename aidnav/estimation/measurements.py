@@ -101,20 +101,14 @@ gets a positive-definite ``R`` (1 mm, far below any modelled error)."""
 MIN_SIGMA_GRADIENT = 1e-3 * EOTVOS
 """Smallest gradient-component standard deviation used [1/s^2] (1 mE), for a positive-definite ``R``."""
 
-AID_CODES = {"fix": 0, "baro": 1, "gradient_map": 2}
-"""Integer code of each measurement kind in the results arrays."""
-
-AID_DIMS = {"fix": 3, "baro": 1, "gradient_map": 5}
-"""Dimension of each measurement kind."""
-
-
 @dataclass(frozen=True, eq=False)
 class Measurement:
     """One linearised measurement ``z = H x + v``, ``v ~ N(0, R)``.
 
     Attributes
     ----------
-    kind : {"fix", "baro", "gradient_map"}
+    kind : str
+        Name of the aid (:data:`aidnav.estimation.aids.AID_CODES`).
     t_s : float
         Measurement time [s].
     z : (m,) ndarray
@@ -202,12 +196,12 @@ def position_fix(
     r_fix = np.asarray(r_fix_e, dtype=float)
     sigma = np.asarray(sigma_n_m, dtype=float)
     if r_fix.shape != (3,) or not np.isfinite(r_fix).all():
-        raise field_error("fix.r_e", "a finite (3,) position [m]", r_fix_e, DataError)
+        raise field_error("fixes.r_e", "a finite (3,) position [m]", r_fix_e, DataError)
     if sigma.shape != (3,) or not np.isfinite(sigma).all() or (sigma < 0).any():
-        raise field_error("fix.sigma_n_m", "three finite sigmas >= 0 [m]", sigma_n_m, DataError)
+        raise field_error("fixes.sigma_n_m", "three finite sigmas >= 0 [m]", sigma_n_m, DataError)
     lever = np.zeros(3) if lever_arm_b_m is None else np.asarray(lever_arm_b_m, dtype=float)
     if lever.shape != (3,) or not np.isfinite(lever).all():
-        raise field_error("fix.lever_arm_b_m", "a finite (3,) lever arm [m]", lever_arm_b_m, DataError)
+        raise field_error("fixes.lever_arm_b_m", "a finite (3,) lever arm [m]", lever_arm_b_m, DataError)
     r_hat = _at_time(r_hat_e, v_hat_e, dt_s)
     C = _C_en(r_fix)
     R = C @ np.diag(np.maximum(sigma, MIN_SIGMA_M) ** 2) @ C.T
@@ -216,11 +210,11 @@ def position_fix(
     if lever.any():
         C_eb = np.asarray(C_hat_eb, dtype=float) if C_hat_eb is not None else None
         if C_eb is None or C_eb.shape != (3, 3) or not np.isfinite(C_eb).all():
-            raise field_error("fix.C_hat_eb", "the nominal (3, 3) attitude with a non-zero lever arm", C_hat_eb, DataError)
+            raise field_error("fixes.C_hat_eb", "the nominal (3, 3) attitude with a non-zero lever arm", C_hat_eb, DataError)
         lever_e = C_eb @ lever
         r_hat = r_hat + lever_e
         H[:, layout.slice("att")] = frames.skew(lever_e)
-    return Measurement("fix", float(t_s), r_hat - r_fix, H, 0.5 * (R + R.T))
+    return Measurement("fixes", float(t_s), r_hat - r_fix, H, 0.5 * (R + R.T))
 
 
 def up_direction(r_e) -> np.ndarray:

@@ -213,4 +213,4 @@ def rts_smooth(result: EkfResult) -> EkfResult:
     C_nominal = np.swapaxes(frames.rotvec_to_dcm(rec.x[:, _ATT]), 1, 2) @ traj.C_eb
     smoothed = Trajectory(traj.t_s, traj.r_e - dx[:, _POS], traj.v_e - dx[:, _VEL], frames.rotvec_to_dcm(x_s[:, _ATT]) @ C_nominal)
     sigma = np.sqrt(np.maximum(var, 0.0))
-    return EkfResult(smoothed, result.k, P_nav, sigma, result.estimate + dx, result.labels, result.innovations)
+    return EkfResult(smoothed, result.k, P_nav, sigma, result.estimate + dx, result.labels, result.innovations, aids=result.aids)

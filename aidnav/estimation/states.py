@@ -25,6 +25,8 @@ name                       size  state (components) [unit]
                                  whole ``gamma_hat - gamma(r)``
 ``gradiometer_bias``       5     trace-free gradient bias, instrument axes [1/s^2]
 ``baro_bias``              1     barometric height bias [m]
+``nhc_mounting``           2     pitch, yaw error of the body-to-vehicle mounting [rad]
+``odometer_scale``         1     odometer scale-factor error [-]
 =========================  ====  ========================================================
 
 Sensor error model (:mod:`aidnav.estimation.error_model` derives the dynamics from it).
@@ -117,6 +119,8 @@ BLOCK_COMPONENTS: dict[str, tuple[str, ...]] = {
     "gravity": _XYZ,
     "gradiometer_bias": tuple(_XYZ[i] + _XYZ[j] for i, j in GRADIENT_COMPONENTS),
     "baro_bias": ("h",),
+    "nhc_mounting": ("pitch", "yaw"),
+    "odometer_scale": ("s",),
 }
 """Every known block and the names of its components (the block size is their count)."""
 

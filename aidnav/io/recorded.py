@@ -126,6 +126,9 @@ class RecordedData:
         Antenna velocities of the fix source (from the receiver or differenced).
     notes : tuple of str
         What the readers skipped (partial lines), one line each.
+    receiver_velocity : GnssVelocity or None
+        The receiver's own antenna velocities (RTKLIB ``vn, ve, vu``), whatever the alignment
+        uses; None when the fix file has none (the ``gnss_velocity`` aid).
     """
 
     imu: ImuSamples
@@ -142,6 +145,7 @@ class RecordedData:
     t0_s: float
     velocity: GnssVelocity | None = None
     notes: tuple[str, ...] = ()
+    receiver_velocity: GnssVelocity | None = None
 
     def __post_init__(self):
         for name in ("fix_lever_arm_b_m", "P_nav", "gyro_bias_removed_b_radps"):
@@ -321,6 +325,18 @@ def _scaled_sigmas(cfg, fixes: PositionFixes, quality) -> PositionFixes:
     return PositionFixes(fixes.t_s + cfg.time_offset_s, fixes.r_e, np.maximum(sigma * factor[:, None], cfg.sigma_floor_m))
 
 
+def _receiver_velocity(cfg, base_dir) -> GnssVelocity | None:
+    """The receiver velocities of a ``[data.fixes]`` RTKLIB file (at the kept epochs, with the
+    fixes' ``time_offset_s``), or None."""
+    if cfg is None or cfg.format != "rtklib-pos":
+        return None
+    fixes, info = _solution("fixes", cfg, resolve_data_file("fixes", cfg.file, base_dir))
+    if not info.has_velocity or not np.isfinite(info.v_n_mps).all():
+        return None
+    fixes = PositionFixes(fixes.t_s + cfg.time_offset_s, fixes.r_e, fixes.sigma_n_m)
+    return gnss_velocity(fixes, info.v_n_mps, info.sigma_v_n_mps)
+
+
 def _read_track(key: str, cfg, base_dir, receiver_velocity: bool = True):
     """Positions (PositionFixes) and velocities (GnssVelocity) of a fixes or reference table:
     the receiver's velocities when asked for and present, else differenced positions. The
@@ -478,6 +494,7 @@ def load_recorded(cfg, base_dir=".") -> RecordedData:
             reference=_reference(data.reference, base_dir, imu), fix_lever_arm_b_m=lever,
             initial=_reference_state(data.reference, base_dir, imu), P_nav=None, alignment=None,
             gyro_bias_removed_b_radps=np.zeros(3), time_offset_s=float(data.imu.time_offset_s), t0_s=float(imu.t_s[0]), velocity=velocity, notes=notes,
+            receiver_velocity=_receiver_velocity(data.fixes, base_dir),
         )  # fmt: skip
 
     a = data.alignment
@@ -519,4 +536,5 @@ def load_recorded(cfg, base_dir=".") -> RecordedData:
         t0_s=float(imu.t_s[0]),
         velocity=velocity,
         notes=notes,
+        receiver_velocity=_receiver_velocity(data.fixes, base_dir),
     )

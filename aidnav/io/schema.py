@@ -17,11 +17,12 @@ from pathlib import Path
 from typing import Annotated, Literal, Union
 
 import numpy as np
-from pydantic import ConfigDict, Field, model_validator
+from pydantic import ConfigDict, Field, field_validator, model_validator
 
 from aidnav.earth import radii_of_curvature
 from aidnav.errors import ConfigError, field_error
 from aidnav.io.base import StrictModel
+from aidnav.io.schema_aids import GnssVelocityAidConfig, NhcConfig, StandstillConfig, ZaruConfig, ZuptConfig
 from aidnav.io.schema_data import DataConfig
 from aidnav.truth.segments import REST_TOL_MPS
 from aidnav.io.sensor_schema import SensorsConfig
@@ -569,7 +570,7 @@ class StateBlockConfig(_Section):
 
 
 class GradientMapConfig(_Section):
-    """``gradient_map`` of an EKF: the map the ``"gradient-map"`` aid matches the gradiometer against.
+    """``gradient_map`` of an EKF: the map the ``"gradient_map"`` aid matches the gradiometer against.
 
     Either ``{ file = "map.npz" }``, a map written by
     :meth:`aidnav.gravity.gradient_map.GradientMap.save` (a relative path is taken from the
@@ -625,13 +626,17 @@ class EkfEstimator(_EstimatorBase):
         Gravity source of the mechanization (and meaning of the ``gravity`` block).
     gradient_rule : {"trapezoid", "first-order"}
         Integration rule of gradiometer-derived gravity (``gravity = "gradiometer"``).
-    aids : list of {"baro", "fixes", "gradient-map"}
-        Measurements used. An aid whose sensor section is disabled is skipped (and the
+    aids : list of {"baro", "fixes", "gradient_map", "gnss_velocity", "zupt", "zaru", "nhc"}
+        Measurements used (:mod:`aidnav.estimation.aids`, :mod:`aidnav.estimation.vehicle_aids`). An aid whose sensor section is disabled is skipped (and the
         ``baro_bias`` block dropped without baro), so ``--set sensors.baro.enabled=false``
-        runs the same estimator unaided in height. ``"gradient-map"`` matches the
-        gradiometer against ``gradient_map`` (and needs that table).
+        runs the same estimator unaided in height. ``"gradient_map"`` matches the
+        gradiometer against ``gradient_map`` (and needs that table); the older spelling
+        ``"gradient-map"`` is read as ``"gradient_map"``.
     gradient_map : GradientMapConfig, optional
-        The map of the ``"gradient-map"`` aid.
+        The map of the ``"gradient_map"`` aid.
+    gnss_velocity, standstill, zupt, zaru, nhc : tables
+        Parameters of those aids (:mod:`aidnav.io.schema_aids`); ``standstill`` is the
+        detector of the stops for ``zupt`` and ``zaru``.
     states : list of str or table
         Error-state blocks in order, ``pos``, ``vel``, ``att`` first; a table
         ``{name = "...", sigma0 = ..., process = ..., ...}`` overrides the defaults.
@@ -654,13 +659,23 @@ class EkfEstimator(_EstimatorBase):
 
     kind: Literal["ekf"]
     gradient_rule: Literal["trapezoid", "first-order"] = "trapezoid"
-    aids: list[Literal["baro", "fixes", "gradient-map"]] = ["baro", "fixes"]
+    aids: list[Literal["baro", "fixes", "gradient_map", "gnss_velocity", "zupt", "zaru", "nhc"]] = ["baro", "fixes"]
     gradient_map: GradientMapConfig | None = None
+    gnss_velocity: GnssVelocityAidConfig = GnssVelocityAidConfig()
+    standstill: StandstillConfig = StandstillConfig()
+    zupt: ZuptConfig = ZuptConfig()
+    zaru: ZaruConfig = ZaruConfig()
+    nhc: NhcConfig = NhcConfig()
     states: list[Union[str, StateBlockConfig]] = ["pos", "vel", "att", "acc_bias", "gyro_bias"]
     covariance_step_s: float = Field(0.1, gt=0.0, le=10.0)
     gate_probability: float = Field(0.999, gt=0.0, lt=1.0)
     gate_reopen_after: int = Field(10, ge=0)
     initial_error_scale: float = Field(1.0, ge=0.0, le=10.0)
+
+    @field_validator("aids", mode="before")
+    @classmethod
+    def _one_spelling(cls, value):
+        return [("gradient_map" if a == "gradient-map" else a) for a in value] if isinstance(value, list) else value
 
     @model_validator(mode="after")
     def _known_blocks(self) -> EkfEstimator:
@@ -674,9 +689,9 @@ class EkfEstimator(_EstimatorBase):
             raise field_error("states", "each block once", names)
         if names[:3] != ["pos", "vel", "att"]:
             raise field_error("states", "['pos', 'vel', 'att'] first", names)
-        if ("gradient-map" in self.aids) != (self.gradient_map is not None):
+        if ("gradient_map" in self.aids) != (self.gradient_map is not None):
             raise field_error(
-                "gradient_map", "a gradient_map table exactly when aids has 'gradient-map'", {"aids": self.aids, "gradient_map": self.gradient_map is not None}
+                "gradient_map", "a gradient_map table exactly when aids has 'gradient_map'", {"aids": self.aids, "gradient_map": self.gradient_map is not None}
             )
         return self
 

@@ -185,6 +185,8 @@ class FixesConfig(_SensorSection):
     axes or ``[north, east, down]``. ``outages_s`` lists ``[start_s, end_s]`` windows (scenario
     time, end excluded) without fixes. Each fix is an outlier with probability
     ``outlier_probability``: it is displaced by ``outlier_m`` in a uniformly random direction.
+    ``velocity_sigma_mps`` > 0 adds the receiver's velocity at every fix (the ``gnss_velocity``
+    aid), the truth plus white noise of that sigma (one value or ``[north, east, down]``).
     """
 
     enabled: bool = Field(False, description="simulate position fixes")
@@ -194,11 +196,17 @@ class FixesConfig(_SensorSection):
     outages_s: tuple[tuple[float, float], ...] = ()
     outlier_probability: float = Field(0.0, ge=0.0, le=1.0, allow_inf_nan=False)
     outlier_m: float = Field(0.0, ge=0.0, allow_inf_nan=False)
+    velocity_sigma_mps: tuple[float, ...] = 0.0
 
     @field_validator("sigma_m", mode="before")
     @classmethod
     def _sigma(cls, v):
         return _per_channel("fixes.sigma_m", v, 3, signed=False)
+
+    @field_validator("velocity_sigma_mps", mode="before")
+    @classmethod
+    def _velocity_sigma(cls, v):
+        return _per_channel("fixes.velocity_sigma_mps", v, 3, signed=False)
 
     @field_validator("outages_s", mode="before")
     @classmethod

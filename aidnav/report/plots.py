@@ -20,7 +20,7 @@ from matplotlib.figure import Figure
 from aidnav import frames, units
 from aidnav.analysis.consistency import chi2_band
 from aidnav.errors import DataError
-from aidnav.estimation.measurements import AID_CODES
+from aidnav.estimation.aids import AID_CODES
 
 __all__ = [
     "Series",
@@ -49,7 +49,7 @@ SIGMA_SCALE = 3.0
 """Half-width of the envelopes, in standard deviations."""
 NIS_PROBABILITY = 0.95
 """Probability of the band drawn around the running mean of the NIS."""
-COMPONENT_LABELS = {"fix": ("x_e", "y_e", "z_e"), "baro": ("h",)}
+COMPONENT_LABELS = {"fixes": ("x_e", "y_e", "z_e"), "baro": ("h",)}
 """Innovation component names per aid: fixes in ECEF (:func:`~aidnav.estimation.measurements.position_fix`)."""
 DPI = 110
 _AID_NAMES = {code: kind for kind, code in AID_CODES.items()}
@@ -115,7 +115,7 @@ class Series:
 
 
 def aid_name(code: int) -> str:
-    """Name of measurement code ``code`` (:data:`aidnav.estimation.measurements.AID_CODES`)."""
+    """Name of measurement code ``code`` (:data:`aidnav.estimation.aids.AID_CODES`)."""
     return _AID_NAMES.get(int(code), f"aid {int(code)}")
 
 

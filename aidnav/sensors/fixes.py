@@ -30,24 +30,60 @@ def hermite_position(truth: Trajectory, t_s) -> np.ndarray:
 
     Exact at the truth samples; ``O(dt^4)`` between them. Times outside the truth span raise.
     """
+    return _hermite(truth, t_s, derivative=False)
+
+
+def hermite_velocity(truth: Trajectory, t_s) -> np.ndarray:
+    """Truth velocity at ``t_s`` [s], the derivative of :func:`hermite_position` [m/s], ECEF (``O(dt^3)``)."""
+    return _hermite(truth, t_s, derivative=True)
+
+
+def _hermite(truth: Trajectory, t_s, derivative: bool) -> np.ndarray:
     t = np.atleast_1d(np.asarray(t_s, dtype=float))
     t0, t1 = float(truth.t_s[0]), float(truth.t_s[-1])
     if ((t < t0) | (t > t1)).any():
         raise DataError(f"t_s: expected times inside the truth span [{t0!r}, {t1!r}] s, got {float(t[(t < t0) | (t > t1)][0])!r}")
     if len(truth) == 1:
-        return np.repeat(truth.r_e, len(t), axis=0)
+        return np.repeat(truth.v_e if derivative else truth.r_e, len(t), axis=0)
     k = np.clip(np.searchsorted(truth.t_s, t, side="right") - 1, 0, len(truth) - 2)
     h = truth.t_s[k + 1] - truth.t_s[k]
     s = ((t - truth.t_s[k]) / h)[:, None]
     h = h[:, None]
-    h00 = (1 + 2 * s) * (1 - s) ** 2
-    h10 = s * (1 - s) ** 2
-    h01 = s**2 * (3 - 2 * s)
-    h11 = s**2 * (s - 1)
-    r = h00 * truth.r_e[k] + h10 * h * truth.v_e[k] + h01 * truth.r_e[k + 1] + h11 * h * truth.v_e[k + 1]
+    if derivative:  # d/dt of the basis below, times h
+        h00, h10, h01, h11 = 6 * s**2 - 6 * s, 3 * s**2 - 4 * s + 1, 6 * s - 6 * s**2, 3 * s**2 - 2 * s
+    else:
+        h00, h10, h01, h11 = (1 + 2 * s) * (1 - s) ** 2, s * (1 - s) ** 2, s**2 * (3 - 2 * s), s**2 * (s - 1)
+    out = h00 * truth.r_e[k] + h10 * h * truth.v_e[k] + h01 * truth.r_e[k + 1] + h11 * h * truth.v_e[k + 1]
+    if derivative:
+        out = out / h
     exact = s[:, 0] == 0.0
-    r[exact] = truth.r_e[k[exact]]
-    return r
+    out[exact] = (truth.v_e if derivative else truth.r_e)[k[exact]]
+    return out
+
+
+def simulate_gnss_velocity(truth: Trajectory, t_s: np.ndarray, sigma_mps, rng: np.random.Generator):
+    """Simulated receiver velocities at the fix epochs ``t_s``: the truth velocity plus NED white noise.
+
+    Parameters
+    ----------
+    truth : Trajectory
+    t_s : (m,) ndarray
+        Epochs [s] (those of the fixes).
+    sigma_mps : float or (3,) array_like
+        One-sigma per north, east, down axis [m/s].
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    aidnav.ins.alignment.GnssVelocity
+    """
+    from aidnav.ins.alignment import GnssVelocity
+
+    v_e = hermite_velocity(truth, t_s)
+    lat, lon, _ = ecef_to_geodetic(hermite_position(truth, t_s))
+    sigma = np.broadcast_to(np.asarray(sigma_mps, dtype=float), (len(t_s), 3))
+    v_n = np.einsum("nji,nj->ni", C_en(lat, lon), v_e) + rng.standard_normal((len(t_s), 3)) * sigma
+    return GnssVelocity(np.asarray(t_s, dtype=float), v_n, np.array(sigma))
 
 
 def fix_times(t0_s: float, t1_s: float, params: FixesConfig) -> np.ndarray:

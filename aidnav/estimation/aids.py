@@ -1,0 +1,232 @@
+r"""Aiding measurements as plug-ins of the error-state filter.
+
+An *aid* is one source of measurements. It knows
+
+* its epochs ``t_s`` (the filter processes each at the IMU sample nearest to it),
+* the states it uses besides the navigation blocks (``states``: its own bias or scale
+  factor, used when the layout has them),
+* its lever arm, its averaging window and its gate (``gate``; ``None`` takes the filter's),
+
+and linearises its measurement ``i`` at the nominal state::
+
+    aid.measure(i, nominal) -> Measurement(z, H, R)
+
+with ``z = predicted - measured`` (:mod:`aidnav.estimation.kalman`), ``H`` over the whole
+error state of ``nominal.layout`` and ``R`` evaluated at the nominal state. Unlike a
+``compute_matrices(time, pva, error_model)`` that returns arrays for all epochs at once,
+an aid is asked for one epoch at a time, at the nominal state *of that epoch after the
+resets of earlier measurements*, so that a closed-loop filter linearises every measurement
+at its best estimate; the EKF, its RTS pass and the error budget all go through the same
+call (:func:`schedule` puts the epochs on the filter's nodes).
+
+Each aid has one name, spelled the same in a scenario's ``aids`` list, the results arrays
+(``innov_aid`` holds :data:`AID_CODES`), the summary (``measurements``, ``rejected``) and the
+report. The measurement models are those of :mod:`aidnav.estimation.measurements`.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from aidnav.earth import OMEGA_IE_E
+from aidnav.errors import DataError, field_error
+from aidnav.estimation.kalman import ChiSquareGate
+from aidnav.estimation.measurements import (
+    Measurement,
+    baro_height,
+    gradient_map_match,
+    position_fix,
+)
+from aidnav.estimation.states import StateLayout
+from aidnav.ins.mechanization import StrapdownState
+from aidnav.records import nearest_sample
+
+AID_CODES = {"fixes": 0, "baro": 1, "gradient_map": 2, "gnss_velocity": 3, "zupt": 4, "zaru": 5, "nhc": 6, "odometer": 7}
+"""Integer code of each aid in the results arrays (``innov_aid``)."""
+
+
+@dataclass(frozen=True, eq=False)
+class Nominal:
+    """The filter's nominal state at the IMU sample that processes a measurement.
+
+    Attributes
+    ----------
+    layout : StateLayout
+    ins : aidnav.ins.StrapdownState
+        The INS state there (after the resets of earlier measurements at the sample):
+        ``t_s``, ``r_e``, ``v_e``, ``C_eb`` and the compensated ``f_b``, ``omega_ib_b``.
+    compensation : callable ``(block, t_s) -> (size,) ndarray``
+        The nominal value the filter has fed back into a sensor block (``baro_bias``, an
+        odometer scale factor) at time ``t_s``; zeros for a block without one.
+    """
+
+    layout: StateLayout
+    ins: StrapdownState
+    compensation: Callable[[str, float], np.ndarray]
+
+    @property
+    def omega_eb_b(self) -> np.ndarray:
+        """Body rate relative to ECEF [rad/s], body axes."""
+        return self.ins.omega_ib_b - self.ins.C_eb.T @ OMEGA_IE_E
+
+
+class Aid(ABC):
+    """One source of aiding measurements (see the module docstring).
+
+    Attributes
+    ----------
+    name : str
+        The aid's name (a key of :data:`AID_CODES`).
+    dim : int
+        Dimension of one measurement.
+    states : tuple of str
+        Blocks of the error state the measurement involves besides ``pos``, ``vel``, ``att``
+        when the layout has them.
+    t_s : (m,) ndarray
+        Measurement epochs [s], increasing.
+    gate : ChiSquareGate or None
+        The aid's innovation gate; ``None``: the filter's.
+    """
+
+    name: ClassVar[str]
+    dim: ClassVar[int]
+    states: ClassVar[tuple[str, ...]] = ()
+    t_s: np.ndarray
+    gate: ChiSquareGate | None = None
+
+    @abstractmethod
+    def measure(self, i: int, nominal: Nominal) -> Measurement:
+        """Linearised measurement ``i`` at ``nominal`` (``z``, ``H`` over the whole error state, ``R``)."""
+
+    @property
+    def code(self) -> int:
+        """The aid's integer code in the results arrays."""
+        return AID_CODES[self.name]
+
+
+class PositionFixAid(Aid):
+    """Position fixes of an antenna at a lever arm (:func:`~aidnav.estimation.measurements.position_fix`).
+
+    Parameters
+    ----------
+    fixes : aidnav.records.PositionFixes
+    lever_arm_b_m : (3,) array_like
+        Antenna relative to the navigation point [m], body axes.
+    gate : ChiSquareGate, optional
+    """
+
+    name = "fixes"
+    dim = 3
+
+    def __init__(self, fixes, lever_arm_b_m=(0.0, 0.0, 0.0), gate: ChiSquareGate | None = None):
+        self.fixes, self.t_s, self.gate = fixes, fixes.t_s, gate
+        self.lever_arm_b_m = np.asarray(lever_arm_b_m, dtype=float)
+
+    def measure(self, i: int, nominal: Nominal) -> Measurement:
+        f, s = self.fixes, nominal.ins
+        dt = float(f.t_s[i] - s.t_s)
+        return position_fix(nominal.layout, f.t_s[i], s.r_e, s.v_e, dt, f.r_e[i], f.sigma_n_m[i], s.C_eb, self.lever_arm_b_m)
+
+
+class BaroAid(Aid):
+    """Barometric heights (:func:`~aidnav.estimation.measurements.baro_height`), with the ``baro_bias`` state.
+
+    Parameters
+    ----------
+    baro : aidnav.records.BaroSamples
+    sigma_m : float
+        White-noise sigma of one sample [m].
+    gate : ChiSquareGate, optional
+    """
+
+    name = "baro"
+    dim = 1
+    states = ("baro_bias",)
+
+    def __init__(self, baro, sigma_m: float, gate: ChiSquareGate | None = None):
+        self.baro, self.t_s, self.sigma_m, self.gate = baro, baro.t_s, float(sigma_m), gate
+
+    def measure(self, i: int, nominal: Nominal) -> Measurement:
+        b = self.baro
+        t = float(b.t_s[i])
+        bias = float(nominal.compensation("baro_bias", t)[0]) if "baro_bias" in nominal.layout else 0.0
+        s = nominal.ins
+        return baro_height(nominal.layout, t, s.r_e, s.v_e, t - s.t_s, b.h_m[i], self.sigma_m, bias)
+
+
+class GradientMapAid(Aid):
+    """Gradient-map matching of windowed gradiometer tensors (:func:`~aidnav.estimation.measurements.gradient_map_match`).
+
+    Parameters
+    ----------
+    windows : aidnav.estimation.measurements.GradientWindows
+        The averaged tensors (one measurement per window, at its mean time).
+    gradiometer : aidnav.records.GradiometerSamples
+        The record the windows came from (its mounting).
+    gradient_map : aidnav.gravity.gradient_map.GradientMap
+    noise_density : (5, k) array_like
+        Gradiometer white noise of the components [1/s^2 sqrt(s)], instrument axes.
+    map_sigma : float
+        Map error per independent component [1/s^2].
+    gate : ChiSquareGate, optional
+    """
+
+    name = "gradient_map"
+    dim = 5
+    states = ("gradiometer_bias",)
+
+    def __init__(self, windows, gradiometer, gradient_map, noise_density, map_sigma: float, gate: ChiSquareGate | None = None):
+        self.windows, self.t_s, self.gate = windows, windows.t_s, gate
+        self.gradiometer, self.gradient_map = gradiometer, gradient_map
+        self.noise_density, self.map_sigma = noise_density, float(map_sigma)
+
+    def measure(self, i: int, nominal: Nominal) -> Measurement:
+        w, s = self.windows, nominal.ins
+        t_w = float(w.t_s[i])
+        return gradient_map_match(
+            nominal.layout, t_w, s.r_e, s.v_e, s.C_eb, nominal.omega_eb_b, t_w - s.t_s, w.T_c[i],
+            float(w.duration_s[i]), self.gradiometer, self.gradient_map, self.noise_density, self.map_sigma,
+        )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Event:
+    """One measurement on the filter's schedule: aid ``aid`` (its index in the aid list), its measurement ``i``, processed at IMU sample ``k``."""
+
+    k: int
+    code: int
+    aid: int
+    i: int
+
+
+def schedule(t_imu_s: np.ndarray, aids) -> list[Event]:
+    """The measurements of ``aids`` inside the IMU span, each at its nearest IMU sample, sorted.
+
+    Order: by sample, then by aid code, then by epoch (so the order does not depend on the
+    order of ``aids``).
+
+    Raises
+    ------
+    DataError
+        Two aids of the same name.
+    """
+    names = [a.name for a in aids]
+    for name in names:
+        if names.count(name) > 1:
+            raise field_error("aids", "each aid once", name, DataError)
+        if name not in AID_CODES:
+            raise field_error("aids", f"one of {sorted(AID_CODES)}", name, DataError)
+    out = []
+    t = np.asarray(t_imu_s, dtype=float)
+    for j, a in enumerate(aids):
+        t_rec = np.asarray(a.t_s, dtype=float)
+        idx = np.flatnonzero((t_rec >= t[0] - 1e-9) & (t_rec <= t[-1] + 1e-9))
+        k = nearest_sample(t, t_rec[idx])
+        out += [Event(int(kk), a.code, j, int(i)) for kk, i in zip(k, idx)]
+    out.sort(key=lambda e: (e.k, e.code, e.i))
+    return out
