@@ -27,7 +27,6 @@ from aidnav.io.results import ResultsBundle
 from aidnav.io.schema import PointMassAnomaly
 from aidnav.io.scenario import scenario_to_dict
 from aidnav.progress import progress
-from aidnav.report import write_report
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, Motion, PositionFixes, Trajectory, nearest_sample
 from aidnav.sensors.baro import corrupt_baro
 from aidnav.sensors.clock import sample_times
@@ -831,6 +830,8 @@ def run_scenario(cfg, out_dir: Path, report: bool = True) -> dict:
             summary["notes"] = notes
         bundle.write_summary(summary)
         if report:
+            from aidnav.report import write_report  # matplotlib: loaded only to draw the report
+
             write_report(Path(out_dir))
         return summary
     except BaseException as exc:

@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
+from scipy.special import chdtri  # chi2.ppf(q, k) is chdtri(k, 1 - q); scipy.stats costs a second to import
 
 from aidnav.errors import DataError, field_error
 
@@ -75,7 +75,7 @@ def chi2_band(dof: int, n_runs: int = 1, probability: float = 0.95) -> tuple[flo
     if not 0.0 < probability < 1.0:
         raise field_error("probability", "a probability in (0, 1)", probability)
     k = int(dof) * int(n_runs)
-    lo, hi = chi2.ppf([(1.0 - probability) / 2.0, (1.0 + probability) / 2.0], k)
+    lo, hi = chdtri(k, [(1.0 + probability) / 2.0, (1.0 - probability) / 2.0])
     return float(lo / n_runs), float(hi / n_runs)
 
 

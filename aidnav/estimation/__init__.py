@@ -6,19 +6,27 @@ discretisation, :mod:`~aidnav.estimation.kalman` the filterpy-based predict/upda
 chi-square gating (the package's only filterpy import).
 """
 
-from aidnav.estimation.error_model import ErrorModel, ErrorModelParams, continuous_model, discretize
-from aidnav.estimation.kalman import ChiSquareGate, UpdateResult, predict, update
-from aidnav.estimation.states import BlockSpec, StateLayout
+import importlib
 
-__all__ = [
-    "BlockSpec",
-    "ChiSquareGate",
-    "ErrorModel",
-    "ErrorModelParams",
-    "StateLayout",
-    "UpdateResult",
-    "continuous_model",
-    "discretize",
-    "predict",
-    "update",
-]
+_HOME = {
+    "ErrorModel": "error_model",
+    "ErrorModelParams": "error_model",
+    "continuous_model": "error_model",
+    "discretize": "error_model",
+    "ChiSquareGate": "kalman",
+    "UpdateResult": "kalman",
+    "predict": "kalman",
+    "update": "kalman",
+    "BlockSpec": "states",
+    "StateLayout": "states",
+}
+"""Module of each name the package exports: loaded on first use, so that importing the package
+(the scenario schema needs only the states) does not load filterpy and scipy.stats."""
+
+__all__ = sorted(_HOME)
+
+
+def __getattr__(name: str):
+    if name not in _HOME:
+        raise AttributeError(f"module 'aidnav.estimation' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"aidnav.estimation.{_HOME[name]}"), name)
