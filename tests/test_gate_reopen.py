@@ -232,8 +232,8 @@ def test_the_rts_pass_over_a_reopened_run_carries_the_inflation(case):
     rec = res.smoothing
     # the inflation is process noise of the node: every stored prior lies above its posterior
     for m, j in enumerate(rec.update_nodes):
-        gap = rec.P_prior[m] - rec.P[j]
-        assert np.linalg.eigvalsh(gap).min() >= -1e-9 * np.abs(rec.P_prior[m]).max()
+        gap = rec.prior(m) - rec.posterior(j)
+        assert np.linalg.eigvalsh(gap).min() >= -1e-9 * np.abs(rec.prior(m)).max()
     sm = rts_smooth(res)
     t = sm.trajectory.t_s
     assert np.isfinite(sm.trajectory.r_e).all() and np.isfinite(sm.sigma).all()

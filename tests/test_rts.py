@@ -23,6 +23,7 @@ from aidnav.analysis.consistency import chi2_band, nees
 from aidnav.errors import DataError, EstimationError
 from aidnav.estimation.ekf import run_ekf, settings_from_config
 from aidnav.estimation.rts import rts_backward, rts_smooth
+from aidnav.estimation.smoothing_record import _StepLog
 from aidnav.io.scenario import load_scenario
 from aidnav.pipeline import build_truth, gravity_source, perturbed_initial, rngs, simulate_sensors
 
@@ -292,6 +293,50 @@ def test_the_smoothed_estimate_of_a_random_constant_is_the_final_filter_estimate
     assert (np.abs(smooth.estimate[:, idx] - filt.estimate[-1, idx]) <= 1e-8 * sig).all()
     assert (np.abs(smooth.sigma[:, idx] - sig) <= 1e-8 * sig).all()
     assert (np.abs(filt.estimate[:, idx] - filt.estimate[-1, idx]) > 0.03 * sig).any()
+
+
+def test_the_record_recomputes_the_filter_covariances_bit_for_bit_and_smooths_as_the_dense_pass(runs):
+    """The compact record (covariances only at kept nodes, sparse transitions) rebuilds the
+    filter's covariance of every node exactly (its navigation block and sigmas are in the result),
+    and the stretch-wise smoother equals the dense backward pass over the rebuilt arrays to 1e-9,
+    in a quarter of the dense record's memory."""
+    filt, smooth, _ = runs[0]
+    rec = filt.smoothing
+    N, n = rec.x.shape
+    P, Phi = np.empty((N, n, n)), np.empty((N - 1, n, n))
+    kept = rec.kept_nodes.tolist()
+    assert len(kept) < N
+    for a, b in zip(kept[:-1], kept[1:]):
+        P[a : b + 1], Phi[a:b] = rec.stretch(a, b)
+    np.testing.assert_array_equal(P[:, :9, :9], filt.P_nav)
+    np.testing.assert_array_equal(np.sqrt(np.maximum(np.einsum("kii->ki", P), 0.0)), filt.sigma)
+    P_prior = np.array([rec.prior(m) for m in range(len(rec.update_nodes))])
+    x_s, P_s, var = rts_backward(rec.x, P, Phi, rec.x_prior - rec.reset, P_prior, rec.update_nodes, cov_block=slice(0, 9))
+    np.testing.assert_allclose(smooth.P_nav, P_s, rtol=0, atol=1e-9 * np.abs(P_s).max())
+    np.testing.assert_allclose(smooth.sigma, np.sqrt(var), rtol=1e-9)
+    assert (np.abs((smooth.estimate - filt.estimate) - (x_s - rec.x)) <= 1e-9 * smooth.sigma.max(axis=0)).all()
+    assert rec.nbytes < 0.25 * (2 * N * n * n * 8)
+
+
+@pytest.mark.parametrize("symmetric", [False, True])
+def test_sparse_steps_give_back_the_stored_matrices(symmetric):
+    """Chunks of sparse stacks (one pattern per chunk, shared when equal), read across chunk borders."""
+    rng = np.random.default_rng(6)
+    n, chunks = 5, []
+    for L in (3, 1, 4):
+        A = rng.standard_normal((L, n, n)) * (rng.random((n, n)) < 0.4)
+        chunks.append(A + np.swapaxes(A, 1, 2) if symmetric else A)
+    log = _StepLog(n)
+    j = 0
+    for A in chunks:
+        log.add(j, A)
+        j += len(A)
+    steps = log.freeze()
+    full = np.concatenate(chunks)
+    np.testing.assert_array_equal(steps.take(0, len(full)), full)
+    np.testing.assert_array_equal(steps.take(2, 6), full[2:6])
+    assert all(steps.symmetric) == symmetric
+    assert sum(v.size for v in steps.values) < full.size
 
 
 def test_a_result_without_the_record_is_refused(runs):

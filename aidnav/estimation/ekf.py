@@ -68,6 +68,7 @@ from aidnav.estimation.aids import Aid, BaroAid, Event, GradientMapAid, Nominal,
 from aidnav.estimation.error_model import ErrorModel, ErrorModelParams, discretize, sampled_rate_noise_density
 from aidnav.estimation.kalman import ChiSquareGate, gate_inflation, predict, update
 from aidnav.estimation.measurements import GRADIENT_MAP_WINDOW_S, GyroAttitude, Measurement, gradient_windows
+from aidnav.estimation.smoothing_record import SmoothingLog, SmoothingRecord
 from aidnav.estimation.states import MISALIGNMENT_PAIRS, BlockSpec, StateLayout
 from aidnav.gravity import NormalField
 from aidnav.ins import GradiometerGravity, Strapdown, check_imu_steps
@@ -463,72 +464,6 @@ class EkfResult:
     aids: tuple[str, ...] = ()
 
 
-@dataclass(frozen=True, eq=False)
-class SmoothingRecord:
-    """The filter's linear-Gaussian sequence at its ``N`` nodes, for the RTS backward pass.
-
-    Every error state of node ``j`` is relative to the nominal state after the node's
-    updates and resets (the nominal behind ``EkfResult.trajectory[j]``). At a node without
-    measurements the prior equals the posterior and nothing is reset, so priors and resets
-    are kept only at the nodes with measurements (``update_nodes``).
-
-    Attributes
-    ----------
-    x : (N, n) posterior error state after the node's updates and resets [block units]
-        (non-zero only in the open-loop blocks)
-    P : (N, n, n) its covariance
-    Phi : (N - 1, n, n) transition of the error state from node ``j`` to ``j + 1``
-    update_nodes : (M,) int, indices of the nodes with measurements, increasing
-    x_prior : (M, n) ``Phi x`` at those nodes before their updates, relative to the
-        propagated (not yet reset) nominal
-    P_prior : (M, n, n) its covariance, ``Phi P Phi^T + Qd``
-    reset : (M, n) total correction the node's resets moved from the error state into the
-        nominal state and the compensation (``x_after = x_before - reset``, summed over the
-        node's accepted measurements; first order in the attitude, as in the filter)
-    """
-
-    x: np.ndarray
-    P: np.ndarray
-    Phi: np.ndarray
-    update_nodes: np.ndarray
-    x_prior: np.ndarray
-    P_prior: np.ndarray
-    reset: np.ndarray
-
-    def __post_init__(self):
-        for name in ("x", "P", "Phi", "update_nodes", "x_prior", "P_prior", "reset"):
-            getattr(self, name).setflags(write=False)  # owned arrays, made read-only without a copy
-
-
-class _SmoothingLog:
-    """Preallocated arrays of a :class:`SmoothingRecord`, filled node by node during the run."""
-
-    def __init__(self, n_nodes: int, update_nodes: np.ndarray, n: int):
-        self.P = np.empty((n_nodes, n, n))
-        self.Phi = np.empty((n_nodes - 1, n, n))
-        self.update_nodes = np.asarray(update_nodes, dtype=np.int64)
-        self.x_prior = np.empty((len(update_nodes), n))
-        self.P_prior = np.empty((len(update_nodes), n, n))
-        self.reset = np.zeros((len(update_nodes), n))
-        self._slot = {int(j): m for m, j in enumerate(self.update_nodes)}
-        self._m = -1
-
-    def before_updates(self, node: int, x: np.ndarray, P: np.ndarray) -> None:
-        """Keep the prior of node ``node`` if it has measurements (before they are processed)."""
-        m = self._slot.get(node)
-        if m is not None:
-            self._m = m
-            self.x_prior[m] = x
-            self.P_prior[m] = P
-
-    def add_reset(self, correction: np.ndarray) -> None:
-        """Add a reset ``x_after = x_before - correction`` to the node of the last prior."""
-        self.reset[self._m] += correction
-
-    def freeze(self, x: np.ndarray) -> SmoothingRecord:
-        return SmoothingRecord(x, self.P, self.Phi, self.update_nodes, self.x_prior, self.P_prior, self.reset)
-
-
 # --------------------------------------------------------------------------- compensation
 
 
@@ -710,7 +645,7 @@ class _Filter:
         self.rec = {"k": [], "r": [], "v": [], "C": [], "x": [], "P_nav": [], "var": [], "version": []}
         self.inn = {"t": [], "aid": [], "dim": [], "y": [], "s": [], "nis": [], "thr": [], "acc": [], "reo": []}
         self.rejections = {a.name: 0 for a in self.aids}  # consecutive rejections per aid
-        self.log = _SmoothingLog(len(self.nodes), np.searchsorted(self.nodes, event_k), layout.size) if store_smoothing else None
+        self.log = SmoothingLog(len(self.nodes), np.searchsorted(self.nodes, event_k), layout.size) if store_smoothing else None
         if observer is not None:
             observer.start(self.model, self.P.copy(), self.aids)
         self.recompensate(0)
@@ -720,7 +655,7 @@ class _Filter:
     def record(self, k: int, r, v, C) -> None:
         rec = self.rec
         if self.log is not None:
-            self.log.P[len(rec["k"])] = self.P
+            self.log.keep(len(rec["k"]), self.P)
         rec["k"].append(k)
         rec["r"].append(r)
         rec["v"].append(v)
@@ -880,7 +815,7 @@ class _Filter:
         if not np.isfinite(self.P).all():
             raise DataError(f"ekf.P: expected a finite covariance, got non-finite values at t = {float(t[k1])!r} s")
         if self.log is not None:
-            self.log.Phi[i:j] = Phi
+            self.log.steps(i, Phi, Qd)
 
     # ---------------------------------------------------------------- output
 
@@ -947,7 +882,8 @@ def run_ekf(
         gravity and with ``gradient_map``.
     store_smoothing : bool
         Keep the :class:`SmoothingRecord` for :func:`aidnav.estimation.rts.rts_smooth`
-        (about ``2 N n^2`` floats: 1.4 GB for 1 h of 0.1 s nodes and 48 states).
+        (:mod:`aidnav.estimation.smoothing_record`: 0.25 GB for 1 h of 0.1 s nodes, 48 states and
+        1 Hz measurements).
     gradient_map : aidnav.gravity.gradient_map.GradientMap, optional
         Map of the gravitation tensor: the gradiometer record is averaged over windows of
         ``settings.map_window_s`` and each window matched against the map

@@ -28,9 +28,9 @@ input,
 
 observed by measurements linear in the error (the sequential updates of one node see the
 error relative to the partly reset nominal: another known shift). The EKF is the Kalman
-filter of this system: filtered ``x_j, P_j`` (``SmoothingRecord.x, P``), predicted
+filter of this system: filtered ``x_j, P_j`` (``SmoothingRecord.x``, :meth:`~SmoothingRecord.stretch`), predicted
 ``x_bar_{j+1} = Phi_j x_j - c_{j+1}`` (``x_prior - reset``) and ``P_bar_{j+1} = Phi_j P_j
-Phi_j^T + Q_{d,j}`` (``P_prior``); at a node without measurements ``x_bar = x``,
+Phi_j^T + Q_{d,j}`` (:meth:`~SmoothingRecord.prior`); at a node without measurements ``x_bar = x``,
 ``P_bar = P``. A known input drops out of the RTS recursion except through ``x_bar``:
 
 .. math::
@@ -47,6 +47,14 @@ filter output (``C_hat = Exp(psi_j)^T C_filter``), so the smoother needs no INS 
 The smoother does not relinearise: it is exact for the filter's linearisation (the nominal
 each ``Phi_j`` was evaluated on), whose neglected terms are second order in errors of
 metres against the Earth radius and of microradians.
+
+Memory
+------
+:func:`rts_smooth` runs the recursion stretch by stretch between the nodes whose covariance
+the record keeps (:mod:`aidnav.estimation.smoothing_record`), the last stretch first; the
+covariances inside a stretch are recomputed from the kept one exactly as the filter computed
+them, so the smoothed result is that of the dense recursion (:func:`rts_backward`) while at
+most one stretch (``CHECKPOINT_NODES`` nodes) is dense in memory.
 
 Numerics
 --------
@@ -126,26 +134,32 @@ def rts_backward(x_filt, P_filt, Phi, x_pred, P_pred, pred_nodes=None, *, cov_bl
             raise DataError(f"rts.{name}: expected shape {shape}, got {a.shape}")
     if nodes.ndim != 1 or not np.issubdtype(nodes.dtype, np.integer) or (M and (nodes[0] < 0 or nodes[-1] >= N or (np.diff(nodes) <= 0).any())):
         raise DataError(f"rts.pred_nodes: expected strictly increasing integer node indices in [0, {N}), got {nodes!r}")
-    slot = np.full(N, -1, dtype=np.int64)
-    slot[nodes] = np.arange(M)
     b = len(range(n)[cov_block])
-    x_s = np.empty((N, n))
-    P_s = np.empty((N, b, b))
-    var_s = np.empty((N, n))
-    x_next, P_next = x_filt[-1], P_filt[-1]
-    x_s[-1], P_s[-1], var_s[-1] = x_next, P_next[cov_block, cov_block], np.diag(P_next)
+    x_s, P_s, var_s = np.empty((N, n)), np.empty((N, b, b)), np.empty((N, n))
+    x_s[-1], P_s[-1], var_s[-1] = x_filt[-1], P_filt[-1][cov_block, cov_block], np.diag(P_filt[-1])
+    _sweep(x_filt, P_filt, Phi, dict(zip(nodes.tolist(), zip(x_pred, P_pred))), x_filt[-1], P_filt[-1], cov_block, x_s, P_s, var_s)
+    if not (np.isfinite(x_s).all() and np.isfinite(var_s).all()):
+        raise DataError("rts: expected finite smoothed moments, got non-finite values (non-finite input)")
+    return x_s, P_s, var_s
+
+
+def _sweep(x_filt, P_filt, Phi, pred, x_next, P_next, cov_block, x_s, P_s, var_s):
+    """The backward recursion over a stretch of ``L + 1`` nodes whose last node is smoothed.
+
+    ``x_filt, P_filt`` (L + 1 nodes) and ``Phi`` (L steps) are the stretch's; ``pred`` maps a
+    node of the stretch with measurements to its prediction ``(x_bar, P_bar)``; ``x_next,
+    P_next`` are the smoothed moments of its last node. Rows ``0 .. L - 1`` of ``x_s, P_s,
+    var_s`` receive the smoothed moments of the other nodes; returns those of node 0.
+    """
     with threadpool_limits(1):  # 9 ... 50 states: threaded BLAS only adds overhead
-        for j in range(N - 2, -1, -1):
-            m = slot[j + 1]
-            x_bar, P_bar = (x_filt[j + 1], P_filt[j + 1]) if m < 0 else (x_pred[m], P_pred[m])
+        for j in range(len(Phi) - 1, -1, -1):
+            x_bar, P_bar = pred.get(j + 1, (x_filt[j + 1], P_filt[j + 1]))
             Gt = _solve_psd(P_bar, Phi[j] @ P_filt[j])  # G^T = P_bar^-1 Phi P
             x_next = x_filt[j] + (x_next - x_bar) @ Gt
             P_next = P_filt[j] + Gt.T @ (P_next - P_bar) @ Gt
             P_next = 0.5 * (P_next + P_next.T)
             x_s[j], P_s[j], var_s[j] = x_next, P_next[cov_block, cov_block], np.diag(P_next)
-    if not (np.isfinite(x_s).all() and np.isfinite(var_s).all()):
-        raise DataError("rts: expected finite smoothed moments, got non-finite values (non-finite input)")
-    return x_s, P_s, var_s
+    return x_next, P_next
 
 
 def _solve_psd(S: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -207,7 +221,19 @@ def rts_smooth(result: EkfResult) -> EkfResult:
     N, n = len(result.k), len(result.labels)
     if rec.x.shape != (N, n):
         raise DataError(f"result.smoothing.x: expected shape {(N, n)} (the result's nodes and states), got {rec.x.shape}")
-    x_s, P_nav, var = rts_backward(rec.x, rec.P, rec.Phi, rec.x_prior - rec.reset, rec.P_prior, rec.update_nodes, cov_block=_NAV)
+    x_bar = rec.x_prior - rec.reset
+    slot = {int(j): m for m, j in enumerate(rec.update_nodes)}
+    x_s, P_nav, var = np.empty((N, n)), np.empty((N, 9, 9)), np.empty((N, n))
+    x_next, P_next = rec.x[-1], rec.posterior(N - 1)
+    x_s[-1], P_nav[-1], var[-1] = x_next, P_next[_NAV, _NAV], np.diag(P_next)
+    kept = rec.kept_nodes.tolist()
+    for a, b in zip(kept[-2::-1], kept[:0:-1]):  # stretch by stretch, the last first
+        P, Phi = rec.stretch(a, b)
+        pred = {b - a: (x_bar[slot[b]], rec.prior(slot[b]))} if b in slot else {}
+        rows = slice(a, b)
+        x_next, P_next = _sweep(rec.x[a : b + 1], P, Phi, pred, x_next, P_next, _NAV, x_s[rows], P_nav[rows], var[rows])
+    if not (np.isfinite(x_s).all() and np.isfinite(var).all()):
+        raise DataError("rts: expected finite smoothed moments, got non-finite values (non-finite input)")
     dx = x_s - rec.x
     traj = result.trajectory
     C_nominal = np.swapaxes(frames.rotvec_to_dcm(rec.x[:, _ATT]), 1, 2) @ traj.C_eb
