@@ -43,6 +43,7 @@ nav:
       - The EKF on the cruise scenarios: studies/ekf-cruise.md
       - Smoothing and fix outages: studies/smoothing-and-outages.md
       - Gradiometer class: studies/gradiometer-class.md
+  - Scaling: scaling.md
   - CLI reference: reference/cli.md
   - Design notes: design.md
 

@@ -3,13 +3,16 @@
 Run from the repository root::
 
     .venv/bin/python bench/montecarlo.py [--runs 8] [--duration 600]
-        [--scenario scenarios/cruise-fixes.toml] [--workers 1 2] [--set KEY=VALUE ...]
+        [--scenario scenarios/cruise-fixes.toml] [--workers 1 2] [--external 2] [--set KEY=VALUE ...]
 
 The same study (same seeds) runs on a ``LocalCluster`` of each worker count, into a
-temporary folder. Prints one JSON object::
+temporary folder; with ``--external W`` also through a separately started ``dask scheduler``
+with ``W`` single-threaded ``dask worker`` processes on 127.0.0.1 (the path a multi-machine
+cluster takes). Prints one JSON object::
 
     {"scenario", "runs", "duration_s", "cpu_count", "load_before", "load_after",
-     "workers": {"1": {"startup_s", "runs_s", "total_s", "cpu_s", "cpu_share", "runs_failed"}, "2": {...}},
+     "workers": {"1": {"startup_s", "runs_s", "total_s", "cpu_s", "cpu_share", "runs_failed", "worker_peak_mb"}, "2": {...},
+                 "external-2": {...}},
      "speedup_runs": runs_s(1) / runs_s(2), "speedup_total": total_s(1) / total_s(2),
      "same_statistics": bool}
 
@@ -24,13 +27,50 @@ checks that the worker count did not change a single aggregated number.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 from aidnav.analysis.montecarlo import montecarlo_command
+
+
+@contextlib.contextmanager
+def external_cluster(workers: int, folder: Path):
+    """A ``dask scheduler`` and ``workers`` ``dask worker`` processes on 127.0.0.1; yields the address."""
+    from dask.distributed import Client
+
+    dask = Path(sys.executable).with_name("dask")
+    sched_file = folder / "scheduler.json"
+    procs = [subprocess.Popen([str(dask), "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard", "--scheduler-file", str(sched_file)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]  # fmt: skip
+    try:
+        deadline = time.monotonic() + 60
+        while not sched_file.exists() or not sched_file.read_text().strip():
+            if time.monotonic() > deadline or procs[0].poll() is not None:
+                raise RuntimeError("dask scheduler did not start")
+            time.sleep(0.2)
+        time.sleep(0.2)
+        address = json.loads(sched_file.read_text())["address"]
+        for _ in range(workers):
+            procs.append(subprocess.Popen([str(dask), "worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--nworkers", "1", "--no-dashboard"],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))  # fmt: skip
+        with Client(address) as client:
+            client.wait_for_workers(workers, timeout=120)
+        yield address
+        with Client(address) as client:
+            client.shutdown()
+    finally:
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
 
 
 def main() -> None:
@@ -39,6 +79,7 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=8)
     ap.add_argument("--duration", type=float, default=600.0, help="scenario.duration_s of every run [s]")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--external", type=int, default=0, metavar="W", help="also through a dask scheduler with W workers on 127.0.0.1")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     args = ap.parse_args()
 
@@ -46,19 +87,27 @@ def main() -> None:
     load_before = os.getloadavg()
     timings, stats = {}, {}
     with tempfile.TemporaryDirectory(prefix="aidnav-bench-mc-") as tmp:
-        for w in args.workers:
+
+        def study(name: str, w: int, **where) -> None:
             t0 = time.perf_counter()
-            report = montecarlo_command(args.scenario, args.runs, Path(tmp) / f"w{w}", workers=w, overrides=overrides)
+            report = montecarlo_command(args.scenario, args.runs, Path(tmp) / name, overrides=overrides, **where)
             total = time.perf_counter() - t0
             cpu = sum(row["cpu_s"] for row in report["table"])
-            timings[str(w)] = {
+            timings[name] = {
                 **{k: report["cluster"][k] for k in ("startup_s", "runs_s")},
                 "total_s": total,
                 "cpu_s": cpu,
                 "cpu_share": cpu / (w * report["cluster"]["runs_s"]),
                 "runs_failed": report["runs_failed"],
+                "worker_peak_mb": max(row["worker_peak_mb"] for row in report["table"]),
             }
-            stats[w] = (report["statistics"], report["consistency"])
+            stats[name] = (report["statistics"], report["consistency"])
+
+        for w in args.workers:
+            study(str(w), w, workers=w)
+        if args.external:
+            with external_cluster(args.external, Path(tmp)) as address:
+                study(f"external-{args.external}", args.external, scheduler=address)
     out = {
         "scenario": args.scenario,
         "runs": args.runs,
@@ -67,7 +116,7 @@ def main() -> None:
         "load_before": load_before,
         "load_after": os.getloadavg(),
         "workers": timings,
-        "same_statistics": all(v == stats[args.workers[0]] for v in stats.values()),
+        "same_statistics": all(v == next(iter(stats.values())) for v in stats.values()),
     }
     if "1" in timings and "2" in timings:
         out["speedup_runs"] = timings["1"]["runs_s"] / timings["2"]["runs_s"]

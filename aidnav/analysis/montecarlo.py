@@ -38,7 +38,9 @@ of the run average, fraction of epochs inside it) and the NIS of all measurement
 runs pooled (``sum NIS / sum dim``; for a consistent filter the innovations are white, so
 ``sum NIS ~ chi2(sum dim)`` and its band is exact), when the runs record them;
 ``timing.run``: wall and CPU time of whole runs in their worker [s];
-``table``: one row per run (``run, seed, status, error, dir, wall_s, cpu_s`` and its figures);
+``table``: one row per run (``run, seed, status, error, dir, wall_s, cpu_s, worker_peak_mb`` and
+its figures; ``worker_peak_mb`` is the peak resident memory of the worker process so far, which
+stays flat over a long study when a run's memory is bounded);
 ``failures``: the failed runs with their error (their bundle holds ``FAILED.json``);
 ``cluster``: scheduler (``"local"`` or its address), worker count, ``startup_s`` (cluster
 start and connection) and ``runs_s`` (submission to the last result) wall times [s].
@@ -47,6 +49,7 @@ start and connection) and ``runs_s`` (submission to the last result) wall times 
 from __future__ import annotations
 
 import os
+import resource
 import secrets
 import sys
 import time
@@ -168,6 +171,7 @@ def run_one(cfg, run_dir: str, run: int, seed: int) -> dict:
         result.update(status="failed", error=f"{type(exc).__name__}: {exc}")
     result["run_wall_s"] = time.perf_counter() - wall0
     result["run_cpu_s"] = time.process_time() - cpu0
+    result["worker_peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     return result
 
 
@@ -230,7 +234,7 @@ def aggregate(results: Sequence[dict]) -> dict:
         timing["run"] = {m: _stats(np.array([r[f"run_{m}"] for r in timed])) for m in ("wall_s", "cpu_s")}
     table = [
         {"run": r["run"], "seed": r["seed"], "status": r["status"], "error": r["error"], "dir": r["dir"],
-         "wall_s": r.get("run_wall_s"), "cpu_s": r.get("run_cpu_s"), "figures": r["figures"]}
+         "wall_s": r.get("run_wall_s"), "cpu_s": r.get("run_cpu_s"), "worker_peak_mb": r.get("worker_peak_mb"), "figures": r["figures"]}
         for r in results
     ]  # fmt: skip
     failures = [{"run": r["run"], "seed": r["seed"], "error": r["error"], "dir": r["dir"]} for r in results if r["status"] != "ok"]
