@@ -137,7 +137,8 @@ def rts_backward(x_filt, P_filt, Phi, x_pred, P_pred, pred_nodes=None, *, cov_bl
     b = len(range(n)[cov_block])
     x_s, P_s, var_s = np.empty((N, n)), np.empty((N, b, b)), np.empty((N, n))
     x_s[-1], P_s[-1], var_s[-1] = x_filt[-1], P_filt[-1][cov_block, cov_block], np.diag(P_filt[-1])
-    _sweep(x_filt, P_filt, Phi, dict(zip(nodes.tolist(), zip(x_pred, P_pred))), x_filt[-1], P_filt[-1], cov_block, x_s, P_s, var_s)
+    with threadpool_limits(1):  # 9 ... 50 states: threaded BLAS only adds overhead
+        _sweep(x_filt, P_filt, Phi, dict(zip(nodes.tolist(), zip(x_pred, P_pred))), x_filt[-1], P_filt[-1], cov_block, x_s, P_s, var_s)
     if not (np.isfinite(x_s).all() and np.isfinite(var_s).all()):
         raise DataError("rts: expected finite smoothed moments, got non-finite values (non-finite input)")
     return x_s, P_s, var_s
@@ -151,14 +152,13 @@ def _sweep(x_filt, P_filt, Phi, pred, x_next, P_next, cov_block, x_s, P_s, var_s
     P_next`` are the smoothed moments of its last node. Rows ``0 .. L - 1`` of ``x_s, P_s,
     var_s`` receive the smoothed moments of the other nodes; returns those of node 0.
     """
-    with threadpool_limits(1):  # 9 ... 50 states: threaded BLAS only adds overhead
-        for j in range(len(Phi) - 1, -1, -1):
-            x_bar, P_bar = pred.get(j + 1, (x_filt[j + 1], P_filt[j + 1]))
-            Gt = _solve_psd(P_bar, Phi[j] @ P_filt[j])  # G^T = P_bar^-1 Phi P
-            x_next = x_filt[j] + (x_next - x_bar) @ Gt
-            P_next = P_filt[j] + Gt.T @ (P_next - P_bar) @ Gt
-            P_next = 0.5 * (P_next + P_next.T)
-            x_s[j], P_s[j], var_s[j] = x_next, P_next[cov_block, cov_block], np.diag(P_next)
+    for j in range(len(Phi) - 1, -1, -1):
+        x_bar, P_bar = pred.get(j + 1, (x_filt[j + 1], P_filt[j + 1]))
+        Gt = _solve_psd(P_bar, Phi[j] @ P_filt[j])  # G^T = P_bar^-1 Phi P
+        x_next = x_filt[j] + (x_next - x_bar) @ Gt
+        P_next = P_filt[j] + Gt.T @ (P_next - P_bar) @ Gt
+        P_next = 0.5 * (P_next + P_next.T)
+        x_s[j], P_s[j], var_s[j] = x_next, P_next[cov_block, cov_block], np.diag(P_next)
     return x_next, P_next
 
 
@@ -227,11 +227,12 @@ def rts_smooth(result: EkfResult) -> EkfResult:
     x_next, P_next = rec.x[-1], rec.posterior(N - 1)
     x_s[-1], P_nav[-1], var[-1] = x_next, P_next[_NAV, _NAV], np.diag(P_next)
     kept = rec.kept_nodes.tolist()
-    for a, b in zip(kept[-2::-1], kept[:0:-1]):  # stretch by stretch, the last first
-        P, Phi = rec.stretch(a, b)
-        pred = {b - a: (x_bar[slot[b]], rec.prior(slot[b]))} if b in slot else {}
-        rows = slice(a, b)
-        x_next, P_next = _sweep(rec.x[a : b + 1], P, Phi, pred, x_next, P_next, _NAV, x_s[rows], P_nav[rows], var[rows])
+    with threadpool_limits(1):  # 9 ... 50 states: threaded BLAS only adds overhead
+        for a, b in zip(kept[-2::-1], kept[:0:-1]):  # stretch by stretch, the last first
+            P, Phi = rec.stretch(a, b)
+            pred = {b - a: (x_bar[slot[b]], rec.prior(slot[b]))} if b in slot else {}
+            rows = slice(a, b)
+            x_next, P_next = _sweep(rec.x[a : b + 1], P, Phi, pred, x_next, P_next, _NAV, x_s[rows], P_nav[rows], var[rows])
     if not (np.isfinite(x_s).all() and np.isfinite(var).all()):
         raise DataError("rts: expected finite smoothed moments, got non-finite values (non-finite input)")
     dx = x_s - rec.x

@@ -14,7 +14,7 @@ instead
 
 Between two kept nodes there are no measurements, so the filter's covariances there are
 ``P_{j+1} = Phi_j P_j Phi_j^T + Qd_j`` (:func:`aidnav.estimation.kalman.predict`): the
-record recomputes them with the same function on the same numbers, bit for bit
+record recomputes them with the same operations on the same numbers, bit for bit
 (:meth:`SmoothingRecord.stretch`), one stretch at a time. At 0.1 s nodes, 48 states and 1 Hz
 measurements this is about 0.25 GB per hour.
 """
@@ -23,11 +23,12 @@ from __future__ import annotations
 
 from bisect import bisect_right
 from dataclasses import dataclass
+from functools import lru_cache
 
+import numba
 import numpy as np
 
 from aidnav.errors import DataError
-from aidnav.estimation.kalman import predict
 
 CHECKPOINT_NODES = 100
 """Interval of the nodes whose covariance is kept even without measurements (bounds a stretch)."""
@@ -162,12 +163,8 @@ class SmoothingRecord:
     def stretch(self, a: int, b: int) -> tuple[np.ndarray, np.ndarray]:
         """Filtered covariances ``(b - a + 1, n, n)`` of nodes ``a .. b`` and transitions
         ``(b - a, n, n)`` of the steps between them, for consecutive kept nodes ``a < b``."""
-        n = self.x.shape[1]
         Phi, Qd = self.Phi.take(a, b), self.Qd.take(a, b)
-        P = np.empty((b - a + 1, n, n))
-        P[0] = self.posterior(a)
-        for s in range(b - a - 1):  # as the filter did between its measurements
-            P[s + 1] = predict(P[s], Phi[s], Qd[s])
+        P = _propagate_each(self.posterior(a), Phi[:-1], Qd[:-1])
         P[-1] = self.posterior(b)
         return P, Phi
 
@@ -221,8 +218,26 @@ class SmoothingLog:
 
 def unpack_symmetric(upper: np.ndarray, n: int) -> np.ndarray:
     """The ``(n, n)`` symmetric matrix of its row-major upper triangle ``upper``."""
-    i, j = np.triu_indices(n)
+    i, j = _triu_indices(n)
     out = np.empty((n, n))
     out[i, j] = upper
     out[j, i] = upper
     return out
+
+
+@numba.njit(cache=True)
+def _propagate_each(P, Phi, Qd):
+    """``P`` and the covariances after each of the steps ``Phi, Qd`` (k, n, n), as (k + 2, n, n)
+    with the last left empty: the operations of :func:`aidnav.estimation.kalman.predict`, step by step."""
+    out = np.empty((Phi.shape[0] + 2, P.shape[0], P.shape[1]))
+    out[0] = P
+    for k in range(Phi.shape[0]):
+        P = Phi[k] @ P @ Phi[k].T + Qd[k]
+        P = 0.5 * (P + P.T)
+        out[k + 1] = P
+    return out
+
+
+@lru_cache(maxsize=8)
+def _triu_indices(n: int) -> tuple[np.ndarray, np.ndarray]:
+    return np.triu_indices(n)
