@@ -99,8 +99,9 @@ def test_written_file_and_consistency_bands(local_reports):
     assert "wall_s" not in report["statistics"]["ekf-normal-gravity"]
 
 
-def test_progress_bar_on_stderr(local_reports):
-    assert "montecarlo: 100%" in local_reports["stderr"] and f"{RUNS}/{RUNS}" in local_reports["stderr"]
+def test_stderr_is_quiet_off_a_terminal(local_reports):
+    """Piped, the study prints neither its progress bar nor dask's warnings."""
+    assert local_reports["stderr"] == ""
 
 
 def test_aggregate_statistics_and_failures():
