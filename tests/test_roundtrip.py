@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from aidnav.errors import ConfigError
+
 from aidnav.io.scenario import load_scenario, scenario_from_dict, scenario_to_dict
 from aidnav.pipeline import run_scenario, simulate_scenario
 
@@ -69,3 +71,57 @@ def test_a_run_on_the_exported_files_gives_the_same_estimates(simulated, tmp_pat
     # the errors against the reference track are the errors against the truth
     np.testing.assert_allclose(rec["dr_n_m"], sim["dr_n_m"], rtol=0, atol=1e-6)
     assert rec_summary["runs"]["ekf"]["rejected"] == summary["runs"]["ekf"]["rejected"]
+
+
+def test_a_reference_given_as_arrays_starts_and_scores_as_the_truth_file(simulated, tmp_path):
+    """The truth written as NumPy arrays (latitude/longitude/height, NED velocity, roll/pitch/heading)
+    starts the filter and scores it as the aidnav truth file does."""
+    from aidnav import frames
+    from aidnav.io.export import read_sensor_file
+    from aidnav.units import DEG
+
+    cfg, out, summary = simulated
+    written, _ = simulate_scenario(cfg, tmp_path / "files", "csv")
+    truth = read_sensor_file(written["truth"], "truth")
+    lat, lon, h = frames.ecef_to_geodetic(truth.r_e)
+    C_ne = np.swapaxes(frames.C_en_at(truth.r_e), 1, 2)
+    roll, pitch, heading = frames.euler_from_C_nb(C_ne @ truth.C_eb)
+    np.savez(tmp_path / "ref.npz", t=truth.t_s, llh=np.column_stack([lat / DEG, lon / DEG, h]),
+             v_ned=np.einsum("nij,nj->ni", C_ne, truth.v_e), rpy=np.column_stack([roll, pitch, heading]) / DEG)  # fmt: skip
+    files = {k: str(v) for k, v in written.items()}
+    raw = scenario_to_dict(_recorded(cfg, files, "aidnav-csv"))
+    raw["data"]["reference"] = {
+        "file": str(tmp_path / "ref.npz"), "format": "arrays", "time_column": "t",
+        "position_columns": ["llh[0]", "llh[1]", "llh[2]"], "velocity_columns": ["v_ned[0]", "v_ned[1]", "v_ned[2]"],
+        "rpy_columns": ["rpy[0]", "rpy[1]", "rpy[2]"],
+    }  # fmt: skip
+    rec_summary = run_scenario(scenario_from_dict(raw), tmp_path / "run", report=False)
+    assert rec_summary["reference"] == "track"
+    sim, rec = _arrays(out / "run" / "arrays" / "ekf.npz"), _arrays(tmp_path / "run" / "arrays" / "ekf.npz")
+    np.testing.assert_allclose(rec["r_e"], sim["r_e"], rtol=0, atol=1e-5)
+    np.testing.assert_allclose(rec["v_e"], sim["v_e"], rtol=0, atol=1e-8)
+    np.testing.assert_allclose(rec["dr_n_m"], sim["dr_n_m"], rtol=0, atol=1e-5)
+    np.testing.assert_array_equal(rec["accepted"], sim["accepted"])
+    # without angles the track cannot start a run
+    del raw["data"]["reference"]["rpy_columns"]
+    with pytest.raises(ConfigError, match=r"reference\.format: expected an aidnav truth file or arrays with rpy_columns"):
+        scenario_from_dict(raw)
+
+
+def test_reference_arrays_without_velocity_take_central_differences(tmp_path):
+    """The velocity of a reference track given without one: the central difference of the positions."""
+    from aidnav import frames
+    from aidnav.io.recorded import _reference_track
+    from aidnav.io.schema_data import ReferenceDataConfig
+
+    t = np.arange(0.0, 10.0, 0.1)
+    v_ned = np.array([3.0, -4.0, 0.5])
+    r0 = frames.geodetic_to_ecef(np.radians(45.0), np.radians(7.0), 300.0)[0]
+    r_e = r0 + np.outer(t, frames.C_en_at(r0[None])[0] @ v_ned)
+    np.savez(tmp_path / "ref.npz", t=t, xyz=r_e)
+    cfg = ReferenceDataConfig(file="ref.npz", format="arrays", time_column="t", position_columns=["xyz[0]", "xyz[1]", "xyz[2]"], position_frame="ecef-m")
+    t_ref, r, v_e, C_eb = _reference_track(cfg, tmp_path)
+    assert C_eb is None
+    np.testing.assert_array_equal(r, r_e)
+    # exact for a straight track, to the rounding of ECEF positions of 6e6 m over 0.2 s
+    np.testing.assert_allclose(v_e, np.broadcast_to(frames.C_en_at(r0[None])[0] @ v_ned, v_e.shape), rtol=0, atol=1e-7)

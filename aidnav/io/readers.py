@@ -738,8 +738,25 @@ def read_imu_arrays(path, spec: ImuLogSpec) -> tuple[ImuSamples, ImuLogInfo]:
     return _imu_from_columns(path, spec, data, names, np.arange(len(data)), "row")
 
 
-def read_fix_arrays(path, time_column: str, position_columns, position_frame: str, sigma_columns=None, sigma_m=None) -> PositionFixes:
-    """Position fixes from NumPy or HDF5 arrays chosen by name (:func:`array_columns`).
+@dataclass(frozen=True, eq=False)
+class TrackArrays:
+    """A track read from arrays (:func:`read_track_arrays`).
+
+    Attributes
+    ----------
+    t_s : (n,) epochs [s], increasing
+    r_e : (n, 3) positions [m], ECEF
+    columns : dict of str to (n, 3) ndarray
+        The other triples asked for, by the name they were asked under (None when not asked).
+    """
+
+    t_s: np.ndarray
+    r_e: np.ndarray
+    columns: dict
+
+
+def read_track_arrays(path, time_column: str, position_columns, position_frame: str, **triples) -> TrackArrays:
+    """A track from NumPy or HDF5 arrays chosen by name (:func:`array_columns`).
 
     Parameters
     ----------
@@ -750,6 +767,42 @@ def read_fix_arrays(path, time_column: str, position_columns, position_frame: st
         Latitude, longitude [deg] and ellipsoidal height [m] (``position_frame = "llh-deg"``) or
         ECEF x, y, z [m] (``"ecef-m"``).
     position_frame : {"llh-deg", "ecef-m"}
+    **triples : (str, str, str) or None
+        Further columns read by three, returned under their keyword (sigmas, velocities,
+        angles; their units are the caller's).
+
+    Raises
+    ------
+    DataError
+        What :func:`array_columns` rejects; a non-finite value; time not increasing.
+    ConfigError
+        An unknown frame.
+    """
+    path = Path(path)
+    if position_frame not in ("llh-deg", "ecef-m"):
+        raise field_error("position_frame", "one of ['llh-deg', 'ecef-m']", position_frame)
+    given = {key: list(cols) for key, cols in triples.items() if cols is not None}
+    names = [time_column, *position_columns, *(c for cols in given.values() for c in cols)]
+    a = array_columns(path, names)
+    bad = ~np.isfinite(a)
+    if bad.any():
+        r, c = np.argwhere(bad)[0]
+        raise DataError(f"{path}: row {r}, column {names[c]}: expected a finite number, got {float(a[r, c])!r}")
+    _check_increasing(path, a[:, 0], np.arange(len(a)), time_column)
+    r_e = frames.geodetic_to_ecef(a[:, 1] * DEG, a[:, 2] * DEG, a[:, 3]) if position_frame == "llh-deg" else a[:, 1:4]
+    columns = dict.fromkeys(triples)
+    for j, key in enumerate(given):
+        columns[key] = a[:, 4 + 3 * j : 7 + 3 * j]
+    return TrackArrays(a[:, 0], r_e, columns)
+
+
+def read_fix_arrays(path, time_column: str, position_columns, position_frame: str, sigma_columns=None, sigma_m=None) -> PositionFixes:
+    """Position fixes from NumPy or HDF5 arrays chosen by name (:func:`read_track_arrays`).
+
+    Parameters
+    ----------
+    path, time_column, position_columns, position_frame
+        As :func:`read_track_arrays`.
     sigma_columns : (str, str, str), optional
         One-sigma north, east, down [m] per fix.
     sigma_m : float or (3,), optional
@@ -758,28 +811,15 @@ def read_fix_arrays(path, time_column: str, position_columns, position_frame: st
     Raises
     ------
     DataError
-        What :func:`array_columns` rejects; no sigmas; a non-finite value; time not increasing.
-    ConfigError
-        An unknown frame.
+        What :func:`read_track_arrays` rejects; no sigmas.
     """
-    path = Path(path)
-    if position_frame not in ("llh-deg", "ecef-m"):
-        raise field_error("position_frame", "one of ['llh-deg', 'ecef-m']", position_frame)
-    names = [time_column, *position_columns, *(sigma_columns or ())]
-    a = array_columns(path, names)
-    bad = ~np.isfinite(a)
-    if bad.any():
-        r, c = np.argwhere(bad)[0]
-        raise DataError(f"{path}: row {r}, column {names[c]}: expected a finite number, got {float(a[r, c])!r}")
-    _check_increasing(path, a[:, 0], np.arange(len(a)), time_column)
-    r_e = frames.geodetic_to_ecef(a[:, 1] * DEG, a[:, 2] * DEG, a[:, 3]) if position_frame == "llh-deg" else a[:, 1:4]
-    if sigma_columns is not None:
-        sigma = a[:, 4:7]
-    elif sigma_m is not None:
-        sigma = np.broadcast_to(np.asarray(sigma_m, dtype=float), (len(a), 3))
-    else:
+    if sigma_columns is None and sigma_m is None:
         raise DataError(f"{path}: expected sigma_columns or sigma_m (one-sigma of the fixes [m]), got neither")
-    return PositionFixes(t_s=a[:, 0], r_e=r_e, sigma_n_m=sigma)
+    track = read_track_arrays(path, time_column, position_columns, position_frame, sigma=sigma_columns)
+    sigma = track.columns["sigma"]
+    if sigma is None:
+        sigma = np.broadcast_to(np.asarray(sigma_m, dtype=float), (len(track.t_s), 3))
+    return PositionFixes(t_s=track.t_s, r_e=track.r_e, sigma_n_m=sigma)
 
 
 # ----------------------------------------------------------------------------- RTKLIB time tags

@@ -43,7 +43,7 @@ from aidnav import frames, units
 from aidnav.errors import ConfigError, DataError, field_error
 from aidnav.ins.alignment import Alignment, GnssVelocity, coarse_alignment, given_attitude, gnss_velocity
 from aidnav.io.export import read_sensor_file
-from aidnav.io.readers import ImuLogSpec, read_fix_arrays, read_imu_arrays, read_imu_log, read_rtklib_pos
+from aidnav.io.readers import ImuLogSpec, read_fix_arrays, read_imu_arrays, read_imu_log, read_rtklib_pos, read_track_arrays
 from aidnav.io.receivers import read_nmea, read_ubx_nav_pvt
 from aidnav.io.scenario import format_validation_error
 from aidnav.io.schema_data import QUALITY_NAMES, ImuDataConfig
@@ -352,8 +352,6 @@ def _read_track(key: str, cfg, base_dir, receiver_velocity: bool = True):
         fixes = read_fix_arrays(path, cfg.time_column, cfg.position_columns, cfg.position_frame, cfg.sigma_columns, cfg.sigma_m)
         fixes = _scaled_sigmas(cfg, fixes, None)
         return fixes, gnss_velocity(fixes)
-    if key == "reference":
-        return read_sensor_file(path, "truth"), None
     fixes = _scaled_sigmas(cfg, read_sensor_file(path, "fixes"), None)
     return fixes, gnss_velocity(fixes)
 
@@ -399,27 +397,43 @@ def interpolate_track(t_ref_s, r_e, v_e, t_s) -> tuple[np.ndarray, np.ndarray, n
     return k, spline(t[k]), spline.derivative()(t[k])
 
 
+def _reference_track(cfg, base_dir) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """The ``[data.reference]`` track at its epochs: time [s], ECEF position [m] and velocity
+    [m/s], and the body-to-ECEF attitude (None for a track without one)."""
+    if cfg.format in ("rtklib-pos", "ubx"):
+        track, velocity = _read_track("reference", cfg, base_dir)
+        return track.t_s, track.r_e, np.einsum("nij,nj->ni", frames.C_en_at(track.r_e), velocity.v_n_mps), None
+    path = resolve_data_file("reference", cfg.file, base_dir)
+    if cfg.format != "arrays":
+        truth = read_sensor_file(path, "truth")
+        return truth.t_s, truth.r_e, truth.v_e, truth.C_eb
+    track = read_track_arrays(path, cfg.time_column, cfg.position_columns, cfg.position_frame, v_n_mps=cfg.velocity_columns, rpy_deg=cfg.rpy_columns)
+    C_en = frames.C_en_at(track.r_e)
+    v_n = track.columns["v_n_mps"]
+    if v_n is None:
+        v_n = gnss_velocity(PositionFixes(track.t_s, track.r_e, np.ones_like(track.r_e))).v_n_mps
+    rpy = track.columns["rpy_deg"]
+    C_eb = None if rpy is None else C_en @ frames.C_nb_from_euler(*(rpy * units.DEG).T)
+    return track.t_s, track.r_e, np.einsum("nij,nj->ni", C_en, v_n), C_eb
+
+
 def _reference(cfg, base_dir, imu: ImuSamples) -> ReferenceTrack:
-    track, velocity = _read_track("reference", cfg, base_dir)
-    if velocity is not None:  # an RTKLIB track: NED velocities at the epochs
-        v_e = np.einsum("nij,nj->ni", frames.C_en_at(track.r_e), velocity.v_n_mps)
-    else:
-        v_e = track.v_e
-    k, r, v = interpolate_track(track.t_s, track.r_e, v_e, imu.t_s)
+    t_ref, r_e, v_e, _ = _reference_track(cfg, base_dir)
+    k, r, v = interpolate_track(t_ref, r_e, v_e, imu.t_s)
     return ReferenceTrack(imu.t_s[k], k, r, v, np.asarray(cfg.lever_arm_b_m, dtype=float))
 
 
 def _reference_state(cfg, base_dir, imu: ImuSamples) -> Trajectory:
-    """The reference truth's state at the first IMU sample: position and velocity by cubic
+    """The reference track's state at the first IMU sample: position and velocity by cubic
     Hermite interpolation (:func:`interpolate_track`), attitude by spherical linear
     interpolation between the neighbouring epochs."""
-    truth = read_sensor_file(resolve_data_file("reference", cfg.file, base_dir), "truth")
+    t_ref, r_e, v_e, C_eb = _reference_track(cfg, base_dir)
     t0 = float(imu.t_s[0])
-    if not truth.t_s[0] <= t0 <= truth.t_s[-1]:
-        raise field_error("data.reference", f"a truth track covering the first IMU sample t = {t0!r} s", f"[{truth.t_s[0]!r}, {truth.t_s[-1]!r}] s", DataError)
-    _, r, v = interpolate_track(truth.t_s, truth.r_e, truth.v_e, np.array([t0]))
-    j = int(np.clip(np.searchsorted(truth.t_s, t0), 1, len(truth.t_s) - 1))
-    slerp = Slerp(truth.t_s[j - 1 : j + 1], Rotation.from_matrix(truth.C_eb[j - 1 : j + 1]))
+    if not t_ref[0] <= t0 <= t_ref[-1]:
+        raise field_error("data.reference", f"a track covering the first IMU sample t = {t0!r} s", f"[{t_ref[0]!r}, {t_ref[-1]!r}] s", DataError)
+    _, r, v = interpolate_track(t_ref, r_e, v_e, np.array([t0]))
+    j = int(np.clip(np.searchsorted(t_ref, t0), 1, len(t_ref) - 1))
+    slerp = Slerp(t_ref[j - 1 : j + 1], Rotation.from_matrix(C_eb[j - 1 : j + 1]))
     return Trajectory(np.array([t0]), r, v, slerp([t0]).as_matrix())
 
 

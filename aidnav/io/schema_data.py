@@ -16,15 +16,15 @@ Tables
     :func:`aidnav.io.recorded.uniform_clock`), an optional ``start_s`` / ``end_s`` window in
     seconds from the first sample.
 ``[data.fixes]``
-    ``file``, ``format`` (``"rtklib-pos"`` or ``"aidnav-csv"``), ``quality`` (RTKLIB
-    statuses kept), ``lever_arm_b_m`` (antenna relative to the IMU, body axes),
-    ``sigma_scale`` (factor on the file's sigmas), ``velocity`` (the velocity the alignment
-    uses: differenced fixes or the receiver's).
+    ``file``, ``format`` (RTKLIB ``.pos``, UBX, NMEA, arrays or an aidnav file), ``quality``
+    (statuses kept), ``lever_arm_b_m`` (antenna relative to the IMU, body axes), the sigma
+    scaling and floor, ``time_offset_s``, ``velocity`` (the velocity the alignment uses:
+    differenced fixes or the receiver's).
 ``[data.baro]``, ``[data.gradiometer]``
-    ``file`` and ``format = "aidnav-csv"``.
+    ``file`` and ``format`` (``"aidnav-csv"`` or ``"aidnav-hdf5"``).
 ``[data.reference]``
-    A track to score against: ``"rtklib-pos"`` (positions and velocities) or
-    ``"aidnav-csv"`` (a ``truth.csv``).
+    A track to score against: RTKLIB ``.pos`` or UBX (positions and velocities), arrays
+    (positions, optionally velocities and attitude) or an aidnav truth file.
 ``[data.alignment]``
     Parameters of :func:`aidnav.ins.alignment.coarse_alignment`.
 
@@ -97,6 +97,36 @@ class _FileTable(_Table):
     """A table naming one file (relative to the scenario file)."""
 
     file: str = Field(min_length=1)
+
+
+class _TrackTable(_FileTable):
+    """A table naming a track file, which may hold arrays (``format = "arrays"``).
+
+    Attributes
+    ----------
+    time_column, position_columns, position_frame
+        Arrays of ``format = "arrays"`` (:func:`aidnav.io.readers.read_track_arrays`): the
+        time [s] and the position (``"llh-deg"``: latitude and longitude [deg], ellipsoidal
+        height [m]; ``"ecef-m"``: ECEF [m]).
+    """
+
+    format: str
+    time_column: str | None = None
+    position_columns: Columns3 | None = None
+    position_frame: Literal["llh-deg", "ecef-m"] = "llh-deg"
+
+    _array_keys: tuple[str, ...] = ("time_column", "position_columns")
+    """The keys that name arrays (given exactly with ``format = "arrays"``)."""
+
+    def _check_arrays(self, table: str) -> None:
+        """Raise when ``format = "arrays"`` lacks a column key, or another format has one."""
+        for key in ("time_column", "position_columns"):
+            if self.format == "arrays" and getattr(self, key) is None:
+                raise field_error(f"{table}.{key}", "a value (format = 'arrays')", None)
+        if self.format != "arrays":
+            for key in self._array_keys:
+                if getattr(self, key) is not None:
+                    raise field_error(f"{table}.{key}", f"no array columns with format = {self.format!r}", getattr(self, key))
 
 
 class ImuDataConfig(_FileTable):
@@ -175,7 +205,7 @@ QUALITY_NAMES = {"fix": 1, "float": 2, "sbas": 3, "dgps": 4, "single": 5, "ppp":
 """Names of the RTKLIB solution statuses Q (UBX and NMEA statuses are mapped onto them)."""
 
 
-class FixesDataConfig(_FileTable):
+class FixesDataConfig(_TrackTable):
     """``[data.fixes]``: recorded position fixes (GNSS).
 
     The sigma of a fix is ``max(sigma_floor_m, sigma * sigma_scale * quality_sigma_scale[Q])``
@@ -208,10 +238,10 @@ class FixesDataConfig(_FileTable):
         optimistic for a car's antenna).
     date : str, optional
         UTC date ``YYYY-MM-DD`` of an NMEA log without ``RMC`` sentences.
-    time_column, position_columns, position_frame, sigma_columns
-        Arrays of ``format = "arrays"`` (:func:`aidnav.io.readers.read_fix_arrays`): the time
-        [s], the position (``"llh-deg"``: latitude and longitude [deg], ellipsoidal height [m];
-        ``"ecef-m"``: ECEF [m]) and, optionally, the NED sigmas [m] (else ``sigma_m``).
+    time_column, position_columns, position_frame
+        The arrays of ``format = "arrays"`` (:class:`_TrackTable`).
+    sigma_columns : (3,) str, optional
+        Arrays of the NED sigmas [m] (``format = "arrays"``; else ``sigma_m``).
     velocity : {"positions", "receiver"}
         Velocity the alignment takes its static window and heading from: central
         differences of the fixes (no lag), or the receiver's own (RTKLIB ``vn, ve, vu``;
@@ -220,9 +250,6 @@ class FixesDataConfig(_FileTable):
 
     format: Literal["rtklib-pos", "ubx", "nmea", "arrays", "aidnav-csv", "aidnav-hdf5"]
     quality: list[int] = [1]
-    time_column: str | None = None
-    position_columns: Columns3 | None = None
-    position_frame: Literal["llh-deg", "ecef-m"] = "llh-deg"
     sigma_columns: Columns3 | None = None
     time_offset_s: float = Field(0.0, ge=-10.0, le=10.0)
     lever_arm_b_m: Vector3 = [0.0, 0.0, 0.0]
@@ -232,6 +259,8 @@ class FixesDataConfig(_FileTable):
     sigma_floor_m: float = Field(0.0, ge=0.0, le=1000.0)
     date: str | None = None
     velocity: Literal["positions", "receiver"] = "positions"
+
+    _array_keys = ("time_column", "position_columns", "sigma_columns")
 
     @model_validator(mode="after")
     def _quality(self) -> FixesDataConfig:
@@ -244,10 +273,8 @@ class FixesDataConfig(_FileTable):
             raise field_error("fixes.sigma_m", "sigmas in (0, 1000] m", self.sigma_m)
         if self.format == "nmea" and self.sigma_m is None:
             raise field_error("fixes.sigma_m", "the fixes' sigma (NMEA GGA gives none)", None)
+        self._check_arrays("fixes")
         if self.format == "arrays":
-            for key in ("time_column", "position_columns"):
-                if getattr(self, key) is None:
-                    raise field_error(f"fixes.{key}", "a value (format = 'arrays')", None)
             if self.sigma_columns is None and self.sigma_m is None:
                 raise field_error("fixes.sigma_m", "sigma_columns or sigma_m with format = 'arrays'", None)
         if self.date is not None:
@@ -266,24 +293,47 @@ class CsvDataConfig(_FileTable):
     format: Literal["aidnav-csv", "aidnav-hdf5"] = "aidnav-csv"
 
 
-class ReferenceDataConfig(_FileTable):
+class ReferenceDataConfig(_TrackTable):
     """``[data.reference]``: the track the estimates are scored against.
 
     Attributes
     ----------
     file : str
-    format : {"rtklib-pos", "ubx", "aidnav-csv", "aidnav-hdf5"}
+    format : {"rtklib-pos", "ubx", "arrays", "aidnav-csv", "aidnav-hdf5"}
         An RTKLIB solution or a u-blox ``NAV-PVT`` log (positions and velocities; the attitude
-        is not scored), or an aidnav truth file.
+        is not scored), NumPy or HDF5 arrays (a reference INS/GNSS solution), or an aidnav
+        truth file.
     quality : list of int
         Statuses kept (``rtklib-pos`` and ``ubx``).
     lever_arm_b_m : (3,) float
         Reference point relative to the IMU, body axes [m] (the antenna of an RTK track).
+    time_column, position_columns, position_frame
+        The arrays of ``format = "arrays"`` (:class:`_TrackTable`).
+    velocity_columns : (3,) str, optional
+        Arrays of the velocity north, east, down [m/s] (``format = "arrays"``); without them
+        the velocity is the central difference of the positions.
+    rpy_columns : (3,) str, optional
+        Arrays of roll, pitch and heading [deg] of the body (``format = "arrays"``); needed
+        for ``[data.initial] source = "reference"``.
     """
 
-    format: Literal["rtklib-pos", "ubx", "aidnav-csv", "aidnav-hdf5"]
+    format: Literal["rtklib-pos", "ubx", "arrays", "aidnav-csv", "aidnav-hdf5"]
     quality: list[int] = [1]
     lever_arm_b_m: Vector3 = [0.0, 0.0, 0.0]
+    velocity_columns: Columns3 | None = None
+    rpy_columns: Columns3 | None = None
+
+    _array_keys = ("time_column", "position_columns", "velocity_columns", "rpy_columns")
+
+    @model_validator(mode="after")
+    def _arrays(self) -> ReferenceDataConfig:
+        self._check_arrays("reference")
+        return self
+
+    @property
+    def has_attitude(self) -> bool:
+        """Whether the track carries the body attitude (an aidnav truth file, or ``rpy_columns``)."""
+        return self.format in ("aidnav-csv", "aidnav-hdf5") or self.rpy_columns is not None
 
 
 class InitialConfig(_Table):
@@ -364,9 +414,9 @@ class DataConfig(_Table):
     def _initialisable(self) -> DataConfig:
         if self.initial.source in ("alignment", "attitude") and self.fixes is None:
             raise field_error("fixes", "a [data.fixes] table (the alignment needs the GNSS track)", None)
-        if self.initial.source == "reference" and (self.reference is None or self.reference.format == "rtklib-pos"):
+        if self.initial.source == "reference" and (self.reference is None or not self.reference.has_attitude):
             raise field_error(
-                "reference.format", "an aidnav truth file (with attitude) with initial.source = 'reference'",
+                "reference.format", "an aidnav truth file or arrays with rpy_columns (a track with attitude) with initial.source = 'reference'",
                 None if self.reference is None else self.reference.format,
             )  # fmt: skip
         return self
