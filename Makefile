@@ -29,8 +29,8 @@ test-all: $(STAMP) chromium
 bench: $(STAMP)
 	$(BIN)/python bench/mechanization.py
 
-# the documentation site: generated reference pages (docs/reference/, from the schema, the CLI
-# parser and the docstrings), then mkdocs into site/; open site/index.html
+# the documentation site into site/ (open site/index.html); docs/hooks.py builds the pages and
+# figures generated from the code, in the build only (nothing is written into docs/)
 DOCS_STAMP := $(VENV)/.docs-installed
 
 $(DOCS_STAMP): $(STAMP)
@@ -38,8 +38,7 @@ $(DOCS_STAMP): $(STAMP)
 	touch $(DOCS_STAMP)
 
 docs: $(DOCS_STAMP)
-	$(BIN)/python -m aidnav.io.schema_doc docs/reference --strict
 	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet --site-dir site
 
 clean:
-	rm -rf $(VENV) results .pytest_cache site docs/reference
+	rm -rf $(VENV) results .pytest_cache site

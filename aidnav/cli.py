@@ -1,22 +1,22 @@
 """The ``aidnav`` command line.
 
-::
-
-    aidnav run SCENARIO.toml --out DIR [--set KEY=VALUE ...]
-    aidnav simulate SCENARIO.toml --out DIR [--format csv|hdf5] [--set KEY=VALUE ...]
-    aidnav allan LOG [--out DIR] [--imu KEY=VALUE ...]
-    aidnav studies grafarend1979 --out DIR [--no-modern]
-    aidnav studies vertical SCENARIO.toml --out DIR [--tau S] [--set ...]
-    aidnav studies outages SCENARIO.toml --out DIR [--lengths S ...] [--gap START END] [--settle S] [--tail S] [--max-gaps N] [--set ...]
-    aidnav studies gradiometer-class SCENARIO.toml --out DIR [--scales S ...] [--target X] [--seeds N] [--workers K] [--scheduler ADDRESS] [--set ...]
-    aidnav time-offset SCENARIO.toml --out DIR [--min-speed MPS] [--window S] [--search LO HI] [--set ...]
-    aidnav report DIR
-    aidnav budget SCENARIO.toml --out DIR [--estimator NAME] [--set ...]
-    aidnav montecarlo SCENARIO.toml --runs N --out DIR [--workers K] [--scheduler ADDRESS] [--seed S] [--set ...]
+```text
+aidnav run SCENARIO.toml --out DIR [--set KEY=VALUE ...]
+aidnav simulate SCENARIO.toml --out DIR [--format csv|hdf5] [--set KEY=VALUE ...]
+aidnav allan LOG [--out DIR] [--imu KEY=VALUE ...]
+aidnav studies grafarend1979 --out DIR [--no-modern]
+aidnav studies vertical SCENARIO.toml --out DIR [--tau S] [--set ...]
+aidnav studies outages SCENARIO.toml --out DIR [--lengths S ...] [--gap START END] [--settle S] [--tail S] [--max-gaps N] [--set ...]
+aidnav studies gradiometer-class SCENARIO.toml --out DIR [--scales S ...] [--target X] [--seeds N] [--workers K] [--scheduler ADDRESS] [--set ...]
+aidnav time-offset SCENARIO.toml --out DIR [--min-speed MPS] [--window S] [--search LO HI] [--set ...]
+aidnav report DIR
+aidnav budget SCENARIO.toml --out DIR [--estimator NAME] [--set ...]
+aidnav montecarlo SCENARIO.toml --runs N --out DIR [--workers K] [--scheduler ADDRESS] [--seed S] [--set ...]
+```
 
 Each subcommand is one ``_add_<command>`` function that declares its arguments and sets its
 handler; the handler takes the parsed arguments and returns the exit status. Bad input
-(:class:`aidnav.errors.AidnavError`, or an unreadable file) ends the command with exactly one
+(``aidnav.errors.AidnavError``, or an unreadable file) ends the command with exactly one
 line ``aidnav: error: <message>`` on stderr and exit status 2, never a traceback.
 """
 

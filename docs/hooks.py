@@ -1,7 +1,11 @@
-"""mkdocs hook: copy MathJax into the built site, so its maths renders without a network.
+"""mkdocs hooks: the pages generated from the code, and offline maths.
 
-MathJax 2.7 comes from the ``jupyter-server-mathjax`` wheel (pinned in the ``docs`` extra);
-its files are located through the package metadata, without importing the package.
+* ``on_files`` adds ``reference/scenario.md`` and ``reference/cli.md``, written by
+  :mod:`aidnav.docs_gen` from the scenario schema and the argument parser (a scenario key
+  without a description fails the build), to the build; nothing is written into ``docs/``.
+* ``on_post_build`` copies MathJax 2.7 into the built site, so its maths renders without a
+  network. MathJax comes from the ``jupyter-server-mathjax`` wheel (pinned in the ``docs``
+  extra); its files are located through the package metadata, without importing the package.
 """
 
 from __future__ import annotations
@@ -9,6 +13,22 @@ from __future__ import annotations
 import importlib.metadata
 import shutil
 from pathlib import Path
+
+from mkdocs.structure.files import File
+
+from aidnav import docs_gen
+
+GENERATED_PAGES = {
+    "reference/scenario.md": lambda: docs_gen.scenario_markdown(strict=True),
+    "reference/cli.md": docs_gen.cli_markdown,
+}
+"""Pages built from the code: site path -> function returning the Markdown."""
+
+
+def on_files(files, config, **kwargs):
+    for uri, make in GENERATED_PAGES.items():
+        files.append(File.generated(config, uri, content=make()))
+    return files
 
 
 def _mathjax_dir() -> Path:

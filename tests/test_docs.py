@@ -17,18 +17,9 @@ from annotated_types import Ge, Gt, Le, Lt
 from pydantic import BaseModel, Field
 
 from aidnav.cli import build_parser
+from aidnav.docs_gen import cli_markdown, inline_markdown, scenario_markdown, text_markdown
 from aidnav.errors import ConfigError
-from aidnav.io import schema_doc
 from aidnav.io.schema import ScenarioConfig
-from aidnav.io.schema_doc import (
-    MODEL_MODULES,
-    cli_markdown,
-    conventions_markdown,
-    models_markdown,
-    rst_to_markdown,
-    scenario_markdown,
-    write_reference,
-)
 from aidnav.io.sensor_schema import PRESET_DIR
 
 REPO = Path(__file__).resolve().parents[1]
@@ -156,10 +147,10 @@ def test_strict_generation_fails_on_a_key_without_description(capsys):
     with pytest.raises(ConfigError, match=r"schema: expected a description of every key, got none for c_hz, d$"):
         scenario_markdown(strict=True, root=Tiny)
     md = scenario_markdown(root=Tiny)
-    assert "keys without a description: c_hz, d" in capsys.readouterr().err
+    assert "docs: warning: keys without a description: c_hz, d" in capsys.readouterr().err
     table = rows(sections_by_model(md)[f"{__name__}.Tiny"])
-    assert table["a_m"][3] == "Documented in the Attributes section [m]."
-    assert table["b_s"][2:] == ["> 0", "Documented by Field [s]."]
+    assert table["a_m"][3] == "Documented in the Attributes section \\[m]."
+    assert table["b_s"][2:] == ["> 0", "Documented by Field \\[s]."]
     assert table["c_hz"][3] == "" and table["d"][1] == "`4`"
 
 
@@ -192,62 +183,13 @@ def test_cli_reference_lists_every_subcommand_and_option():
     assert "| `--format` `{csv,hdf5}` | `csv` | `csv`, `hdf5` |" in simulate
 
 
-def test_rst_constructs_become_markdown():
-    doc = '''Summary line with ``code`` and :func:`~aidnav.frames.ned_to_ecef` and a <tag>.
-
-    Section
-    -------
-    Text before a literal block::
-
-        x = 1
-        y = 2
-
-    .. math::  a = b
-
-    =====  ========
-    name   meaning
-    =====  ========
-    ``a``  first,
-           wrapped
-    b      second | third
-    =====  ========
-
-    Term
-        Its definition, ``with
-        a literal`` broken over two lines.
-    * item one
-      continued
-    '''
-    md = rst_to_markdown(doc, heading="####")
-    assert md.startswith("Summary line with `code` and `ned_to_ecef` and a &lt;tag>.")
-    assert "#### Section" in md and "-------" not in md
-    assert "Text before a literal block:\n\n```text\nx = 1\ny = 2\n```" in md
-    assert "$$\na = b\n$$" in md
-    assert "| name | meaning |\n|---|---|\n| `a` | first, wrapped |\n| b | second \\| third |" in md
-    assert "Term\n:   Its definition, `with a literal` broken over two lines." in md
-    assert "* item one\n    continued" in md
-
-
-def test_models_and_conventions_pages_come_from_the_docstrings_and_design_notes():
-    models = models_markdown()
-    for _, modules in MODEL_MODULES:
-        for module in modules:
-            assert f"### `{module}`" in models
-            summary = schema_doc.module_docstring(module).splitlines()[0]
-            assert rst_to_markdown(summary).strip() in models, module
-    design = (REPO / "docs" / "design.md").read_text(encoding="utf-8")
-    signs = design.split("### Error-state signs", 1)[1].split("\n### ", 1)[0].strip()
-    conventions = conventions_markdown()
-    assert signs in conventions
-    assert "`C_ab` maps b-coordinates to a-coordinates" in conventions
-    assert "| `baro_bias` | 1 |" in conventions  # the block table of aidnav.estimation.states
-
-
-def test_write_reference_writes_every_page(tmp_path):
-    paths = write_reference(tmp_path / "reference")
-    assert sorted(p.name for p in paths) == ["cli.md", "conventions.md", "models.md", "scenario.md"]
-    assert all(p.read_text(encoding="utf-8").startswith("# ") for p in paths)
-    assert sorted(p.name for p in (tmp_path / "reference").iterdir()) == sorted(p.name for p in paths)
+def test_docstring_text_reads_as_markdown_and_stays_inside_a_table_cell():
+    assert inline_markdown("``a|b`` and :func:`~aidnav.frames.ned_to_ecef`, x | y, <tag>") == (
+        "`a|b` and `ned_to_ecef`, x \\| y, &lt;tag>"
+    )
+    assert inline_markdown("in [-90, 90] [deg]") == "in \\[-90, 90] \\[deg]"  # not a reference link
+    assert text_markdown("""A speed
+        > 0 and :mod:`aidnav.truth`.""") == "A speed\n\\> 0 and `aidnav.truth`.\n"  # no block quote
 
 
 def test_the_own_data_page_examples_are_valid_tables():

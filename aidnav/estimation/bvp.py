@@ -2,10 +2,12 @@ r"""The report's boundary-value problem of inertial navigation (section 5.2 a) a
 
 Grafarend (1979), eq. 5.2.3-5.2.6: on a non-rotating (inertial) platform the navigation
 equation ``R'' = A + G`` is discretized with Stirling's central second difference over three
-successive epochs, and gravity is carried along the path by the measured gradients::
+successive epochs, and gravity is carried along the path by the measured gradients:
 
-    (R_{i+1} - 2 R_i + R_{i-1}) / dt^2 = A_i + G_i                      i = 1 .. N-1   (5.2.5)
-    G_i = P G_{i-1} + Gamma_bar_i (R_i - P R_{i-1})                      i = 1 .. N     (5.2.4)
+```text
+(R_{i+1} - 2 R_i + R_{i-1}) / dt^2 = A_i + G_i                      i = 1 .. N-1   (5.2.5)
+G_i = P G_{i-1} + Gamma_bar_i (R_i - P R_{i-1})                      i = 1 .. N     (5.2.4)
+```
 
 where ``P = exp([omega_ie dt x])`` carries the Earth-fixed field over one step (the report
 drops it: its platform frame is inertial but the Earth's field turns in it, about 7e-4 m/s^2
@@ -22,15 +24,17 @@ points" is a *linear* system in the unknown positions ``R_0 .. R_N`` and gravita
 gradient links, known positions, known gravitation); the weighted least-squares solution and
 its covariance follow from the sparse augmented system
 
-.. math::  \begin{bmatrix} I & J \\ J^T & 0 \end{bmatrix}
-           \begin{bmatrix} r \\ x \end{bmatrix} = \begin{bmatrix} b \\ 0 \end{bmatrix},
+$$
+\begin{bmatrix} I & J \\ J^T & 0 \end{bmatrix}
+\begin{bmatrix} r \\ x \end{bmatrix} = \begin{bmatrix} b \\ 0 \end{bmatrix},
+$$
 
 (``J`` the whitened design matrix), whose condition number is that of ``J`` and not its square
 (the second-difference operator over ``N`` epochs has a condition number of order ``N^2``; the
 normal equations would square it). The ``(2, 2)`` block of its inverse is ``-(J^T J)^{-1}``.
 
 All vectors are in one inertial Cartesian frame (e.g. the ECI frame of
-:func:`aidnav.frames.C_ie`); :func:`inertial_inputs` rotates an ECEF record into it. Positions
+``aidnav.frames.C_ie``); ``inertial_inputs`` rotates an ECEF record into it. Positions
 are solved as corrections to a reference path (the straight line between the first and the
 last known position) so that no digits are lost to the 6e6 m coordinates.
 """

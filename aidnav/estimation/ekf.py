@@ -1,58 +1,57 @@
-r"""Closed-loop error-state EKF on the ECEF strapdown mechanization.
+"""Closed-loop error-state EKF on the ECEF strapdown mechanization.
 
-The INS (:class:`aidnav.ins.Strapdown`) runs at the IMU rate on compensated samples
-``(I + K_hat)^-1 (y_tilde - b_hat)``; the error state of :mod:`aidnav.estimation.states`
-is propagated with the model of :mod:`aidnav.estimation.error_model`, discretised (Taylor
+The INS (``aidnav.ins.Strapdown``) runs at the IMU rate on compensated samples
+``(I + K_hat)^-1 (y_tilde - b_hat)``; the error state of ``aidnav.estimation.states``
+is propagated with the model of ``aidnav.estimation.error_model``, discretised (Taylor
 series summed to convergence, Van Loan where it does not converge) at the covariance step,
 and corrected by
-the aids of :mod:`aidnav.estimation.aids` (position fixes, barometric heights, gradient-map
-matching, ...) through the gated Joseph-form update of :mod:`aidnav.estimation.kalman`.
+the aids of ``aidnav.estimation.aids`` (position fixes, barometric heights, gradient-map
+matching, ...) through the gated Joseph-form update of ``aidnav.estimation.kalman``.
 
-Cycle
------
+### Cycle
+
 1. *Nodes.* The covariance epochs are every ``round(covariance_step_s / dt_imu)`` IMU
-   samples, plus the sample nearest to each measurement (a measurement is processed at the
-   IMU sample closest to its time, see :mod:`~aidnav.estimation.measurements`).
+    samples, plus the sample nearest to each measurement (a measurement is processed at the
+    IMU sample closest to its time, see ``measurements``).
 2. *Propagation.* The INS runs from one measurement node to the next in one call (with a
-   body-fixed gradiometer the tensors it uses there first get ``Omega_ib_b^2`` from the
-   compensated rates, :meth:`aidnav.ins.gravity_source.BoundGravity.restore_rotation`). Each
-   covariance step between nodes uses ``F, G, Qc`` at its middle IMU sample (nominal
-   ``v_e, C_eb``, compensated ``f_b, omega_ib_b``, the WGS84 normal gravitation tensor at
-   the nominal position: the anomalous gradients, some hundred E against the normal 3000 E,
-   change the ``Gamma dr`` coupling by a few per cent), ``Phi`` and ``Qd`` by
-   :func:`~aidnav.estimation.error_model.discretize`; then ``x = Phi x``,
-   ``P = Phi P Phi^T + Qd``.
+    body-fixed gradiometer the tensors it uses there first get ``Omega_ib_b^2`` from the
+    compensated rates, ``aidnav.ins.gravity_source.BoundGravity.restore_rotation``). Each
+    covariance step between nodes uses ``F, G, Qc`` at its middle IMU sample (nominal
+    ``v_e, C_eb``, compensated ``f_b, omega_ib_b``, the WGS84 normal gravitation tensor at
+    the nominal position: the anomalous gradients, some hundred E against the normal 3000 E,
+    change the ``Gamma dr`` coupling by a few per cent), ``Phi`` and ``Qd`` by
+    ``discretize``; then ``x = Phi x``,
+    ``P = Phi P Phi^T + Qd``.
 3. *Update.* Each measurement is gated (chi-square, ``gate``) and, if accepted, applied;
-   innovation, ``S``, NIS and the decision are kept for every measurement. With
-   ``gate_reopen_after = N > 0`` the measurement of an aid that follows ``N`` consecutive
-   rejections of that aid is *re-opened*: accepted whatever its NIS, after the least
-   inflation of the navigation covariance that brings it to the gate (see
-   :class:`EkfSettings`).
+    innovation, ``S``, NIS and the decision are kept for every measurement. With
+    ``gate_reopen_after = N > 0`` the measurement of an aid that follows ``N`` consecutive
+    rejections of that aid is *re-opened*: accepted whatever its NIS, after the least
+    inflation of the navigation covariance that brings it to the gate (see
+    ``EkfSettings``).
 4. *Closed-loop reset.* The correction of every block the INS can absorb is fed back and
-   zeroed (signs of :mod:`aidnav.estimation.states`): ``r_hat -= dr``, ``v_hat -= dv``,
-   ``C_hat = Exp(psi) C_hat``; the IMU compensation takes the bias, scale and misalignment
-   corrections; the aid blocks of :data:`AID_FEEDBACK_BLOCKS` (``baro_bias``, the NHC
-   mounting, the odometer scale factor) are added to the aids' nominal values. With gradiometer gravity the integrated gravitation
-   takes its error state, ``gamma_hat -= d gamma`` (the whole error ``gamma_hat - gamma(r)``,
-   which the position reset leaves alone; without a ``gravity`` block ``gamma_hat -= Gamma
-   dr``); a field source is re-evaluated at the corrected position. The compensated samples ``k - 1`` and ``k`` the next INS step
-   starts from are recompensated.
+    zeroed (signs of ``aidnav.estimation.states``): ``r_hat -= dr``, ``v_hat -= dv``,
+    ``C_hat = Exp(psi) C_hat``; the IMU compensation takes the bias, scale and misalignment
+    corrections; the aid blocks of ``AID_FEEDBACK_BLOCKS`` (``baro_bias``, the NHC
+    mounting, the odometer scale factor) are added to the aids' nominal values. With gradiometer gravity the integrated gravitation
+    takes its error state, ``gamma_hat -= d gamma`` (the whole error ``gamma_hat - gamma(r)``,
+    which the position reset leaves alone; without a ``gravity`` block ``gamma_hat -= Gamma dr``); a field source is re-evaluated at the corrected position. The compensated samples ``k - 1`` and ``k`` the next INS step
+    starts from are recompensated.
 
-   Two blocks have no nominal quantity in the INS to absorb them and are kept in the
-   error state (open loop) instead: ``gravity`` with normal gravity (the anomaly along
-   the track; the normal-field mechanization cannot add it) and ``gradiometer_bias`` (the
-   gravity source integrates the recorded tensors). Their estimates stay in ``x``, are
-   propagated with ``Phi`` and feed the navigation part of ``x`` through ``F``; the
-   reported estimate is the nominal state corrected by the navigation part of ``x``.
+    Two blocks have no nominal quantity in the INS to absorb them and are kept in the
+    error state (open loop) instead: ``gravity`` with normal gravity (the anomaly along
+    the track; the normal-field mechanization cannot add it) and ``gradiometer_bias`` (the
+    gravity source integrates the recorded tensors). Their estimates stay in ``x``, are
+    propagated with ``Phi`` and feed the navigation part of ``x`` through ``F``; the
+    reported estimate is the nominal state corrected by the navigation part of ``x``.
 
 The nominal compensation of a Gauss-Markov sensor block decays as
 ``exp(-(t - t_c) / tau)`` from its last correction ``t_c`` (see
-:mod:`aidnav.estimation.states`); random-walk and constant compensations are held.
+``aidnav.estimation.states``); random-walk and constant compensations are held.
 
 The estimator never sees the truth: it gets the sensor records, the initial nominal state
 (with its covariance) and the error-model parameters derived from the sensor datasheets
-(:func:`settings_from_config`). Scoring (NEES) is done by the caller with
-:mod:`aidnav.analysis.consistency`.
+(``settings_from_config``). Scoring (NEES) is done by the caller with
+``aidnav.analysis.consistency``.
 """
 
 from __future__ import annotations

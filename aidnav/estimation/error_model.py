@@ -1,44 +1,50 @@
-r"""Continuous-time error model of the ECEF strapdown INS and its discretisation.
+"""Continuous-time error model of the ECEF strapdown INS and its discretisation.
 
-Mechanization (the nominal, "hat" quantities are what the INS integrates)
--------------------------------------------------------------------------
-::
+### Mechanization (the nominal, "hat" quantities are what the INS integrates)
 
-    r_e'  = v_e
-    v_e'  = C_eb f_b + gamma(r_e) - 2 Omega v_e - Omega Omega r_e
-    C_eb' = C_eb [omega_ib_b x] - Omega C_eb
+```text
+r_e'  = v_e
+v_e'  = C_eb f_b + gamma(r_e) - 2 Omega v_e - Omega Omega r_e
+C_eb' = C_eb [omega_ib_b x] - Omega C_eb
+```
 
 with ``Omega = [omega_ie_e x]`` (constant Earth rate), ``gamma`` the gravitation the INS
 uses and ``f_b``, ``omega_ib_b`` the compensated IMU outputs.
 
-Error conventions
------------------
+### Error conventions
+
 ``dr = r_hat - r``, ``dv = v_hat - v``, and the attitude error ``psi`` (ECEF axes) with
 ``C_hat_eb = (I - [psi x]) C_eb``. The IMU measures ``y_tilde = (I + K) y + b + w``
-(:mod:`aidnav.estimation.states`); the INS compensates
+(``aidnav.estimation.states``); the INS compensates
 ``y_hat = (I + K_hat)^-1 (y_tilde - b_hat)``, so to first order in the residuals
-``x_b = b - b_hat``, ``x_K = K - K_hat`` (and in ``K_hat``)::
+``x_b = b - b_hat``, ``x_K = K - K_hat`` (and in ``K_hat``):
 
-    df_b = f_hat_b - f_b         = x_ba + diag(f_b) x_sa + M(x_ma) f_b + w_a
-    dw_b = w_hat_ib_b - w_ib_b   = x_bg + diag(w_ib_b) x_sg + M(x_mg) w_ib_b + w_g
+```text
+df_b = f_hat_b - f_b         = x_ba + diag(f_b) x_sa + M(x_ma) f_b + w_a
+dw_b = w_hat_ib_b - w_ib_b   = x_bg + diag(w_ib_b) x_sg + M(x_mg) w_ib_b + w_g
+```
 
 (``x_b`` is the sum of the ``*_bias`` and ``*_bias_instability`` blocks present.)
 
-Derivation
-----------
+### Derivation
+
 *Position.* ``dr' = dv`` exactly.
 
 *Velocity.* ``C_hat f_hat = (I - [psi x]) C (f + df) = C f + [f_e x] psi + C df`` to first
 order, because ``-[psi x] f_e = f_e x psi``. The Coriolis and centrifugal terms are linear:
-``-2 Omega dv - Omega Omega dr``. With ``dgamma = gamma_hat(r_hat) - gamma(r)``::
+``-2 Omega dv - Omega Omega dr``. With ``dgamma = gamma_hat(r_hat) - gamma(r)``:
 
-    dv' = [f_e x] psi + C_eb df_b + dgamma - Omega Omega dr - 2 Omega dv,   f_e = C_eb f_b
+```text
+dv' = [f_e x] psi + C_eb df_b + dgamma - Omega Omega dr - 2 Omega dv,   f_e = C_eb f_b
+```
 
 *Attitude.* Differentiate ``C_hat = (I - Psi) C``, ``Psi = [psi x]``, and equate it with the
-mechanization of ``C_hat`` driven by ``w_hat = w + dw``::
+mechanization of ``C_hat`` driven by ``w_hat = w + dw``:
 
-    -Psi' C + (I - Psi)(C [w x] - Omega C) = (I - Psi) C [w_hat x] - Omega (I - Psi) C
-    -Psi' = C [dw x] C^T + Omega Psi - Psi Omega = [(C dw) x] + [(omega_ie x psi) x]
+```text
+-Psi' C + (I - Psi)(C [w x] - Omega C) = (I - Psi) C [w_hat x] - Omega (I - Psi) C
+-Psi' = C [dw x] C^T + Omega Psi - Psi Omega = [(C dw) x] + [(omega_ie x psi) x]
+```
 
 so ``psi' = -Omega psi - C_eb dw_b``. (With the opposite convention
 ``C_hat = (I + [psi x]) C`` both signs flip: ``dv' = -[f_e x] psi``, ``psi' = -Omega psi + C dw``.)
@@ -47,26 +53,26 @@ so ``psi' = -Omega psi - C_eb dw_b``. (With the opposite convention
 the meaning of the ``gravity`` state ``x_g`` depends on the INS gravity source:
 
 ``truth``
-    The INS evaluates the true field at ``r_hat``: ``dgamma = Gamma dr`` exactly to first
+:   The INS evaluates the true field at ``r_hat``: ``dgamma = Gamma dr`` exactly to first
     order, so ``dv'`` gets ``(Gamma - Omega Omega) dr``; a ``gravity`` block is refused.
+
 ``normal``
-    ``gamma_hat = gamma_normal(r_hat)`` while the truth has the anomaly ``dg(r)``:
+:   ``gamma_hat = gamma_normal(r_hat)`` while the truth has the anomaly ``dg(r)``:
     ``dgamma = Gamma_normal dr - dg(r) = Gamma dr + x_g``. The unmodelled anomaly seen along
-    the track is a Gauss-Markov ``x_g`` (sigma tens of mGal, ``tau = correlation length /
-    speed``; give the block ``correlation_length_m`` to have ``tau`` follow the speed).
+    the track is a Gauss-Markov ``x_g`` (sigma tens of mGal, ``tau = correlation length / speed``; give the block ``correlation_length_m`` to have ``tau`` follow the speed).
+
 ``gradiometer``
-    ``gamma_hat`` is integrated along the INS path from the tensor measured on the true
+:   ``gamma_hat`` is integrated along the INS path from the tensor measured on the true
     path, ``Gamma_tilde = Gamma(r) + dGamma`` (noise ``n`` and bias ``B``):
     ``gamma_hat' = Gamma_tilde v_hat``, while ``gamma(r)' = Gamma(r) v``. The state is the
     whole gravitation error ``x_g = dgamma = gamma_hat - gamma(r)``::
 
-        dgamma' = Gamma dv + dGamma v_hat,     dv' = ... + dgamma - Omega Omega dr
+    dgamma' = Gamma dv + dGamma v_hat,     dv' = ... + dgamma - Omega Omega dr
 
     exact to first order: ``dv'`` has no ``Gamma dr`` (the INS never evaluates a field at
     ``r_hat``); the position error feeds back only through the velocity, so integrated
     gravity does not stabilise the vertical channel (the report's ``dG = Gamma dR`` for a
-    constant tensor). (Writing instead ``dgamma = Gamma dr + eps`` with ``eps = gamma_hat -
-    gamma(r_hat)`` needs ``eps' = dGamma v_hat - ((d Gamma / d r) dr) v_hat``: the tensor
+    constant tensor). (Writing instead ``dgamma = Gamma dr + eps`` with ``eps = gamma_hat - gamma(r_hat)`` needs ``eps' = dGamma v_hat - ((d Gamma / d r) dr) v_hat``: the tensor
     turns at ``v / R`` in ECEF and the anomalies change along the track, a first-order term
     that over an hour of free-inertial flight changes the position error by per cents to tens
     of per cent.) Without a ``gravity`` block the model takes ``dgamma = Gamma dr``, as for
@@ -79,29 +85,29 @@ the meaning of the ``gravity`` state ``x_g`` depends on the INS gravity source:
     start, so independent of the initial position error). With normal
     gravity a ``gradiometer_bias`` block has no coupling here: it follows its own process
     model and enters only the gradient-map measurement
-    (:func:`aidnav.estimation.measurements.gradient_map_match`).
+    (``aidnav.estimation.measurements.gradient_map_match``).
 
     *Body-fixed gradiometer* (``gradiometer_mounting="body"``). The INS restores the
-    rotation terms with its own rates and attitude (:class:`aidnav.ins.GradiometerGravity`):
+    rotation terms with its own rates and attitude (``aidnav.ins.GradiometerGravity``):
     ``Gamma_hat_e = C_hat_eb (D_b + dev(W_hat W_hat)) C_hat_be`` with the sensed trace-free
     tensor ``D_b = dev(Gamma_b - W W)``, ``W = [omega_ib_b x]``, ``dev`` the trace-free
     part (the trace is the free-air zero). With ``W_hat = W + [dw_b x]`` (``dw_b`` as above)
     and ``C_hat = (I - Psi) C`` to first order::
 
-        dev(W_hat W_hat) - dev(W W) = dev(W dW + dW W) = dw w^T + w dw^T - 2/3 (w . dw) I
-        C_hat Gamma_b C_hat^T - C Gamma_b C^T = Gamma_e Psi - Psi Gamma_e
+    dev(W_hat W_hat) - dev(W W) = dev(W dW + dW W) = dw w^T + w dw^T - 2/3 (w . dw) I
+    C_hat Gamma_b C_hat^T - C Gamma_b C^T = Gamma_e Psi - Psi Gamma_e
 
     so that ``dgamma'`` gains, with ``v_b = C_be v_hat`` and ``w = omega_ib_b``::
 
-        dgamma' += C_eb M dw_b + ([(Gamma_e v) x] - Gamma_e [v x]) psi
-        M = (w . v_b) I + w v_b^T - 2/3 v_b w^T
+    dgamma' += C_eb M dw_b + ([(Gamma_e v) x] - Gamma_e [v x]) psi
+    M = (w . v_b) I + w v_b^T - 2/3 v_b w^T
 
     The gyro blocks (bias, instability, scale, misalignment) enter ``dgamma`` through the
     same ``dw_b`` as ``psi``, and so does the gyro white noise: the columns ``gyro.x..z``
     drive both, which correlates them. The restoration takes point samples of the rate
     at the gradiometer instants; their noise is that white noise plus an independent
     part, the columns ``gyro_sampling.x..z`` of density
-    :func:`sampled_rate_noise_density`. (``psi`` also turns the gradiometer's own errors,
+    ``sampled_rate_noise_density``. (``psi`` also turns the gradiometer's own errors,
     a second-order term.)
 
 *Sensor blocks* follow their own process models (constant, random walk, Gauss-Markov).
@@ -110,13 +116,13 @@ The model neglects products of residuals with each other, with ``K_hat`` and wit
 ``psi`` (first-order EKF); for normal gravity (and for gradiometer gravity without a
 ``gravity`` block) also the change of ``Gamma`` along the track within ``Gamma dr``.
 
-Discretisation
---------------
-:func:`discretize` computes ``Phi = exp(F dt)`` and
+### Discretisation
+
+``discretize`` computes ``Phi = exp(F dt)`` and
 ``Qd = integral_0^dt Phi(s) G Qc G^T Phi(s)^T ds`` either exactly by Van Loan's
 method (``scipy.linalg.expm`` of the block matrix ``[[-F, G Qc G^T], [0, F^T]] dt``)
 or by its Taylor series summed to convergence (Van Loan where it does not converge),
-which is several times faster; see :func:`discretize`.
+which is several times faster; see ``discretize``.
 """
 
 from __future__ import annotations

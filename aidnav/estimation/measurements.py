@@ -1,50 +1,52 @@
 """Measurement models of the error-state EKF: position fixes, barometric height, gradient-map matching.
 
 Each model turns one measurement and the nominal (INS) state into the linear error
-measurement of :mod:`aidnav.estimation.kalman`: ``z = predicted - measured = H x + v``,
-``v ~ N(0, R)``, with the error state ``x`` of :mod:`aidnav.estimation.states`
+measurement of ``aidnav.estimation.kalman``: ``z = predicted - measured = H x + v``,
+``v ~ N(0, R)``, with the error state ``x`` of ``aidnav.estimation.states``
 (``dr = r_hat - r`` in ECEF; a sensor block is the error *not yet compensated*).
 
-Time alignment
---------------
+### Time alignment
+
 A measurement taken at ``t`` is processed at the IMU sample ``t_k`` nearest to it; the
 nominal position is carried to the measurement time with the nominal velocity,
 ``r_hat(t) = r_hat_k + v_hat_k (t - t_k)``. The error of that extrapolation is second order
 (``a dt^2 / 2``: 1 mm for 0.01 s at 20 m/s^2), and ``dr(t) = dr_k + dv_k dt`` is
 approximated by ``dr_k`` (``dv dt``, sub-millimetre), so ``H`` keeps only the position block.
 
-Position fix
-------------
+### Position fix
+
 The fix is of the antenna at the lever arm ``l_b`` (body axes) from the navigation point:
 ``r_fix = r + C_eb l_b + C_en n_n`` with ``n_n ~ N(0, diag(sigma_n^2))`` in the local
 north-east-down frame of the fix. The prediction is ``r_hat(t) + C_hat_eb l_b``, and with
-``C_hat = (I - [psi x]) C`` (:mod:`aidnav.estimation.error_model`)
+``C_hat = (I - [psi x]) C`` (``aidnav.estimation.error_model``)
 ``C_hat l - C l = -psi x (C l) = [(C l) x] psi``, so ``z = r_hat(t) + C_hat l - r_fix``,
 ``H = [I 0 [l_e x] ...]`` (``l_e = C_hat_eb l_b``) and
 ``R = C_en diag(sigma_n^2) C_ne`` (the NED variances rotated to ECEF). A zero lever arm
 (the default) gives ``H = [I 0 0 ...]``.
 
-Barometric height
------------------
+### Barometric height
+
 ``h_baro = h(r) + b + w``. The nominal prediction is ``h(r_hat(t)) + b_hat``, so
 ``z = h(r_hat) + b_hat - h_baro = u^T dr - x_b - w`` to first order, where
 ``u = d h / d r_e`` is the unit ellipsoid normal (local up) at ``r_hat`` (the gradient of the
 geodetic height is exactly the normal through the point) and ``x_b = b - b_hat`` the
 ``baro_bias`` state. Without a ``baro_bias`` block the row has only the position part.
 
-Gradient-map matching
----------------------
-The gradiometer's tensors, freed of the rotation terms exactly as the gradiometer gravity
-source does it (:class:`aidnav.ins.GradiometerGravity`: symmetric part, plus ``Omega_ib^2``
-from the gyros for a body-fixed unit), are averaged over windows of ``window_s``
-(:func:`gradient_windows`) in their carrier frame c (ECI for a stabilised unit; for a
-body-fixed unit the body axes at the window's mean time ``t``, each sample rotated there
-with the gyro-integrated attitude change, :class:`GyroAttitude`); the window's mean tensor
-``T_c`` is time-tagged with ``t``. It is compared with the map (:class:`aidnav.gravity.gradient_map.GradientMap`)
-at the nominal position::
+### Gradient-map matching
 
-    z = P(Gamma_map(r_hat(t))) - P(C_hat_ec T_c C_hat_ce)
-      = P(dGamma/dr . dr) + P([psi x] Gamma - Gamma [psi x]) - P(C_em B_m C_me) + v
+The gradiometer's tensors, freed of the rotation terms exactly as the gradiometer gravity
+source does it (``aidnav.ins.GradiometerGravity``: symmetric part, plus ``Omega_ib^2``
+from the gyros for a body-fixed unit), are averaged over windows of ``window_s``
+(``gradient_windows``) in their carrier frame c (ECI for a stabilised unit; for a
+body-fixed unit the body axes at the window's mean time ``t``, each sample rotated there
+with the gyro-integrated attitude change, ``GyroAttitude``); the window's mean tensor
+``T_c`` is time-tagged with ``t``. It is compared with the map (``aidnav.gravity.gradient_map.GradientMap``)
+at the nominal position:
+
+```text
+z = P(Gamma_map(r_hat(t))) - P(C_hat_ec T_c C_hat_ce)
+  = P(dGamma/dr . dr) + P([psi x] Gamma - Gamma [psi x]) - P(C_em B_m C_me) + v
+```
 
 ``P`` takes the five independent components ``xx, xy, xz, yy, yz`` (ECEF axes) of the
 trace-free part (the tensor is symmetric and, in free air, trace-free: the sixth
@@ -53,12 +55,12 @@ body-fixed unit (``C_hat_ec = C_hat_eb(t)``; ``C_ec = C_ei(t)`` of a stabilised 
 not depend on the INS), and the ``gradiometer_bias`` columns ``-P(C_em E_c C_me)`` only if
 the layout has the block (``E_c`` the unit trace-free tensors of the components).
 ``R = L_em (S S^T / T_w) L_em^T + k sigma_map^2 L_en L_en^T``: the gradiometer white noise
-(``n = S w`` per unit time, :class:`aidnav.estimation.error_model.ErrorModelParams`)
+(``n = S w`` per unit time, ``aidnav.estimation.error_model.ErrorModelParams``)
 averaged over the window's ``T_w = n_samples / rate`` seconds, and the map error,
 ``sigma_map`` per independent NED component, each mapped to the ECEF components by the
-linear maps ``L`` of :func:`component_map`. The map error is not white along the track:
+linear maps ``L`` of ``component_map``. The map error is not white along the track:
 interpolated node errors are correlated over about one node spacing ``D``
-(:attr:`GradientMap.spacing_m`), which ``k = max(1, D / (|v| T_w))`` windows share, so its
+(``GradientMap.spacing_m``), which ``k = max(1, D / (|v| T_w))`` windows share, so its
 variance is counted ``k`` times in each of them (a correlated error averaged over ``k``
 measurements carries the information of one). Without this the filter is overconfident
 (1 E map error, 1 km nodes, 250 m/s: 7 % of the horizontal errors beyond 3 sigma instead of

@@ -1,12 +1,12 @@
-r"""Post-mission factor-graph smoother in ECEF (GTSAM 4.3): the boundary-value problem of inertial navigation.
+"""Post-mission factor-graph smoother in ECEF (GTSAM 4.3): the boundary-value problem of inertial navigation.
 
 Given the whole IMU record, aiding where it exists (position fixes, for instance only at the
 start and the end; barometric height; gravity gradients) and an initial trajectory from any
 source (free INS, EKF), estimate the trajectory, the sensor biases and the gravitation along
 the track, with covariances for every node. This module is the package's only gtsam import.
 
-Graph
------
+### Graph
+
 Nodes every ``node_interval_s`` (at IMU sample instants; a fix time moves the nearest node onto
 the IMU sample nearest to it). Variables of node ``k``: pose ``X_k`` (``C_eb``, ``r_e``: a
 ``Pose3`` in ECEF), Earth-relative velocity ``V_k`` (ECEF), IMU bias ``B_k`` (accelerometer,
@@ -15,75 +15,73 @@ nodes ``k`` and ``k + 1`` carries a gravitation variable ``G_k`` [m/s^2], ECEF, 
 gravitation at the interval midpoint.
 
 * IMU: ``CombinedImuFactorWithGravityVector(X_k, V_k, X_{k+1}, V_{k+1}, B_k, B_{k+1}, G_k)``
-  with ``omegaCoriolis`` = Earth rate; gtsam then applies ``-2 Omega v`` and ``-Omega Omega r``,
-  so ``G_k`` is the *gravitation* (not the plumb-line gravity). The bias random walk of the
-  combined factor is the IMU noise model's: random-walk density plus the Gauss-Markov
-  instability as its short-term random walk ``2 sigma^2 / tau``. Instantaneous samples are
-  turned into piecewise-constant steps by the mean of consecutive samples, the accelerometer
-  mean rotated by half the step's rotation ``exp([omega dt / 2 x])`` (gtsam rotates it with the
-  attitude at the start of the step; without this a stationary 100 Hz IMU on the rotating
-  Earth gains about 0.25 mGal, and on the manoeuvring free-inertial track the one-interval
-  velocity error of 1 s nodes is 4e-4 m/s instead of 7e-7 m/s). The gravitation enters
-  through ``G_k`` only (the factor ignores ``n_gravity`` of the params), so one params
-  object serves all intervals.
+    with ``omegaCoriolis`` = Earth rate; gtsam then applies ``-2 Omega v`` and ``-Omega Omega r``,
+    so ``G_k`` is the *gravitation* (not the plumb-line gravity). The bias random walk of the
+    combined factor is the IMU noise model's: random-walk density plus the Gauss-Markov
+    instability as its short-term random walk ``2 sigma^2 / tau``. Instantaneous samples are
+    turned into piecewise-constant steps by the mean of consecutive samples, the accelerometer
+    mean rotated by half the step's rotation ``exp([omega dt / 2 x])`` (gtsam rotates it with the
+    attitude at the start of the step; without this a stationary 100 Hz IMU on the rotating
+    Earth gains about 0.25 mGal, and on the manoeuvring free-inertial track the one-interval
+    velocity error of 1 s nodes is 4e-4 m/s instead of 7e-7 m/s). The gravitation enters
+    through ``G_k`` only (the factor ignores ``n_gravity`` of the params), so one params
+    object serves all intervals.
 * Gravitation, field mode: ``G_k = gamma(r_mid,k)``, ``r_mid,k = (r_k + r_{k+1}) / 2``,
-  linearized with the field's tensor (tie of sigma ``gravity_sigma_mps2``): a gravitation held
-  fixed per interval would drop the coupling ``delta gamma = Gamma delta r``, hence the
-  Schuler and vertical-channel error dynamics and the covariances; this tie keeps them. With
-  ``gravity_correlation_length_m`` the model's error is an anomaly correlated along the track
-  (first-order Gauss-Markov in distance, as the EKF's gravity block): ``G_k = gamma(r_mid,k) +
-  A_k`` with an anomaly variable ``A_k`` per interval and the chain ``A_{k+1} = phi_k A_k + w_k``
-  (white per interval over an anomaly correlated along 20-60 km is overconfident).
+    linearized with the field's tensor (tie of sigma ``gravity_sigma_mps2``): a gravitation held
+    fixed per interval would drop the coupling ``delta gamma = Gamma delta r``, hence the
+    Schuler and vertical-channel error dynamics and the covariances; this tie keeps them. With
+    ``gravity_correlation_length_m`` the model's error is an anomaly correlated along the track
+    (first-order Gauss-Markov in distance, as the EKF's gravity block): ``G_k = gamma(r_mid,k) + A_k`` with an anomaly variable ``A_k`` per interval and the chain ``A_{k+1} = phi_k A_k + w_k``
+    (white per interval over an anomaly correlated along 20-60 km is overconfident).
 * Gravitation, gradiometer mode: ``G_{k+1} - G_k = Gamma_k (r_mid,k+1 - r_mid,k)`` with
-  ``Gamma_k`` the measured tensor averaged over the link's time span ``[t_mid,k, t_mid,k+1]``
-  (the report's eq. 5.2.4 with the mean tensor; :class:`LinkTensors`); the
-  midpoint difference is evaluated from the current positions and linearized through
-  ``(r_mid,k+1 - r_mid,k) ~ v_{k+1} (t_mid,k+1 - t_mid,k)`` (three variables per factor). Its
-  covariance (3 x 3) is what the mean carries: the float-output noise of every sample in
-  the span rebuilt into the tensor and rotated to ECEF, for a body-fixed unit also the gyro
-  noise of the restored rotation terms, plus a floor. Gravitation known at some instants
-  (:class:`KnownGravity`, e.g. at the start and the end) is tied to the adjacent interval
-  through the mean tensor over the half interval between the node and the midpoint, the
-  noise of that mean added to the known value's. A body-fixed unit's rotation terms are
-  restored from the gyro rates less the current gyro-bias estimate at every linearization
-  (as the EKF restores them from its compensated rates), without a Jacobian with respect
-  to that bias.
+    ``Gamma_k`` the measured tensor averaged over the link's time span ``[t_mid,k, t_mid,k+1]``
+    (the report's eq. 5.2.4 with the mean tensor; ``LinkTensors``); the
+    midpoint difference is evaluated from the current positions and linearized through
+    ``(r_mid,k+1 - r_mid,k) ~ v_{k+1} (t_mid,k+1 - t_mid,k)`` (three variables per factor). Its
+    covariance (3 x 3) is what the mean carries: the float-output noise of every sample in
+    the span rebuilt into the tensor and rotated to ECEF, for a body-fixed unit also the gyro
+    noise of the restored rotation terms, plus a floor. Gravitation known at some instants
+    (``KnownGravity``, e.g. at the start and the end) is tied to the adjacent interval
+    through the mean tensor over the half interval between the node and the midpoint, the
+    noise of that mean added to the known value's. A body-fixed unit's rotation terms are
+    restored from the gyro rates less the current gyro-bias estimate at every linearization
+    (as the EKF restores them from its compensated rates), without a Jacobian with respect
+    to that bias.
 * Gradiometer bias (``SmootherParams.gradiometer_bias_sigma``): the measured tensor is
-  ``Gamma + B_e``, ``B_e = C_em B_m C_me`` with the trace-free ``B_m`` (components ``xx, xy,
-  xz, yy, yz``, instrument axes; ``C_em = C_eb C_bm`` with the current attitude for a
-  body-fixed unit, ``C_ei(t) C_im`` for a stabilised one, the rotations of
-  :func:`node_gradients`), so a link reads ``G_{k+1} - G_k = (Gamma_{k+1} - B_e,k+1) dr_mid``:
-  four variables, one more than gtsam's Python ``JacobianFactor`` takes. Each link is split
-  through an increment ``U_k``: ``G_{k+1} - G_k - U_k = 0`` (keys ``G_k, G_{k+1}, U_k``) and
-  ``U_k - (Gamma_{k+1} - B_e,k+1) dr_mid = 0`` (keys ``U_k, V_{k+1}`` and the bias), each of
-  sigma ``sigma_link / sqrt(2)``. ``U_k`` is in these two factors only, so eliminating it gives
-  back the one link of sigma ``sigma_link`` exactly (Gaussians in series: the variances add):
-  the same cost, estimate and covariances as a four-key factor, with no stiff constraint and
-  nothing rebuilt over the record (a reparametrisation ``G_k = G~_k - S_k d`` needs stiff ties
-  and the cumulative ``S_k`` of every interval before ``k``). The known-gravity ties are split
-  the same way through ``W_i = Gamma_j (r_mid - r_j)``. The bias is ``B_m,k = c + x_k``: a
-  constant ``c`` (variable ``C``, prior ``sqrt(sigma^2 - sigma_gm^2)``) plus, with
-  ``gradiometer_bias_gm_sigma``, a first-order Gauss-Markov ``x`` held constant over
-  ``gradiometer_bias_interval_s`` (variables ``D_i``, prior ``D_0 - c`` of ``sigma_gm`` and the
-  chain ``D_{i+1} - c = phi (D_i - c) + w`` on the keys ``D_i, D_{i+1}, C``): the model of
-  :mod:`aidnav.sensors.gradiometer` (constant plus Gauss-Markov output biases), not the EKF's
-  single Gauss-Markov block that forgets the constant part. Dropped in the linearisation of
-  the known-gravity ties: the position Jacobian of ``B_e (r_mid - r_j)`` (about 1e-3 of the
-  tie's sigma per metre and E). Cost on the 1 h boundary-value record (3600 nodes): about
-  +30 % run time (the constant alone, or with the Gauss-Markov part every 10 s).
+    ``Gamma + B_e``, ``B_e = C_em B_m C_me`` with the trace-free ``B_m`` (components ``xx, xy, xz, yy, yz``, instrument axes; ``C_em = C_eb C_bm`` with the current attitude for a
+    body-fixed unit, ``C_ei(t) C_im`` for a stabilised one, the rotations of
+    ``node_gradients``), so a link reads ``G_{k+1} - G_k = (Gamma_{k+1} - B_e,k+1) dr_mid``:
+    four variables, one more than gtsam's Python ``JacobianFactor`` takes. Each link is split
+    through an increment ``U_k``: ``G_{k+1} - G_k - U_k = 0`` (keys ``G_k, G_{k+1}, U_k``) and
+    ``U_k - (Gamma_{k+1} - B_e,k+1) dr_mid = 0`` (keys ``U_k, V_{k+1}`` and the bias), each of
+    sigma ``sigma_link / sqrt(2)``. ``U_k`` is in these two factors only, so eliminating it gives
+    back the one link of sigma ``sigma_link`` exactly (Gaussians in series: the variances add):
+    the same cost, estimate and covariances as a four-key factor, with no stiff constraint and
+    nothing rebuilt over the record (a reparametrisation ``G_k = G~_k - S_k d`` needs stiff ties
+    and the cumulative ``S_k`` of every interval before ``k``). The known-gravity ties are split
+    the same way through ``W_i = Gamma_j (r_mid - r_j)``. The bias is ``B_m,k = c + x_k``: a
+    constant ``c`` (variable ``C``, prior ``sqrt(sigma^2 - sigma_gm^2)``) plus, with
+    ``gradiometer_bias_gm_sigma``, a first-order Gauss-Markov ``x`` held constant over
+    ``gradiometer_bias_interval_s`` (variables ``D_i``, prior ``D_0 - c`` of ``sigma_gm`` and the
+    chain ``D_{i+1} - c = phi (D_i - c) + w`` on the keys ``D_i, D_{i+1}, C``): the model of
+    ``aidnav.sensors.gradiometer`` (constant plus Gauss-Markov output biases), not the EKF's
+    single Gauss-Markov block that forgets the constant part. Dropped in the linearisation of
+    the known-gravity ties: the position Jacobian of ``B_e (r_mid - r_j)`` (about 1e-3 of the
+    tie's sigma per metre and E). Cost on the 1 h boundary-value record (3600 nodes): about
+    +30 % run time (the constant alone, or with the Gauss-Markov part every 10 s).
 * Fixes: ``r_fix = r_k + v_k dt + a_k dt^2 / 2`` at the node nearest the fix (``dt`` within
-  half an IMU step when fixes are node anchors), full NED covariance.
+    half an IMU step when fixes are node anchors), full NED covariance.
 * Baro: ``h_baro = h(r_k + v_k dt + a_k dt^2 / 2) + b_k``: only the local up direction (the
-  ellipsoid normal) is constrained; the bias is a Gauss-Markov chain over the nodes.
-* Priors (:class:`StatePrior`) at any node (the start, the end): position, velocity and
-  attitude with NED sigmas; the IMU bias prior at the first node from the IMU noise model.
+    ellipsoid normal) is constrained; the bias is a Gauss-Markov chain over the nodes.
+* Priors (``StatePrior``) at any node (the start, the end): position, velocity and
+    attitude with NED sigmas; the IMU bias prior at the first node from the IMU noise model.
 
 Accuracy: with ideal data on the manoeuvring free-inertial track the solution equals the truth
 within 5 mm over 10 min with 1 s nodes (25 mm with 2 s, 0.16 m with 5 s) and 0.6 m over 1 h
 (the position sigma is then 180 m), a small part of the noise at any IMU grade.
 
-Solver
-------
+### Solver
+
 An own Gauss-Newton loop (no Python factor inside gtsam's optimizers): gtsam linearizes the
 IMU factors, the linear factors above are appended as ``JacobianFactor`` s and the system is
 solved by multifrontal QR (``EliminateQR``: navigation-grade noise spans about 1e17 in the

@@ -1,35 +1,31 @@
 """Error-state layout of the EKF: named blocks, their process models and initial sigmas.
 
-A scenario chooses the blocks by name; :class:`StateLayout` stacks them in the given
+A scenario chooses the blocks by name; ``StateLayout`` stacks them in the given
 order (``pos``, ``vel``, ``att`` first and always present) and answers slices by name,
 the total size, component labels and the initial covariance.
 
-Blocks
-------
-=========================  ====  ========================================================
-name                       size  state (components) [unit]
-=========================  ====  ========================================================
-``pos``                    3     ``dr_e = r_hat - r`` (x, y, z), ECEF [m]
-``vel``                    3     ``dv_e = v_hat - v`` (x, y, z), ECEF [m/s]
-``att``                    3     ``psi_e``, ``C_hat_eb = (I - [psi x]) C_eb``, ECEF [rad]
-``acc_bias``               3     residual accelerometer bias, body axes [m/s^2]
-``gyro_bias``              3     residual gyro bias, body axes [rad/s]
-``acc_bias_instability``   3     second accelerometer bias term, body axes [m/s^2]
-``gyro_bias_instability``  3     second gyro bias term, body axes [rad/s]
-``acc_scale``              3     residual accelerometer scale factors [-]
-``gyro_scale``             3     residual gyro scale factors [-]
-``acc_misalignment``       6     off-diagonal accelerometer matrix terms [rad]
-``gyro_misalignment``      6     off-diagonal gyro matrix terms [rad]
-``gravity``                3     gravitation error, ECEF [m/s^2]: normal gravity the
-                                 anomaly beside ``Gamma dr``, gradiometer gravity the
-                                 whole ``gamma_hat - gamma(r)``
-``gradiometer_bias``       5     trace-free gradient bias, instrument axes [1/s^2]
-``baro_bias``              1     barometric height bias [m]
-``nhc_mounting``           2     pitch, yaw error of the body-to-vehicle mounting [rad]
-``odometer_scale``         1     odometer scale-factor error [-]
-=========================  ====  ========================================================
+### Blocks
 
-Sensor error model (:mod:`aidnav.estimation.error_model` derives the dynamics from it).
+| name | size | state (components) [unit] |
+|---|---|---|
+| ``pos`` | 3 | ``dr_e = r_hat - r`` (x, y, z), ECEF [m] |
+| ``vel`` | 3 | ``dv_e = v_hat - v`` (x, y, z), ECEF [m/s] |
+| ``att`` | 3 | ``psi_e``, ``C_hat_eb = (I - [psi x]) C_eb``, ECEF [rad] |
+| ``acc_bias`` | 3 | residual accelerometer bias, body axes [m/s^2] |
+| ``gyro_bias`` | 3 | residual gyro bias, body axes [rad/s] |
+| ``acc_bias_instability`` | 3 | second accelerometer bias term, body axes [m/s^2] |
+| ``gyro_bias_instability`` | 3 | second gyro bias term, body axes [rad/s] |
+| ``acc_scale`` | 3 | residual accelerometer scale factors [-] |
+| ``gyro_scale`` | 3 | residual gyro scale factors [-] |
+| ``acc_misalignment`` | 6 | off-diagonal accelerometer matrix terms [rad] |
+| ``gyro_misalignment`` | 6 | off-diagonal gyro matrix terms [rad] |
+| ``gravity`` | 3 | gravitation error, ECEF [m/s^2]: normal gravity the anomaly beside ``Gamma dr``, gradiometer gravity the whole ``gamma_hat - gamma(r)`` |
+| ``gradiometer_bias`` | 5 | trace-free gradient bias, instrument axes [1/s^2] |
+| ``baro_bias`` | 1 | barometric height bias [m] |
+| ``nhc_mounting`` | 2 | pitch, yaw error of the body-to-vehicle mounting [rad] |
+| ``odometer_scale`` | 1 | odometer scale-factor error [-] |
+
+Sensor error model (``aidnav.estimation.error_model`` derives the dynamics from it).
 Each triad measures ``y_tilde = (I + K) y + b + w`` with ``K = diag(s) + M``: the scale
 factors ``s`` on the diagonal and the misalignment ``M`` off the diagonal, a general
 (non-symmetric) matrix that holds both the non-orthogonality of the sensitive axes and
@@ -38,13 +34,15 @@ scale factors are its eq. 7.1.13). ``M`` is stored row-major without its diagona
 components ``xy, xz, yx, yz, zx, zy`` where ``M_xy`` is the response of the x sensor to
 the y axis. The full 3x3 matrix ``K`` of a triad is therefore the pair
 ``*_scale`` + ``*_misalignment`` (3 + 6 = 9 states); there is no separate "full matrix"
-block, so no state can be declared twice. The 33-state pyins-like layout is::
+block, so no state can be declared twice. The 33-state pyins-like layout is:
 
-    pos vel att acc_bias gyro_bias acc_scale gyro_scale acc_misalignment gyro_misalignment
-     3   3   3     3         3         3         3             6                 6
+```text
+pos vel att acc_bias gyro_bias acc_scale gyro_scale acc_misalignment gyro_misalignment
+ 3   3   3     3         3         3         3             6                 6
+```
 
 A bias that is the sum of a turn-on constant, a random walk and a Gauss-Markov
-instability (as :mod:`aidnav.sensors.imu` draws it) takes two blocks: ``*_bias`` with
+instability (as ``aidnav.sensors.imu`` draws it) takes two blocks: ``*_bias`` with
 ``random_walk`` (``sigma0`` = turn-on sigma) and ``*_bias_instability`` with
 ``gauss_markov``; both enter the model exactly like one bias.
 
@@ -52,15 +50,17 @@ The gradiometer bias is the trace-free symmetric tensor (the instrument's output
 rebuilt with the Laplace condition) with the independent components
 ``xx, xy, xz, yy, yz``; ``zz = -xx - yy``.
 
-Sign conventions and closed-loop reset
---------------------------------------
+### Sign conventions and closed-loop reset
+
 Navigation blocks are *estimate minus truth*; sensor blocks are the sensor error the
 INS has not yet compensated (*truth minus compensation*). After a correction ``dx`` is
-applied the error state is zeroed (closed loop) and the nominal state takes it up::
+applied the error state is zeroed (closed loop) and the nominal state takes it up:
 
-    r_hat -= dr           v_hat -= dv           C_hat_eb = Exp(psi) C_hat_eb  (= (I + [psi x]) C_hat_eb)
-    b_hat += db           s_hat += ds           M_hat += dM
-    gravity_hat -= dgamma gradient_bias_hat += dB   baro_bias_hat += db_baro
+```text
+r_hat -= dr           v_hat -= dv           C_hat_eb = Exp(psi) C_hat_eb  (= (I + [psi x]) C_hat_eb)
+b_hat += db           s_hat += ds           M_hat += dM
+gravity_hat -= dgamma gradient_bias_hat += dB   baro_bias_hat += db_baro
+```
 
 The nominal compensation of a ``gauss_markov`` block must decay like the process,
 ``b_hat(t + dt) = exp(-dt / tau) b_hat(t)`` between corrections, so that the residual
@@ -68,21 +68,23 @@ The nominal compensation of a ``gauss_markov`` block must decay like the process
 would add ``-b_hat / tau`` to it); ``constant`` and ``random_walk`` compensations are
 held.
 
-Process models
---------------
+### Process models
+
 ``constant``
-    ``x' = 0`` (a random constant: only ``sigma0``).
+:   ``x' = 0`` (a random constant: only ``sigma0``).
+
 ``random_walk``
-    ``x' = w`` with white noise of density ``density`` [unit/sqrt(s)].
+:   ``x' = w`` with white noise of density ``density`` [unit/sqrt(s)].
+
 ``gauss_markov``
-    ``x' = -x / tau + w``, stationary standard deviation ``sigma`` and correlation time
+:   ``x' = -x / tau + w``, stationary standard deviation ``sigma`` and correlation time
     ``tau_s`` [s], or a correlation *length* ``correlation_length_m`` [m] for a spatial
     process sampled along the track (``tau = L / |v|``, computed at each step from the
     speed; a process at rest stays constant). Driving density ``sqrt(2 sigma^2 / tau)``.
 
 The navigation blocks (``pos``, ``vel``, ``att``) take only ``constant``: their dynamics
 are the navigation error equations, driven by the sensor noises of
-:class:`aidnav.estimation.error_model.ErrorModelParams`.
+``aidnav.estimation.error_model.ErrorModelParams``.
 """
 
 from __future__ import annotations

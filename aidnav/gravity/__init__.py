@@ -1,14 +1,14 @@
 """Gravity fields in ECEF, SI: WGS84 normal field, anomalous masses, gradiometry.
 
-* :class:`Field` protocol: ``gravitation(r_e) -> (n, 3)`` [m/s^2] and
-  ``gradient(r_e) -> (n, 3, 3)`` [1/s^2] at ECEF points, ``packed()`` for numba code.
-* :class:`NormalField` (WGS84, closed form), :class:`PointMasses`, :class:`Prisms`,
-  sums with :class:`FieldSum` or ``a + b``.
-* Plumb line in the rotating frame: :func:`gravity`, :func:`gravity_tensor`.
-* Numba-callable evaluation: :func:`gravitation_at`, :func:`gradient_at` on a
-  :class:`PackedField`.
-* Gradiometry: :func:`integrate_step`, :func:`integrate_gradients`.
-* Geodetic outputs: :func:`disturbance` (deflections of the vertical, gravity disturbance).
+* ``Field`` protocol: ``gravitation(r_e) -> (n, 3)`` [m/s^2] and
+    ``gradient(r_e) -> (n, 3, 3)`` [1/s^2] at ECEF points, ``packed()`` for numba code.
+* ``NormalField`` (WGS84, closed form), ``PointMasses``, ``Prisms``,
+    sums with ``FieldSum`` or ``a + b``.
+* Plumb line in the rotating frame: ``gravity``, ``gravity_tensor``.
+* Numba-callable evaluation: ``gravitation_at``, ``gradient_at`` on a
+    ``PackedField``.
+* Gradiometry: ``integrate_step``, ``integrate_gradients``.
+* Geodetic outputs: ``disturbance`` (deflections of the vertical, gravity disturbance).
 """
 
 from aidnav.gravity.anomalies import PointMasses, Prisms

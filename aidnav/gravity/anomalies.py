@@ -6,11 +6,11 @@ potential ``V = G m / d`` (attraction, the same sign as our gravitation ``gamma`
 ``V``.
 
 * Point masses: the kernel holds in any Cartesian frame, so it is evaluated in ECEF
-  directly (choclo's e, n, u arguments receive x, y, z).
+    directly (choclo's e, n, u arguments receive x, y, z).
 * Prisms: each prism is a box in the local ENU frame whose origin is the ellipsoid point
-  ``(lat, lon, 0)``; the observation point is rotated into that frame, choclo evaluates
-  the vector and tensor there and they are rotated back, ``gamma_e = C gamma_enu``,
-  ``Gamma_e = C Gamma_enu C^T`` with ``C = C_e_enu``.
+    ``(lat, lon, 0)``; the observation point is rotated into that frame, choclo evaluates
+    the vector and tensor there and they are rotated back, ``gamma_e = C gamma_enu``,
+    ``Gamma_e = C Gamma_enu C^T`` with ``C = C_e_enu``.
 
 Densities and masses may be negative (mass deficits). The fields are singular at a point
 mass and on the faces and edges of a prism; inside a prism the tensor has the trace

@@ -4,13 +4,12 @@ Starting from a known gravitation ``gamma_0`` at ``r_0``, the gradients ``Gamma_
 measured at the points ``r_i`` of a path propagate the gravitation:
 
 * first order, the 1979 report's eq. 5.2.4 (*report mode*):
-  ``gamma_i = gamma_{i-1} + Gamma_{i-1} (r_i - r_{i-1})``. Its local error is
-  ``-(1/2) dGamma dr``, second order in the step, and it does not average out on a
-  closed path: on a 15 km loop flown at 250 m/s and sampled at 1 Hz it builds up mGal
-  within an hour;
-* trapezoid (the default): ``gamma_i = gamma_{i-1} + (1/2)(Gamma_{i-1} + Gamma_i)
-  (r_i - r_{i-1})``, exact for gradients linear along each step (local error third
-  order), microgal on the same loop.
+    ``gamma_i = gamma_{i-1} + Gamma_{i-1} (r_i - r_{i-1})``. Its local error is
+    ``-(1/2) dGamma dr``, second order in the step, and it does not average out on a
+    closed path: on a 15 km loop flown at 250 m/s and sampled at 1 Hz it builds up mGal
+    within an hour;
+* trapezoid (the default): ``gamma_i = gamma_{i-1} + (1/2)(Gamma_{i-1} + Gamma_i) (r_i - r_{i-1})``, exact for gradients linear along each step (local error third
+    order), microgal on the same loop.
 
 Both are frame-free: use any one Cartesian frame for all of ``gamma``, ``Gamma`` and
 ``r`` (ECEF here). The integration does not remove the vertical instability: a position

@@ -2,19 +2,19 @@ r"""WGS84 normal gravitation: the level ellipsoid's potential as a closed-form z
 
 The normal gravitational potential (no centrifugal term) of the WGS84 level ellipsoid is
 
-.. math::
-
-    V(r, z) = \frac{GM}{r}\Big[1 - \sum_{n=1}^{N} J_{2n}\Big(\frac{a}{r}\Big)^{2n}
-              P_{2n}\Big(\frac{z}{r}\Big)\Big],
+$$
+V(r, z) = \frac{GM}{r}\Big[1 - \sum_{n=1}^{N} J_{2n}\Big(\frac{a}{r}\Big)^{2n}
+          P_{2n}\Big(\frac{z}{r}\Big)\Big],
+$$
 
 with the even zonal coefficients of the level ellipsoid in closed form from its four
 defining constants ``a, f, GM, omega`` (Heiskanen & Moritz 1967, eq. 2-92; Moritz 1980,
 *Geodetic Reference System 1980*):
 
-.. math::
-
-    J_2 = \frac{e^2}{3}\Big(1 - \frac{2}{15}\frac{m e'}{q_0}\Big),\qquad
-    J_{2n} = (-1)^{n+1}\frac{3 e^{2n}}{(2n+1)(2n+3)}\Big(1 - n + 5n\frac{J_2}{e^2}\Big),
+$$
+J_2 = \frac{e^2}{3}\Big(1 - \frac{2}{15}\frac{m e'}{q_0}\Big),\qquad
+J_{2n} = (-1)^{n+1}\frac{3 e^{2n}}{(2n+1)(2n+3)}\Big(1 - n + 5n\frac{J_2}{e^2}\Big),
+$$
 
 ``m = omega^2 a^2 b / GM`` and ``q_0`` the Legendre function of the second kind on the
 ellipsoid. The series converges outside the focal disk; with ``N = 5`` (J2...J10) its
@@ -23,11 +23,11 @@ truncation is below 1e-13 m/s^2 from the Earth's surface up, far under 1 uGal.
 Writing ``V`` as a sum of monomials ``c z^p r^{-q}`` (``r = |r_e|``) gives the gradient
 and the Hessian analytically:
 
-.. math::
-
-    \gamma_i = V_r \hat r_i + V_z \delta_{i3},\qquad
-    \Gamma_{ij} = V_{rr}\hat r_i \hat r_j + \frac{V_r}{r}(\delta_{ij} - \hat r_i \hat r_j)
-                 + V_{rz}(\hat r_i\delta_{j3} + \hat r_j\delta_{i3}) + V_{zz}\delta_{i3}\delta_{j3},
+$$
+\gamma_i = V_r \hat r_i + V_z \delta_{i3},\qquad
+\Gamma_{ij} = V_{rr}\hat r_i \hat r_j + \frac{V_r}{r}(\delta_{ij} - \hat r_i \hat r_j)
+             + V_{rz}(\hat r_i\delta_{j3} + \hat r_j\delta_{i3}) + V_{zz}\delta_{i3}\delta_{j3},
+$$
 
 the partial derivatives being taken with ``r`` and ``z`` as independent variables.
 """

@@ -1,10 +1,10 @@
 """ECEF strapdown inertial navigation with a pluggable gravity source.
 
 ``mechanize(imu, initial, gravity) -> Trajectory`` is the free-inertial solution over a whole
-record; :class:`Strapdown` is the chunked engine that an estimator drives (carried
-:class:`StrapdownState`, :meth:`Strapdown.propagate` over index ranges, by-products ``f_e`` and
-the gravitation used). Gravity sources: :class:`FieldGravity` (truth or normal field at the
-INS position) and :class:`GradiometerGravity` (gradients integrated along the INS path).
+record; ``Strapdown`` is the chunked engine that an estimator drives (carried
+``StrapdownState``, ``Strapdown.propagate`` over index ranges, by-products ``f_e`` and
+the gravitation used). Gravity sources: ``FieldGravity`` (truth or normal field at the
+INS position) and ``GradiometerGravity`` (gradients integrated along the INS path).
 """
 
 from aidnav.ins.gravity_source import (

@@ -2,14 +2,14 @@
 
 A source tells the mechanization which gravitation ``gamma_e(r_e)`` to use:
 
-* :class:`FieldGravity` evaluates a field at the INS's own position: the true field
-  ("truth") or :class:`aidnav.gravity.NormalField` ("normal").
-* :class:`GradiometerGravity` integrates measured gravitation gradients along the INS's own
-  computed path from a known initial gravitation (the report's eq. 5.2.4, trapezoid rule by
-  default), so its gravity error grows with the INS position error (``delta gamma = Gamma delta r``).
+* ``FieldGravity`` evaluates a field at the INS's own position: the true field
+    ("truth") or ``aidnav.gravity.NormalField`` ("normal").
+* ``GradiometerGravity`` integrates measured gravitation gradients along the INS's own
+    computed path from a known initial gravitation (the report's eq. 5.2.4, trapezoid rule by
+    default), so its gravity error grows with the INS position error (``delta gamma = Gamma delta r``).
 
-Both are frozen dataclasses. :meth:`bind` prepares the arrays the numba kernel needs for one
-IMU record; it is called by :class:`aidnav.ins.Strapdown`.
+Both are frozen dataclasses. ``bind`` prepares the arrays the numba kernel needs for one
+IMU record; it is called by ``aidnav.ins.Strapdown``.
 """
 
 from __future__ import annotations

@@ -1,20 +1,22 @@
 """ECEF strapdown mechanization at the IMU rate.
 
-Navigation equation (the report's eq. 2.11, constant Earth rate)::
+Navigation equation (the report's eq. 2.11, constant Earth rate):
 
-    d2 r_e / dt2 = C_eb f_b + gamma(r_e) - 2 Omega_ie dr_e/dt - Omega_ie Omega_ie r_e
-    dC_eb / dt   = C_eb [omega_ib_b x] - [omega_ie_e x] C_eb
+```text
+d2 r_e / dt2 = C_eb f_b + gamma(r_e) - 2 Omega_ie dr_e/dt - Omega_ie Omega_ie r_e
+dC_eb / dt   = C_eb [omega_ib_b x] - [omega_ie_e x] C_eb
+```
 
 integrated between instantaneous IMU samples, the rates and specific forces modelled within each
-step as the quadratic through the samples ``k - 1, k, k + 1`` (see :mod:`aidnav.ins._kernel`:
+step as the quadratic through the samples ``k - 1, k, k + 1`` (see ``aidnav.ins._kernel``:
 exact Earth-rate handling in a per-step inertial frame, rotation vector with the coning
 integral, Simpson specific-force and position integrals, trapezoidal gravitation with a
 predictor-corrector). With ideal data at 100 Hz on a manoeuvring 250 m/s cruise the solution
 stays within 1e-5 m of the truth for 10 min and 1e-3 m horizontally for 1 h.
 
-:class:`Strapdown` is the re-usable engine: it carries a :class:`StrapdownState` and propagates
+``Strapdown`` is the re-usable engine: it carries a ``StrapdownState`` and propagates
 it over index ranges of the record, so an estimator can correct the state (and the IMU samples)
-between chunks. :func:`mechanize` is the whole-record call on top.
+between chunks. ``mechanize`` is the whole-record call on top.
 """
 
 from __future__ import annotations

@@ -1,17 +1,17 @@
 """Barometric altimeter: error model and the ISA pressure-height relation.
 
-Error model
------------
+### Error model
+
 ``h_baro(t) = (1 + s) h(t) + b_0 + b(t) + w(t)``
 
-``h`` true height (what :class:`aidnav.records.BaroSamples` carries from the truth), ``s``
+``h`` true height (what ``aidnav.records.BaroSamples`` carries from the truth), ``s``
 scale factor (``scale_factor_ppm``), ``b_0`` constant bias (``bias_m``), ``b`` first-order
 Gauss-Markov bias of standard deviation ``bias_sigma_m`` and correlation time ``bias_tau_s``
 (weather and the unknown reference pressure: about 2 m, 1 h), stationary from the first
 sample, ``w`` white noise of standard deviation ``noise_m`` per sample (about 0.1 m).
 
-ISA troposphere (ICAO standard atmosphere, 0-11 km geopotential height)
------------------------------------------------------------------------
+### ISA troposphere (ICAO standard atmosphere, 0-11 km geopotential height)
+
 ``T(h) = T0 - L h``, ``p(h) = p0 (1 - L h / T0) ** (g0 M / (R L))``, inverted
 ``h(p) = (T0 / L) (1 - (p / p0) ** (R L / (g0 M)))``, with ``L = 0.0065 K/m``,
 ``g0 = 9.80665 m/s^2``, ``M = 0.0289644 kg/mol``, ``R = 8.31432 J/(mol K)`` (the standard's own constant). ``h`` is the

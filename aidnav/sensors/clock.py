@@ -1,13 +1,15 @@
 """Sampling clock: the instants at which a sensor really samples, against the times it tags.
 
-True and tagged times
----------------------
+### True and tagged times
+
 A sensor of nominal rate ``f`` tags its ``k``-th sample ``t_tag[k] = t0 + k / f`` (the time
 written into its record and used by every estimator). Its clock is imperfect, so the sample
-is really taken at ``t_true[k]``::
+is really taken at ``t_true[k]``:
 
-    t_true[0] = t0 + offset_s
-    t_true[k] = t_true[k-1] + 1/f + interval_bias_s + interval_jitter_s * w_k,  w_k ~ N(0, 1)
+```text
+t_true[0] = t0 + offset_s
+t_true[k] = t_true[k-1] + 1/f + interval_bias_s + interval_jitter_s * w_k,  w_k ~ N(0, 1)
+```
 
 ``interval_bias_s`` is a constant error of each interval (a rate error: the time error grows
 linearly), ``interval_jitter_s`` the standard deviation of each interval's random error (the
@@ -19,10 +21,10 @@ covariance propagation, a third of the interval itself. As a physical per-sample
 would reverse the order of samples, so it belongs to the covariance study, not here.) The pipeline evaluates the truth at ``t_true`` and stores the
 samples under ``t_tag``: the time tags carry the clock error.
 
-Monotonicity
-------------
+### Monotonicity
+
 Every true interval must stay positive: the mean interval ``1/f + interval_bias_s`` must exceed
-six jitter sigmas (else :class:`aidnav.errors.ConfigError`), and the rare draw below a
+six jitter sigmas (else ``aidnav.errors.ConfigError``), and the rare draw below a
 thousandth of the mean interval (probability below 1e-9 per sample) is clipped to it.
 """
 

@@ -1,7 +1,7 @@
 """Position fixes: the truth position sampled at fix times, with NED noise, outages and outliers.
 
-Model
------
+### Model
+
 Fix times ``t_k = t_0 + k * interval_s`` inside the truth span (``interval_s = 0``: the
 single fix ``t_0``), minus those inside an outage window ``start_s <= t < end_s`` (scenario
 time, the time scale of the truth). At each fix

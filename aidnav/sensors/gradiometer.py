@@ -1,53 +1,53 @@
 """Gravity-gradiometer error model: the MIT spherical gradiometer of the 1979 report (section 7.2).
 
-Instrument
-----------
+### Instrument
+
 Three spherical floats, named after the plane of their principal axes (XY, YZ, ZX), each
 restore their float with torques about three electronic axes. In its own frame a float
 senses (eq. 7.2.6-7.2.7, the restoring torques scaled by ``2 / Delta I`` so that an ideal
 channel reads the gradient combination itself, the sign of eq. 7.2.10 absorbed):
 
-=====  ==========================  ===========================  ==========================
-float  channel X                   channel Y                    channel Z
-=====  ==========================  ===========================  ==========================
-XY     ``G_zx + G_zy``             ``-(G_zx + G_zy)`` (unused)  ``G_yy - G_xx``
-YZ     ``G_zz - G_yy``             ``G_xy + G_xz``              ``-(G_xy + G_xz)`` (unused)
-ZX     ``-(G_yx + G_yz)``          ``G_xx - G_zz``              ``G_yx + G_yz`` (unused)
-=====  ==========================  ===========================  ==========================
+| float | channel X | channel Y | channel Z |
+|---|---|---|---|
+| XY | ``G_zx + G_zy`` | ``-(G_zx + G_zy)`` (unused) | ``G_yy - G_xx`` |
+| YZ | ``G_zz - G_yy`` | ``G_xy + G_xz`` | ``-(G_xy + G_xz)`` (unused) |
+| ZX | ``-(G_yx + G_yz)`` | ``G_xx - G_zz`` | ``G_yx + G_yz`` (unused) |
 
 The six used channels (eq. 7.2.14a,c,d,e,g,h; b,f,i repeat a combination) are the *float
-outputs* ``y`` in the order of :data:`OUTPUT_NAMES`. The three diagonal differences sum
+outputs* ``y`` in the order of ``OUTPUT_NAMES``. The three diagonal differences sum
 to zero: that sum is the redundant "closure" the report mentions, a check on the unit.
 
-Error chain (exact rotations; the report's equations are their first-order form)
----------------------------------------------------------------------------------
+### Error chain (exact rotations; the report's equations are their first-order form)
+
 1. Unit misalignment ``xi`` (eq. 7.2.19-7.2.22): the measurement-unit frame G is
-   misaligned from the instrument frame m of the ideal samples. With the report's small-angle
-   matrix ``a = C_mG = I - [xi x]`` (eq. 7.2.21), ``Gamma_m = a Gamma_G a^T`` (eq. 7.2.19),
-   so the unit senses ``Gamma_G = a^T Gamma_m a``. Here ``a = exp(-[xi x])``.
+    misaligned from the instrument frame m of the ideal samples. With the report's small-angle
+    matrix ``a = C_mG = I - [xi x]`` (eq. 7.2.21), ``Gamma_m = a Gamma_G a^T`` (eq. 7.2.19),
+    so the unit senses ``Gamma_G = a^T Gamma_m a``. Here ``a = exp(-[xi x])``.
 2. Float misalignment ``psi`` (eq. 7.2.11): float ``k`` is turned from G by ``psi_k``
-   (``psi_1, psi_2, psi_3`` about ``G_X, G_Y, G_Z``): ``Gamma_F = C_GF^T Gamma_G C_GF`` with
-   ``C_GF = exp([psi x]) = I + [psi x] + ...``, which gives the report's first-order
-   ``G^F_zx = G_zx - G_yx psi_1 + (G_xx - G_zz) psi_2 + G_zy psi_3`` (eq. 7.2.12-7.2.13).
+    (``psi_1, psi_2, psi_3`` about ``G_X, G_Y, G_Z``): ``Gamma_F = C_GF^T Gamma_G C_GF`` with
+    ``C_GF = exp([psi x]) = I + [psi x] + ...``, which gives the report's first-order
+    ``G^F_zx = G_zx - G_yx psi_1 + (G_xx - G_zz) psi_2 + G_zy psi_3`` (eq. 7.2.12-7.2.13).
 3. Electronic non-orthogonality ``theta`` (eq. 7.2.8-7.2.9): the electronic torques follow
-   from the float torques by ``M_E = T^-1 M_F`` with
+    from the float torques by ``M_E = T^-1 M_F`` with
 
-   ``T = [[1, -theta_YZ, theta_ZY], [theta_XZ, 1, -theta_ZX], [-theta_XY, theta_YX, 1]]``,
+    ``T = [[1, -theta_YZ, theta_ZY], [theta_XZ, 1, -theta_ZX], [-theta_XY, theta_YX, 1]]``,
 
-   the accelerometer-like matrix of eq. 7.1.4 (solved exactly, not to first order).
+    the accelerometer-like matrix of eq. 7.1.4 (solved exactly, not to first order).
 4. Per output ``j``: ``y_j = (1 + s_j) y_j^E + b_j + x_j(t) + w_j(t)``, scale factor ``s``
-   (error of the float's ``Delta I``), constant bias ``b``, first-order Gauss-Markov bias
-   ``x`` (``sigma``, ``tau``), white noise ``w`` of density ``q``: a sample has standard
-   deviation ``q sqrt(rate)`` (two-sided PSD ``q**2``, the convention of
-   :func:`aidnav.sensors.processes.white_noise`).
+    (error of the float's ``Delta I``), constant bias ``b``, first-order Gauss-Markov bias
+    ``x`` (``sigma``, ``tau``), white noise ``w`` of density ``q``: a sample has standard
+    deviation ``q sqrt(rate)`` (two-sided PSD ``q**2``, the convention of
+    ``aidnav.sensors.processes.white_noise``).
 
-Rebuilding the tensor (eq. 7.2.15-7.2.17)
------------------------------------------
+### Rebuilding the tensor (eq. 7.2.15-7.2.17)
+
 Six outputs of rank five plus the Laplace condition ``tr G = T`` give the symmetric tensor
-by least squares (the trace-free part from the pseudo-inverse, the trace from ``T``)::
+by least squares (the trace-free part from the pseudo-inverse, the trace from ``T``):
 
-    G_xy = (y3 - y4 - y0) / 2    G_xz = (y0 + y3 + y4) / 2    G_yz = (y0 - y3 - y4) / 2
-    G_xx = T/3 + (y5 - y1) / 3   G_yy = T/3 + (y1 - y2) / 3   G_zz = T/3 + (y2 - y5) / 3
+```text
+G_xy = (y3 - y4 - y0) / 2    G_xz = (y0 + y3 + y4) / 2    G_yz = (y0 - y3 - y4) / 2
+G_xx = T/3 + (y5 - y1) / 3   G_yy = T/3 + (y1 - y2) / 3   G_zz = T/3 + (y2 - y5) / 3
+```
 
 so white output noise of standard deviation ``sigma`` gives ``sigma sqrt(3)/2`` on an
 off-diagonal and ``sigma sqrt(2)/3`` on a diagonal component. (The report's solution,
@@ -55,16 +55,17 @@ eq. 7.2.16-7.2.18, survives only as a damaged scan whose diagonal entries read
 ``-8/3 pi k rho + 4/3 omega^2``; the split ``T/3`` per diagonal used here is the one that
 returns an error-free tensor exactly, which the tests check.)
 
-Trace (eq. 7.2.15, written for the sensed tensor of :class:`aidnav.records.GradiometerSamples`)
-    ``tr G_m = tr Gamma - tr(dOmega/dt + Omega Omega) = -4 pi G rho + 2 |omega_im|^2``.
+Trace (eq. 7.2.15, written for the sensed tensor of ``aidnav.records.GradiometerSamples``)
+:   ``tr G_m = tr Gamma - tr(dOmega/dt + Omega Omega) = -4 pi G rho + 2 |omega_im|^2``.
     A stabilised unit (``Omega_im = 0``) uses ``T = -4 pi G rho`` (``rho`` =
     ``medium_density_kg_per_m3``, 0 in free air). A body-fixed unit uses
     ``T = -4 pi G rho + 2 |omega_im|^2`` with the rate supplied by the caller (e.g. the gyro
     output, so that gyro errors enter the diagonal), or, without it, the exact trace of the
     ideal samples (an error-free rate). The report's ``2 omega^2`` with the Earth rate belongs to
     its Earth-fixed gravity tensor; a stabilised unit does not see it.
+
 Antisymmetric part
-    The floats respond to the symmetric part of ``G_m`` only, so the measured record is the
+:   The floats respond to the symmetric part of ``G_m`` only, so the measured record is the
     symmetric rebuilt tensor: the antisymmetric part ``-dOmega_im/dt`` of a body-fixed unit
     (eq. 4.8) is not sensed (the gravitation tensor, being symmetric, does not need it).
 """

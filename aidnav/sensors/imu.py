@@ -3,34 +3,46 @@ r"""Strapdown IMU error model: ideal samples in, corrupted samples and their rea
 The model is the report's section 7.1 (Grafarend 1979) written for a strapdown triad, plus
 the stochastic bias terms of current practice (IEEE Std 952 / 1293).
 
-Report equations
-----------------
+### Report equations
+
 Accelerometer non-orthogonality, eq. (7.1.4): the quasi-orthogonal accelerometer frame a is
 linked to the (actual) platform frame by six small, unequal angles
 
-.. math::  C_a^{p} = \begin{bmatrix} 1 & -\varepsilon_{XZ} & \varepsilon_{XY} \\
-           \varepsilon_{YZ} & 1 & -\varepsilon_{YX} \\ -\varepsilon_{ZY} & \varepsilon_{ZX} & 1
-           \end{bmatrix} = I + N_a .
+$$
+C_a^{p} = \begin{bmatrix} 1 & -\varepsilon_{XZ} & \varepsilon_{XY} \\
+\varepsilon_{YZ} & 1 & -\varepsilon_{YX} \\ -\varepsilon_{ZY} & \varepsilon_{ZX} & 1
+\end{bmatrix} = I + N_a .
+$$
 
 Initial (mounting) misalignment, eq. (7.1.6): ``R = I + [m×]`` with ``m = (m_X, m_Y, m_Z)``.
 Gyro non-orthogonality, eq. (7.1.8), and scale factor, eq. (7.1.9):
 
-.. math::  N_g = \begin{bmatrix} 0 & -\phi_{YZ} & \phi_{ZY} \\ \phi_{XZ} & 0 & -\phi_{ZX} \\
-           -\phi_{XY} & \phi_{YX} & 0 \end{bmatrix}, \qquad U = \operatorname{diag}(U_X, U_Y, U_Z),
+$$
+N_g = \begin{bmatrix} 0 & -\phi_{YZ} & \phi_{ZY} \\ \phi_{XZ} & 0 & -\phi_{ZX} \\
+-\phi_{XY} & \phi_{YX} & 0 \end{bmatrix}, \qquad U = \operatorname{diag}(U_X, U_Y, U_Z),
+$$
 
 whose effect on a commanded rate ω is the error rate ``(U + N_g) ω`` of eq. (7.1.10)-(7.1.11).
 The accelerometer error model, eq. (7.1.13), is the affine map
 ``A^a = (I + diag(a)) A^in + b + u``, and eq. (7.1.12)/(7.3.2)-(7.3.3) combine it, to first
 order, with the misalignment and non-orthogonality matrices.
 
-Implemented model
------------------
+### Implemented model
+
 For each sample k, with ``C_cb = exp([m×])`` the exact rotation whose first-order form is
 eq. (7.1.6) (body b to IMU case c, shared by both triads):
 
-.. math::  \tilde f_b[k] = M_a f_b[k] + b_a[k] + w_a[k], \qquad M_a = (I + S_a + N_a)\, C_{cb}
-.. math::  \tilde\omega_{ib,b}[k] = M_g \omega_{ib,b}[k] + b_g[k] + w_g[k], \qquad M_g = (I + S_g + N_g)\, C_{cb}
-.. math::  b[k] = b_0 + b_{GM}[k] + b_{RW}[k]
+$$
+\tilde f_b[k] = M_a f_b[k] + b_a[k] + w_a[k], \qquad M_a = (I + S_a + N_a)\, C_{cb}
+$$
+
+$$
+\tilde\omega_{ib,b}[k] = M_g \omega_{ib,b}[k] + b_g[k] + w_g[k], \qquad M_g = (I + S_g + N_g)\, C_{cb}
+$$
+
+$$
+b[k] = b_0 + b_{GM}[k] + b_{RW}[k]
+$$
 
 followed by quantisation with remainder carry (``processes.quantize``). As in the report's
 eq. (7.3.2)-(7.3.3), the sensing (true-to-output) map carries the matrices of eq. (7.1.4),
@@ -38,23 +50,23 @@ eq. (7.3.2)-(7.3.3), the sensing (true-to-output) map carries the matrices of eq
 convention only fixes the meaning of each angle. The platform drift of eq. (7.1.10)-(7.1.11),
 the time integral of the gyro errors, is not a sensor output: it arises in the strapdown
 mechanisation that integrates ``omega_ib_b``. Symbols and keys of
-:class:`aidnav.io.schema_imu.ImuConfig` (each error drawn from a zero-mean normal law of the
+``aidnav.io.schema_imu.ImuConfig`` (each error drawn from a zero-mean normal law of the
 configured 1-sigma, constants once per run):
 
 * ``S = diag(a_i)`` / ``U``: ``accel_scale_factor_ppm`` / ``gyro_scale_factor_ppm``
 * ``N_a`` (``ε_ij``) / ``N_g`` (``φ_ij``): ``accel_nonorthogonality_arcsec`` /
-  ``gyro_nonorthogonality_arcsec``
+    ``gyro_nonorthogonality_arcsec``
 * ``m_i`` (both triads): ``mounting_misalignment_arcsec``
 * ``b_0`` (turn-on): ``accel_bias_ug`` / ``gyro_bias_deg_per_h``
 * ``b_GM`` (σ, τ): ``accel_bias_instability_ug``, ``accel_bias_instability_tau_s`` /
-  ``gyro_bias_instability_deg_per_h``, ``gyro_bias_instability_tau_s``
+    ``gyro_bias_instability_deg_per_h``, ``gyro_bias_instability_tau_s``
 * ``b_RW`` (density): ``accel_bias_random_walk_ug_per_sqrt_h`` / ``gyro_rrw_deg_per_h_per_sqrt_h``
 * ``w`` = the report's ``u_i`` (density): ``accel_vrw_ug_per_sqrt_hz`` / ``gyro_arw_deg_per_sqrt_h``
 * output LSB: ``accel_quantization_mps2`` / ``gyro_quantization_radps``
 
 ``b_GM`` is the stationary first-order Gauss-Markov process, ``b_RW`` a random walk starting
 at 0, ``w`` white noise averaged over the sample interval (standard deviation
-``density / sqrt(dt)``); see :mod:`aidnav.sensors.processes`. The samples are instantaneous
+``density / sqrt(dt)``); see ``aidnav.sensors.processes``. The samples are instantaneous
 rates (not increments), so the white noise is the band-limited rate noise of an IMU whose
 output is the increment divided by ``dt``.
 """

@@ -1,11 +1,11 @@
 """Truth: profiles chained from segments, with exact kinematics.
 
-Build a profile with :func:`build_profile` from a :class:`Start` and a sequence of
-segments (aircraft: :class:`Level`, :class:`Turn`, :class:`Climb`, :class:`Accelerate`;
-ground vehicle: :class:`Level`, :class:`Accelerate`, :class:`RoadTurn`, :class:`Grade`,
-:class:`Static`), then ask :meth:`Profile.motion` for an :class:`aidnav.records.Motion`
-at any times. A :class:`TabulatedMotion` (waypoints, or a motion file read by
-:func:`read_motion_file`) offers the same :meth:`~TabulatedMotion.motion`.
+Build a profile with ``build_profile`` from a ``Start`` and a sequence of
+segments (aircraft: ``Level``, ``Turn``, ``Climb``, ``Accelerate``;
+ground vehicle: ``Level``, ``Accelerate``, ``RoadTurn``, ``Grade``,
+``Static``), then ask ``Profile.motion`` for an ``aidnav.records.Motion``
+at any times. A ``TabulatedMotion`` (waypoints, or a motion file read by
+``read_motion_file``) offers the same ``motion``.
 """
 
 from aidnav.truth.profiles import PATHS, Profile, build_profile

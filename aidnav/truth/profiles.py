@@ -1,18 +1,18 @@
 """Exact truth kinematics of a profile built from segments.
 
-Construction
-------------
+### Construction
+
 A profile is a chain of *pieces*; in each piece at most one of four channels changes
 along the septic smooth step ``s(x) = 35x^4 - 84x^5 + 70x^6 - 20x^7`` (zero first,
 second and third derivatives at both ends, so the chained channels are C^3):
 
-* speed along the path ``V(t)`` (:class:`~aidnav.truth.segments.Accelerate`),
-* vertical speed ``h_dot(t)`` (:class:`~aidnav.truth.segments.Climb`, :class:`~aidnav.truth.segments.Grade`),
-* bank ``phi(t)`` (:class:`~aidnav.truth.segments.Turn`),
-* yaw rate ``r(t)`` of a flat turn (:class:`~aidnav.truth.segments.RoadTurn`).
+* speed along the path ``V(t)`` (``Accelerate``),
+* vertical speed ``h_dot(t)`` (``Climb``, ``Grade``),
+* bank ``phi(t)`` (``Turn``),
+* yaw rate ``r(t)`` of a flat turn (``RoadTurn``).
 
 The heading rate is ``psi_dot = g0 tan(phi) / V + r`` (the coordinated-turn law with
-``g0`` = :data:`aidnav.units.G0`, plus the flat-turn rate); pitch is the flight-path angle
+``g0`` = ``aidnav.units.G0``, plus the flat-turn rate); pitch is the flight-path angle
 ``theta = asin(h_dot / V)``; roll is the bank. The velocity in the local-level frame l
 is ``v_l = (V cos(theta) cos(psi), V cos(theta) sin(psi), -h_dot)`` and the height is the
 closed-form integral of ``h_dot``.
@@ -20,20 +20,20 @@ closed-form integral of ``h_dot``.
 The heading is measured in one of two local-level frames (the profile's ``path``):
 
 * ``"rhumb"``: l is NED and ``psi`` the true heading, so a straight leg keeps its heading
-  (a rhumb line). Heading, geodetic latitude and longitude are integrated
-  (``lat' = v_N / (M + h)``, ``lon' = v_E / ((N + h) cos(lat))``); the path must stay
-  within :data:`MAX_ABS_LAT_RAD` of the equator.
+    (a rhumb line). Heading, geodetic latitude and longitude are integrated
+    (``lat' = v_N / (M + h)``, ``lon' = v_E / ((N + h) cos(lat))``); the path must stay
+    within ``MAX_ABS_LAT_RAD`` of the equator.
 * ``"geodesic"``: l is a wander-azimuth frame (north at the start, then carried along the
-  path without rotation about the vertical relative to the Earth) and ``psi`` the heading
-  from its x axis, so a straight leg is a geodesic of the ellipsoid (a great circle on a
-  sphere) and the heading comes from the path. The rotation ``C_el`` is integrated as a
-  quaternion, ``C_el' = C_el [omega_el_l x]`` with the horizontal transport rate
-  ``omega_el_l = J K v_l`` (``K`` the curvature of the ellipsoid in the tangent plane,
-  written without the azimuth of north); position is ``r_e = (N + h) u_e - e^2 N sin(lat) z_e``
-  with the up vector ``u_e`` from ``C_el``: nothing is singular at the poles, which a leg
-  may cross.
+    path without rotation about the vertical relative to the Earth) and ``psi`` the heading
+    from its x axis, so a straight leg is a geodesic of the ellipsoid (a great circle on a
+    sphere) and the heading comes from the path. The rotation ``C_el`` is integrated as a
+    quaternion, ``C_el' = C_el [omega_el_l x]`` with the horizontal transport rate
+    ``omega_el_l = J K v_l`` (``K`` the curvature of the ellipsoid in the tangent plane,
+    written without the azimuth of north); position is ``r_e = (N + h) u_e - e^2 N sin(lat) z_e``
+    with the up vector ``u_e`` from ``C_el``: nothing is singular at the poles, which a leg
+    may cross.
 
-Both are integrated by Chebyshev-Picard iteration (:mod:`aidnav.truth.picard`) on
+Both are integrated by Chebyshev-Picard iteration (``aidnav.truth.picard``) on
 sub-intervals of each piece, where everything is analytic: the dense output is accurate to
 rounding (about 1e-16 rad, sub-micrometre). Acceleration, angular rate and angular
 acceleration are then exact closed forms of that state:
@@ -41,7 +41,7 @@ acceleration are then exact closed forms of that state:
 with the Euler-angle rates, and their time derivatives.
 
 Beyond the last segment the vehicle goes on steadily: straight and level at its final
-speed and height (at rest if it stopped). :attr:`Profile.duration_s` says where the
+speed and height (at rest if it stopped). ``Profile.duration_s`` says where the
 segments end; that tail is integrated on demand in fixed 60 s intervals, so a value does
 not depend on which times were asked before.
 """

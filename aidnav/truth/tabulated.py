@@ -3,13 +3,13 @@
 The position is the quintic interpolating spline (not-a-knot) of the ECEF samples, so the
 velocity and the acceleration are its exact first and second derivatives (the spline is
 C^4). The attitude ``C_eb`` is the rotation spline of the attitude samples
-(:class:`scipy.spatial.transform.RotationSpline`: continuous angular rate and angular
+(``scipy.spatial.transform.RotationSpline``: continuous angular rate and angular
 acceleration, which it returns exactly). Without attitude samples the attitude is taken
 from the path: body x along the velocity, body y horizontal (no roll), z completing the
 frame (the ellipsoid normal's plane; nothing is singular at the poles); it is evaluated
-at the samples and at least every :data:`ATTITUDE_STEP_S` between them, and splined the same
+at the samples and at least every ``ATTITUDE_STEP_S`` between them, and splined the same
 way, so between those instants the body x axis may deviate from the velocity by a small
-angle. Where the vehicle is slower than :data:`STILL_SPEED_MPS` it keeps the attitude of
+angle. Where the vehicle is slower than ``STILL_SPEED_MPS`` it keeps the attitude of
 the nearest moving instant (level, north at rest everywhere).
 
 Times are taken from the first sample (``t = 0`` there); the motion ends at the last one.

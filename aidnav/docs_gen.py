@@ -1,27 +1,21 @@
-"""Reference pages of the documentation site, generated from the code so that they cannot drift.
+"""The two generated pages of the documentation site: the scenario file and the command line.
 
-``python -m aidnav.io.schema_doc OUT_DIR [--strict]`` (run by ``make docs`` before mkdocs) writes
+Both are built from the code they describe, so they cannot drift from it; the site's hook
+(``docs/hooks.py``) adds them to the mkdocs build as ``reference/scenario.md`` and
+``reference/cli.md`` (nothing is written into the source tree). The other reference pages
+render the docstrings with mkdocstrings.
 
-==================  ==========================================================================
-file                content and source
-==================  ==========================================================================
-``scenario.md``     every table and key of a scenario file: type, default, bounds, description,
-                    from the pydantic models of :mod:`aidnav.io.schema` (root
-                    :class:`~aidnav.io.schema.ScenarioConfig`); the sensor presets from
-                    ``aidnav/presets/<section>/*.toml``
-``cli.md``          every subcommand, argument and option of :func:`aidnav.cli.build_parser`
-``models.md``       the module docstrings of the physical and estimation models
-``conventions.md``  the package docstring, the error-state layout and sign convention
-==================  ==========================================================================
+* :func:`scenario_markdown`: every table and key of a scenario file (type, default, bounds,
+  description) from the pydantic models of :mod:`aidnav.io.schema` (root
+  :class:`~aidnav.io.schema.ScenarioConfig`), and the sensor presets of
+  ``aidnav/presets/<section>/*.toml``;
+* :func:`cli_markdown`: every subcommand, argument and option of :func:`aidnav.cli.build_parser`.
 
 Key descriptions are taken, in this order, from the field's ``Field(description=...)``, the
 ``Attributes`` (or ``Parameters``) section of the model's numpydoc docstring, a key list
 ``* ``key``: text`` in the docstring of the model or of its module, and finally the sentence
 of those docstrings (or of the modules they reference with ``:mod:``) that names the key in
 a code span. A key none of them describes is listed on stderr; with ``strict`` it is an error.
-
-Docstrings are reStructuredText; :func:`rst_to_markdown` converts the constructs the package
-uses (section titles, literal blocks, ``.. math::``, simple tables, definition lists, roles).
 """
 
 from __future__ import annotations
@@ -46,14 +40,11 @@ from pydantic import BaseModel
 
 from aidnav.errors import ConfigError
 
-# --------------------------------------------------------------------------- reST -> Markdown
+# --------------------------------------------------------------------------- docstring text
 
 _ROLE = re.compile(r":[a-z]+(?::[a-z]+)?:`([^`]+)`")
 _LITERAL = re.compile(r"``(.+?)``")
-_TABLE_BORDER = re.compile(r"^\s*=+(?:\s+=+)+\s*$")
 _TITLE_RULE = re.compile(r"^([-=~^\"'`#*+])\1{2,}\s*$")
-_DIRECTIVE = re.compile(r"^\s*\.\.\s+([\w-]+)::\s*(.*)$")
-_LIST_ITEM = re.compile(r"^(?:[*+-]|\d+\.|#\.)\s+")
 
 
 def _code(text: str) -> str:
@@ -70,7 +61,8 @@ def _role_target(target: str) -> str:
 
 
 def inline_markdown(text: str) -> str:
-    """Convert the inline markup of one reST line: literals, roles; escape ``<`` and ``|`` outside code."""
+    """Markdown of one docstring line for a table cell: literals and roles as code spans,
+    ``<``, ``|``, ``[`` and backslashes escaped outside code (``[-90, 90] [deg]`` is no link)."""
     spans: list[str] = []
 
     def keep(code: str) -> str:
@@ -80,7 +72,7 @@ def inline_markdown(text: str) -> str:
     text = _LITERAL.sub(lambda m: keep(m.group(1)), text)
     text = _ROLE.sub(lambda m: keep(_role_target(m.group(1))), text)
     text = re.sub(r"(?<![`\w])`([^`]+)`(?![`\w])", lambda m: keep(m.group(1)), text)  # interpreted text
-    text = text.replace("\\", "\\\\").replace("<", "&lt;").replace("|", "\\|")
+    text = text.replace("\\", "\\\\").replace("<", "&lt;").replace("|", "\\|").replace("[", "\\[")
     return re.sub(r"\x00(\d+)\x00", lambda m: spans[int(m.group(1))], text)
 
 
@@ -102,130 +94,11 @@ def _block(lines: list[str], i: int, base: int) -> tuple[list[str], int]:
     return [ln[cut:] for ln in body], j
 
 
-def _simple_table(lines: list[str]) -> list[str]:
-    """A reST simple table (``===`` borders) as a Markdown table; the last column runs to the line end."""
-    border = lines[0]
-    spans = [(m.start(), m.end()) for m in re.finditer(r"=+", border)]
-    rules = [k for k, ln in enumerate(lines) if _TABLE_BORDER.match(ln)]
-    header_end = rules[1] if len(rules) >= 3 else None
-
-    def cells(ln: str) -> list[str]:
-        out = []
-        for c, (a, b) in enumerate(spans):
-            end = len(ln) if c == len(spans) - 1 else spans[c + 1][0]
-            out.append(ln[a:end].strip())
-        return out
-
-    rows: list[list[str]] = []
-    header: list[str] | None = None
-    for k, ln in enumerate(lines):
-        if k in rules or not ln.strip():
-            continue
-        row = cells(ln)
-        if rows and not row[0]:  # continuation line of the previous row
-            rows[-1] = [f"{p} {q}".strip() for p, q in zip(rows[-1], row)]
-            continue
-        if header_end is not None and k < header_end:
-            header = row
-        else:
-            rows.append(row)
-    header = header or [""] * len(spans)
-    out = ["| " + " | ".join(inline_markdown(c) for c in header) + " |", "|" + "---|" * len(spans)]
-    out += ["| " + " | ".join(inline_markdown(c) for c in row) + " |" for row in rows]
-    return out
-
-
-def _join_split_literals(lines: list[str]) -> list[str]:
-    """Join a line whose inline literal runs on into the next line, so each literal sits on one line."""
-    out: list[str] = []
-    for line in lines:
-        if out and out[-1].count("``") % 2 == 1 and line.strip():
-            out[-1] = f"{out[-1].rstrip()} {line.strip()}"
-        else:
-            out.append(line)
-    return out
-
-
-def rst_to_markdown(text: str, heading: str = "###") -> str:
-    """Markdown of a reST docstring (after :func:`inspect.cleandoc`).
-
-    Parameters
-    ----------
-    text : str
-        The docstring.
-    heading : str
-        Markdown heading marker for the docstring's section titles.
-
-    Returns
-    -------
-    str
-        Markdown for Python-Markdown with the ``def_list`` and ``tables`` extensions.
-    """
-    lines = _join_split_literals(inspect.cleandoc(text).splitlines())
-    out: list[str] = []
-    in_list = False
-    i = 0
-    while i < len(lines):
-        line = lines[i]
-        stripped = line.strip()
-        nxt = lines[i + 1] if i + 1 < len(lines) else ""
-        if not stripped:
-            out.append("")
-            i += 1
-            continue
-        if _TABLE_BORDER.match(line):
-            j, borders = i + 1, 1
-            while j < len(lines) and borders < 3:
-                borders += bool(_TABLE_BORDER.match(lines[j]))
-                if borders == 2 and (j + 1 >= len(lines) or not lines[j + 1].strip()):
-                    break  # a table without header: two borders
-                j += 1
-            out += ["", *_simple_table(lines[i : j + 1]), ""]
-            in_list = False
-            i = j + 1
-            continue
-        if _TITLE_RULE.match(nxt) and len(nxt.strip()) >= len(stripped) and _indent(line) == 0:
-            out += ["", f"{heading} {inline_markdown(stripped)}", ""]
-            in_list = False
-            i += 2
-            continue
-        directive = _DIRECTIVE.match(line)
-        if directive:
-            body, i = _block(lines, i + 1, _indent(line))
-            content = [directive.group(2)] if directive.group(2) else []
-            if directive.group(1) == "math":  # a display equation, typeset by MathJax on the site
-                out += ["", "$$", *content, *body, "$$", ""]
-            else:
-                out += ["", "```text", *content, *body, "```", ""]
-            continue
-        if stripped.endswith("::") and i + 1 < len(lines):
-            intro = stripped[:-2].rstrip()
-            if intro:
-                out.append(inline_markdown(intro + ":"))
-            body, i = _block(lines, i + 1, _indent(line))
-            out += ["", "```text", *body, "```", ""]
-            continue
-        if _indent(line) == 0 and _LIST_ITEM.match(stripped):
-            in_list = True
-            out.append(inline_markdown(stripped))
-            i += 1
-            continue
-        if _indent(line) > 0 and in_list:
-            out.append("    " + inline_markdown(stripped))
-            i += 1
-            continue
-        in_list = False
-        prev = lines[i - 1] if i else ""
-        starts_paragraph = not prev.strip() or _indent(prev) > 0 or _TITLE_RULE.match(prev)
-        if _indent(line) == 0 and starts_paragraph and nxt.strip() and _indent(nxt) > 0:
-            body, i = _block(lines, i + 1, 0)
-            out += [inline_markdown(stripped), ":   " + inline_markdown(body[0].strip())]
-            out += ["    " + inline_markdown(b.strip()) if b.strip() else "" for b in body[1:]]
-            out.append("")
-            continue
-        out.append(inline_markdown(stripped))
-        i += 1
-    return re.sub(r"\n{3,}", "\n\n", "\n".join(out)).strip() + "\n"
+def text_markdown(doc: str) -> str:
+    """Markdown of a docstring's prose (no literal blocks or tables): :func:`inline_markdown` on
+    every line, a ``>`` that starts a line kept as text."""
+    lines = [inline_markdown(line) for line in inspect.cleandoc(doc).splitlines()]
+    return "\n".join(re.sub(r"^(\s*)>", r"\1\\>", line) for line in lines).strip() + "\n"
 
 
 # --------------------------------------------------------------------------- docstrings
@@ -334,7 +207,7 @@ def _sentences(doc: str) -> list[str]:
     """Sentences of a docstring's prose (code blocks, tables and titles left out)."""
     prose: list[str] = []
     for para in re.split(r"\n\s*\n", inspect.cleandoc(doc)):
-        if _TABLE_BORDER.search(para) or para.lstrip().startswith(".."):
+        if para.lstrip().startswith(("..", "```", "|")):
             continue
         lines = para.splitlines()
         body = [
@@ -607,7 +480,7 @@ def scenario_tables(root: type[BaseModel] | None = None) -> list[TableDoc]:
             else:
                 default = _toml(field.get_default(call_default_factory=True))
             keys.append(KeyDoc(name, type_words(field.annotation), default, bound_words(field.metadata), _describe(model, name, field, tables)))
-        out.append(TableDoc(place, model, rst_to_markdown(doc_without_entries(model.__doc__ or ""), heading="####"), tuple(keys)))
+        out.append(TableDoc(place, model, text_markdown(doc_without_entries(model.__doc__ or "")), tuple(keys)))
     return out
 
 
@@ -640,8 +513,7 @@ def preset_markdown(preset_dir: Path | None = None) -> str:
 _SCENARIO_INTRO = """\
 # Scenario file reference
 
-*Generated by `python -m aidnav.io.schema_doc` from the pydantic models of `aidnav.io.schema`;
-do not edit.*
+*Generated from the pydantic models of `aidnav.io.schema` when the site is built.*
 
 A scenario is a TOML file validated by `aidnav.io.schema.ScenarioConfig`. Values are in the
 units named by their keys (`_deg`, `_m`, `_s`, `_ug`, ...); unknown keys, wrong types and
@@ -679,7 +551,7 @@ def scenario_markdown(strict: bool = False, root: type[BaseModel] | None = None,
     if missing and strict:
         raise ConfigError(f"schema: expected a description of every key, got none for {', '.join(missing)}")
     if missing:
-        print(f"schema_doc: warning: keys without a description: {', '.join(missing)}", file=sys.stderr)
+        print(f"docs: warning: keys without a description: {', '.join(missing)}", file=sys.stderr)
     out = [_SCENARIO_INTRO, "## Tables", ""]
     out += [f"- [{t.place.title}](#{t.place.anchor})" for t in tables]
     for t in tables:
@@ -688,7 +560,7 @@ def scenario_markdown(strict: bool = False, root: type[BaseModel] | None = None,
         for k in t.keys:
             cells = (f"`{k.key}`", inline_markdown(k.type), _code(k.default), k.bounds, k.description.replace("\n", " "))
             out.append("| " + " | ".join(cells) + " |")
-    out += ["", "## Sensor presets {#sensor-presets}", "", rst_to_markdown(module_docstring("aidnav.io.sensor_schema")), ""]
+    out += ["", "## Sensor presets {#sensor-presets}", "", text_markdown(module_docstring("aidnav.io.sensor_schema")), ""]
     out.append(preset_markdown(preset_dir))
     return "\n".join(out).rstrip() + "\n"
 
@@ -762,9 +634,9 @@ def cli_markdown(parser: argparse.ArgumentParser | None = None) -> str:
     out = [
         "# Command-line reference",
         "",
-        "*Generated by `python -m aidnav.io.schema_doc` from the argument parser of `aidnav.cli`; do not edit.*",
+        "*Generated from the argument parser of `aidnav.cli` when the site is built.*",
         "",
-        rst_to_markdown(module_docstring("aidnav.cli")),
+        module_docstring("aidnav.cli"),
         "",
     ]
     out += _parser_section(parser.prog, parser, "", "##")
@@ -773,132 +645,3 @@ def cli_markdown(parser: argparse.ArgumentParser | None = None) -> str:
     return "\n".join(out).rstrip() + "\n"
 
 
-# --------------------------------------------------------------------------- models, conventions
-
-MODEL_MODULES: tuple[tuple[str, tuple[str, ...]], ...] = (
-    ("Gravity", ("aidnav.gravity", "aidnav.gravity.normal", "aidnav.gravity.anomalies", "aidnav.gravity.gradiometry")),
-    ("Truth trajectories", ("aidnav.truth", "aidnav.truth.profiles", "aidnav.truth.tabulated")),
-    (
-        "Sensors",
-        ("aidnav.sensors.imu", "aidnav.sensors.gradiometer", "aidnav.sensors.baro", "aidnav.sensors.fixes", "aidnav.sensors.clock"),
-    ),
-    ("Inertial navigation", ("aidnav.ins", "aidnav.ins.mechanization", "aidnav.ins.gravity_source")),
-    ("Error-state EKF", ("aidnav.estimation.error_model", "aidnav.estimation.ekf", "aidnav.estimation.measurements")),
-    ("Smoothers", ("aidnav.estimation.smoother", "aidnav.estimation.bvp")),
-)
-"""Sections of the models page and the modules whose docstrings they show."""
-
-
-def models_markdown(sections: Sequence[tuple[str, Sequence[str]]] = MODEL_MODULES) -> str:
-    """The models page: the docstring of every module of :data:`MODEL_MODULES`, section by section."""
-    out = [
-        "# Models",
-        "",
-        "*Generated by `python -m aidnav.io.schema_doc` from the module docstrings; do not edit.*",
-        "",
-        "The docstrings of the modules that implement the physics and the estimators; the "
-        "[scenario reference](scenario.md) lists the keys that configure them and the "
-        "[design notes](../design.md) the decisions behind them.",
-        "",
-    ]
-    for title, modules in sections:
-        out += [f"## {title}", ""]
-        for module in modules:
-            if importlib.util.find_spec(module) is None:
-                raise ConfigError(f"MODEL_MODULES: expected an importable module, got {module!r}")
-            out += [f"### `{module}`", "", rst_to_markdown(module_docstring(module), heading="####"), ""]
-    return "\n".join(out).rstrip() + "\n"
-
-
-def _markdown_section(text: str, title: str) -> str:
-    """The body of the Markdown section ``### title`` (to the next heading of any level)."""
-    m = re.search(rf"^(#+) {re.escape(title)}\s*\n(.*?)(?=^#+ |\Z)", text, flags=re.M | re.S)
-    if m is None:
-        raise ConfigError(f"docs/design.md: expected a section {title!r}, got none")
-    return m.group(2).strip()
-
-
-def conventions_markdown(design: Path | None = None) -> str:
-    """The conventions page: the package docstring, the error-state layout and its signs.
-
-    Parameters
-    ----------
-    design : Path, optional
-        ``docs/design.md``, whose section "Error-state signs" is quoted (default: the repository's).
-    """
-    design = Path(design or Path(__file__).resolve().parents[2] / "docs" / "design.md")
-    out = [
-        "# Conventions",
-        "",
-        "*Generated by `python -m aidnav.io.schema_doc` from the docstrings of `aidnav` and "
-        "`aidnav.estimation.states` and from the design notes; do not edit.*",
-        "",
-        "## Frames, units, rotations, arrays",
-        "",
-        rst_to_markdown(module_docstring("aidnav").split("\n\n", 1)[1], heading="###"),
-        "",
-        "## Error states",
-        "",
-        rst_to_markdown(module_docstring("aidnav.estimation.states"), heading="###"),
-        "",
-        "### Error-state signs (from the [design notes](../design.md))",
-        "",
-        _markdown_section(design.read_text(encoding="utf-8"), "Error-state signs"),
-        "",
-    ]
-    return "\n".join(out).rstrip() + "\n"
-
-
-# --------------------------------------------------------------------------- entry point
-
-REFERENCE_PAGES = {
-    "scenario.md": scenario_markdown,
-    "cli.md": cli_markdown,
-    "models.md": models_markdown,
-    "conventions.md": conventions_markdown,
-}
-"""Generated pages: file name -> function returning the Markdown."""
-
-
-def write_reference(out_dir, strict: bool = False) -> list[Path]:
-    """Write every page of :data:`REFERENCE_PAGES` into ``out_dir`` (created if missing).
-
-    Parameters
-    ----------
-    out_dir : str or Path
-    strict : bool
-        Fail on a scenario key without a description.
-
-    Returns
-    -------
-    list of Path
-    """
-    from aidnav.io.results import write_text_atomic
-
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    pages = {name: (make(strict=strict) if make is scenario_markdown else make()) for name, make in REFERENCE_PAGES.items()}
-    written = []
-    for name, text in pages.items():
-        write_text_atomic(out / name, lambda fh, text=text: fh.write(text))
-        written.append(out / name)
-    return written
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m aidnav.io.schema_doc OUT_DIR [--strict]``; returns the exit status."""
-    parser = argparse.ArgumentParser(prog="python -m aidnav.io.schema_doc", description="Write the generated reference pages.")
-    parser.add_argument("out_dir", type=Path, help="output folder, e.g. docs/reference")
-    parser.add_argument("--strict", action="store_true", help="fail on a scenario key without a description")
-    args = parser.parse_args(argv)
-    try:
-        for path in write_reference(args.out_dir, strict=args.strict):
-            print(f"wrote {path}")
-    except ConfigError as exc:
-        print(f"schema_doc: error: {exc}", file=sys.stderr)
-        return 2
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
