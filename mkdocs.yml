@@ -50,6 +50,7 @@ nav:
   - Quick start: quickstart.md
   - Trajectories: trajectories.md
   - Your own data: your-own-data.md
+  - Using aidnav from Python: python.md
   - Conventions: reference/conventions.md
   - Scenario reference: reference/scenario.md
   - Models: reference/models.md

@@ -34,6 +34,22 @@ Randomness
 Errors
 :   Bad input raises ``aidnav.errors.AidnavError`` (a ``ValueError``) naming
     the field, the expected and the actual value.
+
+Python API
+----------
+:func:`load` a scenario, :func:`run` it in memory, look at the :class:`Run` (summary, arrays,
+:meth:`Run.plot`) and :meth:`Run.write` its bundle (:mod:`aidnav.api`).
 """
 
 __version__ = "0.1.0"
+
+__all__ = ["load", "run", "Run", "__version__"]
+
+
+def __getattr__(name: str):
+    """The API of :mod:`aidnav.api`, imported on first use (``import aidnav`` stays light)."""
+    if name in ("load", "run", "Run"):
+        from aidnav import api
+
+        return getattr(api, name)
+    raise AttributeError(f"module 'aidnav' has no attribute {name!r}")

@@ -10,6 +10,7 @@ import dataclasses
 import math
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -801,33 +802,54 @@ def reference_arrays(cfg, data: SensorData) -> dict[str, np.ndarray]:
     return dict(t_s=t_s[idx], r_e=r_e[idx], v_e=v_e[idx], lat_rad=lat, lon_rad=lon, h_m=h)
 
 
-def run_scenario(cfg, out_dir: Path, report: bool = True) -> dict:
-    """Run a scenario end to end and write its results bundle (with ``report``: its figures and
-    ``report.html``, see :func:`aidnav.report.write_report`; a failed report fails the run).
+def execute(cfg, keep: Callable[[str, dict], object]) -> dict:
+    """Run a scenario's stages: inputs, every estimator, the summary.
+
+    Parameters
+    ----------
+    cfg : ScenarioConfig
+    keep : callable
+        ``keep(name, arrays)`` takes each set of arrays as soon as it exists: ``"truth"``
+        (:func:`reference_arrays`), then one per estimator (:func:`run_estimators`).
 
     Returns
     -------
     dict
-        The content of ``summary.json``.
+        The summary (the content of ``summary.json``).
+    """
+    truth, data = build_inputs(cfg)
+    keep("truth", reference_arrays(cfg, data))
+    runs = {}
+    for name, arrays, figures in progress(run_estimators(cfg, truth, data), cfg.scenario.name, len(cfg.estimators), "estimator"):
+        keep(name, arrays)
+        runs[name] = figures
+    t_imu = data.imu.t_s
+    summary = {
+        "scenario": cfg.scenario.name, "seed": cfg.scenario.seed, "duration_s": float(t_imu[-1] - t_imu[0]),
+        "reference": "truth" if not data.recorded else ("track" if data.reference is not None else "none"),
+        "runs": runs,
+    }  # fmt: skip
+    notes = [*(truth.notes if truth is not None else ()), *data.notes]
+    if notes:
+        summary["notes"] = notes
+    return summary
+
+
+def write_bundle(cfg, out_dir: Path, produce: Callable[[Callable[[str, dict], object]], dict], report: bool = True) -> dict:
+    """Write a results bundle: ``config.json``, the arrays ``produce(keep)`` hands to ``keep``,
+    ``summary.json`` from what it returns, and (with ``report``) the figures and
+    ``report.html`` (:func:`aidnav.report.write_report`; a failed report fails the run). A
+    failure leaves ``FAILED.json`` saying why (:meth:`ResultsBundle.fail`) and is raised.
+
+    Returns
+    -------
+    dict
+        The summary.
     """
     bundle = ResultsBundle(Path(out_dir))
     try:
         bundle.write_config(scenario_to_dict(cfg))
-        truth, data = build_inputs(cfg)
-        bundle.write_arrays("truth", **reference_arrays(cfg, data))
-        runs = {}
-        for name, arrays, figures in progress(run_estimators(cfg, truth, data), cfg.scenario.name, len(cfg.estimators), "estimator"):
-            bundle.write_arrays(name, **arrays)
-            runs[name] = figures
-        t_imu = data.imu.t_s
-        summary = {
-            "scenario": cfg.scenario.name, "seed": cfg.scenario.seed, "duration_s": float(t_imu[-1] - t_imu[0]),
-            "reference": "truth" if not data.recorded else ("track" if data.reference is not None else "none"),
-            "runs": runs,
-        }  # fmt: skip
-        notes = [*(truth.notes if truth is not None else ()), *data.notes]
-        if notes:
-            summary["notes"] = notes
+        summary = produce(lambda name, arrays: bundle.write_arrays(name, **arrays))
         bundle.write_summary(summary)
         if report:
             from aidnav.report import write_report  # matplotlib: loaded only to draw the report
@@ -837,6 +859,18 @@ def run_scenario(cfg, out_dir: Path, report: bool = True) -> dict:
     except BaseException as exc:
         bundle.fail(exc)
         raise
+
+
+def run_scenario(cfg, out_dir: Path, report: bool = True) -> dict:
+    """Run a scenario end to end and write its results bundle (:func:`write_bundle`): each
+    estimator's arrays are written as soon as it finishes.
+
+    Returns
+    -------
+    dict
+        The content of ``summary.json``.
+    """
+    return write_bundle(cfg, out_dir, lambda keep: execute(cfg, keep), report)
 
 
 SIMULATE_FORMATS = ("csv", "hdf5")

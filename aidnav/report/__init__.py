@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+from collections.abc import Callable, Mapping
 from pathlib import Path
 
 import numpy as np
@@ -48,7 +49,7 @@ from aidnav.report.plots import (
 )
 from aidnav.report.studies import bundle_kind, read_json, write_study_report
 
-__all__ = ["FIGURES", "REPORT", "write_report", "load_series"]
+__all__ = ["FIGURES", "REPORT", "write_report", "read_arrays", "run_series"]
 
 FIGURES = "figures"
 REPORT = "report.html"
@@ -56,8 +57,8 @@ _FILE_STEM = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
 """Estimator names that are safe file stems (the rule of :meth:`ResultsBundle.arrays_path`)."""
 
 
-def load_series(out_dir: Path, name: str, kind: str = "", states: tuple[str, ...] = ()) -> Series:
-    """Read ``arrays/<name>.npz`` of the bundle in ``out_dir`` (``kind`` and ``states``: see :class:`Series`).
+def read_arrays(out_dir: Path, name: str) -> dict[str, np.ndarray]:
+    """Read ``arrays/<name>.npz`` of the bundle in ``out_dir``.
 
     Raises
     ------
@@ -69,11 +70,33 @@ def load_series(out_dir: Path, name: str, kind: str = "", states: tuple[str, ...
     path = Path(out_dir) / ResultsBundle.ARRAYS / f"{name}.npz"
     try:
         with np.load(path, allow_pickle=False) as z:
-            return Series(name, {k: z[k] for k in z.files}, kind, tuple(states))
+            return {k: z[k] for k in z.files}
     except FileNotFoundError:
         raise DataError(f"{path}: expected the arrays of estimator {name!r}, got nothing") from None
     except (OSError, ValueError) as exc:
         raise DataError(f"{path}: expected an .npz archive, got an unreadable file ({exc})") from None
+
+
+def run_series(summary: Mapping, config: Mapping, arrays_of: Callable[[str], Mapping[str, np.ndarray]]) -> tuple[Series, list[Series]]:
+    """The truth's and every run's :class:`Series`, in the order of ``summary["runs"]``, with
+    their times counted from the start of the reference (recorded data carry GPST seconds
+    since 1970).
+
+    Parameters
+    ----------
+    summary, config : Mapping
+        The run's ``summary.json`` and ``config.json`` contents.
+    arrays_of : callable
+        ``arrays_of(name)``: the arrays of ``"truth"`` or of an estimator (from a bundle,
+        :func:`read_arrays`, or from memory).
+    """
+    names = list(summary["runs"])
+    states = {n: summary["runs"][n].get("states", ()) if isinstance(summary["runs"][n], dict) else () for n in names}
+    truth = Series("truth", arrays_of("truth"))
+    runs = [Series(n, arrays_of(n), _kind(config, n), tuple(states[n])) for n in names]
+    t0 = float(truth.arrays["t_s"][0]) if "t_s" in truth.arrays and len(truth.arrays["t_s"]) else 0.0
+    truth, *runs = (_shifted(s, t0) for s in (truth, *runs))
+    return truth, runs
 
 
 def _shifted(series: Series, t0_s: float) -> Series:
@@ -95,15 +118,8 @@ def _kind(config: dict, name: str) -> str:
     return str(est.get("kind", "")) if isinstance(est, dict) else ""
 
 
-def _figures(summary: dict, config: dict, out_dir: Path) -> list[ReportFigure]:
-    """Draw every figure of the bundle, in report order."""
-    names = list(summary["runs"])
-    truth = load_series(out_dir, "truth")
-    states = {n: summary["runs"][n].get("states", ()) if isinstance(summary["runs"][n], dict) else () for n in names}
-    runs = [load_series(out_dir, n, _kind(config, n), states[n]) for n in names]
-    # time from the start of the reference (recorded data carry GPST seconds since 1970)
-    t0 = float(truth.arrays["t_s"][0]) if "t_s" in truth.arrays and len(truth.arrays["t_s"]) else 0.0
-    truth, *runs = (_shifted(s, t0) for s in (truth, *runs))
+def _figures(truth: Series, runs: list[Series]) -> list[ReportFigure]:
+    """Draw every figure of a run (:func:`run_series`), in report order."""
     scored = [s for s in runs if "dr_n_m" in s.arrays]
     out = []
 
@@ -167,7 +183,7 @@ def write_report(out_dir: Path) -> Path:
     config = read_json(out_dir / ResultsBundle.CONFIG)
     if not isinstance(config, dict):
         raise DataError(f"{out_dir / ResultsBundle.CONFIG}: expected a table, got {type(config).__name__}")
-    figures = _figures(summary, config, out_dir)
+    figures = _figures(*run_series(summary, config, lambda name: read_arrays(out_dir, name)))
     fig_dir = out_dir / FIGURES
     fig_dir.mkdir(exist_ok=True)
     for f in figures:
