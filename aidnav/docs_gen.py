@@ -645,3 +645,63 @@ def cli_markdown(parser: argparse.ArgumentParser | None = None) -> str:
     return "\n".join(out).rstrip() + "\n"
 
 
+
+
+# --------------------------------------------------------------------------- study figures
+
+SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
+"""The shipped scenarios the study figures are drawn from."""
+CRUISE_FIGURE_S = 300.0
+"""Duration [s] of the cruise runs behind the figures (the studies fly 1 h)."""
+GRADIOMETER_CLASS_SCALES = (1.0, 0.1, 0.0)
+"""Gradiometer error scales of the figure's sweep (the study's default has five)."""
+OUTAGE_FIGURE_LENGTHS_S = (15.0, 30.0)
+"""Gap lengths [s] of the outages figure (the study adds 60 s)."""
+
+
+def _pngs(folder: Path, names: Sequence[str], prefix: str = "") -> dict[str, bytes]:
+    return {f"{prefix}{name}": (folder / name).read_bytes() for name in names}
+
+
+def study_figures(work_dir: Path) -> dict[str, bytes]:
+    """The figures of the study pages, drawn by the studies' and the report's own code.
+
+    The 1979 report's nomographs are the full study; the pipeline figures come from shorter runs
+    of the shipped scenarios (the pages say which): the cruise and gradiometer-class runs fly
+    :data:`CRUISE_FIGURE_S`, the gradiometer sweep has :data:`GRADIOMETER_CLASS_SCALES`, the
+    outages figure :data:`OUTAGE_FIGURE_LENGTHS_S`; the boundary-value run is the whole hour.
+
+    Parameters
+    ----------
+    work_dir : Path
+        Folder for the runs' bundles (created).
+
+    Returns
+    -------
+    dict
+        File name -> PNG bytes (``grafarend1979-sim1_sweeps.png``, ``ekf-cruise-position-all.png``, ...).
+    """
+    from aidnav.analysis.gradiometer_class import gradiometer_class_study
+    from aidnav.analysis.outages import outages_study
+    from aidnav.analysis.studies.grafarend1979 import run_studies, write_figures
+    from aidnav.io.scenario import load_scenario
+    from aidnav.pipeline import run_scenario
+    from aidnav.report.plots import figure_png
+    from aidnav.report.studies import outages_figure
+
+    work_dir = Path(work_dir)
+    out: dict[str, bytes] = {}
+    report = work_dir / "grafarend1979"
+    report.mkdir(parents=True, exist_ok=True)
+    out.update({f"grafarend1979-{p.name}": p.read_bytes() for p in write_figures(run_studies(modern=False), report)})
+    duration = [f"scenario.duration_s={CRUISE_FIGURE_S}"]
+    run_scenario(load_scenario(SCENARIOS / "cruise-gradiometer.toml", duration), work_dir / "cruise")
+    out.update(_pngs(work_dir / "cruise" / "figures", ["position-all.png", "vertical.png"], "ekf-cruise-"))
+    run_scenario(load_scenario(SCENARIOS / "boundary-value.toml"), work_dir / "bv")
+    out.update(_pngs(work_dir / "bv" / "figures", ["position-all.png", "gravity.png"], "boundary-value-"))
+    gaps = outages_study(load_scenario(SCENARIOS / "real-drive.toml"), work_dir / "outages", OUTAGE_FIGURE_LENGTHS_S)
+    out["outages.png"] = figure_png(outages_figure(gaps))
+    cfg = load_scenario(SCENARIOS / "cruise-gradiometer.toml", duration)
+    gradiometer_class_study(cfg, work_dir / "gradiometer-class", scales=GRADIOMETER_CLASS_SCALES, workers=2, progress=None)
+    out.update(_pngs(work_dir / "gradiometer-class", ["gradiometer_class.png"]))
+    return out

@@ -2,7 +2,9 @@
 
 * ``on_files`` adds ``reference/scenario.md`` and ``reference/cli.md``, written by
   :mod:`aidnav.docs_gen` from the scenario schema and the argument parser (a scenario key
-  without a description fails the build), to the build; nothing is written into ``docs/``.
+  without a description fails the build), and the figures of the study pages,
+  ``studies/figures/*.png``, drawn by :func:`aidnav.docs_gen.study_figures` from runs in a
+  temporary folder, to the build; nothing is written into ``docs/``.
 * ``on_post_build`` copies MathJax 2.7 into the built site, so its maths renders without a
   network. MathJax comes from the ``jupyter-server-mathjax`` wheel (pinned in the ``docs``
   extra); its files are located through the package metadata, without importing the package.
@@ -12,6 +14,7 @@ from __future__ import annotations
 
 import importlib.metadata
 import shutil
+import tempfile
 from pathlib import Path
 
 from mkdocs.structure.files import File
@@ -28,6 +31,9 @@ GENERATED_PAGES = {
 def on_files(files, config, **kwargs):
     for uri, make in GENERATED_PAGES.items():
         files.append(File.generated(config, uri, content=make()))
+    with tempfile.TemporaryDirectory(prefix="aidnav-docs-") as work:
+        for name, png in docs_gen.study_figures(Path(work)).items():
+            files.append(File.generated(config, f"studies/figures/{name}", content=png))
     return files
 
 

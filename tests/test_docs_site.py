@@ -1,7 +1,8 @@
 """The documentation site, built strictly with mkdocs as ``make docs`` builds it, and read back.
 
-The rendered pages are checked in headless Chromium: the maths typeset by the offline MathJax,
-the code blocks wrapped within their width.
+The build runs the reduced studies behind the study pages' figures (minutes), hence slow. The
+rendered pages are checked in headless Chromium: the maths typeset by the offline MathJax, the
+code blocks wrapped within their width, every figure decoded.
 """
 
 from __future__ import annotations
@@ -18,13 +19,14 @@ from pathlib import Path
 
 import pytest
 
-from test_report import _chromium, _console, needs_chromium
+from test_report import _chromium, _console, _png_size, needs_chromium
 
 REPO = Path(__file__).resolve().parents[1]
 
-pytestmark = pytest.mark.skipif(
-    importlib.util.find_spec("mkdocstrings_handlers") is None, reason="the docs extra is not installed (`make docs` installs it)"
-)
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(importlib.util.find_spec("mkdocstrings_handlers") is None, reason="the docs extra is not installed (`make docs` installs it)"),
+]
 
 
 def _tree(folder: Path) -> dict[str, int]:
@@ -76,7 +78,8 @@ _PROBE = (
     "var q=function(s){return Array.prototype.slice.call(document.querySelectorAll(s))};"
     "var r={errors:q('.MathJax_Error,.merror').map(function(e){return e.textContent}),"
     "math:q('.MathJax_Display,.MathJax').length,spans:q('.arithmatex').length,"
-    "code:q('pre > code').map(function(c){return [c.scrollWidth,c.clientWidth]})};"
+    "code:q('pre > code').map(function(c){return [c.scrollWidth,c.clientWidth]}),"
+    "images:q('article img').map(function(m){return [m.getAttribute('src'),m.complete,m.naturalWidth,m.naturalHeight]})};"
     "var p=document.createElement('pre');p.id='probe';p.textContent=JSON.stringify(r);"
     "document.body.appendChild(p)},1000)});</script>"
 )
@@ -105,6 +108,19 @@ def test_chromium_typesets_the_maths_offline_and_wraps_the_code(site, page, tmp_
     assert result["code"], "no code block on the page"
     for scroll_w, client_w in result["code"]:
         assert scroll_w <= client_w, f"a code block {scroll_w} px wide in {client_w} px"
+
+
+@needs_chromium
+@pytest.mark.parametrize("page", sorted(p.stem for p in (REPO / "docs" / "studies").glob("*.md")))
+def test_chromium_shows_every_figure_of_the_study_pages(site, page, tmp_path):
+    source = (REPO / "docs" / "studies" / f"{page}.md").read_text(encoding="utf-8")
+    linked = re.findall(r"!\[[^\]]*\]\((figures/[\w.-]+\.png)\)", source)
+    assert linked, f"{page}: no figure"
+    result = _probe(site / "studies" / f"{page}.html", tmp_path)
+    shown = {src: (ok, w, h) for src, ok, w, h in result["images"]}
+    assert set(shown) == set(linked)
+    for src, (ok, w, h) in shown.items():
+        assert ok and (w, h) == _png_size((site / "studies" / src).read_bytes()), src
 
 
 def test_models_page_has_maths(site):
