@@ -165,7 +165,7 @@ def test_motion_file_errors_name_the_field(tmp_path):
     with pytest.raises(ConfigError, match=r"^trajectory.file columns: expected t_s and x_e_m, y_e_m, z_e_m or lat_deg, lon_deg, h_m, got \['t_s', 'x_m', 'y_m'\]$"):
         build_profile_from_config(cfg.trajectory)
     bad.write_text("t_s,lat_deg,lon_deg,h_m\n0,45,10,0\n1,45,10,x\n")
-    with pytest.raises(ConfigError, match=r"^trajectory.file row 2: expected numbers in the columns"):
+    with pytest.raises(ConfigError, match=r"^trajectory.file row 2 column h_m: expected a number, got 'x'$"):
         build_profile_from_config(cfg.trajectory)
     bad.unlink()
     with pytest.raises(ConfigError, match=r"^trajectory.file: expected an existing file, got .*no such file"):

@@ -13,10 +13,12 @@ import numpy as np
 import pytest
 from pymap3d.vincenty import vreckon
 from scipy.integrate import quad
+from scipy.spatial.transform import Rotation
 
 from aidnav import earth, frames, units
 from aidnav.errors import ConfigError
 from aidnav.truth import Accelerate, Climb, Grade, Level, RoadTurn, Start, Static, TabulatedMotion, Turn, build_profile
+from aidnav.truth.tabulated import integrate_rates, read_motion_file
 
 D = units.DEG
 FD1 = np.array([1 / 280, -4 / 105, 1 / 5, -4 / 5, 0.0, 4 / 5, -1 / 5, 4 / 105, -1 / 280])
@@ -270,3 +272,112 @@ def test_tabulated_input_errors_name_the_field():
         TabulatedMotion(t[:5], r[:5])
     with pytest.raises(ConfigError, match=r"trajectory t_s\[3\]: expected a time after t_s\[2\] = 2.0, got 2.0"):
         TabulatedMotion(np.array([0, 1, 2, 2, 4, 5.0]), r)
+
+
+# ------------------------------------------------------------------ motion files given as rates
+
+RATES_HEADER = ("t_s", "lat_deg", "lon_deg", "h_m", "vn_mps", "ve_mps", "vd_mps", "roll_deg", "pitch_deg", "yaw_deg",
+                "omega_x_dps", "omega_y_dps", "omega_z_dps", "a_x_mps2", "a_y_mps2", "a_z_mps2")  # fmt: skip
+
+
+def ned_rates(m):
+    """The test's own NED kinematics of a motion: ``v_n``, ``C_nb``, ``omega_nb_b`` (= omega_eb_b minus the
+    transport rate) and ``a_b = C_bn dv_n/dt`` (dv_n/dt = C_ne a_e - omega_en_n x v_n)."""
+    lat, lon, h = frames.ecef_to_geodetic(m.r_e)
+    C_ne = np.swapaxes(frames.C_en(lat, lon), 1, 2)
+    v_n = np.einsum("nij,nj->ni", C_ne, m.v_e)
+    M, N = earth.radii_of_curvature(lat)
+    w_en_n = np.column_stack([v_n[:, 1] / (N + h), -v_n[:, 0] / (M + h), -v_n[:, 1] * np.tan(lat) / (N + h)])
+    C_nb = C_ne @ m.C_eb
+    C_bn = np.swapaxes(C_nb, 1, 2)
+    omega_nb_b = m.omega_eb_b - np.einsum("nij,nj->ni", C_bn, w_en_n)
+    a_b = np.einsum("nij,nj->ni", C_bn, np.einsum("nij,nj->ni", C_ne, m.a_e) - np.cross(w_en_n, v_n))
+    return (lat, lon, h), v_n, C_nb, omega_nb_b, a_b
+
+
+def write_rates_file(path, m) -> None:
+    (lat, lon, h), v_n, C_nb, omega, a = ned_rates(m)
+    roll, pitch, yaw = frames.euler_from_C_nb(C_nb[:1])
+    lines = [",".join(RATES_HEADER)]
+    state = [lat[0] / D, lon[0] / D, h[0], *v_n[0], roll[0] / D, pitch[0] / D, yaw[0] / D]
+    for k in range(len(m.t_s)):
+        cells = state if k == 0 else [""] * len(state)
+        lines.append(",".join(repr(float(x)) if x != "" else "" for x in [m.t_s[k], *cells, *(omega[k] / D), *a[k]]))
+    path.write_text("\n".join(lines) + "\n")
+
+
+def test_zero_rates_fly_the_rhumb_line():
+    """No rates: constant NED velocity and attitude, the closed-form rhumb line of a level segment."""
+    p = build_profile(Start(45.0 * D, 10.0 * D, 3000.0, 60.0 * D, 250.0), [Level(600.0)])
+    t = np.arange(0.0, 600.0, 5.0)
+    m0 = p.motion(np.array([0.0]))
+    _, v_n, C_nb, _, _ = ned_rates(m0)
+    tab = integrate_rates(t, m0.r_e[0], v_n[0], C_nb[0], np.zeros((t.size, 3)), np.zeros((t.size, 3)))
+    s = np.linspace(0.0, t[-1], 301)
+    ref, got = p.motion(s), tab.motion(s)
+    assert np.abs(got.r_e - ref.r_e).max() < 1e-6  # m, 150 km
+    assert np.abs(frames.dcm_to_rotvec(np.einsum("nji,njk->nik", ref.C_eb, got.C_eb))).max() < 1e-12
+
+
+def test_a_rates_file_reproduces_the_positions_file(tmp_path):
+    """The ground drive as rates (100 Hz rows) and as positions and attitudes (10 Hz) give the same
+    trajectory. The rates are linear between rows, an error of order dt^2 omega'' in the corners:
+    against the drive itself the 10 Hz rates are about 100 times further off than the 100 Hz ones.
+    A noise-free INS on the ideal IMU of the rates trajectory reproduces it."""
+    from aidnav.gravity import NormalField
+    from aidnav.ins import FieldGravity, mechanize
+    from aidnav.records import Trajectory
+    from aidnav.sensors.ideal import ideal_imu
+
+    p = build_profile(GROUND[0], GROUND[1])
+    m10 = p.motion(np.arange(0.0, 180.0, 0.1))
+    q = Rotation.from_matrix(m10.C_eb).as_quat()
+    rows = [",".join(["t_s", "x_e_m", "y_e_m", "z_e_m", "qw_eb", "qx_eb", "qy_eb", "qz_eb"])]
+    rows += [",".join(repr(float(x)) for x in (t, *r, q_[3], *q_[:3])) for t, r, q_ in zip(m10.t_s, m10.r_e, q)]
+    (tmp_path / "positions.csv").write_text("\n".join(rows) + "\n")
+    positions = read_motion_file(tmp_path / "positions.csv")
+    s = np.linspace(0.0, positions.duration_s, 1801)
+    drive = p.motion(s)
+    off = {}
+    for step in (0.01, 0.1):
+        write_rates_file(tmp_path / f"rates-{step}.csv", p.motion(np.arange(0.0, 180.0, step)))
+        rates = read_motion_file(tmp_path / f"rates-{step}.csv")
+        off[step] = np.linalg.norm(rates.motion(s).r_e - drive.r_e, axis=1).max()
+    assert 50.0 < off[0.1] / off[0.01] < 200.0
+    rates = read_motion_file(tmp_path / "rates-0.01.csv")
+    a, b = rates.motion(s), positions.motion(s)
+    assert np.linalg.norm(a.r_e - b.r_e, axis=1).max() < 2e-3  # m over 180 s with 10-50 m corners
+    assert np.abs(frames.dcm_to_rotvec(np.einsum("nji,njk->nik", a.C_eb, b.C_eb))).max() < 1e-3  # rad
+    m = rates.motion(np.arange(0.0, 179.0, 0.01))
+    nav = mechanize(ideal_imu(m, NormalField()), Trajectory(m.t_s[:1], m.r_e[:1], m.v_e[:1], m.C_eb[:1]), FieldGravity(NormalField()))
+    assert np.linalg.norm(nav.r_e - m.r_e, axis=1).max() < 1e-3  # m
+
+
+def test_rates_file_errors_name_the_column(tmp_path):
+    p = build_profile(GROUND[0], GROUND[1])
+    good = tmp_path / "good.csv"
+    write_rates_file(good, p.motion(np.arange(0.0, 10.0, 0.5)))
+    lines = good.read_text().splitlines()
+    bad = tmp_path / "bad.csv"
+
+    def error(text: str) -> str:
+        bad.write_text(text)
+        with pytest.raises(ConfigError) as info:
+            read_motion_file(bad)
+        assert "\n" not in str(info.value)
+        return str(info.value)
+
+    header = lines[0].split(",")
+    drop = header.index("ve_mps")
+    assert error("\n".join(",".join(c for k, c in enumerate(ln.split(",")) if k != drop) for ln in lines)).startswith(
+        "trajectory.file columns: expected ve_mps in a file given as rates, got ["
+    )
+    row3 = lines[3].split(",")
+    row3[header.index("a_x_mps2")] = "fast"
+    assert error("\n".join([*lines[:3], ",".join(row3), *lines[4:]])) == "trajectory.file row 3 column a_x_mps2: expected a number, got 'fast'"
+    row2 = lines[2].split(",")
+    row2[header.index("lat_deg")] = "48.0"
+    assert error("\n".join([*lines[:2], ",".join(row2), *lines[3:]])) == (
+        "trajectory.file row 2 column lat_deg: expected empty (a file given as rates takes the state from its first row), got '48.0'"
+    )
+    assert error("\n".join(lines[:4])).startswith("trajectory.file: ")  # too few rows

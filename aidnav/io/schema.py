@@ -281,7 +281,9 @@ class TrajectoryConfig(_Section):
       (:mod:`aidnav.truth.tabulated`); the attitude follows the path (no roll).
     * ``file``: a CSV motion file of times and positions, optionally attitudes
       (:func:`aidnav.truth.tabulated.read_motion_file`; an aidnav ``truth.csv`` is one), splined
-      the same way. A relative path is taken from the scenario file's folder.
+      the same way; or of times and rates (body angular rates and accelerations, from an
+      initial state on the first row), integrated to such samples. A relative path is taken
+      from the scenario file's folder.
 
     Waypoints and files end with their last sample: a run longer than that is refused.
 
