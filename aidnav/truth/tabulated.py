@@ -162,11 +162,13 @@ def integrate_rates(t_s, r0_e, v0_n_mps, C0_nb, omega_nb_b_radps, a_b_mps2, sour
     Raises
     ------
     ConfigError
-        Bad times, or a path that comes within :data:`MAX_RATES_LAT_DEG` of a pole.
+        Bad times or rates, or a path that comes within :data:`MAX_RATES_LAT_DEG` of a pole.
     """
     t = _checked_times(t_s, source)
     t = t - t[0]
     omega, acc = np.asarray(omega_nb_b_radps, dtype=float), np.asarray(a_b_mps2, dtype=float)
+    if omega.shape != (t.size, 3) or acc.shape != (t.size, 3) or not (np.isfinite(omega).all() and np.isfinite(acc).all()):
+        raise field_error(source, f"finite rates, (n, 3) arrays with n = {t.size}", f"shapes {omega.shape}, {acc.shape} or a NaN or infinite value")
     n = np.maximum(1, np.ceil(np.diff(t) / RATE_STEP_S).astype(int))
     row = np.repeat(np.arange(n.size), n)
     j = np.arange(row.size) - np.repeat(np.cumsum(n) - n, n)
