@@ -381,3 +381,5 @@ def test_rates_file_errors_name_the_column(tmp_path):
         "trajectory.file row 2 column lat_deg: expected empty (a file given as rates takes the state from its first row), got '48.0'"
     )
     assert error("\n".join(lines[:4])).startswith("trajectory.file: ")  # too few rows
+    row3[header.index("a_x_mps2")] = "nan"
+    assert "expected finite rates" in error("\n".join([*lines[:3], ",".join(row3), *lines[4:]]))
