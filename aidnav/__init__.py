@@ -35,10 +35,10 @@ Errors
 :   Bad input raises ``aidnav.errors.AidnavError`` (a ``ValueError``) naming
     the field, the expected and the actual value.
 
-Python API
-----------
-:func:`load` a scenario, :func:`run` it in memory, look at the :class:`Run` (summary, arrays,
-:meth:`Run.plot`) and :meth:`Run.write` its bundle (:mod:`aidnav.api`).
+### Python API
+
+``load`` a scenario, ``run`` it in memory, look at the ``Run`` (summary, arrays,
+``Run.plot``) and ``Run.write`` its bundle (``aidnav.api``).
 """
 
 __version__ = "0.1.0"
