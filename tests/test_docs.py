@@ -211,3 +211,11 @@ def test_the_own_data_page_examples_are_valid_tables():
             model.model_validate(table)
             seen.add((key, table.get("format", table.get("source"))))
     assert {("imu", "imu-log"), ("fixes", "rtklib-pos"), ("fixes", "ubx"), ("fixes", "nmea"), ("initial", "attitude")} <= seen
+
+
+def test_the_docs_speak_of_the_project_not_of_its_development():
+    """No issue numbers or requests in the pages or the docstrings the site renders."""
+    pattern = re.compile(r"\b(issues? #?\d+|asks for|as requested|the helper)\b", re.I)
+    sources = [*(REPO / "docs").rglob("*.md"), REPO / "README.md", *(REPO / "aidnav").rglob("*.py")]
+    found = [f"{p.relative_to(REPO)}: {m.group(0)}" for p in sources for m in pattern.finditer(p.read_text(encoding="utf-8"))]
+    assert found == []
