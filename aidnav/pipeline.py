@@ -610,6 +610,7 @@ def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth):
     """
     from aidnav.estimation.ekf import default_block
     from aidnav.estimation.smoother import ImuNoise, SmootherParams, StatePrior
+    from aidnav.sensors.gradiometer import CALIBRATION_OBSERVABLE, calibration_errors
 
     s = cfg.sensors
     init = filtered.initial
@@ -629,6 +630,9 @@ def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth):
             bias = dict(gradiometer_bias_sigma=spec.sigma0)
             if spec.process == "gauss_markov":
                 bias.update(gradiometer_bias_gm_sigma=spec.sigma, gradiometer_bias_tau_s=float(np.max(spec.tau_s)))
+        calibration = np.abs(calibration_errors(s.gradiometer))
+        if s.gradiometer.mounting == "body" and (calibration * CALIBRATION_OBSERVABLE).any():  # on the rotation terms
+            bias.update(gradiometer_calibration_sigma=calibration)
     return SmootherParams(
         ImuNoise.from_imu_params(imu_params(s.imu)), [prior],
         node_interval_s=est_cfg.node_interval_s,

@@ -15,7 +15,16 @@ from aidnav.frames import skew
 from aidnav.io.schema_aiding import GradiometerConfig
 from aidnav.io.sensor_schema import PRESET_DIR, resolve_presets
 from aidnav.records import GradiometerSamples
-from aidnav.sensors.gradiometer import closure, corrupt_gradients, float_outputs, laplace_trace, tensor_from_float_outputs
+from aidnav.sensors.gradiometer import (
+    CALIBRATION_NAMES,
+    calibration_errors,
+    calibration_sensitivity,
+    closure,
+    corrupt_gradients,
+    float_outputs,
+    laplace_trace,
+    tensor_from_float_outputs,
+)
 
 VEC6 = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 """The report's ordering of the six gradients: xx, xy, xz, yy, yz, zz."""
@@ -127,6 +136,38 @@ def test_body_unit_trace_from_the_supplied_rate():
     np.testing.assert_allclose(np.diagonal(meas.G_m - G, axis1=1, axis2=2), dT / 3, rtol=1e-6)
     with pytest.raises(DataError, match="omega_im_m"):
         laplace_trace(stabilised(G), 0.0, omega)
+
+
+def test_calibration_sensitivity_is_the_simulated_error_to_first_order():
+    """A body-fixed unit in 1-2 deg/s turns (rotation terms of 1e5-1e6 E): the rebuilt tensor's
+    error from the airborne preset's scale factors and angles (noise and biases off) equals
+    the sensitivity times the configured errors within second order (1e-3 of the error, which
+    is tens of E), and each parameter's column matches a finite difference of the simulation."""
+    rng = np.random.default_rng(11)
+    n = 30
+    W = skew(rng.normal(scale=0.03, size=(n, 3)))
+    G = earth_like_tensors(n) - W @ W
+    ideal = GradiometerSamples(t_s=np.arange(n) / 10.0, G_m=G, mounting="body")
+    calibration = {k: v for k, v in airborne().model_dump().items() if k in ("scale_factor_ppm", "theta_arcsec", "psi_arcsec", "xi_arcsec")}
+    cfg = config(mounting="body", **calibration)
+    meas, _ = corrupt_gradients(ideal, cfg, np.random.default_rng(0))
+    error = meas.G_m - G  # the trace comes from the ideal tensor: the error is trace-free
+    S = calibration_sensitivity(G)
+    assert S.shape == (n, len(CALIBRATION_NAMES), 3, 3)
+    predicted = np.einsum("npij,p->nij", S, calibration_errors(cfg))
+    assert np.abs(error).max() > 10.0 * units.EOTVOS
+    assert np.abs(predicted - error).max() < 1e-3 * np.abs(error).max()
+    for p in (0, 6, 25, 34):  # one scale factor, theta, psi and xi: a one-parameter simulation
+        c = np.zeros(len(CALIBRATION_NAMES))
+        c[p] = 1e-5
+        one = config(
+            mounting="body", scale_factor_ppm=tuple(c[:6] / units.PPM),
+            theta_arcsec=tuple(map(tuple, c[6:24].reshape(3, 6) / units.ARCSEC)),
+            psi_arcsec=tuple(map(tuple, c[24:33].reshape(3, 3) / units.ARCSEC)), xi_arcsec=tuple(c[33:] / units.ARCSEC),
+        )  # fmt: skip
+        np.testing.assert_allclose(calibration_errors(one), c, rtol=1e-12, atol=1e-20)
+        d = corrupt_gradients(ideal, one, np.random.default_rng(0))[0].G_m - G
+        np.testing.assert_allclose(d, 1e-5 * S[:, p], rtol=0, atol=1e-4 * np.abs(1e-5 * S[:, p]).max())
 
 
 # --- the report's first-order error equations ------------------------------------------------

@@ -7,6 +7,7 @@ import pytest
 from scipy import stats
 
 from aidnav import frames
+from aidnav.analysis.consistency import monte_carlo_consistency
 from aidnav.analysis.metrics import nav_errors
 from aidnav.errors import DataError, EstimationError
 from aidnav.errors import ConfigError
@@ -23,6 +24,7 @@ from aidnav.estimation.smoother import (
     trace_free_tensor,
     window_weights,
 )
+from aidnav.estimation.ekf import default_block
 from aidnav.estimation.states import GRADIENT_COMPONENTS
 from aidnav.gravity import FieldSum, NormalField, disturbance
 from aidnav.ins import make_gravity_source, mechanize
@@ -30,7 +32,7 @@ from aidnav.io.scenario import load_scenario
 from aidnav.pipeline import build_truth, initial_state, simulate_sensors
 from aidnav.records import ImuSamples, PositionFixes, Trajectory
 from aidnav.sensors.imu import imu_params
-from aidnav.sensors.gradiometer import corrupt_gradients, tensor_from_float_outputs
+from aidnav.sensors.gradiometer import calibration_errors, corrupt_gradients, tensor_from_float_outputs
 from aidnav.units import ARCSEC, EOTVOS, MGAL
 
 SCENARIO = "scenarios/free-inertial.toml"
@@ -496,3 +498,58 @@ def test_correlated_anomaly_of_vanishing_length_is_the_white_tie(mission):
     assert ratio > 1.2  # 1.28 on this track
     with pytest.raises(ConfigError, match="gravity_correlation_length_m"):
         SmootherParams(noise, [start], gravity_correlation_length_m=0.0)
+
+
+# a body-fixed unit through the first turn, the airborne preset's calibration errors only
+BODY_CALIBRATION = ("trajectory.segments[0].duration_s=60", "sensors.gradiometer.mounting=body", "sensors.gradiometer.preset=airborne",
+                    "sensors.gradiometer.bias_E=0", "sensors.gradiometer.gm_sigma_E=0")  # fmt: skip
+
+
+def test_link_calibration_sensitivity_is_the_simulated_error():
+    """Window-mean tensors of a body-fixed unit with the airborne scale factors and angles (tens of E
+    in the turn) less the smoother's calibration term at the true errors equal those of an error-free
+    unit on the same flight, within second order (1e-3 of the error)."""
+    runs = {}
+    for name, extra in (("calibrated", ("sensors.gradiometer.noise_E_per_sqrt_Hz=0",)), ("ideal", ("sensors.gradiometer.preset=perfect",))):
+        cfg, truth, data, *_ = _mission(240.0, 5, (*BODY_CALIBRATION, *extra))
+        t = data.imu.t_s[::100]
+        windows = LinkTensors.build(data.imu, data.gradiometer, data.truth_at_imu, t[:-1], t[1:], 0.0)
+        runs[name] = (windows, data.gradiometer, cfg)
+    windows, record, cfg = runs["calibrated"]
+    error = windows.mean_e() - runs["ideal"][0].mean_e()
+    c = calibration_errors(cfg.sensors.gradiometer)
+    active = np.flatnonzero(c != 0)
+    predicted = np.einsum("npij,p->nij", windows.calibration_mean_e(record, active), c[active])
+    assert np.abs(error).max() > 10.0 * EOTVOS
+    assert np.abs(predicted - error).max() < 1e-3 * np.abs(error).max()
+
+
+def _body_airborne_run(duration_s: float, seed: int, calibrated: bool = True) -> np.ndarray:
+    """Gradiometer-mode run with the airborne preset on a body-fixed unit (noise, constant plus
+    Gauss-Markov biases, scale factors and angles): the position NEES at the nodes. The bias
+    prior is the pipeline's (:func:`aidnav.estimation.ekf.default_block`), the calibration prior
+    the configured errors."""
+    cfg, truth, data, fixes, start, ins, noise = _mission(duration_s, seed, ("sensors.gradiometer.mounting=body", "sensors.gradiometer.preset=airborne"))
+    g = cfg.sensors.gradiometer
+    ref = data.truth_at_imu
+    sigma = 0.1 * MGAL
+    gamma = truth.field.gravitation(ref.r_e[[0, -1]]) + np.random.default_rng(seed + 104729).normal(0.0, sigma, (2, 3))
+    spec = default_block("gradiometer_bias", "gradiometer", cfg.sensors)
+    prm = SmootherParams(
+        noise, [start], baro_noise_m=0.1, baro_bias_sigma_m=2.0, gradient_noise_density=float(np.max(g.noise_E_per_sqrt_Hz)) * EOTVOS,
+        gradiometer_bias_sigma=spec.sigma0, gradiometer_bias_gm_sigma=spec.sigma, gradiometer_bias_tau_s=float(np.max(spec.tau_s)),
+        gradiometer_calibration_sigma=np.abs(calibration_errors(g)) if calibrated else None,
+    )  # fmt: skip
+    res = smooth(data.imu, ins, fixes, data.baro, data.gradiometer, prm, KnownGravity(ref.t_s[[0, -1]], gamma, np.full(2, sigma)))
+    return _nees(res, ref)
+
+
+@pytest.mark.slow
+def test_body_fixed_airborne_gradiometer_is_consistent_over_20_seeds():
+    """20 seeds of 25 min through three turns with the airborne preset on a body-fixed unit: with
+    the calibration variable the mean position NEES is inside its 95 % band, and so is the NEES
+    averaged over the seeds at >= 90 % of the epochs (without it, the scale-factor
+    and angle errors on the rotation terms leave the covariance far too small)."""
+    rep = monte_carlo_consistency(np.array([_body_airborne_run(1500.0, seed) for seed in range(400, 420)]), 3)
+    print(f"mean NEES {rep.mean:.2f} (band {rep.band[0]:.2f}..{rep.band[1]:.2f}), epochs inside {rep.fraction_inside:.2f}")
+    assert rep.mean_inside and rep.fraction_inside >= 0.9

@@ -69,6 +69,17 @@ gravitation at the interval midpoint.
     the known-gravity ties: the position Jacobian of ``B_e (r_mid - r_j)`` (about 1e-3 of the
     tie's sigma per metre and E). Cost on the 1 h boundary-value record (3600 nodes): about
     +30 % run time (the constant alone, or with the Gauss-Markov part every 10 s).
+* Gradiometer calibration (``SmootherParams.gradiometer_calibration_sigma``): the output scale
+    factors and the unit's angles (``aidnav.sensors.gradiometer.CALIBRATION_NAMES``) change
+    the rebuilt tensor by ``sum_p S_p(G_m) c_p``, linear in the sensed tensor ``G_m`` (for a
+    body-fixed unit ``Gamma - Omega^2``: in a turn the rotation terms are 1e5-1e6 E, so 100 ppm
+    and 10 arcsec make tens of E, and a bias sized on a typical gradient does not carry them).
+    One variable ``K`` holds the errors that act on the tensor, with a prior of the configured
+    sigmas; each link and known-gravity tie reads ``(Gamma_k - B_e - sum_p S_p,k c_p) dr`` with
+    ``S_p,k`` the sensitivity (``aidnav.sensors.gradiometer.calibration_sensitivity``)
+    of the recorded tensors averaged over the link's window like the tensors themselves, so
+    its factor gains the key ``K`` (four keys: built through a ``CustomFactor`` linearized
+    once). The sensitivity is evaluated on the measured tensors (its error is second order, 1e-4 of the tens of E).
 * Fixes: ``r_fix = r_k + v_k dt + a_k dt^2 / 2`` at the node nearest the fix (``dt`` within
     half an IMU step when fixes are node anchors), full NED covariance.
 * Baro: ``h_baro = h(r_k + v_k dt + a_k dt^2 / 2) + b_k``: only the local up direction (the
@@ -108,13 +119,14 @@ from aidnav.estimation.states import GRADIENT_COMPONENTS, per_component
 from aidnav.gravity import NormalField, gravity
 from aidnav.ins import GradiometerGravity, check_imu_steps
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory, nearest_sample
-from aidnav.sensors.gradiometer import tensor_from_float_outputs
+from aidnav.sensors.gradiometer import CALIBRATION_OBSERVABLE, calibration_sensitivity, tensor_from_float_outputs
 
 _X, _V, _B, _G, _H = (gtsam.symbol_shorthand.X, gtsam.symbol_shorthand.V, gtsam.symbol_shorthand.B,
                       gtsam.symbol_shorthand.G, gtsam.symbol_shorthand.H)  # fmt: skip
 # with a gradiometer bias: link increments U, known-gravity levers W, the bias's constant C and Gauss-Markov D
 _U, _W, _C, _D = gtsam.symbol_shorthand.U, gtsam.symbol_shorthand.W, gtsam.symbol_shorthand.C, gtsam.symbol_shorthand.D
 _A = gtsam.symbol_shorthand.A  # field mode with a correlated anomaly: the anomaly of each interval
+_K = gtsam.symbol_shorthand.K  # the gradiometer's calibration errors (one variable)
 
 
 # --------------------------------------------------------------------------------------------
@@ -284,6 +296,10 @@ class SmootherParams:
     gradiometer_bias_interval_s : float
         Spacing of the Gauss-Markov bias variables [s] (held constant in between; a small
         fraction of ``gradiometer_bias_tau_s``).
+    gradiometer_calibration_sigma : (36,) array_like, optional
+        Gradiometer mode: prior sigma of the unit's calibration errors, in the order of
+        :data:`aidnav.sensors.gradiometer.CALIBRATION_NAMES` (output scale factors [-], angles
+        [rad]; a zero: known to be zero). None: no calibration variable.
     baro_noise_m, baro_bias_sigma_m, baro_bias_tau_s : float
         Baro white noise [m], Gauss-Markov bias sigma [m] and correlation time [s].
     integration_noise_m2_per_s : float
@@ -312,6 +328,7 @@ class SmootherParams:
     gradiometer_bias_gm_sigma: Any = 0.0
     gradiometer_bias_tau_s: float = 3600.0
     gradiometer_bias_interval_s: float = 10.0
+    gradiometer_calibration_sigma: Any = None
     baro_noise_m: float = 0.1
     baro_bias_sigma_m: float = 2.0
     baro_bias_tau_s: float = 3600.0
@@ -346,6 +363,11 @@ class SmootherParams:
             object.__setattr__(self, "gradiometer_bias_sigma", sigma)
             if (gm > sigma).any():
                 raise ConfigError(f"SmootherParams.gradiometer_bias_gm_sigma: expected at most gradiometer_bias_sigma {sigma.tolist()!r}, got {gm.tolist()!r}")
+        if self.gradiometer_calibration_sigma is not None:
+            sigma = per_component("SmootherParams.gradiometer_calibration_sigma", self.gradiometer_calibration_sigma, len(CALIBRATION_OBSERVABLE))
+            if not (sigma * CALIBRATION_OBSERVABLE).any():
+                raise ConfigError(f"SmootherParams.gradiometer_calibration_sigma: expected a sigma > 0 of an error that acts on the tensor (or None), got {sigma.tolist()!r}")
+            object.__setattr__(self, "gradiometer_calibration_sigma", sigma)
 
 
 # --------------------------------------------------------------------------------------------
@@ -389,6 +411,11 @@ class SmootherResult:
     P_gamma_n_mps2 : (n - 1, 3, 3) or None
         Gradiometer mode: covariance of ``gamma_e`` [m^2/s^4], NED at the midpoints, of its
         error against the gravitation at the true midpoint.
+    gradiometer_calibration : (36,) or None
+        Gradiometer mode with ``params.gradiometer_calibration_sigma``: estimated calibration
+        errors (:data:`aidnav.sensors.gradiometer.CALIBRATION_NAMES`; zero where not estimated).
+    sigma_gradiometer_calibration : (36,) or None
+        Their sigma (the prior's for the errors that do not act on the tensor; None without covariances).
     P_anomaly_n_mps2 : (n - 1, 3, 3) or None
         Gradiometer mode: covariance of the anomalous gravitation ``gamma_e - gamma_normal(r_gravity_e)`` at the
         estimated midpoints [m^2/s^4], NED: ``gamma_e``'s error less ``Gamma_normal`` times the
@@ -417,6 +444,8 @@ class SmootherResult:
     sigma_gradiometer_bias_m: np.ndarray | None = None
     P_gamma_n_mps2: np.ndarray | None = None
     P_anomaly_n_mps2: np.ndarray | None = None
+    gradiometer_calibration: np.ndarray | None = None
+    sigma_gradiometer_calibration: np.ndarray | None = None
 
     def __post_init__(self):
         for name in self.__dataclass_fields__:
@@ -642,6 +671,18 @@ class LinkTensors:
         T_e = self.R_ef @ b.grad_T @ np.swapaxes(self.R_ef, 1, 2)
         return np.asarray(self.weights @ T_e.reshape(-1, 9)).reshape(-1, 3, 3)
 
+    def calibration_mean_e(self, gradiometer: GradiometerSamples, errors: np.ndarray) -> np.ndarray:
+        """Window means of the tensor's sensitivity to the calibration errors ``errors`` (indices
+        into :data:`aidnav.sensors.gradiometer.CALIBRATION_NAMES`), ECEF (m, p, 3, 3) [1/s^2 per
+        unit]: :func:`aidnav.sensors.gradiometer.calibration_sensitivity` of the recorded sensed
+        tensors (``gradiometer``, the record of :meth:`build`), rotated like the tensors."""
+        t = self.bound.grad_t_s
+        j0 = int(np.searchsorted(gradiometer.t_s, t[0] - 1e-9))
+        S = calibration_sensitivity(gradiometer.G_m[j0 : j0 + len(t)])[:, errors]
+        R = (self.R_ef @ self.C_fm)[:, None]
+        S_e = R @ S @ np.swapaxes(R, -1, -2)
+        return np.asarray(self.weights @ S_e.reshape(len(t), -1)).reshape(-1, len(errors), 3, 3)
+
     def link_covariance(self, dr_e: np.ndarray) -> np.ndarray:
         """Covariance (m, 3, 3) [m^2/s^4] of the noise of ``mean_e()[k] @ dr_e[k]`` (``dr_e`` (m, 3) [m], ECEF)."""
         c = self.weights.tocoo()
@@ -743,7 +784,9 @@ class _Linear:
         unit = gtsam.noiseModel.Unit.Create(self.b.shape[1])
         nterm = len(self.keys)
         for i in range(self.b.shape[0]):
-            if nterm == 1:
+            if nterm > 3:
+                gfg.push_back(_jacobian_factor([int(k[i]) for k in self.keys], [A[i] for A in self.A], self.b[i], unit))
+            elif nterm == 1:
                 gfg.add(int(self.keys[0][i]), self.A[0][i], self.b[i], unit)
             elif nterm == 2:
                 gfg.add(int(self.keys[0][i]), self.A[0][i], int(self.keys[1][i]), self.A[1][i], self.b[i], unit)
@@ -758,6 +801,19 @@ class _Linear:
     @property
     def chi2(self) -> float:
         return float(np.sum(self.b**2))
+
+
+def _jacobian_factor(keys: list, A: list, b: np.ndarray, unit) -> gtsam.JacobianFactor:
+    """The linear factor ``|| sum_j A_j dx_j - b ||^2`` on any number of keys (gtsam's Python
+    ``JacobianFactor`` takes at most three): a ``CustomFactor`` of that residual, linearized once."""
+
+    def error(this, values, H):
+        if H is not None:
+            for j, a in enumerate(A):
+                H[j] = a
+        return -b
+
+    return gtsam.CustomFactor(unit, keys, error).linearize(gtsam.Values())
 
 
 def _apply(W: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -822,6 +878,7 @@ class _State:
     grad_b: np.ndarray | None = None  # (number of bias variables, 5) B_m (with a Gauss-Markov part)
     dgamma_known: np.ndarray | None = None  # (m, 3) W_i of the known-gravity ties (with a gradiometer bias)
     anomaly: np.ndarray | None = None  # (n - 1, 3) A_k, field mode with a correlation length
+    calib: np.ndarray | None = None  # (p,) the estimated calibration errors (gradiometer mode)
 
 
 class _Problem:
@@ -870,12 +927,22 @@ class _Problem:
             self.W_link, self.W_known = W[: self.n_links], W[self.n_links :]
             if self.mounting == "stabilised":
                 self.C_em_node = np.swapaxes(frames.C_ie(self.t), 1, 2) @ gradiometer.C_im
+            # calibration errors: one variable of the errors that act on the tensor, their
+            # sensitivity averaged over the windows like the tensors (links, then ties)
+            sig = params.gradiometer_calibration_sigma
+            self.calib_errors = np.zeros(0, int) if sig is None else np.flatnonzero((sig > 0) & CALIBRATION_OBSERVABLE)
+            if len(self.calib_errors):
+                S = self.windows.calibration_mean_e(gradiometer, self.calib_errors)
+                self.S_link, self.S_known = S[: self.n_links], S[self.n_links :]
         elif params.gravity_field is None:
             raise ConfigError("SmootherParams.gravity_field: expected a gravitation field without a gradiometer, got None")
         elif known_gravity is not None:
             raise ConfigError("known_gravity: expected None without a gradiometer (the field gives the gravitation), got KnownGravity")
         elif params.gradiometer_bias_sigma is not None:
             raise ConfigError("SmootherParams.gradiometer_bias_sigma: expected None without a gradiometer, got a sigma")
+        elif params.gradiometer_calibration_sigma is not None:
+            raise ConfigError("SmootherParams.gradiometer_calibration_sigma: expected None without a gradiometer, got a sigma")
+        self.calibrated = self.gradiometer and len(self.calib_errors) > 0
         # field mode with a correlated anomaly: A_k per interval, correlation over the initial track's distances
         self.correlated = not self.gradiometer and params.gravity_correlation_length_m is not None
         if self.correlated:
@@ -947,6 +1014,8 @@ class _Problem:
             vals.insert(_C(0), s.grad_c)
             for i in range(self.n_bias_groups):
                 vals.insert(_D(i), s.grad_b[i])
+        if self.calibrated:
+            vals.insert(_K(0), s.calib)
         return vals
 
     def state(self, vals: gtsam.Values) -> _State:
@@ -959,12 +1028,13 @@ class _Problem:
         hb = np.array([vals.atVector(_H(k))[0] for k in range(self.n)]) if self.baro is not None else None
         if self.correlated:
             return _State(r, v, C, bias, gamma, hb, anomaly=np.array([vals.atVector(_A(k)) for k in range(self.n - 1)]))
+        calib = vals.atVector(_K(0)) if self.calibrated else None
         if not self.grad_bias:
-            return _State(r, v, C, bias, gamma, hb)
+            return _State(r, v, C, bias, gamma, hb, calib=calib)
         dgamma = np.array([vals.atVector(int(key)) for key in self.kU]).reshape(-1, 3)
         grad_b = np.array([vals.atVector(_D(i)) for i in range(self.n_bias_groups)]) if self.grad_gm else None
         dgamma_known = np.array([vals.atVector(int(key)) for key in self.kW])
-        return _State(r, v, C, bias, gamma, hb, dgamma, vals.atVector(_C(0)), grad_b, dgamma_known)
+        return _State(r, v, C, bias, gamma, hb, dgamma, vals.atVector(_C(0)), grad_b, dgamma_known, calib=calib)
 
     # ---- nonlinear part
     def imu_graph(self, pims) -> gtsam.NonlinearFactorGraph:
@@ -978,6 +1048,9 @@ class _Problem:
         out = [*self._priors(s), self._bias_prior(s), *self._gravity(s)]
         if self.grad_bias:
             out += self._gradiometer_bias(s)
+        if self.calibrated:
+            sig = self.p.gradiometer_calibration_sigma[self.calib_errors]
+            out.append(_Linear([np.array([_K(0)])], [np.diag(1.0 / sig)[None]], (-s.calib / sig)[None]))
         if self.fixes is not None and len(self.fixes):
             out.append(self._fixes(s))
         if self.baro is not None and len(self.baro):
@@ -1079,19 +1152,20 @@ class _Problem:
             dt_mid = self.t_mid[1:] - self.t_mid[:-1]
             dr_mid = r_mid[1:] - r_mid[:-1]
             W = split * self.W_link
+            K = self._calibration(s, self.S_link, dr_mid, W) if self.calibrated else ([], [], 0.0)
             if B_e is None:
-                res = s.gamma[1:] - s.gamma[:-1] - np.einsum("nij,nj->ni", Gamma_link, dr_mid)
-                out.append(_Linear([self.kG[j], self.kG[j + 1], self.kV[j + 1]],
-                                   [-W, W, -W @ Gamma_link * dt_mid[:, None, None]], -_apply(W, res)))  # fmt: skip
+                res = s.gamma[1:] - s.gamma[:-1] - np.einsum("nij,nj->ni", Gamma_link, dr_mid) + K[2]
+                out.append(_Linear([self.kG[j], self.kG[j + 1], self.kV[j + 1], *K[0]],
+                                   [-W, W, -W @ Gamma_link * dt_mid[:, None, None], *K[1]], -_apply(W, res)))  # fmt: skip
             else:
                 Gamma = Gamma_link - B_e[1:-1]
                 C_em = self._C_em(s)[1:-1]
                 A_D = C_em @ trace_free_jacobian(np.einsum("nji,nj->ni", C_em, dr_mid))
                 res_a = s.gamma[1:] - s.gamma[:-1] - s.dgamma
-                res_b = s.dgamma - np.einsum("nij,nj->ni", Gamma, dr_mid)
+                res_b = s.dgamma - np.einsum("nij,nj->ni", Gamma, dr_mid) + K[2]
                 out.append(_Linear([self.kG[j], self.kG[j + 1], self.kU[j]], [-W, W, -W], -_apply(W, res_a)))
-                out.append(_Linear([self.kU[j], self.kV[j + 1], self.kD[j + 1]],
-                                   [W, -W @ Gamma * dt_mid[:, None, None], W @ A_D], -_apply(W, res_b)))  # fmt: skip
+                out.append(_Linear([self.kU[j], self.kV[j + 1], self.kD[j + 1], *K[0]],
+                                   [W, -W @ Gamma * dt_mid[:, None, None], W @ A_D, *K[1]], -_apply(W, res_b)))  # fmt: skip
         # known gravitation at nodes: tied to the adjacent interval, G_k = gamma_known + (Gamma - B_e) (r_mid,k - r_j),
         # Gamma the mean over the half interval between the node and the midpoint
         kg = self.known
@@ -1101,18 +1175,26 @@ class _Problem:
         Gamma_dr = np.einsum("nij,nj->ni", Gamma_known, dr)
         A_k = sign[:, None, None] * W @ Gamma_known @ _pose_jac_position(s.C[kk])
         A_k1 = -sign[:, None, None] * W @ Gamma_known @ _pose_jac_position(s.C[kk + 1])
+        K = self._calibration(s, self.S_known, dr, W) if self.calibrated else ([], [], 0.0)
         if B_e is None:
-            res = s.gamma[kk] - kg.gamma_e - Gamma_dr
-            out.append(_Linear([self.kG[kk], self.kX[kk], self.kX[kk + 1]], [W, A_k, A_k1], -_apply(W, res)))
+            res = s.gamma[kk] - kg.gamma_e - Gamma_dr + K[2]
+            out.append(_Linear([self.kG[kk], self.kX[kk], self.kX[kk + 1], *K[0]], [W, A_k, A_k1, *K[1]], -_apply(W, res)))
             return out
         # with a bias: split like the links, through W_i = Gamma dr (the position Jacobian of B_e dr dropped, see the module docstring)
         C_em = self._C_em(s)[j]
         A_D = C_em @ trace_free_jacobian(np.einsum("nji,nj->ni", C_em, dr))
         res_a = s.dgamma_known - Gamma_dr
-        res_b = s.gamma[kk] - kg.gamma_e - s.dgamma_known + np.einsum("nij,nj->ni", B_e[j], dr)
+        res_b = s.gamma[kk] - kg.gamma_e - s.dgamma_known + np.einsum("nij,nj->ni", B_e[j], dr) + K[2]
         out.append(_Linear([self.kW, self.kX[kk], self.kX[kk + 1]], [W, A_k, A_k1], -_apply(W, res_a)))
-        out.append(_Linear([self.kG[kk], self.kW, self.kD[j]], [W, -W, W @ A_D], -_apply(W, res_b)))
+        out.append(_Linear([self.kG[kk], self.kW, self.kD[j], *K[0]], [W, -W, W @ A_D, *K[1]], -_apply(W, res_b)))
         return out
+
+    def _calibration(self, s: _State, S_e: np.ndarray, dr: np.ndarray, W: np.ndarray) -> tuple[list, list, np.ndarray]:
+        """The calibration term of links or ties over the levers ``dr`` (m, 3) [m]: the true tensor
+        is the measured mean less ``sum_p S_e,p c_p``, so each residual gains ``J c`` with
+        ``J = [S_e,p dr]_p`` (m, 3, p). Returns its key, whitened Jacobian ``W J`` and ``J c``."""
+        J = np.einsum("npij,nj->nip", S_e, dr)
+        return [np.full(len(dr), _K(0), dtype=np.int64)], [W @ J], np.einsum("nip,p->ni", J, s.calib)
 
     def _correlated_anomaly(self, s: _State, r_mid: np.ndarray) -> list[_Linear]:
         """Field mode with a correlation length: ``G_k = f(r_mid,k) + A_k`` (a stiff tie, its position
@@ -1192,6 +1274,7 @@ class _Problem:
 
     def unknowns(self) -> int:
         n_link = 3 * (max(self.n - 2, 0) + len(self.kW)) + 5 * (1 + self.n_bias_groups) if self.grad_bias else 0
+        n_link += len(self.calib_errors) if self.calibrated else 0
         return self.n * (15 + (1 if self.baro is not None else 0)) + 3 * (self.n - 1) * (2 if self.correlated else 1) + n_link
 
 
@@ -1278,13 +1361,15 @@ def smooth(
         state.dgamma, state.grad_c = np.diff(gamma0, axis=0), np.zeros(5)
         state.grad_b = np.zeros((problem.n_bias_groups, 5)) if problem.grad_gm else None
         state.dgamma_known = np.einsum("nij,nj->ni", problem.Gamma_known, problem.known_lever(state))
+    if problem.calibrated:
+        state.calib = np.zeros(len(problem.calib_errors))
     values = problem.values(state)
     t_opt = time.perf_counter()
     values, state, linear, iterations = _gauss_newton(problem, graph, values, state)
     chi2 = 2.0 * graph.error(values) + sum(x.chi2 for x in linear)
     rows = 15 * len(pims) + sum(x.b.size for x in linear)
     t_cov = time.perf_counter()
-    cov = _covariances(problem, graph, linear, values, state) if params.covariances else (None,) * 8
+    cov = _covariances(problem, graph, linear, values, state) if params.covariances else (None,) * 9
     t_end = time.perf_counter()
     timings = {
         "preintegration_s": t_build - t_pre,
@@ -1294,10 +1379,14 @@ def smooth(
     }
     traj = Trajectory(problem.t, state.r, state.v, _orthonormal(state.C))
     grad_bias = np.array(problem.bias_nodes(state)) if problem.grad_bias else None
+    calib = None
+    if problem.calibrated:
+        calib = np.zeros(len(CALIBRATION_OBSERVABLE))
+        calib[problem.calib_errors] = state.calib
     return SmootherResult(
         traj, state.bias[:, :3].copy(), state.bias[:, 3:].copy(), state.baro_bias, problem.t_mid.copy(),
         0.5 * (state.r[1:] + state.r[:-1]), state.gamma, *cov[:5], iterations, float(chi2), int(rows - problem.unknowns()), timings,
-        grad_bias, cov[7], cov[5], cov[6],
+        grad_bias, cov[7], cov[5], cov[6], calib, cov[8],
     )  # fmt: skip
 
 
@@ -1410,7 +1499,11 @@ def _covariances(problem: _Problem, graph, linear, values, state):
             sig_bias = diag(np.array([isam.marginalCovariance(_D(i)) for i in range(problem.n_bias_groups)]))[problem.bias_group]
         else:
             sig_bias = np.broadcast_to(diag(isam.marginalCovariance(_C(0))[None]), (n, 5)).copy()
-    return P_r, diag(P_r), diag(P_v), diag(P_psi), None if P_g is None else diag(P_g), P_g, P_a, sig_bias
+    sig_calib = None
+    if problem.calibrated:  # the errors without a variable keep their prior
+        sig_calib = np.array(problem.p.gradiometer_calibration_sigma)
+        sig_calib[problem.calib_errors] = diag(isam.marginalCovariance(_K(0))[None])[0]
+    return P_r, diag(P_r), diag(P_v), diag(P_psi), None if P_g is None else diag(P_g), P_g, P_a, sig_bias, sig_calib
 
 
 def _orthonormal(C: np.ndarray) -> np.ndarray:

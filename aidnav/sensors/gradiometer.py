@@ -253,6 +253,73 @@ def laplace_trace(ideal: GradiometerSamples, medium_density_kg_per_m3: float = 0
     return rho_term + 2.0 * np.einsum("ni,ni->n", w, w)
 
 
+FLOAT_NAMES = ("XY", "YZ", "ZX")
+"""The three floats, in the order of the rows of ``theta_arcsec`` and ``psi_arcsec``."""
+
+CALIBRATION_NAMES = (
+    *(f"scale.{o}" for o in OUTPUT_NAMES),
+    *(f"theta.{f}.{a}" for f in FLOAT_NAMES for a in ("XY", "XZ", "YX", "YZ", "ZX", "ZY")),
+    *(f"psi.{f}.{i}" for f in FLOAT_NAMES for i in (1, 2, 3)),
+    "xi.X", "xi.Y", "xi.Z",
+)
+"""The unit's calibration errors: output scale factors [-], then the angles [rad] theta (per
+float), psi (per float) and xi (:func:`float_outputs`)."""
+
+
+def calibration_errors(params: GradiometerConfig) -> np.ndarray:
+    """The configured calibration errors (36,) in the order of :data:`CALIBRATION_NAMES` [-, rad]."""
+    return np.concatenate([
+        np.broadcast_to(np.asarray(params.scale_factor_ppm, dtype=float) * units.PPM, (6,)),
+        np.broadcast_to(np.asarray(params.theta_arcsec, dtype=float) * units.ARCSEC, (3, 6)).ravel(),
+        np.broadcast_to(np.asarray(params.psi_arcsec, dtype=float) * units.ARCSEC, (3, 3)).ravel(),
+        np.broadcast_to(np.asarray(params.xi_arcsec, dtype=float) * units.ARCSEC, (3,)),
+    ])  # fmt: skip
+
+
+def _sensitivity_basis(step_rad: float = 1e-4) -> np.ndarray:
+    """``Q (36, 6, 3, 3)``: the rebuilt tensor's change per unit calibration error for each of
+    the six symmetric unit tensors ``xx, yy, zz, xy + yx, xz + zx, yz + zy`` (outputs linear in
+    the tensor; the angles by central differences of the exact rotations, error ``O(step^2)``)."""
+    E = np.zeros((6, 3, 3))
+    for a, (i, j) in enumerate(((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))):
+        E[a, i, j] = E[a, j, i] = 1.0
+    y0 = float_outputs(E)
+    dy = np.zeros((len(CALIBRATION_NAMES), 6, 6))
+    dy[np.arange(6), :, np.arange(6)] = y0.T  # a scale factor multiplies its own output
+    splits = (slice(6, 24), slice(24, 33), slice(33, 36))
+    for p in range(6, len(CALIBRATION_NAMES)):
+        sides = []
+        for sign in (1.0, -1.0):
+            c = np.zeros(len(CALIBRATION_NAMES))
+            c[p] = sign * step_rad
+            theta, psi, xi = (c[s] for s in splits)
+            sides.append(float_outputs(E, theta.reshape(3, 6), psi.reshape(3, 3), xi))
+        dy[p] = (sides[0] - sides[1]) / (2.0 * step_rad)
+    rebuild = tensor_from_float_outputs(np.eye(6), 0.0)  # (outputs, 3, 3)
+    return np.einsum("paj,jkl->pakl", dy, rebuild)
+
+
+def calibration_sensitivity(G_m) -> np.ndarray:
+    """First-order change of the rebuilt tensor per unit of each calibration error.
+
+    Parameters
+    ----------
+    G_m : (n, 3, 3) array_like
+        Sensed tensor in the instrument frame [1/s^2] (for a body-fixed unit with its rotation
+        terms, ``Gamma - Omega^2``: they are what the scale-factor and angle errors act on).
+
+    Returns
+    -------
+    (n, 36, 3, 3) ndarray
+        ``d Gamma_rebuilt / d c`` for the errors ``c`` of :data:`CALIBRATION_NAMES`
+        [1/s^2 per unit, per rad], trace-free (the trace comes from the Laplace condition).
+    """
+    G = np.asarray(G_m, dtype=float)
+    S = 0.5 * (G + np.swapaxes(G, 1, 2))
+    g = np.stack([S[:, 0, 0], S[:, 1, 1], S[:, 2, 2], S[:, 0, 1], S[:, 0, 2], S[:, 1, 2]], axis=1)
+    return np.einsum("na,pakl->npkl", g, _SENSITIVITY)
+
+
 def corrupt_gradients(
     ideal: GradiometerSamples, params: GradiometerConfig, rng: np.random.Generator, omega_im_m=None
 ) -> tuple[GradiometerSamples, GradiometerErrors]:
@@ -301,3 +368,10 @@ def corrupt_gradients(
     )
     errors = GradiometerErrors(ideal.t_s, y_ideal, y, bias, white, trace, closure(y))
     return samples, errors
+
+
+_SENSITIVITY = _sensitivity_basis()
+"""The calibration sensitivity per symmetric unit tensor (:func:`calibration_sensitivity`)."""
+CALIBRATION_OBSERVABLE = np.abs(_SENSITIVITY).max(axis=(1, 2, 3)) > 0.0
+"""Which calibration errors act on the rebuilt tensor to first order (36,): six
+non-orthogonality angles only couple a float's unused channel."""
