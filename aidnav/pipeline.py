@@ -606,7 +606,9 @@ def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth):
     """:class:`aidnav.estimation.smoother.SmootherParams` of a ``kind = "smoother"`` table.
 
     The start prior is the EKF's initial state with the NED sigmas of its ``P0``; the IMU,
-    barometer and gradiometer noise models come from the sensor sections.
+    barometer and gradiometer noise models come from the sensor sections. A body-fixed
+    gradiometer's scale factors and angles get a calibration variable (their configured values
+    as sigmas) and leave the bias prior; a stabilised unit's are folded into it.
     """
     from aidnav.estimation.ekf import default_block
     from aidnav.estimation.smoother import ImuNoise, SmootherParams, StatePrior
@@ -624,15 +626,19 @@ def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth):
     )  # fmt: skip
     field = NormalField() if est_cfg.gravity == "normal" else (truth.field if est_cfg.gravity == "truth" else None)
     bias = {}
-    if est_cfg.gravity == "gradiometer":  # the output biases as the EKF models them: constant plus Gauss-Markov
+    if est_cfg.gravity == "gradiometer":
+        # a body-fixed unit's scale factors and angles act on the rotation terms: a variable of their own
+        calibration = np.abs(calibration_errors(s.gradiometer))
+        if s.gradiometer.mounting == "body" and (calibration * CALIBRATION_OBSERVABLE).any():
+            bias = dict(gradiometer_calibration_sigma=calibration)
+            zero = dict(scale_factor_ppm=0.0, theta_arcsec=0.0, psi_arcsec=0.0, xi_arcsec=0.0)
+            s = s.model_copy(update=dict(gradiometer=s.gradiometer.model_copy(update=zero)))
+        # the output biases as the EKF models them: constant plus Gauss-Markov (else with the calibration folded in)
         spec = default_block("gradiometer_bias", "gradiometer", s)
         if spec.sigma0.any():
-            bias = dict(gradiometer_bias_sigma=spec.sigma0)
+            bias.update(gradiometer_bias_sigma=spec.sigma0)
             if spec.process == "gauss_markov":
                 bias.update(gradiometer_bias_gm_sigma=spec.sigma, gradiometer_bias_tau_s=float(np.max(spec.tau_s)))
-        calibration = np.abs(calibration_errors(s.gradiometer))
-        if s.gradiometer.mounting == "body" and (calibration * CALIBRATION_OBSERVABLE).any():  # on the rotation terms
-            bias.update(gradiometer_calibration_sigma=calibration)
     return SmootherParams(
         ImuNoise.from_imu_params(imu_params(s.imu)), [prior],
         node_interval_s=est_cfg.node_interval_s,

@@ -33,7 +33,7 @@ from aidnav.pipeline import build_truth, initial_state, simulate_sensors
 from aidnav.records import ImuSamples, PositionFixes, Trajectory
 from aidnav.sensors.imu import imu_params
 from aidnav.sensors.gradiometer import calibration_errors, corrupt_gradients, tensor_from_float_outputs
-from aidnav.units import ARCSEC, EOTVOS, MGAL
+from aidnav.units import ARCSEC, EOTVOS, MGAL, PPM
 
 SCENARIO = "scenarios/free-inertial.toml"
 # the smoother's stochastic model: biases (turn-on, Gauss-Markov, random walk) and white noise;
@@ -524,21 +524,29 @@ def test_link_calibration_sensitivity_is_the_simulated_error():
     assert np.abs(predicted - error).max() < 1e-3 * np.abs(error).max()
 
 
-def _body_airborne_run(duration_s: float, seed: int, calibrated: bool = True) -> np.ndarray:
+def _body_airborne_run(duration_s: float, seed: int) -> np.ndarray:
     """Gradiometer-mode run with the airborne preset on a body-fixed unit (noise, constant plus
-    Gauss-Markov biases, scale factors and angles): the position NEES at the nodes. The bias
-    prior is the pipeline's (:func:`aidnav.estimation.ekf.default_block`), the calibration prior
-    the configured errors."""
-    cfg, truth, data, fixes, start, ins, noise = _mission(duration_s, seed, ("sensors.gradiometer.mounting=body", "sensors.gradiometer.preset=airborne"))
+    Gauss-Markov biases, scale factors and angles), its calibration errors drawn per seed with
+    the preset's values as sigmas (the prior the smoother is given): the position NEES at the
+    nodes. The bias prior is the pipeline's (:func:`aidnav.estimation.ekf.default_block` of the
+    biases alone)."""
+    sigma_c = np.abs(calibration_errors(load_scenario(SCENARIO, ["sensors.gradiometer.preset=airborne"]).sensors.gradiometer))
+    c = np.random.default_rng(seed + 15485863).normal(0.0, sigma_c) / np.r_[np.full(6, PPM), np.full(30, ARCSEC)]
+    rows = lambda a, k: "[" + ", ".join("[" + ", ".join(map(repr, r)) + "]" for r in a.reshape(-1, k).tolist()) + "]"  # noqa: E731
+    drawn = (f"sensors.gradiometer.scale_factor_ppm={c[:6].tolist()!r}", f"sensors.gradiometer.theta_arcsec={rows(c[6:24], 6)}",
+             f"sensors.gradiometer.psi_arcsec={rows(c[24:33], 3)}", f"sensors.gradiometer.xi_arcsec={c[33:].tolist()!r}")  # fmt: skip
+    cfg, truth, data, fixes, start, ins, noise = _mission(duration_s, seed, ("sensors.gradiometer.mounting=body", "sensors.gradiometer.preset=airborne", *drawn))
     g = cfg.sensors.gradiometer
+    np.testing.assert_allclose(calibration_errors(g), c * np.r_[np.full(6, PPM), np.full(30, ARCSEC)], rtol=1e-12)
     ref = data.truth_at_imu
     sigma = 0.1 * MGAL
     gamma = truth.field.gravitation(ref.r_e[[0, -1]]) + np.random.default_rng(seed + 104729).normal(0.0, sigma, (2, 3))
-    spec = default_block("gradiometer_bias", "gradiometer", cfg.sensors)
+    biases_only = g.model_copy(update=dict(scale_factor_ppm=0.0, theta_arcsec=0.0, psi_arcsec=0.0, xi_arcsec=0.0))
+    spec = default_block("gradiometer_bias", "gradiometer", cfg.sensors.model_copy(update=dict(gradiometer=biases_only)))
     prm = SmootherParams(
         noise, [start], baro_noise_m=0.1, baro_bias_sigma_m=2.0, gradient_noise_density=float(np.max(g.noise_E_per_sqrt_Hz)) * EOTVOS,
         gradiometer_bias_sigma=spec.sigma0, gradiometer_bias_gm_sigma=spec.sigma, gradiometer_bias_tau_s=float(np.max(spec.tau_s)),
-        gradiometer_calibration_sigma=np.abs(calibration_errors(g)) if calibrated else None,
+        gradiometer_calibration_sigma=sigma_c,
     )  # fmt: skip
     res = smooth(data.imu, ins, fixes, data.baro, data.gradiometer, prm, KnownGravity(ref.t_s[[0, -1]], gamma, np.full(2, sigma)))
     return _nees(res, ref)
