@@ -566,3 +566,23 @@ def test_body_fixed_airborne_gradiometer_is_as_consistent_as_a_stabilised_one_ov
     for m, rep in reports.items():
         print(f"{m}: mean NEES {rep.mean:.2f} (band {rep.band[0]:.2f}..{rep.band[1]:.2f}), epochs inside {rep.fraction_inside:.2f}")
     assert 0.8 < reports["body"].mean / reports["stabilised"].mean < 1.25
+
+
+def test_calibration_variable_explains_the_links_in_a_turn():
+    """A body-fixed unit through a turn with the airborne preset's scale factors and angles and its
+    1 E/sqrt(Hz) noise (biases off): without the calibration variable the links cannot be fitted
+    (their residuals are tens of E against about 1 E of noise: chi2 above its 99.9 % quantile), with
+    it chi2 is inside its two-sided 99.8 % band (one turn observes combinations of the 30 errors,
+    none alone)."""
+    cfg, truth, data, fixes, start, ins, noise = _mission(240.0, 6, BODY_CALIBRATION)
+    g = cfg.sensors.gradiometer
+    ref = data.truth_at_imu
+    known = KnownGravity(ref.t_s[[0, -1]], truth.field.gravitation(ref.r_e[[0, -1]]), np.full(2, 0.1 * MGAL))
+    fit = {}
+    for name, sigma in (("without", None), ("with", np.abs(calibration_errors(g)))):
+        prm = SmootherParams(noise, [start], baro_noise_m=0.1, baro_bias_sigma_m=2.0, gradient_noise_density=EOTVOS, gradiometer_calibration_sigma=sigma)
+        fit[name] = smooth(data.imu, ins, fixes, data.baro, data.gradiometer, prm, known)
+    chi2 = {k: r.chi2 / r.dof for k, r in fit.items()}
+    print(f"chi2 / dof {chi2}")
+    assert fit["without"].chi2 > stats.chi2.ppf(0.999, fit["without"].dof)
+    assert stats.chi2.ppf(0.001, fit["with"].dof) < fit["with"].chi2 < stats.chi2.ppf(0.999, fit["with"].dof)
