@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import contextlib
 import io
+import socket
+import warnings
 import json
 import subprocess
 import sys
@@ -37,13 +39,21 @@ def _navigation_part(report: dict) -> dict:
 
 @pytest.fixture(scope="module")
 def local_reports(tmp_path_factory):
-    """The study on local clusters of 1 and 2 workers; ``"stderr"``: what the first one printed there."""
+    """The study on local clusters of 1 and 2 workers; ``"stderr"``: what the first one printed
+    there, with dask's default port 8787 taken (by another cluster, or here), and its warnings."""
     base = tmp_path_factory.mktemp("mc-local")
     err = io.StringIO()
-    with contextlib.redirect_stderr(err):
+    with contextlib.ExitStack() as stack:
+        held = stack.enter_context(socket.socket())
+        with contextlib.suppress(OSError):  # already taken: the condition wanted
+            held.bind(("", 8787))
+            held.listen()
+        stack.enter_context(contextlib.redirect_stderr(err))
+        caught = stack.enter_context(warnings.catch_warnings(record=True))
+        warnings.simplefilter("always")
         reports = {1: montecarlo_command(SCENARIO, RUNS, base / "w1", workers=1, overrides=SHORT)}
     reports[2] = montecarlo_command(SCENARIO, RUNS, base / "w2", workers=2, overrides=SHORT)
-    return reports | {"stderr": err.getvalue()}
+    return reports | {"stderr": err.getvalue() + "".join(f"{w.category.__name__}: {w.message}\n" for w in caught)}
 
 
 def test_run_seeds_are_spawned_children_of_the_base_seed():
@@ -100,7 +110,7 @@ def test_written_file_and_consistency_bands(local_reports):
 
 
 def test_stderr_is_quiet_off_a_terminal(local_reports):
-    """Piped, the study prints neither its progress bar nor dask's warnings."""
+    """Piped, the study prints neither its progress bar nor dask's warnings (port 8787 taken included)."""
     assert local_reports["stderr"] == ""
 
 

@@ -311,7 +311,9 @@ def run_on_cluster(
     t0 = time.perf_counter()
     if scheduler is None:
         n_workers = workers or os.cpu_count() or 1
-        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None)
+        # the scheduler always serves HTTP; without an address it takes 8787 and warns when that
+        # is taken: a free port on the loopback interface instead
+        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0")
         client = Client(cluster)
         where = {"scheduler": "local", "workers": n_workers}
     else:
