@@ -634,11 +634,11 @@ def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth):
             zero = dict(scale_factor_ppm=0.0, theta_arcsec=0.0, psi_arcsec=0.0, xi_arcsec=0.0)
             s = s.model_copy(update=dict(gradiometer=s.gradiometer.model_copy(update=zero)))
         # the output biases as the EKF models them: constant plus Gauss-Markov (else with the calibration folded in)
-        spec = default_block("gradiometer_bias", "gradiometer", s)
-        if spec.sigma0.any():
-            bias.update(gradiometer_bias_sigma=spec.sigma0)
-            if spec.process == "gauss_markov":
-                bias.update(gradiometer_bias_gm_sigma=spec.sigma, gradiometer_bias_tau_s=float(np.max(spec.tau_s)))
+        const, gm = (default_block(name, "gradiometer", s) for name in ("gradiometer_bias", "gradiometer_bias_instability"))
+        if const.sigma0.any() or gm.sigma.any():
+            bias.update(gradiometer_bias_sigma=np.hypot(const.sigma0, gm.sigma))
+            if gm.sigma.any():
+                bias.update(gradiometer_bias_gm_sigma=gm.sigma, gradiometer_bias_tau_s=float(np.max(gm.tau_s)))
     return SmootherParams(
         ImuNoise.from_imu_params(imu_params(s.imu)), [prior],
         node_interval_s=est_cfg.node_interval_s,

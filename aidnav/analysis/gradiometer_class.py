@@ -172,10 +172,12 @@ def _pair(cfg) -> dict[str, str]:
 
 def _fixed_blocks(cfg, names: Sequence[str]) -> list[str]:
     """``estimators.<name>.states.<block>`` of gradiometer blocks whose values the scenario fixes."""
+    from aidnav.estimation.states import GRADIOMETER_BIAS_BLOCKS
+
     out = []
     for name in names:
         for entry in cfg.estimators[name].states:
-            if not isinstance(entry, str) and entry.name == "gradiometer_bias" and any(
+            if not isinstance(entry, str) and entry.name in GRADIOMETER_BIAS_BLOCKS and any(
                 getattr(entry, k) is not None for k in ("sigma0", "sigma", "density")
             ):
                 out.append(f"estimators.{name}.states.{entry.name}")

@@ -42,7 +42,7 @@ from aidnav.estimation.measurements import (
     gradient_map_match,
     position_fix,
 )
-from aidnav.estimation.states import StateLayout
+from aidnav.estimation.states import BARO_BIAS_BLOCKS, GRADIOMETER_BIAS_BLOCKS, StateLayout
 from aidnav.ins.mechanization import StrapdownState
 from aidnav.records import nearest_sample
 
@@ -134,7 +134,7 @@ class PositionFixAid(Aid):
 
 
 class BaroAid(Aid):
-    """Barometric heights (:func:`~aidnav.estimation.measurements.baro_height`), with the ``baro_bias`` state.
+    """Barometric heights (:func:`~aidnav.estimation.measurements.baro_height`), with the baro bias states.
 
     Parameters
     ----------
@@ -146,7 +146,7 @@ class BaroAid(Aid):
 
     name = "baro"
     dim = 1
-    states = ("baro_bias",)
+    states = BARO_BIAS_BLOCKS
 
     def __init__(self, baro, sigma_m: float, gate: ChiSquareGate | None = None):
         self.baro, self.t_s, self.sigma_m, self.gate = baro, baro.t_s, float(sigma_m), gate
@@ -154,7 +154,7 @@ class BaroAid(Aid):
     def measure(self, i: int, nominal: Nominal) -> Measurement:
         b = self.baro
         t = float(b.t_s[i])
-        bias = float(nominal.compensation("baro_bias", t)[0]) if "baro_bias" in nominal.layout else 0.0
+        bias = sum(float(nominal.compensation(name, t)[0]) for name in BARO_BIAS_BLOCKS if name in nominal.layout)
         s = nominal.ins
         return baro_height(nominal.layout, t, s.r_e, s.v_e, t - s.t_s, b.h_m[i], self.sigma_m, bias)
 
@@ -178,7 +178,7 @@ class GradientMapAid(Aid):
 
     name = "gradient_map"
     dim = 5
-    states = ("gradiometer_bias",)
+    states = GRADIOMETER_BIAS_BLOCKS
 
     def __init__(self, windows, gradiometer, gradient_map, noise_density, map_sigma: float, gate: ChiSquareGate | None = None):
         self.windows, self.t_s, self.gate = windows, windows.t_s, gate

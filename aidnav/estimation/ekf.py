@@ -31,7 +31,7 @@ matching, ...) through the gated Joseph-form update of ``aidnav.estimation.kalma
 4. *Closed-loop reset.* The correction of every block the INS can absorb is fed back and
     zeroed (signs of ``aidnav.estimation.states``): ``r_hat -= dr``, ``v_hat -= dv``,
     ``C_hat = Exp(psi) C_hat``; the IMU compensation takes the bias, scale and misalignment
-    corrections; the aid blocks of ``AID_FEEDBACK_BLOCKS`` (``baro_bias``, the NHC
+    corrections; the aid blocks of ``AID_FEEDBACK_BLOCKS`` (the baro biases, the NHC
     mounting, the odometer scale factor) are added to the aids' nominal values. With gradiometer gravity the integrated gravitation
     takes its error state, ``gamma_hat -= d gamma`` (the whole error ``gamma_hat - gamma(r)``,
     which the position reset leaves alone; without a ``gravity`` block ``gamma_hat -= Gamma dr``); a field source is re-evaluated at the corrected position. The compensated samples ``k - 1`` and ``k`` the next INS step
@@ -39,8 +39,9 @@ matching, ...) through the gated Joseph-form update of ``aidnav.estimation.kalma
 
     Two blocks have no nominal quantity in the INS to absorb them and are kept in the
     error state (open loop) instead: ``gravity`` with normal gravity (the anomaly along
-    the track; the normal-field mechanization cannot add it) and ``gradiometer_bias`` (the
-    gravity source integrates the recorded tensors). Their estimates stay in ``x``, are
+    the track; the normal-field mechanization cannot add it) and the gradiometer biases
+    (``gradiometer_bias``, ``gradiometer_bias_instability``: the gravity source integrates
+    the recorded tensors). Their estimates stay in ``x``, are
     propagated with ``Phi`` and feed the navigation part of ``x`` through ``F``; the
     reported estimate is the nominal state corrected by the navigation part of ``x``.
 
@@ -68,7 +69,7 @@ from aidnav.estimation.error_model import ErrorModel, ErrorModelParams, discreti
 from aidnav.estimation.kalman import ChiSquareGate, gate_inflation, predict, update
 from aidnav.estimation.measurements import GRADIENT_MAP_WINDOW_S, GyroAttitude, Measurement, gradient_windows
 from aidnav.estimation.smoothing_record import SmoothingLog, SmoothingRecord
-from aidnav.estimation.states import MISALIGNMENT_PAIRS, BlockSpec, StateLayout
+from aidnav.estimation.states import BARO_BIAS_BLOCKS, MISALIGNMENT_PAIRS, BlockSpec, StateLayout
 from aidnav.gravity import NormalField
 from aidnav.ins import GradiometerGravity, Strapdown, check_imu_steps
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory
@@ -116,7 +117,7 @@ _IMU_BLOCKS = {  # block -> (triad, role)
 DEFAULT_AID_BLOCKS = {"nhc_mounting": 1.0 * units.DEG, "odometer_scale": 0.02}
 """Default initial sigmas of the land-vehicle aid blocks (random constants): 1 deg of mounting
 pitch and yaw, 2 % of odometer scale factor."""
-AID_FEEDBACK_BLOCKS = ("baro_bias", "nhc_mounting", "odometer_scale")
+AID_FEEDBACK_BLOCKS = ("baro_bias", "baro_bias_instability", "nhc_mounting", "odometer_scale")
 """Aid blocks fed back into the aids' nominal compensation (closed loop), as the IMU blocks are."""
 
 
@@ -266,19 +267,26 @@ def _block(name: str, sigma0, **process) -> BlockSpec:
     return BlockSpec(name, sigma0, **process)
 
 
+def _rebuilt_sigma(output_sigma) -> np.ndarray:
+    """Sigma of the trace-free components (5,) of independent errors of the six float outputs (sigmas, scalar or (6,))."""
+    return np.sqrt(GRADIENT_REBUILD**2 @ np.broadcast_to(np.square(output_sigma), (6,)))
+
+
 def default_block(name: str, gravity: str, sensors) -> BlockSpec:
     """The default process model of block ``name`` for a gravity source and the sensor sections.
 
     IMU blocks take the 1-sigma datasheet values of ``sensors.imu`` (turn-on bias with its
     random walk, Gauss-Markov instability, scale factors, non-orthogonality plus mounting
-    misalignment); ``baro_bias`` the Gauss-Markov bias of ``sensors.baro`` (plus its
-    constant part as a sigma); ``gravity`` a Gauss-Markov anomaly of
+    misalignment); ``baro_bias`` the constant bias of ``sensors.baro`` (its configured value
+    taken as a sigma) and ``baro_bias_instability`` its Gauss-Markov bias; ``gravity`` a
+    Gauss-Markov anomaly of
     :data:`DEFAULT_NORMAL_GRAVITY_SIGMA` over :data:`DEFAULT_NORMAL_GRAVITY_LENGTH_M`
     (normal gravity) or the error of the initial gravitation (gradiometer gravity, whose
     growth comes from the gradiometer noise and bias); ``gradiometer_bias`` the constant
-    plus Gauss-Markov output biases of ``sensors.gradiometer`` (their configured values
-    taken as sigmas), with scale-factor and angle errors acting on
-    :data:`TYPICAL_GRADIENT_PER_S2`, mapped to the trace-free components.
+    output biases of ``sensors.gradiometer`` (their configured values taken as sigmas), with
+    scale-factor and angle errors acting on :data:`TYPICAL_GRADIENT_PER_S2`, and
+    ``gradiometer_bias_instability`` their Gauss-Markov biases, both mapped to the
+    trace-free components.
     """
     from aidnav.sensors.imu import imu_params  # the sensor stage is only needed to derive defaults
 
@@ -295,9 +303,11 @@ def default_block(name: str, gravity: str, sensors) -> BlockSpec:
     if name in ("acc_misalignment", "gyro_misalignment"):
         return _block(name, triad.nonorthogonality_rad)  # the shared mounting part: mounting_cross_covariance
     if name == "baro_bias":
+        return _block(name, abs(float(sensors.baro.bias_m)))
+    if name == "baro_bias_instability":
         b = sensors.baro
         sigma = float(b.bias_sigma_m)
-        return _block(name, np.hypot(sigma, b.bias_m), process="gauss_markov", sigma=sigma, tau_s=b.bias_tau_s)
+        return _block(name, sigma, process="gauss_markov", sigma=sigma, tau_s=b.bias_tau_s)
     if name == "gravity":
         if gravity == "normal":
             s = DEFAULT_NORMAL_GRAVITY_SIGMA
@@ -305,16 +315,14 @@ def default_block(name: str, gravity: str, sensors) -> BlockSpec:
         return _block(name, DEFAULT_GRADIOMETER_GAMMA0_SIGMA)
     if name == "gradiometer_bias":
         g = sensors.gradiometer
-        E = units.EOTVOS
         angles = np.concatenate([np.ravel(g.theta_arcsec), np.ravel(g.psi_arcsec), np.ravel(g.xi_arcsec)]) * units.ARCSEC
         other = np.asarray(g.scale_factor_ppm) * units.PPM * TYPICAL_GRADIENT_PER_S2
-        const = np.sqrt(np.square(np.asarray(g.bias_E) * E) + other**2 + np.sum(angles**2) * TYPICAL_GRADIENT_PER_S2**2)
-        gm = np.asarray(g.gm_sigma_E) * E
-        sigma0 = np.sqrt(GRADIENT_REBUILD**2 @ (const**2 + gm**2))
-        sigma_gm = np.sqrt(GRADIENT_REBUILD**2 @ gm**2)
-        if not sigma_gm.any():
-            return _block(name, sigma0)
-        return _block(name, sigma0, process="gauss_markov", sigma=sigma_gm, tau_s=g.gm_tau_s)
+        const = np.sqrt(np.square(np.asarray(g.bias_E) * units.EOTVOS) + other**2 + np.sum(angles**2) * TYPICAL_GRADIENT_PER_S2**2)
+        return _block(name, _rebuilt_sigma(const))
+    if name == "gradiometer_bias_instability":
+        g = sensors.gradiometer
+        sigma = _rebuilt_sigma(np.asarray(g.gm_sigma_E) * units.EOTVOS)
+        return _block(name, sigma, process="gauss_markov", sigma=sigma, tau_s=g.gm_tau_s)
     if name in DEFAULT_AID_BLOCKS:
         return _block(name, DEFAULT_AID_BLOCKS[name])
     raise field_error("states", "a known block", name)
@@ -329,7 +337,7 @@ def settings_from_config(est_cfg, sensors, *, baro: bool = True) -> EkfSettings:
     sensors : aidnav.io.sensor_schema.SensorsConfig
         The datasheets the defaults are derived from (:func:`default_block`).
     baro : bool
-        Whether baro data will be used; without it a ``baro_bias`` block is dropped.
+        Whether baro data will be used; without it the baro bias blocks are dropped.
 
     With the ``"gradient_map"`` aid the map measurement takes its window and map error
     from ``est_cfg.gradient_map`` and its noise from ``sensors.gradiometer`` (whatever
@@ -340,7 +348,7 @@ def settings_from_config(est_cfg, sensors, *, baro: bool = True) -> EkfSettings:
     blocks = []
     for entry in est_cfg.states:
         name = entry if isinstance(entry, str) else entry.name
-        if name == "baro_bias" and not baro:
+        if name in BARO_BIAS_BLOCKS and not baro:
             continue
         spec = default_block(name, est_cfg.gravity, sensors)
         if not isinstance(entry, str):
@@ -680,7 +688,7 @@ class _Filter:
                 setattr(state, attr + "_km1", comp.apply(triad, raw[k - 1 : k], t[k - 1 : k])[0])
 
     def feed_back(self, k: int) -> None:
-        """Closed-loop reset; the open-loop blocks (normal-gravity ``gravity``, ``gradiometer_bias``) stay in ``x``."""
+        """Closed-loop reset; the open-loop blocks (normal-gravity ``gravity``, the gradiometer biases) stay in ``x``."""
         layout, x, state = self.layout, self.x, self.state
         sp, sv, sa = layout.slice("pos"), layout.slice("vel"), layout.slice("att")
         x_before = x.copy()

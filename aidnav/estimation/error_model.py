@@ -77,13 +77,13 @@ the meaning of the ``gravity`` state ``x_g`` depends on the INS gravity source:
     that over an hour of free-inertial flight changes the position error by per cents to tens
     of per cent.) Without a ``gravity`` block the model takes ``dgamma = Gamma dr``, as for
     the true field. The growth of ``x_g`` is
-    ``dGamma v_hat = C_em (B_m + n_m) C_me v_hat``; ``B_m`` is the ``gradiometer_bias`` block
-    and ``n_m = S w`` the white noise of the independent trace-free components
+    ``dGamma v_hat = C_em (B_m + n_m) C_me v_hat``; ``B_m`` is the sum of the
+    ``gradiometer_bias`` and ``gradiometer_bias_instability`` blocks present and ``n_m = S w`` the white noise of the independent trace-free components
     ``xx, xy, xz, yy, yz`` (``zz = -xx - yy``), instrument axes m, with ``w`` unit white
     noise and ``S`` from ``gradiometer_noise_density``.
     ``sigma0`` of ``gravity`` is the error of the initial gravity vector (known at the true
     start, so independent of the initial position error). With normal
-    gravity a ``gradiometer_bias`` block has no coupling here: it follows its own process
+    gravity the gradiometer bias blocks have no coupling here: it follows its own process
     model and enters only the gradient-map measurement
     (``aidnav.estimation.measurements.gradient_map_match``).
 
@@ -137,7 +137,7 @@ import scipy.linalg
 
 from aidnav.earth import OMEGA_IE_E
 from aidnav.errors import DataError, field_error
-from aidnav.estimation.states import GRADIENT_COMPONENTS, MISALIGNMENT_PAIRS, StateLayout, per_component
+from aidnav.estimation.states import GRADIENT_COMPONENTS, GRADIOMETER_BIAS_BLOCKS, MISALIGNMENT_PAIRS, StateLayout, per_component
 from aidnav.frames import skew
 
 GravitySource = Literal["truth", "normal", "gradiometer"]
@@ -310,7 +310,8 @@ class ErrorModel:
             + [s("gradiometer_bias").start if "gradiometer_bias" in layout else -1]
             + [s(b).start if b in layout else -1 for b in ("acc_bias_instability", "gyro_bias_instability")]
             + [s("gravity").start if body else -1, sampling]
-            + [s("gravity").start if self._gradiometer else -1],
+            + [s("gravity").start if self._gradiometer else -1]
+            + [s("gradiometer_bias_instability").start if "gradiometer_bias_instability" in layout else -1],
             dtype=np.int64,
         )
         self._qc = np.concatenate(qc)
@@ -336,7 +337,7 @@ class ErrorModel:
     def needs_C_em(self) -> bool:
         """Whether :meth:`continuous` needs the instrument attitude ``C_em``."""
         return self._gradiometer and (
-            "gradiometer_bias" in self.layout or bool((self.params.gradiometer_noise_density != 0).any())
+            any(b in self.layout for b in GRADIOMETER_BIAS_BLOCKS) or bool((self.params.gradiometer_noise_density != 0).any())
         )
 
     def continuous(self, v_e, C_eb, f_b, omega_ib_b, Gamma_e, C_em=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -423,7 +424,8 @@ def _fill_model(F, G, qc, v_e, C_eb, f_b, w_b, Gamma_e, C_em, S_grad, off, sp_st
     gyro_scale, acc_misalignment, gyro_misalignment, gravity (when driven by the
     gradiometer), gradiometer_bias, acc_bias_instability, gyro_bias_instability and
     gravity (body-fixed gradiometer), then the first ``gyro_sampling`` noise column, then
-    gravity (gradiometer gravity: the whole gravitation error); -1 for an absent block.
+    gravity (gradiometer gravity: the whole gravitation error), gradiometer_bias_instability;
+    -1 for an absent block.
     Noise columns: 0-2
     accelerometer, 3-5 gyro, then the ``S_grad.shape[1]`` gradiometer inputs (whose
     components are ``S_grad w``). Returns False (and stops) at a non-finite input.
@@ -475,7 +477,7 @@ def _fill_model(F, G, qc, v_e, C_eb, f_b, w_b, Gamma_e, C_em, S_grad, off, sp_st
                     F[k, gr + i, a + j] = X[i, j]
                     G[k, gr + i, 3 + j] = A[i, j]
                     G[k, gr + i, off[14] + j] = A[i, j]
-        g, gb = off[9], off[10]
+        g, gb, gb2 = off[9], off[10], off[16]
         if g >= 0:
             R = C_em[k]
             u = R.T @ v_e[k]
@@ -493,9 +495,11 @@ def _fill_model(F, G, qc, v_e, C_eb, f_b, w_b, Gamma_e, C_em, S_grad, off, sp_st
             for i in range(3):
                 for c in range(S_grad.shape[1]):
                     G[k, g + i, 6 + c] = TS[i, c]
-                if gb >= 0:
-                    for c in range(5):
+                for c in range(5):
+                    if gb >= 0:
                         F[k, g + i, gb + c] = T[i, c]
+                    if gb2 >= 0:
+                        F[k, g + i, gb2 + c] = T[i, c]
         if sp_state.shape[0] > 0:
             speed = np.sqrt(v_e[k, 0] ** 2 + v_e[k, 1] ** 2 + v_e[k, 2] ** 2)
             for c in range(sp_state.shape[0]):

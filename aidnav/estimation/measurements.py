@@ -29,8 +29,9 @@ north-east-down frame of the fix. The prediction is ``r_hat(t) + C_hat_eb l_b``,
 ``h_baro = h(r) + b + w``. The nominal prediction is ``h(r_hat(t)) + b_hat``, so
 ``z = h(r_hat) + b_hat - h_baro = u^T dr - x_b - w`` to first order, where
 ``u = d h / d r_e`` is the unit ellipsoid normal (local up) at ``r_hat`` (the gradient of the
-geodetic height is exactly the normal through the point) and ``x_b = b - b_hat`` the
-``baro_bias`` state. Without a ``baro_bias`` block the row has only the position part.
+geodetic height is exactly the normal through the point) and ``x_b = b - b_hat`` the sum of
+the ``baro_bias`` and ``baro_bias_instability`` states present (each with ``-1``). Without
+them the row has only the position part.
 
 ### Gradient-map matching
 
@@ -52,8 +53,9 @@ z = P(Gamma_map(r_hat(t))) - P(C_hat_ec T_c C_hat_ce)
 trace-free part (the tensor is symmetric and, in free air, trace-free: the sixth
 component and the trace carry no information). The attitude term exists only for a
 body-fixed unit (``C_hat_ec = C_hat_eb(t)``; ``C_ec = C_ei(t)`` of a stabilised unit does
-not depend on the INS), and the ``gradiometer_bias`` columns ``-P(C_em E_c C_me)`` only if
-the layout has the block (``E_c`` the unit trace-free tensors of the components).
+not depend on the INS), and the columns ``-P(C_em E_c C_me)`` of each gradiometer bias
+block the layout has (``gradiometer_bias``, ``gradiometer_bias_instability``; ``E_c`` the
+unit trace-free tensors of the components).
 ``R = L_em (S S^T / T_w) L_em^T + k sigma_map^2 L_en L_en^T``: the gradiometer white noise
 (``n = S w`` per unit time, ``aidnav.estimation.error_model.ErrorModelParams``)
 averaged over the window's ``T_w = n_samples / rate`` seconds, and the map error,
@@ -93,7 +95,7 @@ import numpy as np
 
 from aidnav import earth, frames
 from aidnav.errors import DataError, field_error
-from aidnav.estimation.states import GRADIENT_COMPONENTS, StateLayout
+from aidnav.estimation.states import BARO_BIAS_BLOCKS, GRADIENT_COMPONENTS, GRADIOMETER_BIAS_BLOCKS, StateLayout
 from aidnav.units import EOTVOS
 
 MIN_SIGMA_M = 1e-3
@@ -243,7 +245,7 @@ def baro_height(
     sigma_m : float
         White-noise standard deviation of one sample [m] (floored at :data:`MIN_SIGMA_M`).
     bias_hat_m : float
-        Bias compensation the filter has accumulated [m] (fed back from ``baro_bias``).
+        Bias compensation the filter has accumulated [m] (fed back from the baro bias blocks).
 
     Returns
     -------
@@ -256,8 +258,9 @@ def baro_height(
     h_hat = geodetic(r_hat)[2]
     H = np.zeros((1, layout.size))
     H[0, layout.slice("pos")] = up_direction(r_hat)
-    if "baro_bias" in layout:
-        H[0, layout.slice("baro_bias")] = -1.0
+    for name in BARO_BIAS_BLOCKS:
+        if name in layout:
+            H[0, layout.slice(name)] = -1.0
     z = np.array([h_hat + bias_hat_m - h_baro_m])
     return Measurement("baro", float(t_s), z, H, np.array([[max(sigma_m, MIN_SIGMA_M) ** 2]]))
 
@@ -462,7 +465,7 @@ def gradient_map_match(
     -------
     Measurement
         ``z`` (5,) [1/s^2], ``H`` on ``pos`` (``dGamma/dr``), ``att`` (body-fixed unit only)
-        and ``gradiometer_bias`` (if present), ``R`` (5, 5) [1/s^4].
+        and the gradiometer bias blocks (if present), ``R`` (5, 5) [1/s^4].
 
     Raises
     ------
@@ -492,8 +495,9 @@ def gradient_map_match(
         E = frames.skew(np.eye(3))  # E[k] = [e_k x]
         H[:, layout.slice("att")] = trace_free_components(E @ G_meas - G_meas @ E).T
     L_em = component_map(C_em)
-    if "gradiometer_bias" in layout:
-        H[:, layout.slice("gradiometer_bias")] = -L_em
+    for name in GRADIOMETER_BIAS_BLOCKS:
+        if name in layout:
+            H[:, layout.slice(name)] = -L_em
     L_en = component_map(_C_en(r_hat))
     windows_per_length = max(1.0, gradient_map.spacing_m / max(float(np.linalg.norm(v_hat_e)) * duration_s, 1e-9))
     R_map = map_sigma**2 * windows_per_length * (L_en @ L_en.T)

@@ -21,7 +21,9 @@ the total size, component labels and the initial covariance.
 | ``gyro_misalignment`` | 6 | off-diagonal gyro matrix terms [rad] |
 | ``gravity`` | 3 | gravitation error, ECEF [m/s^2]: normal gravity the anomaly beside ``Gamma dr``, gradiometer gravity the whole ``gamma_hat - gamma(r)`` |
 | ``gradiometer_bias`` | 5 | trace-free gradient bias, instrument axes [1/s^2] |
+| ``gradiometer_bias_instability`` | 5 | second gradient bias term, instrument axes [1/s^2] |
 | ``baro_bias`` | 1 | barometric height bias [m] |
+| ``baro_bias_instability`` | 1 | second barometric bias term [m] |
 | ``nhc_mounting`` | 2 | pitch, yaw error of the body-to-vehicle mounting [rad] |
 | ``odometer_scale`` | 1 | odometer scale-factor error [-] |
 
@@ -44,7 +46,10 @@ pos vel att acc_bias gyro_bias acc_scale gyro_scale acc_misalignment gyro_misali
 A bias that is the sum of a turn-on constant, a random walk and a Gauss-Markov
 instability (as ``aidnav.sensors.imu`` draws it) takes two blocks: ``*_bias`` with
 ``random_walk`` (``sigma0`` = turn-on sigma) and ``*_bias_instability`` with
-``gauss_markov``; both enter the model exactly like one bias.
+``gauss_markov``; both enter the model exactly like one bias. The gradiometer and baro
+biases (a constant plus a Gauss-Markov drift in ``aidnav.sensors``) take the pair
+``*_bias`` (``constant``) and ``*_bias_instability`` (``gauss_markov``) the same way: a
+single Gauss-Markov block would let the constant part decay.
 
 The gradiometer bias is the trace-free symmetric tensor (the instrument's output is
 rebuilt with the Laplace condition) with the independent components
@@ -120,11 +125,18 @@ BLOCK_COMPONENTS: dict[str, tuple[str, ...]] = {
     "gyro_misalignment": tuple(_XYZ[i] + _XYZ[j] for i, j in MISALIGNMENT_PAIRS),
     "gravity": _XYZ,
     "gradiometer_bias": tuple(_XYZ[i] + _XYZ[j] for i, j in GRADIENT_COMPONENTS),
+    "gradiometer_bias_instability": tuple(_XYZ[i] + _XYZ[j] for i, j in GRADIENT_COMPONENTS),
     "baro_bias": ("h",),
+    "baro_bias_instability": ("h",),
     "nhc_mounting": ("pitch", "yaw"),
     "odometer_scale": ("s",),
 }
 """Every known block and the names of its components (the block size is their count)."""
+
+GRADIOMETER_BIAS_BLOCKS = ("gradiometer_bias", "gradiometer_bias_instability")
+"""The blocks whose sum is the gradiometer output bias (instrument axes)."""
+BARO_BIAS_BLOCKS = ("baro_bias", "baro_bias_instability")
+"""The blocks whose sum is the barometric height bias."""
 
 Process = Literal["constant", "random_walk", "gauss_markov"]
 _PROCESSES = ("constant", "random_walk", "gauss_markov")
@@ -273,7 +285,7 @@ class StateLayout:
     ------
     ConfigError
         Navigation blocks missing or not first, a block given twice, or
-        ``gradiometer_bias`` without ``gravity`` (the bias acts through the gravity error).
+        a gradiometer bias block without ``gravity`` (the bias acts through the gravity error).
     """
 
     blocks: tuple[BlockSpec, ...]
@@ -288,8 +300,9 @@ class StateLayout:
             if name in seen:
                 raise field_error("states", "each block once", name)
             seen.add(name)
-        if "gradiometer_bias" in seen and "gravity" not in seen:
-            raise field_error("states.gradiometer_bias", "a 'gravity' block beside it", list(names))
+        for name in GRADIOMETER_BIAS_BLOCKS:
+            if name in seen and "gravity" not in seen:
+                raise field_error(f"states.{name}", "a 'gravity' block beside it", list(names))
         slices, start = {}, 0
         for b in blocks:
             slices[b.name] = slice(start, start + b.size)
