@@ -271,7 +271,9 @@ STATE_UNITS = {
     "gyro_misalignment": ("µrad", 1e-6),
     "gravity": ("mGal", units.MGAL),
     "gradiometer_bias": ("E", units.EOTVOS),
+    "gradiometer_bias_instability": ("E", units.EOTVOS),
     "baro_bias": ("m", 1.0),
+    "baro_bias_instability": ("m", 1.0),
 }
 """Display units of the sensor-error and gravity blocks of the EKF state."""
 
