@@ -30,7 +30,7 @@ The sources are
   the dot: ``noise:acc`` (accelerometer white noise, VRW), ``noise:gyro`` (ARW),
   ``noise:gradiometer`` (gradiometer output noise), and ``noise:<block>`` for the
   drive of each driven block (bias random walks, bias-instability and Gauss-Markov
-  drives, the normal-gravity anomaly, ``baro_bias``);
+  drives, the normal-gravity anomaly, ``baro_bias_instability``);
 * ``measurement:<aid>``: the noise ``R`` of each aid (``fixes``, ``baro``, ``gradient_map``, ...).
 
 ``P0``, ``Qd`` (linear in ``Qc``) and ``R`` are the sums of their parts, and every map is
