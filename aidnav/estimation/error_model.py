@@ -541,13 +541,25 @@ def _skew(u):
 
 
 @numba.njit(cache=True)
+def _sparse_product(A, rows, cols, nnz, B, out):
+    """``out = A B`` (n, n) in place for ``A`` whose non-zero entries are ``A[rows[q], cols[q]]``, ``q < nnz``."""
+    out[:] = 0.0
+    for q in range(nnz):
+        r, c = rows[q], cols[q]
+        a = A[r, c]
+        for b in range(B.shape[1]):
+            out[r, b] += a * B[c, b]
+
+
+@numba.njit(cache=True)
 def _taylor(F, G, Qc, dt_s, tol, max_order, scale):
     """Taylor series of ``Phi`` and ``Qd`` for each of the ``k`` steps ``(k, n, n)``, to convergence.
 
     Each series stops at the first order that changes no entry by more than ``tol``: of
     ``|Phi_ij| + scale_i / scale_j`` for ``Phi`` (``scale`` all zero: of ``|Phi_ij|``), of
-    ``sqrt(Qd_ii Qd_jj)`` for ``Qd``. Returns ``Phi``, ``Qd`` and per step whether both
-    happened within ``max_order`` terms.
+    ``sqrt(Qd_ii Qd_jj)`` for ``Qd``. ``F`` is sparse (a tenth of its entries are non-zero),
+    so each term is a product with its non-zero entries only. Returns ``Phi``, ``Qd`` and
+    per step whether both series stopped within ``max_order`` terms.
     """
     k, n = F.shape[0], F.shape[1]
     floor = np.zeros((n, n))
@@ -558,8 +570,17 @@ def _taylor(F, G, Qc, dt_s, tol, max_order, scale):
     Phi = np.empty_like(F)
     Qd = np.empty_like(F)
     done = np.zeros(k, dtype=np.bool_)
+    rows = np.empty(n * n, dtype=np.int64)
+    cols = np.empty(n * n, dtype=np.int64)
+    work = np.empty((n, n))
     for s in range(k):
         A = F[s] * dt_s
+        nnz = 0
+        for a in range(n):
+            for b in range(n):
+                if A[a, b] != 0.0:
+                    rows[nnz], cols[nnz] = a, b
+                    nnz += 1
         term_phi = np.eye(n)
         phi = np.eye(n)
         term_q = (G[s] @ Qc[s] @ G[s].T) * dt_s
@@ -567,7 +588,8 @@ def _taylor(F, G, Qc, dt_s, tol, max_order, scale):
         phi_done = q_done = False
         for j in range(1, max_order + 1):
             if not phi_done:
-                term_phi = (A @ term_phi) / j
+                _sparse_product(A, rows, cols, nnz, term_phi, work)
+                term_phi = work / j
                 phi += term_phi
                 phi_done = True
                 for a in range(n):
@@ -578,8 +600,8 @@ def _taylor(F, G, Qc, dt_s, tol, max_order, scale):
                     if not phi_done:
                         break
             if not q_done:
-                aq = A @ term_q
-                term_q = (aq + aq.T) / (j + 1)
+                _sparse_product(A, rows, cols, nnz, term_q, work)
+                term_q = (work + work.T) / (j + 1)
                 qd += term_q
                 q_done = True
                 for a in range(n):
@@ -630,7 +652,7 @@ def discretize(F, G, Qc, dt_s: float, method: Literal["van-loan", "taylor"] = "v
         ``Qd = Phi B12`` (about 200 us for ``n = 33`` here, single-threaded BLAS).
         ``"taylor"``: ``Phi = sum_k (F dt)^k / k!`` and ``Qd = sum_k dt^k/k! M_k`` with
         ``M_1 = Q``, ``M_{k+1} = F M_k + M_k F^T`` (the Taylor series of the Lyapunov
-        solution, one matrix product a term each), each summed until a term changes no
+        solution, one product with the non-zero entries of ``F`` a term each), each summed until a term changes no
         entry by more than ``tol``: for ``Qd`` relative to ``sqrt(Qd_ii Qd_jj)``, for
         ``Phi`` relative to ``|Phi_ij| + scale_i / scale_j`` (the entry, or the response of
         state ``i`` in its typical size to a typical error of state ``j``; without
