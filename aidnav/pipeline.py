@@ -717,10 +717,11 @@ def run_smoother_estimator(est_cfg, cfg, truth: Truth, data: SensorData, filtere
         known = KnownGravity(ref.t_s[ends], gamma, np.full(2, sigma))
     init = filtered.result.trajectory
     fixes = None if fixes is None else fixes_at_imu(within(fixes, data.imu.t_s), data.fix_lever_arm_b_m, init)
+    extra, stops = vehicle_aids(est_cfg, data)
     t0 = time.perf_counter()
     res = smooth(
         data.imu, init, fixes, within(baro, data.imu.t_s),
-        data.gradiometer if est_cfg.gravity == "gradiometer" else None, params, known,
+        data.gradiometer if est_cfg.gravity == "gradiometer" else None, params, known, extra,
     )  # fmt: skip
     wall = time.perf_counter() - t0
     sc, keep = _scored_nodes(data, res.trajectory, np.searchsorted(data.imu.t_s, res.trajectory.t_s - 1e-9))
@@ -742,7 +743,10 @@ def run_smoother_estimator(est_cfg, cfg, truth: Truth, data: SensorData, filtere
         "chi2_per_dof": float(res.chi2 / max(res.dof, 1)),
         "iterations": int(res.iterations),
         "timings_s": dict(res.timings_s),
+        **res.aid_states,
     }
+    if stops is not None:
+        figures["stops_s"] = stops.tolist()
     if sc is not None:
         nees_k = nees(sc.err.dr_n_m, res.P_r_n_m2[keep])
         arrays["nees"] = nees_k[idx]

@@ -84,6 +84,8 @@ gravitation at the interval midpoint.
     half an IMU step when fixes are node anchors), full NED covariance.
 * Baro: ``h_baro = h(r_k + v_k dt + a_k dt^2 / 2) + b_k``: only the local up direction (the
     ellipsoid normal) is constrained; the bias is a Gauss-Markov chain over the nodes.
+* Land-vehicle aids (``aids``: GNSS velocity, ZUPT, ZARU, NHC, odometer, the objects of
+    ``aidnav.estimation.vehicle_aids``): factors at the nodes, ``aidnav.estimation.smoother_aids``.
 * Priors (``StatePrior``) at any node (the start, the end): position, velocity and
     attitude with NED sigmas; the IMU bias prior at the first node from the IMU noise model.
 
@@ -312,6 +314,8 @@ class SmootherParams:
         better than that (on the 1 h benchmark a 7 mm step was followed by one of 0.01 mm).
     contradiction_chi2 : float
         Two position priors/fixes at one node whose difference exceeds this chi-square (3 dof) raise.
+    odometer_scale_sigma : float
+        Prior sigma of the odometer's scale factor (with an odometer aid).
     covariances : bool
         Compute the per-node covariances (ISAM2, QR).
     """
@@ -336,6 +340,7 @@ class SmootherParams:
     max_iterations: int = 20
     tolerance_m: float = 1e-2
     contradiction_chi2: float = 30.0
+    odometer_scale_sigma: float = 0.02
     covariances: bool = True
 
     def __post_init__(self):
@@ -346,7 +351,7 @@ class SmootherParams:
             raise ConfigError(f"SmootherParams.gravity_correlation_length_m: expected a finite length > 0 [m] or None, got {self.gravity_correlation_length_m!r}")
         positive = ("node_interval_s", "gravity_sigma_mps2", "gravity_link_sigma_mps2", "baro_noise_m", "baro_bias_sigma_m",
                     "baro_bias_tau_s", "integration_noise_m2_per_s", "tolerance_m", "contradiction_chi2", "gradiometer_bias_tau_s",
-                    "gradiometer_bias_interval_s")  # fmt: skip
+                    "gradiometer_bias_interval_s", "odometer_scale_sigma")  # fmt: skip
         for name in positive:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
@@ -422,6 +427,9 @@ class SmootherResult:
         midpoint's position error (that of the interval's first node; the anomaly's own
         gradient, tens of E against 3000 E, neglected). The covariance of the gravity products
         (:func:`gravity_products`).
+    aid_states : dict
+        With an odometer aid: ``odometer_scale`` (the estimated scale factor) and, with
+        covariances, ``sigma_odometer_scale``.
     """
 
     trajectory: Trajectory
@@ -446,6 +454,7 @@ class SmootherResult:
     P_anomaly_n_mps2: np.ndarray | None = None
     gradiometer_calibration: np.ndarray | None = None
     sigma_gradiometer_calibration: np.ndarray | None = None
+    aid_states: dict = field(default_factory=dict)
 
     def __post_init__(self):
         for name in self.__dataclass_fields__:
@@ -879,16 +888,23 @@ class _State:
     dgamma_known: np.ndarray | None = None  # (m, 3) W_i of the known-gravity ties (with a gradiometer bias)
     anomaly: np.ndarray | None = None  # (n - 1, 3) A_k, field mode with a correlation length
     calib: np.ndarray | None = None  # (p,) the estimated calibration errors (gradiometer mode)
+    odometer_scale: float = 0.0  # the odometer's scale factor (with an odometer aid)
 
 
 class _Problem:
     """The graph of one smoothing run: nonlinear IMU factors and the relinearized linear factors."""
 
-    def __init__(self, imu, init: Trajectory, nodes, fixes, baro, gradiometer, known_gravity, params: SmootherParams, attitude: Trajectory):
+    def __init__(self, imu, init: Trajectory, nodes, fixes, baro, gradiometer, known_gravity, params: SmootherParams, attitude: Trajectory, aids=()):
         self.p = params
         self.t = np.array(imu.t_s[nodes])
         self.n = n = len(nodes)
         self.kX, self.kV, self.kH = (np.array([sym(k) for k in range(n)], dtype=np.int64) for sym in (_X, _V, _H))
+        self.aids = None
+        if aids:  # the land-vehicle aids as factors at the nodes
+            from aidnav.estimation.smoother_aids import NodeAids
+
+            kB = np.array([_B(k) for k in range(n)], dtype=np.int64)
+            self.aids = NodeAids(aids, imu, self.t, {"X": self.kX, "V": self.kV, "B": kB}, params.odometer_scale_sigma)
         self.kG = np.array([_G(k) for k in range(n - 1)], dtype=np.int64)
         self.t_mid = 0.5 * (self.t[1:] + self.t[:-1])
         self.fixes = fixes
@@ -1016,9 +1032,17 @@ class _Problem:
                 vals.insert(_D(i), s.grad_b[i])
         if self.calibrated:
             vals.insert(_K(0), s.calib)
+        if self.aids is not None:
+            self.aids.insert(vals, s)
         return vals
 
     def state(self, vals: gtsam.Values) -> _State:
+        s = self._nav_state(vals)
+        if self.aids is not None:
+            self.aids.extract(vals, s)
+        return s
+
+    def _nav_state(self, vals: gtsam.Values) -> _State:
         poses = [vals.atPose3(_X(k)) for k in range(self.n)]
         r = np.array([p.translation() for p in poses])
         C = np.array([p.rotation().matrix() for p in poses])
@@ -1041,6 +1065,9 @@ class _Problem:
         g = gtsam.NonlinearFactorGraph()
         for k, pim in enumerate(pims):
             g.add(gtsam.CombinedImuFactorWithGravityVector(_X(k), _V(k), _X(k + 1), _V(k + 1), _B(k), _B(k + 1), _G(k), pim))
+        if self.aids is not None:
+            for f in self.aids.nonlinear():
+                g.add(f)
         return g
 
     # ---- linear part
@@ -1055,6 +1082,8 @@ class _Problem:
             out.append(self._fixes(s))
         if self.baro is not None and len(self.baro):
             out += self._baro(s)
+        if self.aids is not None:
+            out += self.aids.linear(s, self._accel(s))
         return out
 
     def _accel(self, s: _State) -> np.ndarray:
@@ -1275,7 +1304,8 @@ class _Problem:
     def unknowns(self) -> int:
         n_link = 3 * (max(self.n - 2, 0) + len(self.kW)) + 5 * (1 + self.n_bias_groups) if self.grad_bias else 0
         n_link += len(self.calib_errors) if self.calibrated else 0
-        return self.n * (15 + (1 if self.baro is not None else 0)) + 3 * (self.n - 1) * (2 if self.correlated else 1) + n_link
+        n_aid = self.aids.unknowns if self.aids is not None else 0
+        return self.n * (15 + (1 if self.baro is not None else 0)) + 3 * (self.n - 1) * (2 if self.correlated else 1) + n_link + n_aid
 
 
 def _initial_gravity(problem: _Problem, init: Trajectory, known: KnownGravity | None) -> np.ndarray:
@@ -1304,6 +1334,7 @@ def smooth(
     gradiometer: GradiometerSamples | None = None,
     params: SmootherParams | None = None,
     known_gravity: KnownGravity | None = None,
+    aids: Sequence = (),
 ) -> SmootherResult:
     """Smooth a whole record: the boundary-value problem of inertial navigation as a factor graph.
 
@@ -1323,6 +1354,10 @@ def smooth(
         Noise models, priors, solver settings.
     known_gravity : KnownGravity, optional
         Gradiometer mode: gravitation known at some instants (e.g. the start and the end).
+    aids : sequence of :class:`aidnav.estimation.aids.Aid`
+        Land-vehicle aids (``gnss_velocity``, ``zupt``, ``zaru``, ``nhc``, ``odometer`` of
+        :mod:`aidnav.estimation.vehicle_aids`), factors at the nodes
+        (:mod:`aidnav.estimation.smoother_aids`); their epochs outside the nodes' span are dropped.
 
     Returns
     -------
@@ -1335,6 +1370,8 @@ def smooth(
         trajectory not spanning it.
     EstimationError
         Contradictory priors/fixes, or no convergence within ``params.max_iterations``.
+    ConfigError
+        An aid the smoother does not take (naming it).
     """
     if params is None:
         raise ConfigError("params: expected SmootherParams, got None")
@@ -1347,7 +1384,7 @@ def smooth(
     ])  # fmt: skip
     nodes = node_indices(imu.t_s, params.node_interval_s, anchors)
     init = interpolate_trajectory(initial, imu.t_s[nodes])
-    problem = _Problem(imu, init, nodes, fixes, baro, gradiometer, known_gravity, params, initial)
+    problem = _Problem(imu, init, nodes, fixes, baro, gradiometer, known_gravity, params, initial, aids)
     t_pre = time.perf_counter()
     pims = preintegrate(imu, nodes, params.imu, params.integration_noise_m2_per_s)
     t_build = time.perf_counter()
@@ -1367,9 +1404,9 @@ def smooth(
     t_opt = time.perf_counter()
     values, state, linear, iterations = _gauss_newton(problem, graph, values, state)
     chi2 = 2.0 * graph.error(values) + sum(x.chi2 for x in linear)
-    rows = 15 * len(pims) + sum(x.b.size for x in linear)
+    rows = 15 * len(pims) + sum(x.b.size for x in linear) + (problem.aids.rows() if problem.aids is not None else 0)
     t_cov = time.perf_counter()
-    cov = _covariances(problem, graph, linear, values, state) if params.covariances else (None,) * 9
+    cov = _covariances(problem, graph, linear, values, state) if params.covariances else (None,) * 9 + ({},)
     t_end = time.perf_counter()
     timings = {
         "preintegration_s": t_build - t_pre,
@@ -1386,8 +1423,15 @@ def smooth(
     return SmootherResult(
         traj, state.bias[:, :3].copy(), state.bias[:, 3:].copy(), state.baro_bias, problem.t_mid.copy(),
         0.5 * (state.r[1:] + state.r[:-1]), state.gamma, *cov[:5], iterations, float(chi2), int(rows - problem.unknowns()), timings,
-        grad_bias, cov[7], cov[5], cov[6], calib, cov[8],
+        grad_bias, cov[7], cov[5], cov[6], calib, cov[8], _aid_states(problem, state, cov[9]),
     )  # fmt: skip
+
+
+def _aid_states(problem: _Problem, state: _State, sigmas: dict) -> dict:
+    """The aids' own estimates and their sigmas (``odometer_scale``, ``sigma_odometer_scale``)."""
+    if problem.aids is None or not problem.aids.has_scale:
+        return {}
+    return {"odometer_scale": state.odometer_scale, **{f"sigma_{k}": v for k, v in sigmas.items()}}
 
 
 def _check_span(imu: ImuSamples, fixes, baro) -> None:
@@ -1503,7 +1547,8 @@ def _covariances(problem: _Problem, graph, linear, values, state):
     if problem.calibrated:  # the errors without a variable keep their prior
         sig_calib = np.array(problem.p.gradiometer_calibration_sigma)
         sig_calib[problem.calib_errors] = diag(isam.marginalCovariance(_K(0))[None])[0]
-    return P_r, diag(P_r), diag(P_v), diag(P_psi), None if P_g is None else diag(P_g), P_g, P_a, sig_bias, sig_calib
+    aid_sigmas = problem.aids.marginals(isam) if problem.aids is not None else {}
+    return P_r, diag(P_r), diag(P_v), diag(P_psi), None if P_g is None else diag(P_g), P_g, P_a, sig_bias, sig_calib, aid_sigmas
 
 
 def _orthonormal(C: np.ndarray) -> np.ndarray:

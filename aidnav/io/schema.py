@@ -619,7 +619,18 @@ class GradientMapConfig(_Section):
         return self
 
 
-class EkfEstimator(_EstimatorBase):
+class _VehicleAidTables(_Section):
+    """Parameters of the land-vehicle aids (:mod:`aidnav.io.schema_aids`), shared by the EKF
+    and the factor-graph smoother; each is read only when ``aids`` names the aid."""
+
+    gnss_velocity: GnssVelocityAidConfig = GnssVelocityAidConfig()
+    standstill: StandstillConfig = StandstillConfig()
+    zupt: ZuptConfig = ZuptConfig()
+    zaru: ZaruConfig = ZaruConfig()
+    nhc: NhcConfig = NhcConfig()
+
+
+class EkfEstimator(_VehicleAidTables, _EstimatorBase):
     """Closed-loop error-state extended Kalman filter (:mod:`aidnav.estimation.ekf`).
 
     Attributes
@@ -663,11 +674,6 @@ class EkfEstimator(_EstimatorBase):
     gradient_rule: Literal["trapezoid", "first-order"] = "trapezoid"
     aids: list[Literal["baro", "fixes", "gradient_map", "gnss_velocity", "zupt", "zaru", "nhc"]] = ["baro", "fixes"]
     gradient_map: GradientMapConfig | None = None
-    gnss_velocity: GnssVelocityAidConfig = GnssVelocityAidConfig()
-    standstill: StandstillConfig = StandstillConfig()
-    zupt: ZuptConfig = ZuptConfig()
-    zaru: ZaruConfig = ZaruConfig()
-    nhc: NhcConfig = NhcConfig()
     states: list[Union[str, StateBlockConfig]] = ["pos", "vel", "att", "acc_bias", "gyro_bias"]
     covariance_step_s: float = Field(0.1, gt=0.0, le=10.0)
     gate_probability: float = Field(0.999, gt=0.0, lt=1.0)
@@ -712,7 +718,7 @@ class RtsEstimator(_Section):
     filter: str
 
 
-class SmootherEstimator(_EstimatorBase):
+class SmootherEstimator(_VehicleAidTables, _EstimatorBase):
     """GTSAM factor-graph smoother of the whole record (:mod:`aidnav.estimation.smoother`).
 
     Attributes
@@ -724,8 +730,11 @@ class SmootherEstimator(_EstimatorBase):
     init : str
         Name of the ``kind = "ekf"`` estimator, declared before it, whose trajectory
         initialises the graph (and whose initial state and sigmas give the start prior).
-    aids : list of {"baro", "fixes"}
-        Measurements used; an aid whose sensor section is disabled is skipped.
+    aids : list of {"baro", "fixes", "gnss_velocity", "zupt", "zaru", "nhc"}
+        Measurements used; an aid whose sensor section is disabled is skipped. The land-vehicle
+        aids are factors at the nodes (:mod:`aidnav.estimation.smoother_aids`), with the
+        parameters of the EKF's tables (``gnss_velocity``, ``standstill``, ``zupt``, ``zaru``,
+        ``nhc``); ``gradient_map`` is an EKF aid only.
     node_interval_s : float
         Node spacing [s].
     gravity_sigma_mgal : float
@@ -743,7 +752,7 @@ class SmootherEstimator(_EstimatorBase):
 
     kind: Literal["smoother"]
     init: str
-    aids: list[Literal["baro", "fixes"]] = ["baro", "fixes"]
+    aids: list[Literal["baro", "fixes", "gnss_velocity", "zupt", "zaru", "nhc"]] = ["baro", "fixes"]
     node_interval_s: float = Field(1.0, ge=0.1, le=10.0)
     gravity_sigma_mgal: float = Field(30.0, gt=0.0, allow_inf_nan=False)
     gravity_correlation_length_m: float = Field(20.0e3, gt=0.0, allow_inf_nan=False)
