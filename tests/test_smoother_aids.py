@@ -120,19 +120,30 @@ def test_linear_factor_jacobians_equal_central_differences(name):
         assert np.abs(up - fac.b).max() < 0.1  # 0.01 deg/s of gyro bias: a tenth of a sigma or less
 
 
-def test_zupt_is_gtsams_velocity_prior():
+def test_zupt_is_gtsams_velocity_prior_with_a_tukey_gate():
+    """A ZUPT is a ``PriorFactorVector`` at zero: at a stop its linearisation is ``I / sigma``
+    times the square root of Tukey's weight of the whitened velocity; at 14 m/s (a stretch the
+    detector takes for a stop) it weighs nothing."""
+    from scipy.stats import chi2
+
     imu, s0 = _imu(), _state()
     keys = {"X": np.array([X(k) for k in range(N)]), "V": np.array([V(k) for k in range(N)]), "B": np.array([B(k) for k in range(N)])}
     zupt = [a for a in _aids() if a.name == "zupt"]
     factors = NodeAids(zupt, imu, T_NODE, keys, 0.02).nonlinear()
     assert len(factors) == 3 and all(isinstance(f, gtsam.PriorFactorVector) for f in factors)
-    vals = _values(s0)
+    c = np.sqrt(chi2.ppf(0.999, 3))
+    at_rest = gtsam.Values(_values(s0))
+    for k in range(N):
+        at_rest.update(V(k), np.array([0.005, -0.003, 0.002 * k]))
     for f in factors:
         (key,) = f.keys()
-        lin = f.linearize(vals)
-        A, b = lin.jacobian()
-        np.testing.assert_allclose(A, np.eye(3) / 0.01)
-        np.testing.assert_allclose(-b, vals.atVector(key) / 0.01)  # whitened v - 0
+        v = at_rest.atVector(key)
+        w = (1.0 - (np.linalg.norm(v / 0.01) / c) ** 2) ** 2
+        A, b = f.linearize(at_rest).jacobian()
+        np.testing.assert_allclose(A, np.sqrt(w) * np.eye(3) / 0.01, rtol=1e-9)
+        np.testing.assert_allclose(-b, np.sqrt(w) * v / 0.01, rtol=1e-9)
+        A, b = f.linearize(_values(s0)).jacobian()
+        assert not A.any() and not b.any()
 
 
 def test_an_aid_the_smoother_cannot_take_names_it_and_the_smoother():
@@ -216,3 +227,27 @@ def test_vehicle_aids_beat_the_fixes_alone_in_the_outages():
         k = (t >= a) & (t < b)
         print(f"gap {a:g}-{b:g} s: largest horizontal error {e0[k].max():.3g} m (fixes, baro), {e1[k].max():.3g} m (+ zupt, zaru, nhc)")
         assert e1[k].max() < e0[k].max()
+
+
+def ground_nees(seeds, aids: str = VEHICLE_AIDS, extra=()) -> list[float]:
+    """Mean position NEES (3 dof) over the nodes of the aided smoother on the ground-vehicle drive, one per seed."""
+    out = []
+    for seed in seeds:
+        (res,), ref = ground_runs(seed, [aids], extra)
+        k = np.searchsorted(ref.t_s, res.trajectory.t_s - 1e-9)
+        d_e = res.trajectory.r_e - ref.r_e[k]
+        d_n = np.einsum("nji,nj->ni", frames.C_en_at(ref.r_e[k]), d_e)
+        out.append(float(np.mean(np.einsum("ni,nij,nj->n", d_n, np.linalg.inv(res.P_r_n_m2), d_n))))
+    return out
+
+
+@pytest.mark.slow
+def test_twenty_seed_nees_of_the_aided_smoother_on_the_ground_vehicle_drive():
+    """20 seeds of the ground-vehicle drive (the IMU errors the smoother models), fixes, baro,
+    ZUPT, ZARU and NHC: the mean position NEES is inside the 95 % chi-square band."""
+    from aidnav.analysis.consistency import chi2_band
+
+    values = ground_nees(range(701, 721))
+    lo, hi = chi2_band(3, 20, 0.95)
+    print(f"mean position NEES over 20 seeds {np.mean(values):.3g}, band ({lo:.3g}, {hi:.3g}); per seed {np.round(values, 2).tolist()}")
+    assert lo <= np.mean(values) <= hi
