@@ -28,17 +28,18 @@ from aidnav.io.results import ResultsBundle
 from aidnav.io.schema import PointMassAnomaly
 from aidnav.io.scenario import scenario_to_dict
 from aidnav.progress import progress
-from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, Motion, PositionFixes, Trajectory, nearest_sample
+from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, Motion, PositionFixes, Trajectory, WheelSpeeds, nearest_sample
 from aidnav.sensors.baro import corrupt_baro
 from aidnav.sensors.clock import sample_times
 from aidnav.sensors.fixes import simulate_fixes, simulate_gnss_velocity
 from aidnav.sensors.gradiometer import corrupt_gradients
 from aidnav.sensors.ideal import ideal_baro, ideal_gradients, ideal_imu
 from aidnav.sensors.imu import corrupt_imu, imu_params
+from aidnav.sensors.odometer import simulate_odometer
 from aidnav.truth import Accelerate, Climb, Grade, Level, RoadTurn, Start, Static, TabulatedMotion, Turn, build_profile, read_motion_file
 from aidnav.units import ARCSEC, DEG, EOTVOS, MGAL
 
-STREAMS = ("clock", "imu", "gradiometer", "baro", "fixes", "init", "map", "field", "known_gravity", "gnss_velocity")
+STREAMS = ("clock", "imu", "gradiometer", "baro", "fixes", "init", "map", "field", "known_gravity", "gnss_velocity", "odometer")
 """Random streams, one per stage, spawned in this order from the scenario seed.
 
 New stages are appended, so adding one never changes the numbers of the others. ``init``
@@ -84,6 +85,7 @@ class SensorData:
     fix_lever_arm_b_m: tuple | np.ndarray = (0.0, 0.0, 0.0)
     notes: tuple[str, ...] = ()
     gnss_velocity: object | None = None
+    odometer: WheelSpeeds | None = None
 
     @property
     def recorded(self) -> bool:
@@ -297,7 +299,8 @@ def simulate_sensors(cfg, truth: Truth) -> SensorData:
         fixes, errors["fix_outliers"] = simulate_fixes(truth_at_imu, s.fixes, rng["fixes"])
         if any(s.fixes.velocity_sigma_mps):
             velocity = simulate_gnss_velocity(truth_at_imu, fixes.t_s, s.fixes.velocity_sigma_mps, rng["gnss_velocity"])
-    return SensorData(imu, gradiometer, baro, fixes, truth_at_imu, errors, gnss_velocity=velocity)
+    odometer = simulate_odometer(truth_at_imu, s.odometer, rng["odometer"]) if s.odometer.enabled else None
+    return SensorData(imu, gradiometer, baro, fixes, truth_at_imu, errors, gnss_velocity=velocity, odometer=odometer)
 
 
 def initial_state(motion: Motion) -> Trajectory:
@@ -456,10 +459,10 @@ def vehicle_aids(est_cfg, data: SensorData) -> tuple[list, np.ndarray | None]:
     Raises
     ------
     ConfigError
-        ``gnss_velocity`` without receiver velocities in the data.
+        ``gnss_velocity`` without receiver velocities in the data, ``odometer`` without speeds.
     """
     from aidnav.estimation.standstill import StandstillDetector, epochs_in
-    from aidnav.estimation.vehicle_aids import GnssVelocityAid, NhcAid, ZaruAid, ZuptAid
+    from aidnav.estimation.vehicle_aids import GnssVelocityAid, NhcAid, OdometerAid, ZaruAid, ZuptAid
     from aidnav.ins.alignment import GnssVelocity
 
     names, imu = est_cfg.aids, data.imu
@@ -483,6 +486,12 @@ def vehicle_aids(est_cfg, data: SensorData) -> tuple[list, np.ndarray | None]:
     if "nhc" in names:
         n = est_cfg.nhc
         aids.append(NhcAid(np.arange(t[0], t[-1], n.interval_s), n.sigma_mps, n.lever_arm_b_m, np.radians(n.mounting_rpy_deg)))
+    if "odometer" in names:
+        w = data.odometer
+        if w is None:
+            raise ConfigError("aids: expected wheel speeds for 'odometer' ([sensors.odometer] enabled or a [data.odometer] file), got none")
+        o = est_cfg.odometer
+        aids.append(OdometerAid(w.t_s, w.speed_mps, o.sigma_mps, o.lever_arm_b_m, np.radians(est_cfg.nhc.mounting_rpy_deg)))
     return aids, stops
 
 
@@ -610,7 +619,7 @@ def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth):
     gradiometer's scale factors and angles get a calibration variable (their configured values
     as sigmas) and leave the bias prior; a stabilised unit's are folded into it.
     """
-    from aidnav.estimation.ekf import default_block
+    from aidnav.estimation.ekf import DEFAULT_AID_BLOCKS, default_block
     from aidnav.estimation.smoother import ImuNoise, SmootherParams, StatePrior
     from aidnav.sensors.gradiometer import CALIBRATION_OBSERVABLE, calibration_errors
 
@@ -649,6 +658,7 @@ def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth):
         baro_noise_m=max(s.baro.noise_m, 1e-3),
         baro_bias_sigma_m=max(s.baro.bias_sigma_m, abs(s.baro.bias_m), 1e-3),
         baro_bias_tau_s=s.baro.bias_tau_s,
+        odometer_scale_sigma=DEFAULT_AID_BLOCKS["odometer_scale"],
         max_iterations=est_cfg.max_iterations,
         **bias,
     )  # fmt: skip
@@ -765,7 +775,7 @@ def build_inputs(cfg) -> tuple[Truth | None, SensorData]:
             rec.imu, rec.gradiometer, rec.baro, rec.fixes, None, {},
             reference=rec.reference, initial=rec.initial, P_nav=rec.P_nav, fix_lever_arm_b_m=rec.fix_lever_arm_b_m,
             notes=rec.notes,
-            gnss_velocity=rec.receiver_velocity,
+            gnss_velocity=rec.receiver_velocity, odometer=rec.odometer,
         )  # fmt: skip
     truth = build_truth(cfg)
     return truth, simulate_sensors(cfg, truth)
@@ -917,7 +927,8 @@ def simulate_scenario(cfg, out_dir: Path, file_format: str = "csv") -> dict[str,
         raise ConfigError(f"format: expected one of {list(SIMULATE_FORMATS)}, got {file_format!r}")
     truth = build_truth(cfg)
     data = simulate_sensors(cfg, truth)
-    records = dict(truth=data.truth_at_imu, imu=data.imu, gradiometer=data.gradiometer, baro=data.baro, fixes=data.fixes)
+    records = dict(truth=data.truth_at_imu, imu=data.imu, gradiometer=data.gradiometer, baro=data.baro, fixes=data.fixes,
+                   odometer=data.odometer, fix_velocity=data.gnss_velocity)  # fmt: skip
     if file_format == "hdf5":
         return {"hdf5": write_sensor_hdf5(Path(out_dir) / "sensors.h5", **records)}, truth.notes
     return write_sensor_csvs(out_dir, **records), truth.notes

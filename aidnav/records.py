@@ -224,3 +224,19 @@ class PositionFixes(_Record):
     sigma_n_m: np.ndarray
 
     _shapes = {"r_e": (3,), "sigma_n_m": (3,)}
+
+
+@dataclass(frozen=True, eq=False)
+class WheelSpeeds(_Record):
+    """Odometer or wheel-speed output.
+
+    Attributes
+    ----------
+    t_s : (n,) sample times [s]
+    speed_mps : (n,) speed along the vehicle's forward axis [m/s] (negative reversing)
+    """
+
+    t_s: np.ndarray
+    speed_mps: np.ndarray
+
+    _shapes = {"speed_mps": ()}

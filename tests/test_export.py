@@ -130,7 +130,7 @@ def test_reader_rejects_text_and_unknown_files(tmp_path):
     with pytest.raises(DataError, match=r"line 4, column h_m: expected a number, got .abc."):
         read_sensor_csv(baro_file(tmp_path, "0,1\n1,abc\n"))
     p = tmp_path / "other.csv"
-    p.write_text("t_s,speed_mps\n0,1\n")
+    p.write_text("t_s,torque_Nm\n0,1\n")
     with pytest.raises(DataError, match="expected the columns of a"):
         read_sensor_csv(p)
 
@@ -296,3 +296,53 @@ def test_simulate_hdf5_holds_the_same_numbers_as_the_csv_export(tmp_path, capsys
             a = Trajectory(t_s=a.t_s, r_e=a.r_e, v_e=a.v_e, C_eb=b.C_eb)
         assert_same_record(a, b)
     assert aidnav_main(["simulate", *args, "--out", str(tmp_path / "x"), "--format", "xml"]) == 2
+
+
+def _velocity_and_odometer(records):
+    from aidnav.ins.alignment import GnssVelocity
+    from aidnav.records import WheelSpeeds
+
+    rng = np.random.default_rng(7)
+    fixes = records["fixes"]
+    v = GnssVelocity(fixes.t_s, rng.normal(size=(len(fixes), 3)) * 20.0 / 3, np.tile([0.02, 0.03, 0.05], (len(fixes), 1)))
+    t = records["imu"].t_s[::5]
+    return v, WheelSpeeds(t, rng.normal(size=len(t)) * 14.0 / 3)
+
+
+@pytest.mark.parametrize("fmt", ["csv", "hdf5"])
+def test_fix_velocities_and_odometer_round_trip_bit_exact(tmp_path, records, fmt):
+    """A fixes file carries the receiver's velocities (six CSV columns, two HDF5 datasets) and
+    an odometer file its speeds; both read back bit for bit, and a fixes file without them has none."""
+    from aidnav.io.export import FIX_VELOCITY_COLUMNS, read_fix_velocity
+
+    v, odo = _velocity_and_odometer(records)
+    if fmt == "csv":
+        paths = write_sensor_csvs(tmp_path, fixes=records["fixes"], odometer=odo, fix_velocity=v)
+        fixes_path, odo_path = paths["fixes"], paths["odometer"]
+        header = [ln for ln in fixes_path.read_text().splitlines() if not ln.startswith("#")][0].split(",")
+        assert header == [c[0] for c in COLUMNS["fixes"] + FIX_VELOCITY_COLUMNS]
+        manifest = json.loads(paths["manifest"].read_text())
+        assert [c["name"] for c in manifest["files"][0]["columns"]][-1] == "sigma_vd_mps"
+        plain = write_sensor_csv(tmp_path / "plain.csv", records["fixes"])
+    else:
+        fixes_path = odo_path = write_sensor_hdf5(tmp_path / "s.h5", fixes=records["fixes"], odometer=odo, fix_velocity=v)
+        with h5py.File(fixes_path) as h5:
+            assert h5["fixes/v_ned_mps"].attrs["unit"] == "m/s" and h5["odometer/speed_mps"].shape == (len(odo),)
+        plain = write_sensor_hdf5(tmp_path / "plain.h5", fixes=records["fixes"])
+    back = read_fix_velocity(fixes_path)
+    for name in ("t_s", "v_n_mps", "sigma_v_n_mps"):
+        np.testing.assert_array_equal(getattr(back, name), getattr(v, name))
+    np.testing.assert_array_equal(read_sensor_file(fixes_path, "fixes").r_e, records["fixes"].r_e)
+    w = read_sensor_file(odo_path, "odometer")
+    np.testing.assert_array_equal(w.t_s, odo.t_s)
+    np.testing.assert_array_equal(w.speed_mps, odo.speed_mps)
+    assert read_fix_velocity(plain) is None
+
+
+def test_fix_velocities_at_other_epochs_are_rejected(tmp_path, records):
+    from aidnav.ins.alignment import GnssVelocity
+
+    v, _ = _velocity_and_odometer(records)
+    late = GnssVelocity(v.t_s + 0.5, v.v_n_mps, v.sigma_v_n_mps)
+    with pytest.raises(DataError, match=r"^fix_velocity.t_s: expected the 26 epochs of the fixes, got 26 other epochs$"):
+        write_sensor_csvs(tmp_path, fixes=records["fixes"], fix_velocity=late)

@@ -125,3 +125,28 @@ def test_reference_arrays_without_velocity_take_central_differences(tmp_path):
     np.testing.assert_array_equal(r, r_e)
     # exact for a straight track, to the rounding of ECEF positions of 6e6 m over 0.2 s
     np.testing.assert_allclose(v_e, np.broadcast_to(frames.C_en_at(r0[None])[0] @ v_ned, v_e.shape), rtol=0, atol=1e-7)
+
+
+@pytest.mark.parametrize("file_format", ["csv", "hdf5"])
+def test_exported_fix_velocities_and_wheel_speeds_feed_a_recorded_run(tmp_path, file_format):
+    """Simulated receiver velocities (columns of the fixes file) and odometer speeds (their own
+    file) come back from the exported files as the recorded run's ``gnss_velocity`` and ``odometer``."""
+    from aidnav.pipeline import build_inputs, simulate_sensors, build_truth
+
+    over = [*OVERRIDES, "scenario.duration_s=120", "sensors.fixes.velocity_sigma_mps=[0.02, 0.02, 0.05]", "sensors.odometer.enabled=true"]
+    cfg = load_scenario("scenarios/cruise-fixes.toml", over)
+    cfg = cfg.model_copy(update={"estimators": {"ekf": cfg.estimators["ekf-normal-gravity"]}})
+    sim = simulate_sensors(cfg, build_truth(cfg))
+    written, _ = simulate_scenario(cfg, tmp_path / "files", file_format)
+    if file_format == "csv":
+        files, fmt = {k: str(v) for k, v in written.items()}, "aidnav-csv"
+    else:
+        files, fmt = {k: str(written["hdf5"]) for k in ("imu", "fixes", "baro", "truth", "odometer")}, "aidnav-hdf5"
+    rec = _recorded(cfg, files, fmt)
+    raw = scenario_to_dict(rec)
+    raw["data"]["odometer"] = {"file": files["odometer"], "format": fmt}
+    _, data = build_inputs(scenario_from_dict(raw))
+    for name in ("t_s", "v_n_mps", "sigma_v_n_mps"):
+        np.testing.assert_array_equal(getattr(data.gnss_velocity, name), getattr(sim.gnss_velocity, name))
+    np.testing.assert_array_equal(data.odometer.t_s, sim.odometer.t_s)
+    np.testing.assert_array_equal(data.odometer.speed_mps, sim.odometer.speed_mps)

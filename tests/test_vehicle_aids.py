@@ -234,6 +234,7 @@ def vehicle_nees(seeds, duration_s: float, speed_mps: float, aids: str, *extra) 
         data = simulate_sensors(cfg, truth)
         arrays, figures, _ = run_ekf_estimator(cfg.estimators["ekf-normal-gravity"], cfg, truth, data, rngs(seed)["init"].standard_normal(9))
         out.append(float(np.mean(arrays["nees"])))
+        figures = {**figures, "x_hat_end": arrays["x_hat"][-1].tolist(), "sigma_x_end": arrays["sigma_x"][-1].tolist()}
     return out, figures
 
 
@@ -295,3 +296,50 @@ def test_glrt_finds_the_stops_of_the_ground_vehicle_drive():
     for a, b in found:
         k = (ref.t_s >= a + w) & (ref.t_s <= b - w)
         assert np.abs(np.diff(ref.v_e[k], n=2, axis=0)).max() < 1e-3  # constant velocity or acceleration
+
+
+ODOMETER_STATES = (
+    'estimators.ekf-normal-gravity.states=[{name="pos", sigma0=1.0}, {name="vel", sigma0=0.01}, {name="att", sigma0=5.0e-6}, '
+    '"acc_bias", "gyro_bias", "acc_bias_instability", "gyro_bias_instability", "acc_scale", "gyro_scale", "acc_misalignment", '
+    '"gyro_misalignment", {name="gravity", sigma0=3.5e-4, sigma=3.5e-4, correlation_length_m=6.0e4}, "odometer_scale"]'
+)
+ODOMETER_SENSOR = ("sensors.odometer.enabled=true", "sensors.odometer.scale_factor_ppm=10000", "sensors.odometer.noise_mps=0.05",
+                   "sensors.fixes.interval_s=30", "sensors.baro.enabled=false", ODOMETER_STATES)  # fmt: skip
+
+
+def test_simulated_odometer_is_the_scaled_forward_speed_with_its_noise():
+    from aidnav.io.scenario import load_scenario
+    from aidnav.pipeline import build_truth, simulate_sensors
+
+    cfg = load_scenario("scenarios/ground-vehicle.toml", ["sensors.odometer.lever_arm_b_m=[-1.5, 0.0, 0.3]"])
+    truth = build_truth(cfg)
+    data = simulate_sensors(cfg, truth)
+    ref, w = data.truth_at_imu, data.odometer
+    k = np.searchsorted(ref.t_s, w.t_s)
+    assert np.abs(ref.t_s[k] - w.t_s).max() < 1e-9 and np.median(np.diff(w.t_s)) == pytest.approx(0.1)
+    v_b = np.einsum("nji,nj->ni", ref.C_eb[k], ref.v_e[k]) + np.cross(ref.omega_eb_b[k], [-1.5, 0.0, 0.3])
+    resid = w.speed_mps - 1.005 * v_b[:, 0]
+    assert abs(resid.mean()) < 4 * 0.02 / np.sqrt(len(k))
+    assert resid.std() == pytest.approx(0.02, rel=0.05)  # 6000 draws: 1 % sampling error
+
+
+def test_odometer_from_a_scenario_estimates_its_scale_factor_consistently():
+    """A straight track with the NHC and a 1 % odometer scale factor: the navigation NEES is in
+    the band and the scale factor is estimated within 3 sigma of the truth."""
+    from aidnav.analysis.consistency import chi2_band
+
+    values, figures = vehicle_nees((801, 802, 803), 180.0, 15.0, '["fixes", "nhc", "odometer"]', *ODOMETER_SENSOR)
+    assert figures["measurements"]["odometer"] > 1500 and figures["rejected"]["odometer"] <= 10  # 1.8 expected at the 0.999 gate
+    lo, hi = chi2_band(9, 3, 0.99)
+    assert lo <= np.mean(values) <= hi
+    k = figures["states"].index("odometer_scale.s")
+    assert abs(figures["x_hat_end"][k] - 0.01) < 3 * figures["sigma_x_end"][k]
+
+
+@pytest.mark.slow
+def test_twenty_seed_nees_with_the_odometer():
+    from aidnav.analysis.consistency import chi2_band
+
+    values, _ = vehicle_nees(range(821, 841), 300.0, 15.0, '["fixes", "nhc", "odometer"]', *ODOMETER_SENSOR)
+    lo, hi = chi2_band(9, 20, 0.95)
+    assert lo <= np.mean(values) <= hi

@@ -91,11 +91,16 @@ class Aid(ABC):
         Measurement epochs [s], increasing.
     gate : ChiSquareGate or None
         The aid's innovation gate; ``None``: the filter's.
+    reopens : bool
+        Whether a run of rejections re-opens the gate (``EkfSettings.gate_reopen_after``):
+        True when such a run means the filter has lost its way, False when it means the aid
+        does not hold (a ZUPT at a detected "stop" that is a drive at constant velocity).
     """
 
     name: ClassVar[str]
     dim: ClassVar[int]
     states: ClassVar[tuple[str, ...]] = ()
+    reopens: ClassVar[bool] = True
     t_s: np.ndarray
     gate: ChiSquareGate | None = None
 

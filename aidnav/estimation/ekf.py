@@ -27,7 +27,8 @@ matching, ...) through the gated Joseph-form update of ``aidnav.estimation.kalma
     ``gate_reopen_after = N > 0`` the measurement of an aid that follows ``N`` consecutive
     rejections of that aid is *re-opened*: accepted whatever its NIS, after the least
     inflation of the navigation covariance that brings it to the gate (see
-    ``EkfSettings``).
+    ``EkfSettings``); not an aid whose rejections mean that it does not hold
+    (``Aid.reopens``: the ZUPT and ZARU at a detected stop that is a drive).
 4. *Closed-loop reset.* The correction of every block the INS can absorb is fed back and
     zeroed (signs of ``aidnav.estimation.states``): ``r_hat -= dr``, ``v_hat -= dv``,
     ``C_hat = Exp(psi) C_hat``; the IMU compensation takes the bias, scale and misalignment
@@ -735,7 +736,7 @@ class _Filter:
         after = self.settings.gate_reopen_after
         nav = tuple(self.layout.slice(b) for b in ("pos", "vel", "att"))
         for e in events:
-            if after and self.rejections[self.aids[e.aid].name] >= after:
+            if after and self.aids[e.aid].reopens and self.rejections[self.aids[e.aid].name] >= after:
                 m = self.measure(e)
                 D = np.zeros_like(self.P)
                 for b in nav:

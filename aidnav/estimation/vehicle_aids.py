@@ -155,6 +155,7 @@ class ZuptAid(Aid):
 
     name = "zupt"
     dim = 3
+    reopens = False  # rejected: the detector took a drive at constant velocity for a stop
 
     def __init__(self, t_s, sigma_mps: float, gate: ChiSquareGate | None = None):
         self.t_s, self.gate = np.asarray(t_s, dtype=float), gate
@@ -182,6 +183,7 @@ class ZaruAid(Aid):
 
     name = "zaru"
     dim = 3
+    reopens = False
     states = GYRO_BIAS_BLOCKS
 
     def __init__(self, t_s, sigma_radps: float, gate: ChiSquareGate | None = None):

@@ -18,7 +18,13 @@ imu           ``imu.csv``      ``t_s, f_x_mps2, f_y_mps2, f_z_mps2, omega_x_radp
 gradiometer   ``gradiometer.csv``  ``t_s, G_xx_per_s2, G_xy_per_s2, ..., G_zz_per_s2`` (all nine, row major)
 baro          ``baro.csv``     ``t_s, h_m``
 fixes         ``fixes.csv``    ``t_s, x_e_m, y_e_m, z_e_m, sigma_n_m, sigma_e_m, sigma_d_m``
+                               optionally ``vn_mps, ve_mps, vd_mps, sigma_vn_mps, sigma_ve_mps, sigma_vd_mps``
+odometer      ``odometer.csv`` ``t_s, speed_mps``
 ============  ===============  =========================================================================
+
+A fixes file may carry the receiver's velocities at the fixes (NED, with their sigmas): the
+six columns of :data:`FIX_VELOCITY_COLUMNS` (CSV) or the datasets ``v_ned_mps`` and
+``sigma_v_ned_mps`` (HDF5); :func:`read_fix_velocity` reads them (the ``gnss_velocity`` aid).
 
 The truth attitude is the unit quaternion of ``C_eb`` (scalar first, Hamilton,
 ``v_e = q v_b q*``); reading rebuilds ``C_eb`` to machine precision (not bit for bit).
@@ -29,7 +35,7 @@ into place with :func:`os.replace`, so a reader never sees a half-written file.
 HDF5 file (all records in one file)
 -----------------------------------
 :func:`write_sensor_hdf5` writes the same records into one HDF5 file: one group per kind
-(``/truth``, ``/imu``, ``/gradiometer``, ``/baro``, ``/fixes``), one float64 dataset per
+(``/truth``, ``/imu``, ``/gradiometer``, ``/baro``, ``/fixes``, ``/odometer``), one float64 dataset per
 record array, time first, its unit in its name and in its ``unit`` attribute (with a
 ``description``); see :data:`HDF5_DATASETS`. The root carries ``format = "aidnav-sensor-hdf5"``
 and ``version``; each group ``kind`` and ``rows``; the gradiometer group also ``mounting``,
@@ -51,7 +57,7 @@ from scipy.spatial.transform import Rotation
 from aidnav import __version__
 from aidnav.errors import DataError
 from aidnav.io.results import write_atomic, write_json_atomic, write_text_atomic
-from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory
+from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory, WheelSpeeds
 
 FORMAT_VERSION = 1
 
@@ -80,8 +86,16 @@ COLUMNS: dict[str, tuple[tuple[str, str, str], ...]] = {
         ("sigma_e_m", "m", "one-sigma error, east"),
         ("sigma_d_m", "m", "one-sigma error, down"),
     ),
+    "odometer": (("t_s", "s", "sample time"), ("speed_mps", "m/s", "speed along the vehicle's forward axis")),
 }
 """Columns of each file kind: ``(name, unit, description)``."""
+
+_NED = ("n", "e", "d")
+FIX_VELOCITY_COLUMNS: tuple[tuple[str, str, str], ...] = (
+    *((f"v{a}_mps", "m/s", f"receiver velocity relative to the Earth, {n}") for a, n in zip(_NED, ("north", "east", "down"))),
+    *((f"sigma_v{a}_mps", "m/s", f"one-sigma velocity error, {n}") for a, n in zip(_NED, ("north", "east", "down"))),
+)
+"""Optional columns of a fixes CSV: the receiver's velocities at the fixes and their sigmas."""
 
 FILE_NAMES = {kind: f"{kind}.csv" for kind in COLUMNS}
 """File name of each kind inside an export folder."""
@@ -91,6 +105,7 @@ _RECORD_TYPES = (
     ("gradiometer", GradiometerSamples),
     ("baro", BaroSamples),
     ("fixes", PositionFixes),
+    ("odometer", WheelSpeeds),
     ("truth", Trajectory),
 )
 
@@ -130,13 +145,16 @@ def _table(record, kind: str) -> tuple[np.ndarray, dict[str, str]]:
         meta.update(mounting=record.mounting, C_bm=_fmt_numbers(record.C_bm), C_im=_fmt_numbers(record.C_im))
     elif kind == "baro":
         cols = [record.t_s[:, None], record.h_m[:, None]]
+    elif kind == "odometer":
+        cols = [record.t_s[:, None], record.speed_mps[:, None]]
     else:
         cols = [record.t_s[:, None], record.r_e, record.sigma_n_m]
     return np.hstack(cols), meta
 
 
-def write_sensor_csv(path, record) -> Path:
-    """Write one record (Trajectory/Motion, ImuSamples, GradiometerSamples, BaroSamples or PositionFixes) as CSV.
+def write_sensor_csv(path, record, velocity=None) -> Path:
+    """Write one record (Trajectory/Motion, ImuSamples, GradiometerSamples, BaroSamples,
+    PositionFixes or WheelSpeeds) as CSV.
 
     Parameters
     ----------
@@ -144,6 +162,9 @@ def write_sensor_csv(path, record) -> Path:
         Target file; its folder must exist.
     record
         The record; a :class:`aidnav.records.Motion` is written as its trajectory.
+    velocity : aidnav.ins.alignment.GnssVelocity, optional
+        PositionFixes only: the receiver's velocities at the fixes, written as the
+        :data:`FIX_VELOCITY_COLUMNS`.
 
     Returns
     -------
@@ -153,6 +174,9 @@ def write_sensor_csv(path, record) -> Path:
     kind = _kind_of(record)
     data, meta = _table(record, kind)
     columns = COLUMNS[kind]
+    if velocity is not None:
+        data = np.hstack([data, _velocity_table(record, velocity)])
+        columns = columns + FIX_VELOCITY_COLUMNS
 
     def write(fh):
         fh.write(f"# aidnav {kind} samples ({len(record)} rows); columns: name_unit, SI, see the manifest\n")
@@ -166,7 +190,7 @@ def write_sensor_csv(path, record) -> Path:
     return path
 
 
-def write_sensor_csvs(out_dir, truth=None, imu=None, gradiometer=None, baro=None, fixes=None) -> dict[str, Path]:
+def write_sensor_csvs(out_dir, truth=None, imu=None, gradiometer=None, baro=None, fixes=None, odometer=None, fix_velocity=None) -> dict[str, Path]:
     """Write every given record into ``out_dir`` plus ``manifest.json`` and ``README.txt``.
 
     Parameters
@@ -178,6 +202,9 @@ def write_sensor_csvs(out_dir, truth=None, imu=None, gradiometer=None, baro=None
     gradiometer : GradiometerSamples, optional
     baro : BaroSamples, optional
     fixes : PositionFixes, optional
+    odometer : WheelSpeeds, optional
+    fix_velocity : GnssVelocity, optional
+        The receiver's velocities at the fixes, as extra columns of ``fixes.csv``.
 
     Returns
     -------
@@ -186,16 +213,17 @@ def write_sensor_csvs(out_dir, truth=None, imu=None, gradiometer=None, baro=None
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    given = _given_records(truth=truth, imu=imu, gradiometer=gradiometer, baro=baro, fixes=fixes)
+    given = _given_records(truth=truth, imu=imu, gradiometer=gradiometer, baro=baro, fixes=fixes, odometer=odometer)
     written: dict[str, Path] = {}
     manifest = {"format": "aidnav-sensor-csv", "version": FORMAT_VERSION, "files": []}
     for kind, record in given.items():
-        written[kind] = write_sensor_csv(out / FILE_NAMES[kind], record)
+        velocity = fix_velocity if kind == "fixes" else None
+        written[kind] = write_sensor_csv(out / FILE_NAMES[kind], record, velocity)
         entry = {
             "file": FILE_NAMES[kind],
             "kind": kind,
             "rows": len(record),
-            "columns": [{"name": n, "unit": u, "description": d} for n, u, d in COLUMNS[kind]],
+            "columns": [{"name": n, "unit": u, "description": d} for n, u, d in COLUMNS[kind] + (FIX_VELOCITY_COLUMNS if velocity is not None else ())],
         }
         if kind == "gradiometer":
             entry.update(mounting=record.mounting, C_bm=record.C_bm.tolist(), C_im=record.C_im.tolist())
@@ -348,6 +376,8 @@ def read_sensor_csv(path, kind: str | None = None):
         )
     if kind == "baro":
         return BaroSamples(t_s=t, h_m=data[:, 1])
+    if kind == "odometer":
+        return WheelSpeeds(t_s=t, speed_mps=data[:, 1])
     return PositionFixes(t_s=t, r_e=data[:, 1:4], sigma_n_m=data[:, 4:7])
 
 
@@ -381,6 +411,10 @@ HDF5_DATASETS: dict[str, tuple[tuple[str, str, tuple[int, ...], str, str], ...]]
         ("r_e_m", "r_e", (3,), "m", "measured position, ECEF"),
         ("sigma_ned_m", "sigma_n_m", (3,), "m", "one-sigma error per local axis: north, east, down"),
     ),
+    "odometer": (
+        ("t_s", "t_s", (), "s", "sample time"),
+        ("speed_mps", "speed_mps", (), "m/s", "speed along the vehicle's forward axis"),
+    ),
 }
 """Datasets of each group: ``(dataset, record field, shape after the time axis, unit, description)``."""
 
@@ -388,7 +422,7 @@ _FRAME_ATTRS = ("C_bm", "C_im")
 """Gradiometer group attributes holding a 3x3 rotation."""
 
 
-def write_sensor_hdf5(path, truth=None, imu=None, gradiometer=None, baro=None, fixes=None) -> Path:
+def write_sensor_hdf5(path, truth=None, imu=None, gradiometer=None, baro=None, fixes=None, odometer=None, fix_velocity=None) -> Path:
     """Write every given record into one HDF5 file, one group per kind (layout in the module docstring).
 
     Parameters
@@ -402,6 +436,9 @@ def write_sensor_hdf5(path, truth=None, imu=None, gradiometer=None, baro=None, f
     gradiometer : GradiometerSamples, optional
     baro : BaroSamples, optional
     fixes : PositionFixes, optional
+    odometer : WheelSpeeds, optional
+    fix_velocity : GnssVelocity, optional
+        The receiver's velocities at the fixes: datasets ``v_ned_mps``, ``sigma_v_ned_mps`` of ``/fixes``.
 
     Returns
     -------
@@ -410,10 +447,10 @@ def write_sensor_hdf5(path, truth=None, imu=None, gradiometer=None, baro=None, f
     Raises
     ------
     DataError
-        A record in the wrong slot.
+        A record in the wrong slot, velocities not at the fixes.
     """
     path = Path(path)
-    given = _given_records(truth=truth, imu=imu, gradiometer=gradiometer, baro=baro, fixes=fixes)
+    given = _given_records(truth=truth, imu=imu, gradiometer=gradiometer, baro=baro, fixes=fixes, odometer=odometer)
     buffer = io.BytesIO()
     with h5py.File(buffer, "w") as h5:
         h5.attrs.update(format=HDF5_FORMAT, version=FORMAT_VERSION, writer=f"aidnav {__version__}")
@@ -423,6 +460,11 @@ def write_sensor_hdf5(path, truth=None, imu=None, gradiometer=None, baro=None, f
             for name, field, _, unit, description in HDF5_DATASETS[kind]:
                 ds = group.create_dataset(name, data=np.asarray(getattr(record, field), dtype=np.float64))
                 ds.attrs.update(unit=unit, description=description)
+            if kind == "fixes" and fix_velocity is not None:
+                table = _velocity_table(record, fix_velocity)
+                for (name, _, _, unit, description), cols in zip(FIX_VELOCITY_DATASETS, (table[:, :3], table[:, 3:])):
+                    ds = group.create_dataset(name, data=cols)
+                    ds.attrs.update(unit=unit, description=description)
             if kind == "gradiometer":
                 group.attrs["mounting"] = record.mounting
                 for attr in _FRAME_ATTRS:
@@ -520,6 +562,64 @@ def read_sensor_hdf5(path, kind: str | None = None):
                     raise DataError(f"{path}: {group.name}: attribute {attr}: expected shape (3, 3), got {C.shape}")
                 values[attr] = C
     return dict(_RECORD_TYPES)[kind](t_s=t, **values)
+
+
+FIX_VELOCITY_DATASETS = (
+    ("v_ned_mps", "v_n_mps", (3,), "m/s", "receiver velocity relative to the Earth: north, east, down"),
+    ("sigma_v_ned_mps", "sigma_v_n_mps", (3,), "m/s", "one-sigma velocity error: north, east, down"),
+)
+"""Optional datasets of the HDF5 ``/fixes`` group: the receiver's velocities and their sigmas."""
+
+
+def _velocity_table(fixes: PositionFixes, velocity) -> np.ndarray:
+    """The velocities and sigmas (n, 6) of ``velocity``, checked to be at the fixes' epochs."""
+    if len(velocity.t_s) != len(fixes) or not np.array_equal(velocity.t_s, fixes.t_s):
+        raise DataError(f"fix_velocity.t_s: expected the {len(fixes)} epochs of the fixes, got {len(velocity.t_s)} other epochs")
+    return np.hstack([velocity.v_n_mps, velocity.sigma_v_n_mps])
+
+
+def read_fix_velocity(path):
+    """The receiver velocities a fixes file (CSV or HDF5) carries, or None without them.
+
+    Returns
+    -------
+    aidnav.ins.alignment.GnssVelocity or None
+        At the fixes' epochs, NED [m/s] and sigmas [m/s].
+
+    Raises
+    ------
+    DataError
+        Part of the velocity columns only, a non-finite value, a negative sigma.
+    """
+    from aidnav.ins.alignment import GnssVelocity
+
+    path = Path(path)
+    fixes = read_sensor_file(path, "fixes")
+    if path.suffix.lower() == ".csv":
+        meta, header, header_line = parse_header(path)
+        names = [c[0] for c in FIX_VELOCITY_COLUMNS]
+        present = [c for c in names if c in header]
+        if not present:
+            return None
+        if len(present) < len(names):
+            raise DataError(f"{path}: expected all velocity columns {names} or none, got {present}")
+        raw = np.loadtxt(path, delimiter=",", comments="#", skiprows=header_line + 1, ndmin=2).reshape(-1, len(header))
+        table = raw[:, [header.index(c) for c in names]]
+        v, sigma = table[:, :3], table[:, 3:]
+    else:
+        with _open_hdf5(path) as h5:
+            group = h5["fixes"]
+            present = [d[0] for d in FIX_VELOCITY_DATASETS if d[0] in group]
+            if not present:
+                return None
+            if len(present) < len(FIX_VELOCITY_DATASETS):
+                raise DataError(f"{path}: /fixes: expected the datasets {[d[0] for d in FIX_VELOCITY_DATASETS]} or none, got {present}")
+            v, sigma = (_read_dataset(path, group, name, tail, len(fixes)) for name, _, tail, _, _ in FIX_VELOCITY_DATASETS)
+    bad = ~(np.isfinite(v).all(axis=1) & np.isfinite(sigma).all(axis=1) & (sigma >= 0).all(axis=1))
+    if bad.any():
+        r = int(np.argmax(bad))
+        raise DataError(f"{path}: fix {r} (0-based): expected a finite velocity and sigmas >= 0 [m/s], got {v[r].tolist()}, {sigma[r].tolist()}")
+    return GnssVelocity(fixes.t_s, v, sigma)
 
 
 SENSOR_FILE_SUFFIXES = {".csv": read_sensor_csv, ".h5": read_sensor_hdf5, ".hdf5": read_sensor_hdf5}

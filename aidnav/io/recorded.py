@@ -42,12 +42,12 @@ from scipy.spatial.transform import Rotation, Slerp
 from aidnav import frames, units
 from aidnav.errors import ConfigError, DataError, field_error
 from aidnav.ins.alignment import Alignment, GnssVelocity, coarse_alignment, given_attitude, gnss_velocity
-from aidnav.io.export import read_sensor_file
+from aidnav.io.export import read_fix_velocity, read_sensor_file
 from aidnav.io.readers import ImuLogSpec, read_fix_arrays, read_imu_arrays, read_imu_log, read_rtklib_pos, read_track_arrays
 from aidnav.io.receivers import read_nmea, read_ubx_nav_pvt
 from aidnav.io.scenario import format_validation_error
 from aidnav.io.schema_data import QUALITY_NAMES, ImuDataConfig
-from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory
+from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory, WheelSpeeds
 
 __all__ = [
     "RecordedData",
@@ -127,8 +127,11 @@ class RecordedData:
     notes : tuple of str
         What the readers skipped (partial lines), one line each.
     receiver_velocity : GnssVelocity or None
-        The receiver's own antenna velocities (RTKLIB ``vn, ve, vu``), whatever the alignment
-        uses; None when the fix file has none (the ``gnss_velocity`` aid).
+        The receiver's own antenna velocities (RTKLIB ``vn, ve, vu``, or the velocity columns
+        of an aidnav fixes file), whatever the alignment uses; None when the fix file has none
+        (the ``gnss_velocity`` aid).
+    odometer : WheelSpeeds or None
+        The ``[data.odometer]`` record (the ``odometer`` aid).
     """
 
     imu: ImuSamples
@@ -146,6 +149,7 @@ class RecordedData:
     velocity: GnssVelocity | None = None
     notes: tuple[str, ...] = ()
     receiver_velocity: GnssVelocity | None = None
+    odometer: WheelSpeeds | None = None
 
     def __post_init__(self):
         for name in ("fix_lever_arm_b_m", "P_nav", "gyro_bias_removed_b_radps"):
@@ -326,8 +330,11 @@ def _scaled_sigmas(cfg, fixes: PositionFixes, quality) -> PositionFixes:
 
 
 def _receiver_velocity(cfg, base_dir) -> GnssVelocity | None:
-    """The receiver velocities of a ``[data.fixes]`` RTKLIB file (at the kept epochs, with the
-    fixes' ``time_offset_s``), or None."""
+    """The receiver velocities of a ``[data.fixes]`` RTKLIB file (at the kept epochs) or aidnav
+    fixes file (its velocity columns), with the fixes' ``time_offset_s``, or None."""
+    if cfg is not None and cfg.format in ("aidnav-csv", "aidnav-hdf5"):
+        v = read_fix_velocity(resolve_data_file("fixes", cfg.file, base_dir))
+        return None if v is None else GnssVelocity(v.t_s + cfg.time_offset_s, v.v_n_mps, v.sigma_v_n_mps)
     if cfg is None or cfg.format != "rtklib-pos":
         return None
     fixes, info = _solution("fixes", cfg, resolve_data_file("fixes", cfg.file, base_dir))
@@ -353,7 +360,8 @@ def _read_track(key: str, cfg, base_dir, receiver_velocity: bool = True):
         fixes = _scaled_sigmas(cfg, fixes, None)
         return fixes, gnss_velocity(fixes)
     fixes = _scaled_sigmas(cfg, read_sensor_file(path, "fixes"), None)
-    return fixes, gnss_velocity(fixes)
+    v = read_fix_velocity(path) if receiver_velocity else None
+    return fixes, gnss_velocity(fixes, *((v.v_n_mps, v.sigma_v_n_mps) if v is not None else ()))
 
 
 def interpolate_track(t_ref_s, r_e, v_e, t_s) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -438,7 +446,7 @@ def _reference_state(cfg, base_dir, imu: ImuSamples) -> Trajectory:
 
 
 def _read_optional(key: str, cfg, base_dir):
-    """The ``baro`` or ``gradiometer`` record of a ``[data.<key>]`` table (None without one)."""
+    """The ``baro``, ``gradiometer`` or ``odometer`` record of a ``[data.<key>]`` table (None without one)."""
     return read_sensor_file(resolve_data_file(key, cfg.file, base_dir), key) if cfg is not None else None
 
 
@@ -508,7 +516,7 @@ def load_recorded(cfg, base_dir=".") -> RecordedData:
             reference=_reference(data.reference, base_dir, imu), fix_lever_arm_b_m=lever,
             initial=_reference_state(data.reference, base_dir, imu), P_nav=None, alignment=None,
             gyro_bias_removed_b_radps=np.zeros(3), time_offset_s=float(data.imu.time_offset_s), t0_s=float(imu.t_s[0]), velocity=velocity, notes=notes,
-            receiver_velocity=_receiver_velocity(data.fixes, base_dir),
+            receiver_velocity=_receiver_velocity(data.fixes, base_dir), odometer=_read_optional("odometer", data.odometer, base_dir),
         )  # fmt: skip
 
     a = data.alignment
@@ -551,4 +559,5 @@ def load_recorded(cfg, base_dir=".") -> RecordedData:
         velocity=velocity,
         notes=notes,
         receiver_velocity=_receiver_velocity(data.fixes, base_dir),
+        odometer=_read_optional("odometer", data.odometer, base_dir),
     )

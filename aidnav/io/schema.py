@@ -22,7 +22,7 @@ from pydantic import ConfigDict, Field, field_validator, model_validator
 from aidnav.earth import radii_of_curvature
 from aidnav.errors import ConfigError, field_error
 from aidnav.io.base import StrictModel
-from aidnav.io.schema_aids import GnssVelocityAidConfig, NhcConfig, StandstillConfig, ZaruConfig, ZuptConfig
+from aidnav.io.schema_aids import GnssVelocityAidConfig, NhcConfig, OdometerAidConfig, StandstillConfig, ZaruConfig, ZuptConfig
 from aidnav.io.schema_data import DataConfig
 from aidnav.truth.segments import REST_TOL_MPS
 from aidnav.io.sensor_schema import SensorsConfig
@@ -628,6 +628,7 @@ class _VehicleAidTables(_Section):
     zupt: ZuptConfig = ZuptConfig()
     zaru: ZaruConfig = ZaruConfig()
     nhc: NhcConfig = NhcConfig()
+    odometer: OdometerAidConfig = OdometerAidConfig()
 
 
 class EkfEstimator(_VehicleAidTables, _EstimatorBase):
@@ -639,7 +640,7 @@ class EkfEstimator(_VehicleAidTables, _EstimatorBase):
         Gravity source of the mechanization (and meaning of the ``gravity`` block).
     gradient_rule : {"trapezoid", "first-order"}
         Integration rule of gradiometer-derived gravity (``gravity = "gradiometer"``).
-    aids : list of {"baro", "fixes", "gradient_map", "gnss_velocity", "zupt", "zaru", "nhc"}
+    aids : list of {"baro", "fixes", "gradient_map", "gnss_velocity", "zupt", "zaru", "nhc", "odometer"}
         Measurements used (:mod:`aidnav.estimation.aids`, :mod:`aidnav.estimation.vehicle_aids`). An aid whose sensor section is disabled is skipped (and the
         ``baro_bias`` block dropped without baro), so ``--set sensors.baro.enabled=false``
         runs the same estimator unaided in height. ``"gradient_map"`` matches the
@@ -647,7 +648,7 @@ class EkfEstimator(_VehicleAidTables, _EstimatorBase):
         ``"gradient-map"`` is read as ``"gradient_map"``.
     gradient_map : GradientMapConfig, optional
         The map of the ``"gradient_map"`` aid.
-    gnss_velocity, standstill, zupt, zaru, nhc : tables
+    gnss_velocity, standstill, zupt, zaru, nhc, odometer : tables
         Parameters of those aids (:mod:`aidnav.io.schema_aids`); ``standstill`` is the
         detector of the stops for ``zupt`` and ``zaru``.
     states : list of str or table
@@ -672,7 +673,7 @@ class EkfEstimator(_VehicleAidTables, _EstimatorBase):
 
     kind: Literal["ekf"]
     gradient_rule: Literal["trapezoid", "first-order"] = "trapezoid"
-    aids: list[Literal["baro", "fixes", "gradient_map", "gnss_velocity", "zupt", "zaru", "nhc"]] = ["baro", "fixes"]
+    aids: list[Literal["baro", "fixes", "gradient_map", "gnss_velocity", "zupt", "zaru", "nhc", "odometer"]] = ["baro", "fixes"]
     gradient_map: GradientMapConfig | None = None
     states: list[Union[str, StateBlockConfig]] = ["pos", "vel", "att", "acc_bias", "gyro_bias"]
     covariance_step_s: float = Field(0.1, gt=0.0, le=10.0)
@@ -730,11 +731,11 @@ class SmootherEstimator(_VehicleAidTables, _EstimatorBase):
     init : str
         Name of the ``kind = "ekf"`` estimator, declared before it, whose trajectory
         initialises the graph (and whose initial state and sigmas give the start prior).
-    aids : list of {"baro", "fixes", "gnss_velocity", "zupt", "zaru", "nhc"}
+    aids : list of {"baro", "fixes", "gnss_velocity", "zupt", "zaru", "nhc", "odometer"}
         Measurements used; an aid whose sensor section is disabled is skipped. The land-vehicle
         aids are factors at the nodes (:mod:`aidnav.estimation.smoother_aids`), with the
         parameters of the EKF's tables (``gnss_velocity``, ``standstill``, ``zupt``, ``zaru``,
-        ``nhc``); ``gradient_map`` is an EKF aid only.
+        ``nhc``, ``odometer``); ``gradient_map`` is an EKF aid only.
     node_interval_s : float
         Node spacing [s].
     gravity_sigma_mgal : float
@@ -752,7 +753,7 @@ class SmootherEstimator(_VehicleAidTables, _EstimatorBase):
 
     kind: Literal["smoother"]
     init: str
-    aids: list[Literal["baro", "fixes", "gnss_velocity", "zupt", "zaru", "nhc"]] = ["baro", "fixes"]
+    aids: list[Literal["baro", "fixes", "gnss_velocity", "zupt", "zaru", "nhc", "odometer"]] = ["baro", "fixes"]
     node_interval_s: float = Field(1.0, ge=0.1, le=10.0)
     gravity_sigma_mgal: float = Field(30.0, gt=0.0, allow_inf_nan=False)
     gravity_correlation_length_m: float = Field(20.0e3, gt=0.0, allow_inf_nan=False)

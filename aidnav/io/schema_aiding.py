@@ -11,6 +11,7 @@ Sections and their models
 ``[sensors.baro]`` -> :class:`BaroConfig` (:mod:`aidnav.sensors.baro`)
 ``[sensors.fixes]`` -> :class:`FixesConfig` (:mod:`aidnav.sensors.fixes`)
 ``[sensors.clock]`` -> :class:`ClockConfig` (:mod:`aidnav.sensors.clock`)
+``[sensors.odometer]`` -> :class:`OdometerConfig` (:mod:`aidnav.sensors.odometer`)
 """
 
 from __future__ import annotations
@@ -242,3 +243,19 @@ class ClockConfig(_SensorSection):
     offset_s: float = Field(0.0, allow_inf_nan=False)
     interval_bias_s: float = Field(0.0, allow_inf_nan=False)
     interval_jitter_s: float = Field(0.0, ge=0.0, allow_inf_nan=False)
+
+
+class OdometerConfig(_SensorSection):
+    """Odometer or wheel speed: ``s = (1 + k) e_x^T (C_be v_e + omega_eb x l_b) + w``.
+
+    The speed along the forward body axis of the point ``lever_arm_b_m`` (the rear axle's
+    centre, body axes [m]), ``k`` the scale factor ``scale_factor_ppm``, ``w`` white noise of
+    ``noise_mps`` per sample, at ``rate_hz`` (on the IMU's sample instants).
+    """
+
+    enabled: bool = Field(False, description="simulate the odometer")
+    preset: str | None = None
+    rate_hz: float = Field(10.0, gt=0.0, allow_inf_nan=False, description="sample rate [Hz]")
+    noise_mps: float = Field(0.02, ge=0.0, allow_inf_nan=False)
+    scale_factor_ppm: float = Field(0.0, allow_inf_nan=False)
+    lever_arm_b_m: tuple[float, float, float] = (0.0, 0.0, 0.0)

@@ -11,6 +11,9 @@ default. Units are in the key names.
     ``standstill`` detector finds on the IMU.
 ``nhc``
     Non-holonomic constraint of a wheeled vehicle (its mounting and rear-axle point).
+``odometer``
+    The wheel speeds of ``[sensors.odometer]`` or a recorded odometer file, in the vehicle
+    axes of ``nhc.mounting_rpy_deg``.
 """
 
 from __future__ import annotations
@@ -110,3 +113,19 @@ class NhcConfig(StrictModel):
     interval_s: float = Field(0.1, gt=0.0)
     lever_arm_b_m: Vector3 = (0.0, 0.0, 0.0)
     mounting_rpy_deg: Vector3 = (0.0, 0.0, 0.0)
+
+
+class OdometerAidConfig(StrictModel):
+    """``odometer``: the wheel-speed aid, with the ``odometer_scale`` state if in ``states``.
+
+    Attributes
+    ----------
+    sigma_mps : float
+        White-noise sigma of one speed [m/s], > 0.
+    lever_arm_b_m : (3,) list
+        The point whose speed the odometer measures (the rear axle's centre) from the IMU [m],
+        body axes; the vehicle axes are those of ``nhc.mounting_rpy_deg``.
+    """
+
+    sigma_mps: float = Field(0.05, gt=0.0)
+    lever_arm_b_m: Vector3 = (0.0, 0.0, 0.0)

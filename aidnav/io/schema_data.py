@@ -20,8 +20,9 @@ Tables
     (statuses kept), ``lever_arm_b_m`` (antenna relative to the IMU, body axes), the sigma
     scaling and floor, ``time_offset_s``, ``velocity`` (the velocity the alignment uses:
     differenced fixes or the receiver's).
-``[data.baro]``, ``[data.gradiometer]``
-    ``file`` and ``format`` (``"aidnav-csv"`` or ``"aidnav-hdf5"``).
+``[data.baro]``, ``[data.gradiometer]``, ``[data.odometer]``
+    ``file`` and ``format`` (``"aidnav-csv"`` or ``"aidnav-hdf5"``; an odometer file:
+    ``t_s, speed_mps``).
 ``[data.reference]``
     A track to score against: RTKLIB ``.pos`` or UBX (positions and velocities), arrays
     (positions, optionally velocities and attitude) or an aidnav truth file.
@@ -47,7 +48,7 @@ from pydantic import ConfigDict, Field, model_validator
 from aidnav.errors import field_error
 from aidnav.io.base import StrictModel
 
-DATA_FILE_TABLES = ("imu", "fixes", "baro", "gradiometer", "reference")
+DATA_FILE_TABLES = ("imu", "fixes", "baro", "gradiometer", "odometer", "reference")
 """The ``[data.*]`` tables that name a file."""
 FILE_KEYS = ("file", "tag_file")
 """The keys of those tables that name a file."""
@@ -288,7 +289,7 @@ class FixesDataConfig(_TrackTable):
 
 
 class CsvDataConfig(_FileTable):
-    """``[data.baro]`` / ``[data.gradiometer]``: a record in aidnav's CSV or HDF5 format."""
+    """``[data.baro]`` / ``[data.gradiometer]`` / ``[data.odometer]``: a record in aidnav's CSV or HDF5 format."""
 
     format: Literal["aidnav-csv", "aidnav-hdf5"] = "aidnav-csv"
 
@@ -406,6 +407,7 @@ class DataConfig(_Table):
     fixes: FixesDataConfig | None = None
     baro: CsvDataConfig | None = None
     gradiometer: CsvDataConfig | None = None
+    odometer: CsvDataConfig | None = None
     reference: ReferenceDataConfig | None = None
     alignment: AlignmentConfig = AlignmentConfig()
     initial: InitialConfig = InitialConfig()

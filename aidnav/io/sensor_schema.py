@@ -15,7 +15,7 @@ from pathlib import Path
 
 from aidnav.errors import ConfigError
 from aidnav.io.base import StrictModel
-from aidnav.io.schema_aiding import BaroConfig, ClockConfig, FixesConfig, GradiometerConfig
+from aidnav.io.schema_aiding import BaroConfig, ClockConfig, FixesConfig, GradiometerConfig, OdometerConfig
 from aidnav.io.schema_imu import ImuConfig
 
 PRESET_DIR = Path(str(resources.files("aidnav") / "presets"))
@@ -30,6 +30,7 @@ class SensorsConfig(StrictModel):
     baro: BaroConfig = BaroConfig()
     fixes: FixesConfig = FixesConfig()
     clock: ClockConfig = ClockConfig()
+    odometer: OdometerConfig = OdometerConfig()
 
 
 def resolve_presets(sensors: dict, preset_dirs: Sequence[Path]) -> dict:
