@@ -220,13 +220,18 @@ def test_vehicle_aids_beat_the_fixes_alone_in_the_outages():
     the ZUPT, ZARU and NHC factors the largest horizontal error in each fix outage is smaller
     than with the fixes and baro alone."""
     over = ["scenario.duration_s=420", "sensors.fixes.sigma_m=[0.1, 0.1, 0.2]"]
-    (plain, aided), ref = ground_runs(11, ['["baro", "fixes"]', VEHICLE_AIDS], over)
-    e0, e1 = horizontal_errors(plain, ref), horizontal_errors(aided, ref)
+    odometer = VEHICLE_AIDS.replace(']', ', "odometer"]')
+    (plain, aided, odo), ref = ground_runs(11, ['["baro", "fixes"]', VEHICLE_AIDS, odometer], over)
+    e0, e1, e2 = horizontal_errors(plain, ref), horizontal_errors(aided, ref), horizontal_errors(odo, ref)
     t = plain.trajectory.t_s
     for a, b in GAPS_S:
         k = (t >= a) & (t < b)
-        print(f"gap {a:g}-{b:g} s: largest horizontal error {e0[k].max():.3g} m (fixes, baro), {e1[k].max():.3g} m (+ zupt, zaru, nhc)")
-        assert e1[k].max() < e0[k].max()
+        print(f"gap {a:g}-{b:g} s: largest horizontal error {e0[k].max():.3g} m (fixes, baro), {e1[k].max():.3g} m (+ zupt, zaru, nhc), "
+              f"{e2[k].max():.3g} m (+ odometer)")  # fmt: skip
+        assert e1[k].max() < e0[k].max() and e2[k].max() < e0[k].max()
+    k, sigma = odo.aid_states["odometer_scale"], odo.aid_states["sigma_odometer_scale"]
+    print(f"odometer scale factor {k:.5f} +- {sigma:.5f} (true 0.005)")
+    assert abs(k - 0.005) < 3 * sigma < 0.002
 
 
 def ground_nees(seeds, aids: str = VEHICLE_AIDS, extra=()) -> list[float]:
