@@ -1,7 +1,7 @@
-r"""The land-vehicle aids of :mod:`aidnav.estimation.vehicle_aids` as factors of the factor-graph smoother.
+r"""The land-vehicle aids of ``aidnav.estimation.vehicle_aids`` as factors of the factor-graph smoother.
 
 The aids are the EKF's objects (their epochs, data, lever arms, mountings and sigmas); here
-each becomes factors at the smoother's nodes (:mod:`aidnav.estimation.smoother`: pose ``X_k``
+each becomes factors at the smoother's nodes (``aidnav.estimation.smoother``: pose ``X_k``
 with ``C_eb`` and ``r_e``, ECEF velocity ``V_k``, IMU bias ``B_k`` with ``f_meas = f + b_a``
 and ``omega_meas = omega_ib + b_g``). An epoch belongs to the node nearest it (``dt`` from the
 node to the epoch). ``omega_eb = omega_meas - b_g - C_be Omega_ie`` is the Earth-relative body
@@ -11,7 +11,7 @@ x])``, ``r_e + C_eb dr`` (the retraction's first order).
 ``zupt``
     gtsam's ``PriorFactorVector`` on ``V_k`` at zero, one per epoch (sigmas of ``R``), with
     gtsam's Tukey m-estimator at the chi-square gate (``gate_probability``, 3 dof): the
-    detector also finds stretches at constant velocity (:mod:`aidnav.estimation.standstill`),
+    detector also finds stretches at constant velocity (``aidnav.estimation.standstill``),
     where the EKF's gate rejects the ZUPT and this factor then weighs nothing.
 ``zaru``
     ``omega_meas - b_g - C_be Omega_ie = 0`` per epoch, keys ``X_k, B_k``.
@@ -80,7 +80,7 @@ class NodeAids:
 
     Parameters
     ----------
-    aids : sequence of :class:`aidnav.estimation.aids.Aid`
+    aids : sequence of ``aidnav.estimation.aids.Aid``
         ``gnss_velocity``, ``zupt``, ``zaru``, ``nhc``, ``odometer`` aids (each at most once).
     imu : ImuSamples
         The raw record (its gyro samples give ``omega_meas``).
