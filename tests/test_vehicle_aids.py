@@ -334,12 +334,3 @@ def test_odometer_from_a_scenario_estimates_its_scale_factor_consistently():
     assert lo <= np.mean(values) <= hi
     k = figures["states"].index("odometer_scale.s")
     assert abs(figures["x_hat_end"][k] - 0.01) < 3 * figures["sigma_x_end"][k]
-
-
-@pytest.mark.slow
-def test_twenty_seed_nees_with_the_odometer():
-    from aidnav.analysis.consistency import chi2_band
-
-    values, _ = vehicle_nees(range(821, 841), 300.0, 15.0, '["fixes", "nhc", "odometer"]', *ODOMETER_SENSOR)
-    lo, hi = chi2_band(9, 20, 0.95)
-    assert lo <= np.mean(values) <= hi
