@@ -554,18 +554,19 @@ def _body_airborne_run(duration_s: float, seed: int, mounting: str = "body") -> 
 
 
 @pytest.mark.slow
-def test_body_fixed_airborne_gradiometer_is_as_consistent_as_a_stabilised_one_over_20_seeds():
+def test_body_fixed_airborne_gradiometer_is_consistent_over_20_seeds():
     """20 seeds of 25 min through three turns with the airborne preset: with its calibration
-    variable a body-fixed unit's mean position NEES matches a stabilised unit's on the same seeds
-    within 25 %. (On these 25 min tracks the smoother is conservative by itself, below the chi2
-    band: on seeds 400-403 the mean NEES per dof was 0.49 stabilised and 0.54 body-fixed with the
-    variable; without it the body-fixed unit's scale factors and angles on the rotation terms
-    gave 2.17.)"""
+    variable a body-fixed unit's mean position NEES is inside the 95 % band, the seed-averaged NEES
+    inside it at >= 90 % of the epochs, and it matches a stabilised unit's on the same seeds within
+    25 % (without the variable the scale factors and angles on the rotation terms leave the
+    body-fixed smoother overconfident)."""
     seeds = range(400, 420)
     reports = {m: monte_carlo_consistency(np.array([_body_airborne_run(1500.0, s, m) for s in seeds]), 3) for m in ("body", "stabilised")}
     for m, rep in reports.items():
         print(f"{m}: mean NEES {rep.mean:.2f} (band {rep.band[0]:.2f}..{rep.band[1]:.2f}), epochs inside {rep.fraction_inside:.2f}")
-    assert 0.8 < reports["body"].mean / reports["stabilised"].mean < 1.25
+    body = reports["body"]
+    assert body.mean_inside and body.fraction_inside >= 0.9
+    assert 0.8 < body.mean / reports["stabilised"].mean < 1.25
 
 
 def test_calibration_variable_explains_the_links_in_a_turn():
