@@ -42,7 +42,7 @@ from aidnav.estimation.measurements import (
     gradient_map_match,
     position_fix,
 )
-from aidnav.estimation.states import BARO_BIAS_BLOCKS, GRADIOMETER_BIAS_BLOCKS, StateLayout
+from aidnav.estimation.states import BARO_BIAS_BLOCKS, GRADIOMETER_BLOCKS, StateLayout
 from aidnav.ins.mechanization import StrapdownState
 from aidnav.records import nearest_sample
 
@@ -183,19 +183,22 @@ class GradientMapAid(Aid):
 
     name = "gradient_map"
     dim = 5
-    states = GRADIOMETER_BIAS_BLOCKS
+    states = GRADIOMETER_BLOCKS
 
     def __init__(self, windows, gradiometer, gradient_map, noise_density, map_sigma: float, gate: ChiSquareGate | None = None):
         self.windows, self.t_s, self.gate = windows, windows.t_s, gate
         self.gradiometer, self.gradient_map = gradiometer, gradient_map
         self.noise_density, self.map_sigma = noise_density, float(map_sigma)
+        lo, hi = (np.searchsorted(gradiometer.t_s, windows.t_s + sign * 0.5 * windows.duration_s) for sign in (-1.0, 1.0))
+        sums = np.concatenate([np.zeros((1, 3, 3)), np.cumsum(gradiometer.G_m, axis=0)])
+        self.G_m = (sums[hi] - sums[lo]) / np.maximum(hi - lo, 1)[:, None, None]  # window means of the sensed tensor
 
     def measure(self, i: int, nominal: Nominal) -> Measurement:
         w, s = self.windows, nominal.ins
         t_w = float(w.t_s[i])
         return gradient_map_match(
             nominal.layout, t_w, s.r_e, s.v_e, s.C_eb, nominal.omega_eb_b, t_w - s.t_s, w.T_c[i],
-            float(w.duration_s[i]), self.gradiometer, self.gradient_map, self.noise_density, self.map_sigma,
+            float(w.duration_s[i]), self.gradiometer, self.gradient_map, self.noise_density, self.map_sigma, self.G_m[i],
         )  # fmt: skip
 
 

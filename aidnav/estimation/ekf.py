@@ -73,7 +73,7 @@ from aidnav.estimation.smoothing_record import SmoothingLog, SmoothingRecord
 from aidnav.estimation.states import BARO_BIAS_BLOCKS, MISALIGNMENT_PAIRS, BlockSpec, StateLayout
 from aidnav.gravity import NormalField
 from aidnav.ins import GradiometerGravity, Strapdown, check_imu_steps
-from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory
+from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory, nearest_sample
 
 MAX_CHUNK_STEPS = 100
 """Most covariance steps propagated per INS call between measurement nodes."""
@@ -273,7 +273,7 @@ def _rebuilt_sigma(output_sigma) -> np.ndarray:
     return np.sqrt(GRADIENT_REBUILD**2 @ np.broadcast_to(np.square(output_sigma), (6,)))
 
 
-def default_block(name: str, gravity: str, sensors) -> BlockSpec:
+def default_block(name: str, gravity: str, sensors, *, calibrated: bool = False) -> BlockSpec:
     """The default process model of block ``name`` for a gravity source and the sensor sections.
 
     IMU blocks take the 1-sigma datasheet values of ``sensors.imu`` (turn-on bias with its
@@ -287,7 +287,10 @@ def default_block(name: str, gravity: str, sensors) -> BlockSpec:
     output biases of ``sensors.gradiometer`` (their configured values taken as sigmas), with
     scale-factor and angle errors acting on :data:`TYPICAL_GRADIENT_PER_S2`, and
     ``gradiometer_bias_instability`` their Gauss-Markov biases, both mapped to the
-    trace-free components.
+    trace-free components; with ``calibrated`` (a layout with ``gradiometer_calibration``,
+    whose default takes the scale factors and the angles common to the floats, ``xi`` and
+    ``psi`` as one rotation ``rho`` of sigma ``hypot(xi, psi)``) the bias is the output bias
+    alone.
     """
     from aidnav.sensors.imu import imu_params  # the sensor stage is only needed to derive defaults
 
@@ -316,10 +319,20 @@ def default_block(name: str, gravity: str, sensors) -> BlockSpec:
         return _block(name, DEFAULT_GRADIOMETER_GAMMA0_SIGMA)
     if name == "gradiometer_bias":
         g = sensors.gradiometer
-        angles = np.concatenate([np.ravel(g.theta_arcsec), np.ravel(g.psi_arcsec), np.ravel(g.xi_arcsec)]) * units.ARCSEC
-        other = np.asarray(g.scale_factor_ppm) * units.PPM * TYPICAL_GRADIENT_PER_S2
-        const = np.sqrt(np.square(np.asarray(g.bias_E) * units.EOTVOS) + other**2 + np.sum(angles**2) * TYPICAL_GRADIENT_PER_S2**2)
-        return _block(name, _rebuilt_sigma(const))
+        const = np.square(np.asarray(g.bias_E) * units.EOTVOS)
+        if not calibrated:
+            angles = np.concatenate([np.ravel(g.theta_arcsec), np.ravel(g.psi_arcsec), np.ravel(g.xi_arcsec)]) * units.ARCSEC
+            const = const + np.square(np.asarray(g.scale_factor_ppm) * units.PPM * TYPICAL_GRADIENT_PER_S2) + np.sum(angles**2) * TYPICAL_GRADIENT_PER_S2**2
+        return _block(name, _rebuilt_sigma(np.sqrt(const)))
+    if name == "gradiometer_calibration":
+        g = sensors.gradiometer
+        for key in ("theta_arcsec", "psi_arcsec"):
+            rows = np.asarray(getattr(g, key))
+            if not (rows == rows[0]).all():
+                raise field_error(f"sensors.gradiometer.{key}", "the same angles for every float (the gradiometer_calibration block)", getattr(g, key))
+        scale = np.broadcast_to(np.asarray(g.scale_factor_ppm) * units.PPM, (6,))
+        rho = np.hypot(np.asarray(g.xi_arcsec), np.asarray(g.psi_arcsec)[0]) * units.ARCSEC
+        return _block(name, np.abs(np.concatenate([scale, np.asarray(g.theta_arcsec)[0] * units.ARCSEC, rho])))
     if name == "gradiometer_bias_instability":
         g = sensors.gradiometer
         sigma = _rebuilt_sigma(np.asarray(g.gm_sigma_E) * units.EOTVOS)
@@ -347,11 +360,12 @@ def settings_from_config(est_cfg, sensors, *, baro: bool = True) -> EkfSettings:
     from aidnav.sensors.imu import imu_params
 
     blocks = []
+    calibrated = any((e if isinstance(e, str) else e.name) == "gradiometer_calibration" for e in est_cfg.states)
     for entry in est_cfg.states:
         name = entry if isinstance(entry, str) else entry.name
         if name in BARO_BIAS_BLOCKS and not baro:
             continue
-        spec = default_block(name, est_cfg.gravity, sensors)
+        spec = default_block(name, est_cfg.gravity, sensors, calibrated=calibrated)
         if not isinstance(entry, str):
             given = {k: v for k, v in entry.model_dump().items() if k != "name" and v is not None}
             if "process" in given and given["process"] != spec.process:  # a new process starts from no parameters
@@ -807,7 +821,8 @@ class _Filter:
         mid = (ka + kb) // 2 - k0
         Gamma = self.normal.gradient(r_all[mid])
         C_em = self.gradiometer.C_em_at(t[mid + k0], C_all[mid]) if self.model.needs_C_em else None
-        F, G, Qc = self.model.continuous(v_all[mid], C_all[mid], f_all[mid], w_all[mid], Gamma, C_em)
+        G_m = self.gradiometer.G_m[nearest_sample(self.gradiometer.t_s, t[mid + k0])] if self.model.needs_G_m else None
+        F, G, Qc = self.model.continuous(v_all[mid], C_all[mid], f_all[mid], w_all[mid], Gamma, C_em, G_m)
         dts = t[kb] - t[ka]
         Phi, Qd = discretize_steps(F, G, Qc, dts, self.scale)
         if self.observer is not None:

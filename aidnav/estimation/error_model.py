@@ -77,10 +77,14 @@ the meaning of the ``gravity`` state ``x_g`` depends on the INS gravity source:
     that over an hour of free-inertial flight changes the position error by per cents to tens
     of per cent.) Without a ``gravity`` block the model takes ``dgamma = Gamma dr``, as for
     the true field. The growth of ``x_g`` is
-    ``dGamma v_hat = C_em (B_m + n_m) C_me v_hat``; ``B_m`` is the sum of the
-    ``gradiometer_bias`` and ``gradiometer_bias_instability`` blocks present and ``n_m = S w`` the white noise of the independent trace-free components
-    ``xx, xy, xz, yy, yz`` (``zz = -xx - yy``), instrument axes m, with ``w`` unit white
-    noise and ``S`` from ``gradiometer_noise_density``.
+    ``dGamma v_hat = C_em (B_m + N x_c G_m + n_m) C_me v_hat``; ``B_m`` is the sum of the
+    ``gradiometer_bias`` and ``gradiometer_bias_instability`` blocks present, ``N x_c G_m``
+    the ``gradiometer_calibration`` errors ``x_c`` acting on the sensed tensor ``G_m``
+    (:func:`aidnav.sensors.gradiometer.common_calibration_sensitivity`; on a body-fixed unit its
+    rotation terms, some 1e5 E in a turn, dwarf the gradients) and ``n_m = S w`` the white
+    noise of the independent trace-free components ``xx, xy, xz, yy, yz``
+    (``zz = -xx - yy``), instrument axes m, with ``w`` unit white noise and ``S`` from
+    ``gradiometer_noise_density``.
     ``sigma0`` of ``gravity`` is the error of the initial gravity vector (known at the true
     start, so independent of the initial position error). With normal
     gravity the gradiometer bias blocks have no coupling here: it follows its own process
@@ -137,8 +141,9 @@ import scipy.linalg
 
 from aidnav.earth import OMEGA_IE_E
 from aidnav.errors import DataError, field_error
-from aidnav.estimation.states import GRADIENT_COMPONENTS, GRADIOMETER_BIAS_BLOCKS, MISALIGNMENT_PAIRS, StateLayout, per_component
+from aidnav.estimation.states import GRADIENT_COMPONENTS, GRADIOMETER_BLOCKS, MISALIGNMENT_PAIRS, StateLayout, per_component
 from aidnav.frames import skew
+from aidnav.sensors.gradiometer import common_calibration_sensitivity
 
 GravitySource = Literal["truth", "normal", "gradiometer"]
 _SOURCES = ("truth", "normal", "gradiometer")
@@ -151,6 +156,7 @@ _MIS_ROWS = np.array([i for i, _ in MISALIGNMENT_PAIRS])
 _MIS_COLS = np.array([j for _, j in MISALIGNMENT_PAIRS])
 _GRAD_ROWS = np.array([i for i, _ in GRADIENT_COMPONENTS])
 _GRAD_COLS = np.array([j for _, j in GRADIENT_COMPONENTS])
+_CALIBRATION = common_calibration_sensitivity()
 
 
 @dataclass(frozen=True, eq=False)
@@ -311,7 +317,8 @@ class ErrorModel:
             + [s(b).start if b in layout else -1 for b in ("acc_bias_instability", "gyro_bias_instability")]
             + [s("gravity").start if body else -1, sampling]
             + [s("gravity").start if self._gradiometer else -1]
-            + [s("gradiometer_bias_instability").start if "gradiometer_bias_instability" in layout else -1],
+            + [s("gradiometer_bias_instability").start if "gradiometer_bias_instability" in layout else -1]
+            + [s("gradiometer_calibration").start if "gradiometer_calibration" in layout else -1],
             dtype=np.int64,
         )
         self._qc = np.concatenate(qc)
@@ -337,10 +344,15 @@ class ErrorModel:
     def needs_C_em(self) -> bool:
         """Whether :meth:`continuous` needs the instrument attitude ``C_em``."""
         return self._gradiometer and (
-            any(b in self.layout for b in GRADIOMETER_BIAS_BLOCKS) or bool((self.params.gradiometer_noise_density != 0).any())
+            any(b in self.layout for b in GRADIOMETER_BLOCKS) or bool((self.params.gradiometer_noise_density != 0).any())
         )
 
-    def continuous(self, v_e, C_eb, f_b, omega_ib_b, Gamma_e, C_em=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    @property
+    def needs_G_m(self) -> bool:
+        """Whether :meth:`continuous` needs the sensed tensor ``G_m`` (a ``gradiometer_calibration`` block)."""
+        return self._gradiometer and "gradiometer_calibration" in self.layout
+
+    def continuous(self, v_e, C_eb, f_b, omega_ib_b, Gamma_e, C_em=None, G_m=None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``x' = F x + G w`` with ``E[w(t) w(s)^T] = Qc delta(t - s)`` at a nominal state.
 
         Every input may carry leading (time) axes, which broadcast; a single state
@@ -363,6 +375,9 @@ class ErrorModel:
             attitude error's turn of the tensor).
         C_em : (..., 3, 3) array_like, optional
             Gradiometer instrument-to-ECEF rotation; required when :attr:`needs_C_em`.
+        G_m : (..., 3, 3) array_like, optional
+            Tensor the gradiometer senses [1/s^2], instrument axes (rotation terms of a
+            body-fixed unit included); required when :attr:`needs_G_m`.
 
         Returns
         -------
@@ -374,7 +389,7 @@ class ErrorModel:
         Raises
         ------
         DataError
-            Non-finite or wrongly shaped input, or ``C_em`` missing when needed.
+            Non-finite or wrongly shaped input, or ``C_em`` or ``G_m`` missing when needed.
         """
         v_e, f_b, w_b = (np.asarray(a, dtype=float) for a in (v_e, f_b, omega_ib_b))
         C_eb, Gamma_e = np.asarray(C_eb, dtype=float), np.asarray(Gamma_e, dtype=float)
@@ -383,10 +398,15 @@ class ErrorModel:
             if C_em is None:
                 raise DataError("continuous.C_em: expected the gradiometer attitude (3, 3), got None")
             arrays["C_em"] = (np.asarray(C_em, dtype=float), 2)
+        if self.needs_G_m:
+            if G_m is None:
+                raise DataError("continuous.G_m: expected the sensed gradiometer tensor (3, 3), got None")
+            arrays["G_m"] = (np.asarray(G_m, dtype=float), 2)
         batch = self._batch_shape(arrays)
         k = math.prod(batch)
         flat = [_flat(arr, batch, k, core) for arr, core in arrays.values()]
         C_em_flat = flat[5] if self.needs_C_em else np.zeros((k, 3, 3))
+        G_m_flat = flat[6].reshape(k, 9) if self.needs_G_m else np.zeros((k, 9))
         F = np.empty((k,) + self._F0.shape)
         G = np.empty((k,) + self._G0.shape)
         qc = np.empty((k,) + self._qc.shape)
@@ -394,7 +414,7 @@ class ErrorModel:
         G[:] = self._G0
         qc[:] = self._qc
         S = self.params.gradiometer_noise_density
-        if not _fill_model(F, G, qc, *flat[:5], C_em_flat, S, self._offsets, *self._spatial):
+        if not _fill_model(F, G, qc, *flat[:5], C_em_flat, G_m_flat, S, _CALIBRATION, self._offsets, *self._spatial):
             bad = next(name for name, (arr, _) in arrays.items() if not np.isfinite(arr).all())
             raise DataError(f"continuous.{bad}: expected finite values, got a non-finite entry")
         m = qc.shape[-1]
@@ -417,15 +437,16 @@ class ErrorModel:
 
 
 @numba.njit(cache=True)
-def _fill_model(F, G, qc, v_e, C_eb, f_b, w_b, Gamma_e, C_em, S_grad, off, sp_state, sp_noise, sp_sigma, sp_length):
+def _fill_model(F, G, qc, v_e, C_eb, f_b, w_b, Gamma_e, C_em, G_m, S_grad, N_cal, off, sp_state, sp_noise, sp_sigma, sp_length):
     """Fill the state-dependent entries of ``F``, ``G`` and ``qc`` (diagonal of ``Qc``) in place.
 
     ``off`` holds the first index of pos, vel, att, acc_bias, gyro_bias, acc_scale,
     gyro_scale, acc_misalignment, gyro_misalignment, gravity (when driven by the
     gradiometer), gradiometer_bias, acc_bias_instability, gyro_bias_instability and
     gravity (body-fixed gradiometer), then the first ``gyro_sampling`` noise column, then
-    gravity (gradiometer gravity: the whole gravitation error), gradiometer_bias_instability;
-    -1 for an absent block.
+    gravity (gradiometer gravity: the whole gravitation error), gradiometer_bias_instability,
+    gradiometer_calibration; -1 for an absent block. ``G_m`` (k, 9) are the sensed tensors
+    (row-major, instrument axes) the calibration errors act on through ``N_cal``.
     Noise columns: 0-2
     accelerometer, 3-5 gyro, then the ``S_grad.shape[1]`` gradiometer inputs (whose
     components are ``S_grad w``). Returns False (and stops) at a non-finite input.
@@ -439,6 +460,7 @@ def _fill_model(F, G, qc, v_e, C_eb, f_b, w_b, Gamma_e, C_em, S_grad, off, sp_st
             and np.isfinite(w_b[k]).all()
             and np.isfinite(Gamma_e[k]).all()
             and np.isfinite(C_em[k]).all()
+            and np.isfinite(G_m[k]).all()
         ):
             return False
         C = C_eb[k]
@@ -477,7 +499,7 @@ def _fill_model(F, G, qc, v_e, C_eb, f_b, w_b, Gamma_e, C_em, S_grad, off, sp_st
                     F[k, gr + i, a + j] = X[i, j]
                     G[k, gr + i, 3 + j] = A[i, j]
                     G[k, gr + i, off[14] + j] = A[i, j]
-        g, gb, gb2 = off[9], off[10], off[16]
+        g, gb, gb2, gc = off[9], off[10], off[16], off[17]
         if g >= 0:
             R = C_em[k]
             u = R.T @ v_e[k]
@@ -500,6 +522,11 @@ def _fill_model(F, G, qc, v_e, C_eb, f_b, w_b, Gamma_e, C_em, S_grad, off, sp_st
                         F[k, g + i, gb + c] = T[i, c]
                     if gb2 >= 0:
                         F[k, g + i, gb2 + c] = T[i, c]
+            if gc >= 0:  # calibration errors: dD = N_cal x G_m, entering as the bias does
+                TN = T @ (N_cal.reshape(-1, 9) @ G_m[k]).reshape(5, -1)
+                for i in range(3):
+                    for c in range(TN.shape[1]):
+                        F[k, g + i, gc + c] = TN[i, c]
         if sp_state.shape[0] > 0:
             speed = np.sqrt(v_e[k, 0] ** 2 + v_e[k, 1] ** 2 + v_e[k, 2] ** 2)
             for c in range(sp_state.shape[0]):

@@ -96,7 +96,10 @@ import numpy as np
 from aidnav import earth, frames
 from aidnav.errors import DataError, field_error
 from aidnav.estimation.states import BARO_BIAS_BLOCKS, GRADIENT_COMPONENTS, GRADIOMETER_BIAS_BLOCKS, StateLayout
+from aidnav.sensors.gradiometer import common_calibration_sensitivity
 from aidnav.units import EOTVOS
+
+_CALIBRATION = common_calibration_sensitivity()
 
 MIN_SIGMA_M = 1e-3
 """Smallest measurement standard deviation used [m]: an error-free simulated sensor still
@@ -431,6 +434,7 @@ def gradient_map_match(
     gradient_map,
     noise_density,
     map_sigma: float,
+    G_m=None,
 ) -> Measurement:
     """Linearised gradient-map measurement of one window (see the module docstring).
 
@@ -460,6 +464,11 @@ def gradient_map_match(
     map_sigma : float
         Map error per independent NED component [1/s^2], >= 0 (inflated by the windows sharing
         it, see the module docstring).
+    G_m : (3, 3) array_like, optional
+        Window mean of the sensed tensor [1/s^2], instrument axes: the calibration errors
+        act on it (columns ``-P(C_em dD C_me)`` of a ``gradiometer_calibration`` block,
+        ``dD`` of :func:`aidnav.sensors.gradiometer.common_calibration_sensitivity`); required with
+        that block.
 
     Returns
     -------
@@ -498,6 +507,10 @@ def gradient_map_match(
     for name in GRADIOMETER_BIAS_BLOCKS:
         if name in layout:
             H[:, layout.slice(name)] = -L_em
+    if "gradiometer_calibration" in layout:
+        if G_m is None:
+            raise DataError("gradient_map.G_m: expected the window's sensed tensor (3, 3) for the gradiometer_calibration block, got None")
+        H[:, layout.slice("gradiometer_calibration")] = -L_em @ (_CALIBRATION.reshape(-1, 9) @ np.ravel(G_m)).reshape(5, -1)
     L_en = component_map(_C_en(r_hat))
     windows_per_length = max(1.0, gradient_map.spacing_m / max(float(np.linalg.norm(v_hat_e)) * duration_s, 1e-9))
     R_map = map_sigma**2 * windows_per_length * (L_en @ L_en.T)

@@ -22,6 +22,7 @@ the total size, component labels and the initial covariance.
 | ``gravity`` | 3 | gravitation error, ECEF [m/s^2]: normal gravity the anomaly beside ``Gamma dr``, gradiometer gravity the whole ``gamma_hat - gamma(r)`` |
 | ``gradiometer_bias`` | 5 | trace-free gradient bias, instrument axes [1/s^2] |
 | ``gradiometer_bias_instability`` | 5 | second gradient bias term, instrument axes [1/s^2] |
+| ``gradiometer_calibration`` | 15 | gradiometer scale factors of the six outputs [-], non-orthogonality ``theta`` (six) and rotation ``rho`` (three) of its floats [rad] |
 | ``baro_bias`` | 1 | barometric height bias [m] |
 | ``baro_bias_instability`` | 1 | second barometric bias term [m] |
 | ``nhc_mounting`` | 2 | pitch, yaw error of the body-to-vehicle mounting [rad] |
@@ -50,6 +51,10 @@ instability (as ``aidnav.sensors.imu`` draws it) takes two blocks: ``*_bias`` wi
 biases (a constant plus a Gauss-Markov drift in ``aidnav.sensors``) take the pair
 ``*_bias`` (``constant``) and ``*_bias_instability`` (``gauss_markov``) the same way: a
 single Gauss-Markov block would let the constant part decay.
+
+The ``gradiometer_calibration`` errors (:data:`aidnav.sensors.gradiometer.COMMON_CALIBRATION_NAMES`)
+act on the whole sensed tensor, rotation terms of a body-fixed unit included
+(:func:`aidnav.sensors.gradiometer.common_calibration_sensitivity`).
 
 The gradiometer bias is the trace-free symmetric tensor (the instrument's output is
 rebuilt with the Laplace condition) with the independent components
@@ -101,6 +106,7 @@ from typing import Literal
 import numpy as np
 
 from aidnav.errors import field_error
+from aidnav.sensors.gradiometer import COMMON_CALIBRATION_NAMES
 
 _XYZ = ("x", "y", "z")
 MISALIGNMENT_PAIRS: tuple[tuple[int, int], ...] = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))
@@ -126,6 +132,7 @@ BLOCK_COMPONENTS: dict[str, tuple[str, ...]] = {
     "gravity": _XYZ,
     "gradiometer_bias": tuple(_XYZ[i] + _XYZ[j] for i, j in GRADIENT_COMPONENTS),
     "gradiometer_bias_instability": tuple(_XYZ[i] + _XYZ[j] for i, j in GRADIENT_COMPONENTS),
+    "gradiometer_calibration": COMMON_CALIBRATION_NAMES,
     "baro_bias": ("h",),
     "baro_bias_instability": ("h",),
     "nhc_mounting": ("pitch", "yaw"),
@@ -135,6 +142,8 @@ BLOCK_COMPONENTS: dict[str, tuple[str, ...]] = {
 
 GRADIOMETER_BIAS_BLOCKS = ("gradiometer_bias", "gradiometer_bias_instability")
 """The blocks whose sum is the gradiometer output bias (instrument axes)."""
+GRADIOMETER_BLOCKS = (*GRADIOMETER_BIAS_BLOCKS, "gradiometer_calibration")
+"""The gradiometer's error blocks, which act through the gravity error."""
 BARO_BIAS_BLOCKS = ("baro_bias", "baro_bias_instability")
 """The blocks whose sum is the barometric height bias."""
 
@@ -300,7 +309,7 @@ class StateLayout:
             if name in seen:
                 raise field_error("states", "each block once", name)
             seen.add(name)
-        for name in GRADIOMETER_BIAS_BLOCKS:
+        for name in GRADIOMETER_BLOCKS:
             if name in seen and "gravity" not in seen:
                 raise field_error(f"states.{name}", "a 'gravity' block beside it", list(names))
         slices, start = {}, 0

@@ -375,3 +375,31 @@ _SENSITIVITY = _sensitivity_basis()
 CALIBRATION_OBSERVABLE = np.abs(_SENSITIVITY).max(axis=(1, 2, 3)) > 0.0
 """Which calibration errors act on the rebuilt tensor to first order (36,): six
 non-orthogonality angles only couple a float's unused channel."""
+
+COMMON_CALIBRATION_NAMES = (
+    *(f"scale.{o}" for o in OUTPUT_NAMES),
+    *(f"theta.{a}" for a in ("XY", "XZ", "YX", "YZ", "ZX", "ZY")),
+    "rho.X", "rho.Y", "rho.Z",
+)  # fmt: skip
+"""The calibration errors common to the floats: the output scale factors [-], the
+non-orthogonality ``theta`` of every float and the rotation ``rho = xi - psi`` of the floats
+from the instrument frame [rad] (a float misalignment common to the floats acts as a unit
+misalignment of the opposite sign, so to first order only the difference acts)."""
+
+
+def common_calibration_sensitivity() -> np.ndarray:
+    """First-order change of the rebuilt trace-free tensor per common calibration error, ``N`` (5, 15, 9).
+
+    ``dD_c = sum_p,e N[c, p, e] x_p G_e`` for the errors ``x`` of
+    :data:`COMMON_CALIBRATION_NAMES` and the sensed tensor ``G`` (row-major entries ``e``,
+    instrument axes) [1/s^2]; ``c`` runs over ``xx, xy, xz, yy, yz``. The errors of
+    :data:`CALIBRATION_NAMES` with ``theta`` and ``psi`` the same for every float and ``rho``
+    as ``xi`` (:func:`calibration_sensitivity`).
+    """
+    M = np.zeros((len(CALIBRATION_NAMES), len(COMMON_CALIBRATION_NAMES)))
+    M[:6, :6] = np.eye(6)
+    for f in range(3):
+        M[6 + 6 * f : 12 + 6 * f, 6:12] = np.eye(6)
+    M[33:36, 12:15] = np.eye(3)
+    Q = np.einsum("epkl,pq->qekl", calibration_sensitivity(np.eye(9).reshape(9, 3, 3)), M)
+    return np.ascontiguousarray(np.stack([Q[:, :, i, j] for i, j in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2))]))
