@@ -210,10 +210,11 @@ BODY = [
 ]
 
 
-def _nees(seeds, duration_s: float) -> np.ndarray:
+def _nees(seeds, duration_s: float, overrides=tuple(BODY)) -> np.ndarray:
+    """NEES of ``ekf-gradiometer`` per seed (rows) and node on the scenario with ``overrides``."""
     values, truth = [], None
     for seed in seeds:
-        cfg = load_scenario(SCENARIO, [*BODY, f"scenario.duration_s={duration_s}", f"scenario.seed={seed}"])
+        cfg = load_scenario(SCENARIO, [*overrides, f"scenario.duration_s={duration_s}", f"scenario.seed={seed}"])
         truth = build_truth(cfg) if truth is None else truth  # the seed changes only the sensor errors
         data = simulate_sensors(cfg, truth)
         arrays, _, _ = run_ekf_estimator(cfg.estimators["ekf-gradiometer"], cfg, truth, data, rngs(seed)["init"].standard_normal(9))

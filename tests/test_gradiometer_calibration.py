@@ -17,9 +17,9 @@ from aidnav.errors import ConfigError
 from aidnav.estimation import BlockSpec, ErrorModel, ErrorModelParams, StateLayout
 from aidnav.estimation.ekf import settings_from_config
 from aidnav.io.scenario import load_scenario
-from aidnav.pipeline import build_truth, rngs, run_ekf_estimator, simulate_sensors
 from aidnav.sensors.gradiometer import COMMON_CALIBRATION_NAMES, common_calibration_sensitivity, float_outputs, tensor_from_float_outputs
 from aidnav.units import EOTVOS
+from test_body_gradiometer import SCENARIO, _nees
 
 RNG = np.random.default_rng(12)
 W = np.array([0.004, -0.02, 0.03])  # body rate of a banked turn [rad/s]
@@ -100,7 +100,6 @@ def test_gradient_map_columns_are_the_derivative_of_the_measurement():
     assert np.abs(dz).max() > 10 * EOTVOS  # the rotation terms, not the gradients
 
 
-SCENARIO = "scenarios/cruise-fixes.toml"
 STATES = (
     '["pos", "vel", "att", "acc_bias", "gyro_bias", "acc_bias_instability", "gyro_bias_instability", "acc_scale", "gyro_scale",'
     ' "acc_misalignment", "gyro_misalignment", "gravity", "gradiometer_bias", "gradiometer_bias_instability",'
@@ -123,20 +122,9 @@ def test_the_default_block_takes_the_preset_and_refuses_per_float_angles():
         settings_from_config(per_float.estimators["ekf-gradiometer"], per_float.sensors)
 
 
-def _nees(seeds, duration_s: float) -> np.ndarray:
-    values, truth = [], None
-    for seed in seeds:
-        cfg = load_scenario(SCENARIO, [*BODY, f"scenario.duration_s={duration_s}", f"scenario.seed={seed}"])
-        truth = build_truth(cfg) if truth is None else truth  # the seed changes only the sensor errors
-        data = simulate_sensors(cfg, truth)
-        arrays, _, _ = run_ekf_estimator(cfg.estimators["ekf-gradiometer"], cfg, truth, data, rngs(seed)["init"].standard_normal(9))
-        values.append(arrays["nees"])
-    return np.array(values)
-
-
 @pytest.mark.slow
 def test_twenty_seed_monte_carlo_with_the_calibration_errors_is_consistent():
     """20 seeds of 400 s through the turn, the full airborne preset: mean NEES inside the 95 % band,
     at least 90 % of the epochs inside theirs (without the calibration states: 17.1)."""
-    rep = monte_carlo_consistency(_nees(range(1, 21), 400.0), 9)
+    rep = monte_carlo_consistency(_nees(range(1, 21), 400.0, BODY), 9)
     assert rep.mean_inside and rep.fraction_inside >= 0.9
