@@ -453,3 +453,19 @@ def test_fixes_from_arrays_in_either_frame(tmp_path):
     assert (xyz.sigma_n_m == 0.05).all()
     with pytest.raises(DataError, match="sigma_columns or sigma_m"):
         read_fix_arrays(tmp_path / "fixes.npz", "t", ("lat", "lon", "h"), "llh-deg")
+
+
+def test_a_reference_track_from_a_checked_in_hdf5_sample_is_the_rtklib_track():
+    """tests/data/arrays/drive-reference.h5 (the drive's first 60 RTK epochs as HDF5 datasets) reads as the .pos file does."""
+    from aidnav.io.recorded import _reference_track
+    from aidnav.io.schema_data import ReferenceDataConfig
+
+    sample = Path(__file__).resolve().parent / "data" / "arrays" / "drive-reference.h5"
+    arrays = ReferenceDataConfig(file=str(sample), format="arrays", time_column="ref/t", position_columns=["ref/llh[0]", "ref/llh[1]", "ref/llh[2]"],
+                                 velocity_columns=["ref/v_ned[0]", "ref/v_ned[1]", "ref/v_ned[2]"])  # fmt: skip
+    t, r_e, v_e, C_eb = _reference_track(arrays, sample.parent)
+    t_pos, r_pos, v_pos, _ = _reference_track(ReferenceDataConfig(file=str(POS), format="rtklib-pos"), POS.parent)
+    assert C_eb is None and len(t) == 60
+    np.testing.assert_array_equal(t, t_pos[:60])
+    np.testing.assert_allclose(r_e, r_pos[:60], rtol=0, atol=1e-6)  # through latitude/longitude/height and back
+    np.testing.assert_allclose(v_e, v_pos[:60], rtol=0, atol=1e-12)
