@@ -254,7 +254,7 @@ def test_the_reference_state_is_interpolated_to_any_epoch(tmp_path):
     from types import SimpleNamespace
 
     from aidnav.io.export import write_sensor_csv
-    from aidnav.io.recorded import _reference_state
+    from aidnav.io.recorded import _reference_state, _reference_track
     from aidnav.records import ImuSamples, Trajectory
 
     t = 1.7e9 + np.arange(0.0, 10.0, 0.1)
@@ -265,9 +265,9 @@ def test_the_reference_state_is_interpolated_to_any_epoch(tmp_path):
     path = write_sensor_csv(tmp_path / "truth.csv", Trajectory(t, r, v, C))
     for t0 in (t[10] + 2e-7, t[10] + 0.05):
         imu = ImuSamples(np.array([t0, t0 + 0.01]), np.zeros((2, 3)), np.zeros((2, 3)))
-        s = _reference_state(SimpleNamespace(file=str(path), format="aidnav-csv"), tmp_path, imu)
+        s = _reference_state(_reference_track(SimpleNamespace(file=str(path), format="aidnav-csv"), tmp_path), imu)
         dt = t0 - t[0]
         np.testing.assert_allclose(s.r_e[0], [200.0 * np.cos(w * dt) + 6.4e6, 200.0 * np.sin(w * dt), 0.0], atol=2e-4)  # (w dt)^4 term
         np.testing.assert_allclose(s.C_eb[0], Rotation.from_rotvec([0.0, 0.0, w * dt]).as_matrix(), atol=1e-9)
     with pytest.raises(DataError, match=r"data\.reference: expected a track covering the first IMU sample"):
-        _reference_state(SimpleNamespace(file=str(path), format="aidnav-csv"), tmp_path, ImuSamples(np.array([t[0] - 1, t[0]]), np.zeros((2, 3)), np.zeros((2, 3))))
+        _reference_state(_reference_track(SimpleNamespace(file=str(path), format="aidnav-csv"), tmp_path), ImuSamples(np.array([t[0] - 1, t[0]]), np.zeros((2, 3)), np.zeros((2, 3))))

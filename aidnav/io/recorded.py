@@ -425,17 +425,18 @@ def _reference_track(cfg, base_dir) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     return track.t_s, track.r_e, np.einsum("nij,nj->ni", C_en, v_n), C_eb
 
 
-def _reference(cfg, base_dir, imu: ImuSamples) -> ReferenceTrack:
-    t_ref, r_e, v_e, _ = _reference_track(cfg, base_dir)
+def _reference(cfg, track, imu: ImuSamples) -> ReferenceTrack:
+    """The ``[data.reference]`` track (:func:`_reference_track`) at the IMU times it covers."""
+    t_ref, r_e, v_e, _ = track
     k, r, v = interpolate_track(t_ref, r_e, v_e, imu.t_s)
     return ReferenceTrack(imu.t_s[k], k, r, v, np.asarray(cfg.lever_arm_b_m, dtype=float))
 
 
-def _reference_state(cfg, base_dir, imu: ImuSamples) -> Trajectory:
-    """The reference track's state at the first IMU sample: position and velocity by cubic
-    Hermite interpolation (:func:`interpolate_track`), attitude by spherical linear
-    interpolation between the neighbouring epochs."""
-    t_ref, r_e, v_e, C_eb = _reference_track(cfg, base_dir)
+def _reference_state(track, imu: ImuSamples) -> Trajectory:
+    """The state of a reference track with attitude (:func:`_reference_track`) at the first IMU
+    sample: position and velocity by cubic Hermite interpolation (:func:`interpolate_track`),
+    attitude by spherical linear interpolation between the neighbouring epochs."""
+    t_ref, r_e, v_e, C_eb = track
     t0 = float(imu.t_s[0])
     if not t_ref[0] <= t0 <= t_ref[-1]:
         raise field_error("data.reference", f"a track covering the first IMU sample t = {t0!r} s", f"[{t_ref[0]!r}, {t_ref[-1]!r}] s", DataError)
@@ -511,10 +512,11 @@ def load_recorded(cfg, base_dir=".") -> RecordedData:
     outages = cfg.sensors.fixes.outages_s
     if data.initial.source == "reference":
         imu = _cut(imu, 0, cfg.scenario.duration_s)
+        track = _reference_track(data.reference, base_dir)
         return RecordedData(
             imu=imu, fixes=_without_outages(fixes, outages, float(imu.t_s[0])), baro=_read_optional("baro", data.baro, base_dir), gradiometer=_read_optional("gradiometer", data.gradiometer, base_dir),
-            reference=_reference(data.reference, base_dir, imu), fix_lever_arm_b_m=lever,
-            initial=_reference_state(data.reference, base_dir, imu), P_nav=None, alignment=None,
+            reference=_reference(data.reference, track, imu), fix_lever_arm_b_m=lever,
+            initial=_reference_state(track, imu), P_nav=None, alignment=None,
             gyro_bias_removed_b_radps=np.zeros(3), time_offset_s=float(data.imu.time_offset_s), t0_s=float(imu.t_s[0]), velocity=velocity, notes=notes,
             receiver_velocity=_receiver_velocity(data.fixes, base_dir), odometer=_read_optional("odometer", data.odometer, base_dir),
         )  # fmt: skip
@@ -548,7 +550,7 @@ def load_recorded(cfg, base_dir=".") -> RecordedData:
         fixes=_without_outages(fixes, outages, float(imu.t_s[0])),
         baro=_read_optional("baro", data.baro, base_dir),
         gradiometer=_read_optional("gradiometer", data.gradiometer, base_dir),
-        reference=_reference(data.reference, base_dir, imu) if data.reference else None,
+        reference=_reference(data.reference, _reference_track(data.reference, base_dir), imu) if data.reference else None,
         fix_lever_arm_b_m=lever,
         initial=alignment.initial,
         P_nav=alignment.P_nav,
