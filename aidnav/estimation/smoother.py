@@ -98,14 +98,19 @@ within 5 mm over 10 min with 1 s nodes (25 mm with 2 s, 0.16 m with 5 s) and 0.6
 An own Gauss-Newton loop (no Python factor inside gtsam's optimizers): gtsam linearizes the
 IMU factors, the linear factors above are appended as ``JacobianFactor`` s and the system is
 solved by multifrontal QR (``EliminateQR``: navigation-grade noise spans about 1e17 in the
-Hessian, where Cholesky fails); a step that raises the cost is halved (up to 8 times). Covariances come from ISAM2 with QR factorization on the
-converged graph (the linear factors frozen in ``LinearContainerFactor`` s).
+Hessian, where Cholesky fails); a step that raises the cost is halved (up to 8 times).
+Covariances: the graph linearized at the solution, eliminated once more by multifrontal QR in
+the loop's ordering, and the marginals of every node read from that Bayes tree in one pass
+from the root (:class:`TreeMarginals`: exact, linear in the record's length; one gtsam
+marginal query per variable walks to the root each, and a joint query per interval for the
+gravity products cost most of a gradiometer run).
 """
 
 from __future__ import annotations
 
 import math
 import time
+from itertools import accumulate
 from dataclasses import dataclass, field
 from typing import Any, Sequence
 
@@ -317,7 +322,7 @@ class SmootherParams:
     odometer_scale_sigma : float
         Prior sigma of the odometer's scale factor (with an odometer aid).
     covariances : bool
-        Compute the per-node covariances (ISAM2, QR).
+        Compute the per-node covariances (:class:`TreeMarginals`).
     """
 
     imu: ImuNoise
@@ -406,7 +411,9 @@ class SmootherResult:
     dof : int
         Residual rows minus unknowns (``chi2 / dof`` near 1 for a consistent model).
     timings_s : dict
-        ``preintegration_s``, ``build_s``, ``optimize_s``, ``covariance_s`` [s].
+        ``preintegration_s``, ``build_s``, ``optimize_s``, ``covariance_s`` [s]; the last split into
+        ``covariance_elimination_s`` (linearization and QR at the solution), ``covariance_marginals_s``
+        (:class:`TreeMarginals`) and ``covariance_products_s`` (NED covariances, the anomaly's).
     gradiometer_bias_m : (n, 5) or None
         Gradiometer mode with ``params.gradiometer_bias_sigma``: estimated bias ``B_m`` of the
         measured tensor [1/s^2] at the nodes (``Gamma_measured = Gamma + B``), trace-free
@@ -1377,42 +1384,21 @@ def smooth(
         raise ConfigError("params: expected SmootherParams, got None")
     _check_span(imu, fixes, baro)
     t_start = time.perf_counter()
-    anchors = np.concatenate([
-        np.array([pr.t_s for pr in params.priors]),
-        fixes.t_s if fixes is not None else np.zeros(0),
-        known_gravity.t_s if known_gravity is not None else np.zeros(0),
-    ])  # fmt: skip
-    nodes = node_indices(imu.t_s, params.node_interval_s, anchors)
-    init = interpolate_trajectory(initial, imu.t_s[nodes])
-    problem = _Problem(imu, init, nodes, fixes, baro, gradiometer, known_gravity, params, initial, aids)
-    t_pre = time.perf_counter()
-    pims = preintegrate(imu, nodes, params.imu, params.integration_noise_m2_per_s)
-    t_build = time.perf_counter()
-    graph = problem.imu_graph(pims)
-    gamma0 = _initial_gravity(problem, init, known_gravity)
-    state = _State(init.r_e.copy(), init.v_e.copy(), init.C_eb.copy(), np.zeros((problem.n, 6)), gamma0,
-                   np.zeros(problem.n) if baro is not None else None)  # fmt: skip
-    if problem.correlated:
-        state.anomaly = np.zeros_like(gamma0)
-    if problem.grad_bias:
-        state.dgamma, state.grad_c = np.diff(gamma0, axis=0), np.zeros(5)
-        state.grad_b = np.zeros((problem.n_bias_groups, 5)) if problem.grad_gm else None
-        state.dgamma_known = np.einsum("nij,nj->ni", problem.Gamma_known, problem.known_lever(state))
-    if problem.calibrated:
-        state.calib = np.zeros(len(problem.calib_errors))
+    problem, graph, state, preintegration_s = _setup(imu, initial, fixes, baro, gradiometer, params, known_gravity, aids)
     values = problem.values(state)
     t_opt = time.perf_counter()
-    values, state, linear, iterations = _gauss_newton(problem, graph, values, state)
+    values, state, linear, iterations, ordering = _gauss_newton(problem, graph, values, state)
     chi2 = 2.0 * graph.error(values) + sum(x.chi2 for x in linear)
-    rows = 15 * len(pims) + sum(x.b.size for x in linear) + (problem.aids.rows() if problem.aids is not None else 0)
+    rows = 15 * (problem.n - 1) + sum(x.b.size for x in linear) + (problem.aids.rows() if problem.aids is not None else 0)
     t_cov = time.perf_counter()
-    cov = _covariances(problem, graph, linear, values, state) if params.covariances else (None,) * 9 + ({},)
+    cov, cov_timings = _covariances(problem, graph, linear, values, state, ordering) if params.covariances else ((None,) * 9 + ({},), {})
     t_end = time.perf_counter()
     timings = {
-        "preintegration_s": t_build - t_pre,
-        "build_s": (t_pre - t_start) + (t_opt - t_build),
+        "preintegration_s": preintegration_s,
+        "build_s": t_opt - t_start - preintegration_s,
         "optimize_s": t_cov - t_opt,
         "covariance_s": t_end - t_cov,
+        **cov_timings,
     }
     traj = Trajectory(problem.t, state.r, state.v, _orthonormal(state.C))
     grad_bias = np.array(problem.bias_nodes(state)) if problem.grad_bias else None
@@ -1425,6 +1411,34 @@ def smooth(
         0.5 * (state.r[1:] + state.r[:-1]), state.gamma, *cov[:5], iterations, float(chi2), int(rows - problem.unknowns()), timings,
         grad_bias, cov[7], cov[5], cov[6], calib, cov[8], _aid_states(problem, state, cov[9]),
     )  # fmt: skip
+
+
+def _setup(imu, initial, fixes, baro, gradiometer, params, known_gravity, aids) -> tuple[_Problem, gtsam.NonlinearFactorGraph, _State, float]:
+    """The problem of :func:`smooth`, its IMU graph, the initial state and the preintegration's time [s]."""
+    anchors = np.concatenate([
+        np.array([pr.t_s for pr in params.priors]),
+        fixes.t_s if fixes is not None else np.zeros(0),
+        known_gravity.t_s if known_gravity is not None else np.zeros(0),
+    ])  # fmt: skip
+    nodes = node_indices(imu.t_s, params.node_interval_s, anchors)
+    init = interpolate_trajectory(initial, imu.t_s[nodes])
+    problem = _Problem(imu, init, nodes, fixes, baro, gradiometer, known_gravity, params, initial, aids)
+    t_pre = time.perf_counter()
+    pims = preintegrate(imu, nodes, params.imu, params.integration_noise_m2_per_s)
+    preintegration_s = time.perf_counter() - t_pre
+    graph = problem.imu_graph(pims)
+    gamma0 = _initial_gravity(problem, init, known_gravity)
+    state = _State(init.r_e.copy(), init.v_e.copy(), init.C_eb.copy(), np.zeros((problem.n, 6)), gamma0,
+                   np.zeros(problem.n) if baro is not None else None)  # fmt: skip
+    if problem.correlated:
+        state.anomaly = np.zeros_like(gamma0)
+    if problem.grad_bias:
+        state.dgamma, state.grad_c = np.diff(gamma0, axis=0), np.zeros(5)
+        state.grad_b = np.zeros((problem.n_bias_groups, 5)) if problem.grad_gm else None
+        state.dgamma_known = np.einsum("nij,nj->ni", problem.Gamma_known, problem.known_lever(state))
+    if problem.calibrated:
+        state.calib = np.zeros(len(problem.calib_errors))
+    return problem, graph, state, preintegration_s
 
 
 def _aid_states(problem: _Problem, state: _State, sigmas: dict) -> dict:
@@ -1452,11 +1466,17 @@ def _check_span(imu: ImuSamples, fixes, baro) -> None:
     check_imu_steps(imu)
 
 
-def _solve(graph, values, linear: list[_Linear], ordering):
-    """One Gauss-Newton step: gtsam's linearized IMU factors plus the linear factors, by multifrontal QR."""
+def _linearized(graph: gtsam.NonlinearFactorGraph, linear: list[_Linear], values: gtsam.Values) -> gtsam.GaussianFactorGraph:
+    """The Gauss-Newton system at ``values``: gtsam's linearized IMU factors plus the linear factors."""
     gfg = graph.linearize(values)
     for x in linear:
         x.add_to(gfg)
+    return gfg
+
+
+def _solve(graph, values, linear: list[_Linear], ordering):
+    """One Gauss-Newton step: gtsam's linearized IMU factors plus the linear factors, by multifrontal QR."""
+    gfg = _linearized(graph, linear, values)
     if ordering is None:
         ordering = gtsam.Ordering.ColamdGaussianFactorGraph(gfg)
     return gfg.optimize(ordering, gtsam.EliminateQR), ordering
@@ -1472,6 +1492,7 @@ def _gauss_newton(problem: _Problem, graph, values, state):
     """Gauss-Newton with step halving; raise :class:`EstimationError` when it does not converge.
 
     Converged when the largest position [m] and velocity [m/s] step is below ``tolerance_m``.
+    Returns the solution (values, state, linear factors), the iterations and the elimination ordering.
     """
     p = problem.p
     cost, linear = _cost(problem, graph, values, state)
@@ -1492,7 +1513,7 @@ def _gauss_newton(problem: _Problem, graph, values, state):
             raise EstimationError(f"smoother: expected the cost to decrease, got {trial_cost:.6g} >= {cost:.6g} after 8 step halvings at iteration {it}")
         values, state, cost, linear = trial, trial_state, trial_cost, trial_linear
         if step * scale < p.tolerance_m:
-            return values, state, linear, it
+            return values, state, linear, it, ordering
     raise EstimationError(f"smoother: expected convergence (step < {p.tolerance_m:g} m) within {p.max_iterations} iterations, got a last step of {step * scale:.4g} m")
 
 
@@ -1502,53 +1523,158 @@ def _scaled(delta: gtsam.VectorValues, scale: float) -> gtsam.VectorValues:
     return out
 
 
-def _covariances(problem: _Problem, graph, linear, values, state):
-    """Per-node covariances from ISAM2 (QR factorization) on the converged graph (and the gradiometer bias sigma)."""
-    prm = gtsam.ISAM2Params()
-    prm.setFactorization("QR")
-    isam = gtsam.ISAM2(prm)
-    full = gtsam.NonlinearFactorGraph(graph)
-    for x in linear:
-        for f in x.factors():
-            full.add(gtsam.LinearContainerFactor(f, values))
-    isam.update(full, values)
+class TreeMarginals:
+    """Exact marginal covariances of every variable, and of chosen pairs, from one Bayes tree.
+
+    The tree of a multifrontal QR elimination holds per clique the conditional
+    ``R x_F + S x_S = d`` of its frontal variables ``F`` given its separator ``S``. From the
+    root down, the joint covariance of a clique's ``F`` and ``S`` follows from the covariance
+    of ``S``, a part of the parent clique's joint (the running intersection property):
+    ``P_FS = -R^-1 S P_SS`` and ``P_FF = R^-1 R^-T - P_FS (R^-1 S)^T``. One pass over the
+    cliques, each once: linear in the record's length, where one query per variable on
+    gtsam's trees costs a walk to the root each. Two variables of one factor meet in the
+    clique of the one eliminated first, so their cross-covariance is exact too.
+
+    Parameters
+    ----------
+    tree : gtsam.GaussianBayesTree
+    dims : dict
+        Dimension of every variable (key -> int).
+    pairs : iterable of (key, key)
+        Pairs whose cross-covariance is kept; each two variables of a common factor.
+    """
+
+    def __init__(self, tree: gtsam.GaussianBayesTree, dims: dict, pairs=(), chunk: int = 2048):
+        self._partners: dict[int, set] = {}
+        for a, b in pairs:
+            self._partners.setdefault(int(a), set()).add(int(b))
+            self._partners.setdefault(int(b), set()).add(int(a))
+        self._dims = dims
+        self._marginal, self._cross = {}, {}
+        # cliques parents first (depth first), in chunks: the small inverses of a chunk batched by size
+        stack = [(root, -1) for root in tree.roots()]
+        joints: dict[int, tuple] = {}  # clique number -> (key offsets, joint covariance, children left)
+        number = 0
+        while stack:
+            part = []
+            while stack and len(part) < chunk:
+                clique, parent = stack.pop()
+                part.append((clique.conditional(), parent))
+                n_child = clique.nrChildren()
+                stack.extend((clique[i], number) for i in range(n_child))
+                joints[number] = n_child
+                number += 1
+            self._chunk(part, number - len(part), joints)
+
+    def _chunk(self, part: list, first: int, joints: dict) -> None:
+        dims = self._dims
+        cond = []
+        for c, parent in part:
+            keys = c.keys()
+            R, S = c.R(), c.S()
+            model = c.get_model()
+            if model is not None:
+                R, S = R / model.sigmas()[:, None], S / model.sigmas()[:, None]
+            cond.append((keys, R, S, parent))
+        # R^-1, R^-1 R^-T and A = R^-1 S, batched over the cliques of one shape
+        shapes: dict[tuple, list] = {}
+        for i, (_, R, S, _) in enumerate(cond):
+            shapes.setdefault((R.shape[1], S.shape[1]), []).append(i)
+        inv = [None] * len(cond)
+        for (nf, ns), idx in shapes.items():
+            R_inv = np.linalg.inv(np.array([cond[i][1] for i in idx]))
+            RR = R_inv @ np.swapaxes(R_inv, 1, 2)
+            A = R_inv @ np.array([cond[i][2] for i in idx]) if ns else None
+            for j, i in enumerate(idx):
+                inv[i] = (RR[j], None if A is None else A[j])
+        for i, ((keys, R, S, parent), (RR, A)) in enumerate(zip(cond, inv)):
+            d = [dims[k] for k in keys]
+            start = [0, *accumulate(d)]
+            nf = R.shape[1]
+            n_frontal = start.index(nf)
+            if A is None:
+                P = RR
+            else:
+                parent_at, parent_P, left = joints[parent]
+                at = [j for k in keys[n_frontal:] for j in range(parent_at[k], parent_at[k] + dims[k])]
+                P = np.empty((start[-1], start[-1]))
+                P_ss = P[nf:, nf:] = parent_P[at][:, at]
+                P_fs = P[:nf, nf:] = -A @ P_ss
+                P[nf:, :nf] = P_fs.T
+                P[:nf, :nf] = RR - P_fs @ A.T
+                if left == 1:
+                    del joints[parent]
+                else:
+                    joints[parent] = (parent_at, parent_P, left - 1)
+            at = dict(zip(keys, start))
+            for k, j0, j1 in zip(keys[:n_frontal], start, start[1:]):
+                self._marginal[k] = P[j0:j1, j0:j1].copy()
+                for b in self._partners.get(k, ()):
+                    if b in at:
+                        self._cross[(k, b)] = P[j0:j1, at[b] : at[b] + dims[b]].copy()
+            if joints[first + i]:
+                joints[first + i] = (at, P, joints[first + i])
+            else:
+                del joints[first + i]
+
+    def marginalCovariance(self, key: int) -> np.ndarray:  # noqa: N802 (gtsam's name: the aids query either)
+        """Marginal covariance of one variable (in its tangent space)."""
+        return self._marginal[int(key)]
+
+    def cross(self, a: int, b: int) -> np.ndarray:
+        """Cross-covariance ``E[dx_a dx_b^T]`` of a pair given at construction."""
+        a, b = int(a), int(b)
+        return self._cross[(a, b)] if (a, b) in self._cross else self._cross[(b, a)].T
+
+
+def _covariances(problem: _Problem, graph, linear, values, state, ordering):
+    """Per-node covariances on the converged graph: one multifrontal QR elimination at the
+    solution (the Gauss-Newton loop's ordering) and :class:`TreeMarginals`; in gradiometer
+    mode also the joint of each interval's first pose and its gravitation (gravity products).
+    Returns the covariances and the timings ``covariance_elimination_s``, ``covariance_marginals_s``,
+    ``covariance_products_s``."""
+    t0 = time.perf_counter()
+    tree = _linearized(graph, linear, values).eliminateMultifrontal(ordering, gtsam.EliminateQR)
+    t1 = time.perf_counter()
     n = problem.n
+    pairs = zip(problem.kX[:-1], problem.kG) if problem.gradiometer else ()
+    marg = TreeMarginals(tree, values.dims(), pairs)
+    P_x = np.array([marg.marginalCovariance(k) for k in problem.kX])
+    P_v = np.array([marg.marginalCovariance(k) for k in problem.kV])
+    t2 = time.perf_counter()
+    T = np.swapaxes(frames.C_en_at(state.r), 1, 2) @ state.C  # body to NED (the pose's tangent axes)
+    P_r = T @ P_x[:, 3:, 3:] @ np.swapaxes(T, 1, 2)
+    P_psi = T @ P_x[:, :3, :3] @ np.swapaxes(T, 1, 2)
     C_ne = np.swapaxes(frames.C_en_at(state.r), 1, 2)
-    r_mid = 0.5 * (state.r[1:] + state.r[:-1])
-    C_ne_mid = np.swapaxes(frames.C_en_at(r_mid), 1, 2)
-    Gamma_n = NormalField().gradient(r_mid)
-    P_r, P_psi, P_v = np.empty((n, 3, 3)), np.empty((n, 3, 3)), np.empty((n, 3, 3))
-    P_g, P_a = (np.empty((n - 1, 3, 3)), np.empty((n - 1, 3, 3))) if problem.gradiometer else (None, None)
-    for k in range(n):
-        # separate marginals: on a 3600-node chain they are faster than one joint query per node;
-        # gradiometer mode: the pose and the interval's gravitation jointly, for the anomaly's covariance
-        if P_g is not None and k < n - 1:
-            J = isam.jointMarginalCovariance([_X(k), _G(k)])
-            P, Pgg, Pxg = J.at(_X(k), _X(k)), J.at(_G(k), _G(k)), J.at(_X(k), _G(k))
-            P_rg = state.C[k] @ Pxg[3:]
-            Prr = state.C[k] @ P[3:, 3:] @ state.C[k].T
-            GP = Gamma_n[k] @ P_rg
-            P_g[k] = C_ne_mid[k] @ Pgg @ C_ne_mid[k].T
-            P_a[k] = C_ne_mid[k] @ (Pgg - GP - GP.T + Gamma_n[k] @ Prr @ Gamma_n[k].T) @ C_ne_mid[k].T
-        else:
-            P = isam.marginalCovariance(_X(k))
-        T = C_ne[k] @ state.C[k]
-        P_r[k] = T @ P[3:, 3:] @ T.T
-        P_psi[k] = T @ P[:3, :3] @ T.T
-        P_v[k] = C_ne[k] @ isam.marginalCovariance(_V(k)) @ C_ne[k].T
+    P_v = C_ne @ P_v @ np.swapaxes(C_ne, 1, 2)
+    P_g = P_a = None
+    if problem.gradiometer:
+        # the anomaly at the estimated midpoint: gamma's error less Gamma_normal times the first node's position error
+        C = state.C[:-1]
+        P_gg = np.array([marg.marginalCovariance(k) for k in problem.kG])
+        P_rg = C @ np.array([marg.cross(kx, kg)[3:] for kx, kg in zip(problem.kX[:-1], problem.kG)])
+        P_rr = C @ P_x[:-1, 3:, 3:] @ np.swapaxes(C, 1, 2)
+        r_mid = 0.5 * (state.r[1:] + state.r[:-1])
+        Gamma_n = NormalField().gradient(r_mid)
+        GP = Gamma_n @ P_rg
+        C_ne_mid = np.swapaxes(frames.C_en_at(r_mid), 1, 2)
+        to_ned = lambda P: C_ne_mid @ P @ np.swapaxes(C_ne_mid, 1, 2)  # noqa: E731
+        P_g = to_ned(P_gg)
+        P_a = to_ned(P_gg - GP - np.swapaxes(GP, 1, 2) + Gamma_n @ P_rr @ np.swapaxes(Gamma_n, 1, 2))
     diag = lambda P: np.sqrt(np.einsum("nii->ni", P))  # noqa: E731
     sig_bias = None
     if problem.grad_bias:
         if problem.grad_gm:
-            sig_bias = diag(np.array([isam.marginalCovariance(_D(i)) for i in range(problem.n_bias_groups)]))[problem.bias_group]
+            sig_bias = diag(np.array([marg.marginalCovariance(_D(i)) for i in range(problem.n_bias_groups)]))[problem.bias_group]
         else:
-            sig_bias = np.broadcast_to(diag(isam.marginalCovariance(_C(0))[None]), (n, 5)).copy()
+            sig_bias = np.broadcast_to(diag(marg.marginalCovariance(_C(0))[None]), (n, 5)).copy()
     sig_calib = None
     if problem.calibrated:  # the errors without a variable keep their prior
         sig_calib = np.array(problem.p.gradiometer_calibration_sigma)
-        sig_calib[problem.calib_errors] = diag(isam.marginalCovariance(_K(0))[None])[0]
-    aid_sigmas = problem.aids.marginals(isam) if problem.aids is not None else {}
-    return P_r, diag(P_r), diag(P_v), diag(P_psi), None if P_g is None else diag(P_g), P_g, P_a, sig_bias, sig_calib, aid_sigmas
+        sig_calib[problem.calib_errors] = diag(marg.marginalCovariance(_K(0))[None])[0]
+    aid_sigmas = problem.aids.marginals(marg) if problem.aids is not None else {}
+    timings = {"covariance_elimination_s": t1 - t0, "covariance_marginals_s": t2 - t1, "covariance_products_s": time.perf_counter() - t2}
+    return (P_r, diag(P_r), diag(P_v), diag(P_psi), None if P_g is None else diag(P_g), P_g, P_a, sig_bias, sig_calib, aid_sigmas), timings
 
 
 def _orthonormal(C: np.ndarray) -> np.ndarray:
