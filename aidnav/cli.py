@@ -144,12 +144,15 @@ def _add_simulate(commands: argparse._SubParsersAction) -> None:
 
 
 def _allan(args: argparse.Namespace) -> int:
-    from aidnav.analysis.allan import allan_command
+    from aidnav.analysis.allan import allan_study
     from aidnav.io.recorded import read_imu_options
     from aidnav.io.scenario import parse_assignments
 
     samples = read_imu_options(args.log, parse_assignments(args.imu, "--imu"))
-    allan_command(samples, str(args.log), args.out if args.out is not None else args.log.parent)
+    r = allan_study(samples, str(args.log), args.out if args.out is not None else args.log.parent)
+    print(f"{args.log}: {r['duration_s']:.1f} s at {r['rate_hz']:.6g} Hz")
+    print("\n".join([*(f"  {line}" for line in r["lines"]), *(f"  warning: {w}" for w in r["warnings"])]))
+    print(f"  plot: {r['plot']}\n  sensor keys: {r['toml']}")
     return EXIT_OK
 
 
@@ -195,9 +198,9 @@ def _studies_grafarend1979(args: argparse.Namespace) -> int:
 
 
 def _studies_vertical(args: argparse.Namespace) -> int:
-    from aidnav.analysis.vertical import vertical_command
+    from aidnav.analysis.vertical import vertical_study
 
-    vertical_command(args.scenario, args.out, overrides=args.set, tau_s=args.tau)
+    vertical_study(load_scenario(args.scenario, args.set), args.out, tau_s=args.tau)
     print(f"study: {args.out / 'vertical.json'}")
     print(_report_line(args.out))
     return EXIT_OK
@@ -227,12 +230,11 @@ def _time_offset(args: argparse.Namespace) -> int:
 
 
 def _studies_gradiometer_class(args: argparse.Namespace) -> int:
-    from aidnav.analysis.gradiometer_class import RESULT_FILE, gradiometer_class_study
+    from aidnav.analysis.gradiometer_class import RESULT_FILE, gradiometer_class_study, gradiometer_class_table
 
     cfg = load_scenario(args.scenario, args.set)
-    gradiometer_class_study(
-        cfg, args.out, scales=args.scales, target=args.target, seeds=args.seeds, workers=args.workers, scheduler=args.scheduler, progress=print
-    )
+    report = gradiometer_class_study(cfg, args.out, scales=args.scales, target=args.target, seeds=args.seeds, workers=args.workers, scheduler=args.scheduler)
+    print(gradiometer_class_table(report))
     print(f"study: {args.out / RESULT_FILE}")
     print(_report_line(args.out))
     return EXIT_OK
@@ -340,11 +342,10 @@ def _add_report(commands: argparse._SubParsersAction) -> None:
 
 
 def _montecarlo(args: argparse.Namespace) -> int:
-    from aidnav.analysis.montecarlo import montecarlo_command
+    from aidnav.analysis.montecarlo import montecarlo_study
 
-    result = montecarlo_command(
-        args.scenario, args.runs, args.out, workers=args.workers, scheduler=args.scheduler, overrides=args.set, base_seed=args.seed
-    )
+    cfg = load_scenario(args.scenario, args.set)
+    result = montecarlo_study(cfg, args.runs, args.out, workers=args.workers, scheduler=args.scheduler, base_seed=args.seed)
     failed = len(result["failures"])
     print(f"monte carlo: {args.out / 'montecarlo.json'} ({args.runs - failed} runs ok, {failed} failed)")
     print(_report_line(args.out))
@@ -371,9 +372,9 @@ def _add_montecarlo(commands: argparse._SubParsersAction) -> None:
 
 
 def _budget(args: argparse.Namespace) -> int:
-    from aidnav.analysis.budget import budget_command
+    from aidnav.analysis.budget import budget_study, budget_table
 
-    budget_command(args.scenario, args.out, overrides=args.set, estimator=args.estimator)
+    print(budget_table(budget_study(load_scenario(args.scenario, args.set), args.out, estimator=args.estimator)))
     print(f"budget: {args.out / 'budget.json'}")
     print(_report_line(args.out))
     return EXIT_OK

@@ -702,6 +702,6 @@ def study_figures(work_dir: Path) -> dict[str, bytes]:
     gaps = outages_study(load_scenario(SCENARIOS / "real-drive.toml"), work_dir / "outages", OUTAGE_FIGURE_LENGTHS_S)
     out["outages.png"] = figure_png(outages_figure(gaps))
     cfg = load_scenario(SCENARIOS / "cruise-gradiometer.toml", duration)
-    gradiometer_class_study(cfg, work_dir / "gradiometer-class", scales=GRADIOMETER_CLASS_SCALES, workers=2, progress=None)
+    gradiometer_class_study(cfg, work_dir / "gradiometer-class", scales=GRADIOMETER_CLASS_SCALES, workers=2)
     out.update(_pngs(work_dir / "gradiometer-class", ["gradiometer_class.png"]))
     return out

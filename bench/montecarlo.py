@@ -36,7 +36,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from aidnav.analysis.montecarlo import montecarlo_command
+from aidnav.analysis.montecarlo import montecarlo_study
+from aidnav.io.scenario import load_scenario
 
 
 @contextlib.contextmanager
@@ -90,7 +91,7 @@ def main() -> None:
 
         def study(name: str, w: int, **where) -> None:
             t0 = time.perf_counter()
-            report = montecarlo_command(args.scenario, args.runs, Path(tmp) / name, overrides=overrides, **where)
+            report = montecarlo_study(load_scenario(args.scenario, overrides), args.runs, Path(tmp) / name, **where)
             total = time.perf_counter() - t0
             cpu = sum(row["cpu_s"] for row in report["table"])
             timings[name] = {

@@ -10,7 +10,7 @@ import pytest
 
 from aidnav import units
 from aidnav import cli
-from aidnav.analysis.allan import FLICKER_FACTOR, allan_command, analyse_imu, gauss_markov_avar, model_avar, readings
+from aidnav.analysis.allan import FLICKER_FACTOR, allan_study, analyse_imu, gauss_markov_avar, model_avar, readings
 from aidnav.errors import ConfigError, DataError
 from aidnav.io.export import write_sensor_csv
 from aidnav.io.recorded import read_imu_options
@@ -200,7 +200,7 @@ def _csv(tmp_path, edit=None, row=None) -> str:
 
 
 def _command(path, out):
-    return allan_command(read_imu_options(path), str(path), out)
+    return allan_study(read_imu_options(path), str(path), out)
 
 
 def test_well_formed_csv_is_analysed(tmp_path):

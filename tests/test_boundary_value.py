@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from aidnav.analysis.montecarlo import montecarlo_command
+from aidnav.analysis.montecarlo import montecarlo_study
 from aidnav.errors import ConfigError
 from aidnav.io.scenario import load_scenario
 from aidnav.pipeline import run_scenario
@@ -68,9 +68,9 @@ def test_rts_and_smoother_must_follow_an_ekf():
 def test_smoother_nees_is_consistent_over_20_seeds(tmp_path):
     """1 h, 20 seeds: the smoother's position NEES (3 dof), summed over the seeds at every saved
     epoch, is chi-square with 60 dof; its mean over the epochs is inside the 95 % band of the mean
-    and at least 90 % of the epochs are inside the 95 % per-epoch band (the criterion issue 4
-    sets for the filter)."""
-    report = montecarlo_command(SCENARIO, 20, tmp_path, workers=2)
+    and at least 90 % of the epochs are inside the 95 % per-epoch band (the criterion for the
+    filter)."""
+    report = montecarlo_study(load_scenario(SCENARIO), 20, tmp_path, workers=2)
     assert report["runs_ok"] == 20
     assert json.loads((tmp_path / "montecarlo.json").read_text())["runs_ok"] == 20
     consistency = report["consistency"]

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from aidnav import frames
-from aidnav.analysis.budget import budget_command, error_budget
+from aidnav.analysis.budget import budget_study, error_budget
 from aidnav.errors import ConfigError
 from aidnav.estimation.ekf import settings_from_config
 from aidnav.io.scenario import load_scenario
@@ -33,7 +33,7 @@ def setup(*overrides: str, estimator: str):
 @pytest.fixture(scope="module")
 def command_out(tmp_path_factory):
     out = tmp_path_factory.mktemp("budget")
-    summary = budget_command(SCENARIO, out, ["scenario.duration_s=300", "sensors.fixes.interval_s=120"], estimator="ekf-normal-gravity")
+    summary = budget_study(load_scenario(SCENARIO, ["scenario.duration_s=300", "sensors.fixes.interval_s=120"]), out, estimator="ekf-normal-gravity")
     return out, summary
 
 
@@ -114,4 +114,4 @@ def test_accelerometer_bias_alone_grows_as_t4():
 
 def test_bad_estimator_name_is_a_config_error(tmp_path):
     with pytest.raises(ConfigError, match="estimator"):
-        budget_command(SCENARIO, tmp_path, ["scenario.duration_s=300"], estimator="ekf-nonexistent")
+        budget_study(load_scenario(SCENARIO, ["scenario.duration_s=300"]), tmp_path, estimator="ekf-nonexistent")

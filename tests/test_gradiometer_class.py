@@ -30,7 +30,7 @@ def test_error_groups_are_every_error_term_of_the_schema_once():
 
 
 def test_scale_one_is_the_manual_perfect_imu_run():
-    """At s = 1 the derived scenario is the one of the hand-written --set overrides of issue 4."""
+    """At s = 1 the derived scenario is the one of the hand-written --set overrides."""
     assert derive_config(load_scenario(SCENARIO), {}) == load_scenario(SCENARIO, MANUAL)
 
 
@@ -101,7 +101,7 @@ def test_bad_arguments_and_scenarios_fail_before_any_run(tmp_path):
 def study(tmp_path_factory):
     """10 min of the cruise, s = 1 and s = 0 and the three groups, on one worker."""
     out = tmp_path_factory.mktemp("gradiometer-class")
-    return out, gradiometer_class_study(load_scenario(SCENARIO, SHORT), out, scales=(1.0, 0.0), workers=1, progress=None)
+    return out, gradiometer_class_study(load_scenario(SCENARIO, SHORT), out, scales=(1.0, 0.0), workers=1)
 
 
 def _row(report, label):

@@ -17,7 +17,7 @@ import pytest
 from dask.distributed import Client
 
 from aidnav.analysis import montecarlo
-from aidnav.analysis.montecarlo import RESULT_FILE, aggregate, montecarlo_command, run_one, run_seeds
+from aidnav.analysis.montecarlo import RESULT_FILE, aggregate, montecarlo_study, run_one, run_seeds
 from aidnav.errors import ConfigError
 from aidnav.io.scenario import load_scenario
 from aidnav.pipeline import run_scenario
@@ -51,8 +51,8 @@ def local_reports(tmp_path_factory):
         stack.enter_context(contextlib.redirect_stderr(err))
         caught = stack.enter_context(warnings.catch_warnings(record=True))
         warnings.simplefilter("always")
-        reports = {1: montecarlo_command(SCENARIO, RUNS, base / "w1", workers=1, overrides=SHORT)}
-    reports[2] = montecarlo_command(SCENARIO, RUNS, base / "w2", workers=2, overrides=SHORT)
+        reports = {1: montecarlo_study(load_scenario(SCENARIO, SHORT), RUNS, base / "w1", workers=1)}
+    reports[2] = montecarlo_study(load_scenario(SCENARIO, SHORT), RUNS, base / "w2", workers=2)
     return reports | {"stderr": err.getvalue() + "".join(f"{w.category.__name__}: {w.message}\n" for w in caught)}
 
 
@@ -146,7 +146,7 @@ def test_a_failing_run_is_reported_not_raised(tmp_path):
 def test_a_failed_run_is_reported_in_the_study(tmp_path):
     (tmp_path / "runs").mkdir()
     (tmp_path / "runs" / "0001").write_text("a file where run 1 wants its folder")
-    report = montecarlo_command(SCENARIO, 2, tmp_path, workers=1, overrides=SHORT)
+    report = montecarlo_study(load_scenario(SCENARIO, SHORT), 2, tmp_path, workers=1)
     assert report["runs_ok"] == 1 and report["runs_failed"] == 1
     (failure,) = report["failures"]
     assert failure["run"] == 1 and failure["seed"] == run_seeds(42, 2)[1] and failure["error"].startswith("ConfigError: out_dir")
@@ -157,16 +157,14 @@ def test_a_failed_run_is_reported_in_the_study(tmp_path):
 def test_unreachable_scheduler_is_a_config_error(tmp_path, monkeypatch):
     monkeypatch.setattr(montecarlo, "CONNECT_TIMEOUT_S", 2)
     with pytest.raises(ConfigError, match="scheduler: expected the address of a running dask scheduler"):
-        montecarlo_command(SCENARIO, 1, tmp_path, scheduler="tcp://127.0.0.1:9", overrides=SHORT)
+        montecarlo_study(load_scenario(SCENARIO, SHORT), 1, tmp_path, scheduler="tcp://127.0.0.1:9")
 
 
 def test_bad_arguments_fail_before_any_cluster(tmp_path):
     with pytest.raises(ConfigError, match="runs"):
-        montecarlo_command(SCENARIO, 0, tmp_path)
+        montecarlo_study(load_scenario(SCENARIO, SHORT), 0, tmp_path)
     with pytest.raises(ConfigError, match="workers"):
-        montecarlo_command(SCENARIO, 2, tmp_path, workers=0)
-    with pytest.raises(ConfigError, match="duration_s"):
-        montecarlo_command(SCENARIO, 2, tmp_path, overrides=["scenario.duration_s=-1"])
+        montecarlo_study(load_scenario(SCENARIO, SHORT), 2, tmp_path, workers=0)
 
 
 @pytest.fixture
@@ -219,7 +217,7 @@ def dask_cluster(tmp_path):
 
 
 def test_runs_through_a_real_scheduler_with_two_workers(dask_cluster, local_reports, tmp_path):
-    report = montecarlo_command(SCENARIO, RUNS, tmp_path / "remote", scheduler=dask_cluster, overrides=SHORT)
+    report = montecarlo_study(load_scenario(SCENARIO, SHORT), RUNS, tmp_path / "remote", scheduler=dask_cluster)
     assert report["cluster"]["scheduler"] == dask_cluster and report["cluster"]["workers"] == 2
     assert _navigation_part(report) == _navigation_part(local_reports[1])
     assert all((tmp_path / "remote" / "runs" / f"{k:04d}" / "summary.json").exists() for k in range(RUNS))

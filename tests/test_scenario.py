@@ -12,7 +12,7 @@ import pytest
 
 from aidnav import frames
 from aidnav.errors import ConfigError
-from aidnav.io.scenario import apply_overrides, load_scenario, scenario_from_dict, scenario_to_dict
+from aidnav.io.scenario import apply_overrides, load_scenario, scenario_from_dict, scenario_to_dict, vary
 from aidnav.io.schema import ESTIMATOR_KINDS, InsEstimator, ScenarioConfig
 from aidnav.io.sensor_schema import PRESET_DIR
 from aidnav.units import ARCSEC, DEG, MGAL
@@ -318,3 +318,31 @@ def test_root_model_is_frozen(tmp_path):
     assert isinstance(cfg, ScenarioConfig)
     with pytest.raises(ValueError):
         cfg.scenario.seed = 3
+
+
+def test_vary_equals_loading_with_every_override_at_once(tmp_path):
+    """A varied preset is expanded afresh, a local preset and a relative path still resolve from
+    the scenario's folder, and a varied configuration varies again."""
+    (tmp_path / "sensors" / "imu").mkdir(parents=True)
+    (tmp_path / "sensors" / "imu" / "own.toml").write_text("accel_bias_ug = 7.0\n")
+    path = write(tmp_path, MINIMAL)
+    first = ["scenario.seed=5", "sensors.imu.preset=navigation-grade"]
+    cfg = load_scenario(path, first)
+    varied = vary(cfg, "sensors.imu.preset=own", "scenario.duration_s=60")
+    assert varied == load_scenario(path, [*first, "sensors.imu.preset=own", "scenario.duration_s=60"])
+    assert varied.sensors.imu.accel_bias_ug == 7.0 and varied.sensors.imu.gyro_bias_deg_per_h != cfg.sensors.imu.gyro_bias_deg_per_h
+    assert vary(varied, "scenario.seed=6").scenario.seed == 6 and cfg.scenario.seed == 5
+    drive = REPO / "scenarios" / "real-drive.toml"
+    assert vary(load_scenario(drive), "scenario.seed=3") == load_scenario(drive, ["scenario.seed=3"])
+
+
+def test_vary_of_a_validated_dict_and_its_errors(tmp_path):
+    cfg = load_scenario(write(tmp_path, MINIMAL))
+    again = scenario_from_dict(scenario_to_dict(cfg))
+    assert again == cfg and vary(again, "scenario.seed=9").scenario.seed == 9
+    direct = ScenarioConfig.model_validate(scenario_to_dict(cfg))
+    assert vary(direct, "scenario.seed=8").scenario.seed == 8
+    with pytest.raises(ConfigError, match=r"^scenario\.duration_s: expected > 0"):
+        vary(cfg, "scenario.duration_s=-1")
+    with pytest.raises(ConfigError, match="unknown key 'sed'"):
+        vary(cfg, "scenario.sed=1")

@@ -11,6 +11,7 @@ import pytest
 
 from aidnav.analysis import vertical as v
 from aidnav.errors import ConfigError
+from aidnav.io.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "scenarios" / "cruise-gradiometer.toml"
@@ -121,8 +122,8 @@ def test_gravity_forcing_of_the_sources():
     assert not np.any(v.gravity_error_up("truth", truth, data, t))
 
 
-def test_vertical_command_writes_json_and_plot(tmp_path):
-    doc = v.vertical_command(SCENARIO, tmp_path, ["scenario.duration_s=600"], tau_s=100.0, baro_levels=("precise",))
+def test_vertical_study_writes_json_and_plot(tmp_path):
+    doc = v.vertical_study(load_scenario(SCENARIO, ["scenario.duration_s=600"]), tmp_path, tau_s=100.0, baro_levels=("precise",))
     on_disk = json.loads((tmp_path / "vertical.json").read_text())
     assert set(on_disk["methods"]) == set(v.METHODS)
     for m in v.METHODS:

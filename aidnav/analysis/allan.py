@@ -54,6 +54,7 @@ from scipy.stats import chi2
 
 from aidnav import units
 from aidnav.errors import DataError
+from aidnav.io.results import write_atomic, write_text_atomic
 from aidnav.records import ImuSamples
 
 FLICKER_FACTOR = 0.664
@@ -566,15 +567,15 @@ def plot_allan(result: ImuAllan, path) -> None:
             ax.text(0.5, 0.5, "noiseless channels", transform=ax.transAxes, ha="center")
     fig.suptitle("Allan deviation with its 95 % band; dashed: the −½, 0, +½ slope guides of the readings "
                  "(thick over the region read), dotted: model fit")  # fmt: skip
-    fig.savefig(path, dpi=120)
+    write_atomic(Path(path), lambda fh: fig.savefig(fh, format="png", dpi=120))
 
 
-def allan_command(samples: ImuSamples, source: str, out_dir) -> dict:
+def allan_study(samples: ImuSamples, source: str, out_dir) -> dict:
     """``aidnav allan LOG --out DIR [--imu KEY=VALUE ...]``: analyse a static IMU log, write a
     plot and a sensor snippet.
 
     Writes ``DIR/allan.png`` and ``DIR/imu_allan.toml`` (``ImuConfig`` keys, the readings as
-    comments) and prints the same readings, with their intervals and flags, and the warnings.
+    comments), each atomically.
 
     Parameters
     ----------
@@ -593,25 +594,21 @@ def allan_command(samples: ImuSamples, source: str, out_dir) -> dict:
     -------
     dict
         ``rate_hz``, ``duration_s``; ``accel`` and ``gyro`` (see :func:`readings`); ``keys``
-        (the snippet's keys); ``warnings``; the paths ``plot`` and ``toml``.
+        (the snippet's keys); ``lines`` (the readings with their intervals and flags, as text);
+        ``warnings``; the paths ``plot`` and ``toml``.
     """
     out = Path(out_dir)
     result = analyse_imu(samples, source=source)
     out.mkdir(parents=True, exist_ok=True)
     plot_path, toml_path = out / "allan.png", out / "imu_allan.toml"
     plot_allan(result, plot_path)
-    toml_path.write_text(_toml_snippet(result, Path(source).name))
-    print(f"{source}: {result.duration_s:.1f} s at {result.rate_hz:.6g} Hz")
-    for line in reading_lines(result):
-        print(f"  {line}")
-    for w in result.warnings:
-        print(f"  warning: {w}")
-    print(f"  plot: {plot_path}\n  sensor keys: {toml_path}")
+    write_text_atomic(toml_path, _toml_snippet(result, Path(source).name))
     return {
         "rate_hz": result.rate_hz,
         "duration_s": result.duration_s,
         **readings(result),
         "keys": sensor_keys(result),
+        "lines": reading_lines(result),
         "warnings": list(result.warnings),
         "plot": str(plot_path),
         "toml": str(toml_path),

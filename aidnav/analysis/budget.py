@@ -242,7 +242,8 @@ def _figures(var_ned: np.ndarray, total_ned: np.ndarray, t_s: np.ndarray) -> tup
     return total, [entry(var_ned[-1, j], src_a[j], tot_f.sum(), tot_a.sum()) for j in range(var_ned.shape[1])]
 
 
-def _table(summary: dict) -> str:
+def budget_table(summary: dict) -> str:
+    """The budget of :func:`budget_study` as a fixed-width text table."""
     rows = sorted(summary["sources"].items(), key=lambda kv: -kv[1]["var_3d_m2"])
     head = f"{'source':<44} {'var_n':>10} {'var_e':>10} {'var_d':>10} {'var_3d':>10} {'share':>7} {'mean':>7}"
     lines = [
@@ -265,15 +266,13 @@ def _table(summary: dict) -> str:
 
 
 def _bar_chart(path: Path, summary: dict) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     rows = sorted(summary["sources"].items(), key=lambda kv: kv[1]["share_3d"])
     names = [r[0] for r in rows]
     y = np.arange(len(rows))
-    fig, ax = plt.subplots(figsize=(8.0, 0.3 * len(rows) + 1.5))
+    fig = Figure(figsize=(8.0, 0.3 * len(rows) + 1.5), layout="tight")
+    ax = fig.subplots()
     ax.barh(y + 0.2, [100 * r[1]["share_3d"] for r in rows], height=0.4, label="at the end")
     ax.barh(y - 0.2, [100 * r[1]["mean_share_3d"] for r in rows], height=0.4, label="averaged over time")
     ax.set_yticks(y, names, fontsize=8)
@@ -281,21 +280,18 @@ def _bar_chart(path: Path, summary: dict) -> None:
     ax.set_title(f"{summary['estimator']} on {summary['scenario']}: sigma_3d = {summary['total']['sigma_3d_m']:.3g} m at the end")
     ax.legend(loc="lower right", fontsize=8)
     ax.grid(axis="x", alpha=0.3)
-    fig.tight_layout()
     write_atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=120))
-    plt.close(fig)
 
 
-def budget_command(scenario_path, out_dir, overrides=(), estimator: str | None = None) -> dict:
+def budget_study(cfg, out_dir, estimator: str | None = None) -> dict:
     """``aidnav budget``: the error budget of one EKF of a scenario.
 
     Parameters
     ----------
-    scenario_path : str or Path
+    cfg : aidnav.io.schema.ScenarioConfig
+        A simulated scenario.
     out_dir : str or Path
-        Receives ``budget.json`` and ``budget.png``; the table is printed.
-    overrides : iterable of str
-        ``dotted.key=value`` overrides (:func:`aidnav.io.scenario.load_scenario`).
+        Receives ``budget.json`` and ``budget.png``.
     estimator : str, optional
         Name of an ``[estimators.<name>]`` table of kind ``"ekf"``; the first such table
         by default.
@@ -306,17 +302,16 @@ def budget_command(scenario_path, out_dir, overrides=(), estimator: str | None =
         The content of ``budget.json``: ``scenario``, ``estimator``, ``duration_s``,
         ``total`` and ``sources`` (``var_n_m2, var_e_m2, var_d_m2, var_3d_m2`` at the end,
         ``mean_var_*`` averaged over time, ``share_3d``, ``mean_share_3d``), ``check``
-        (``sum_minus_total_rel``), ``sources_order``, ``wall_s``.
+        (``sum_minus_total_rel``), ``sources_order``, ``wall_s``; :func:`budget_table` is its
+        table as text.
 
     Raises
     ------
     ConfigError
         ``estimator`` not an EKF of the scenario, or the scenario has none.
     """
-    from aidnav.io.scenario import load_scenario
     from aidnav.pipeline import build_truth, rngs, run_ekf_estimator, simulate_sensors
 
-    cfg = load_scenario(scenario_path, overrides)
     ekfs = [name for name, e in cfg.estimators.items() if e.kind == "ekf"]
     if estimator is None:
         if not ekfs:
@@ -346,5 +341,4 @@ def budget_command(scenario_path, out_dir, overrides=(), estimator: str | None =
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "budget.json", summary)
     _bar_chart(out / "budget.png", summary)
-    print(_table(summary))
     return summary

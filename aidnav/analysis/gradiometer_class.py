@@ -56,15 +56,14 @@ from __future__ import annotations
 import math
 import time
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
-from pydantic import ValidationError
 
 from aidnav.errors import ConfigError, DataError, field_error
 from aidnav.io.results import write_atomic, write_json_atomic
 
-__all__ = ["ERROR_GROUPS", "RESULT_FILE", "derive_config", "gradiometer_class_study", "scale_at_ratio"]
+__all__ = ["ERROR_GROUPS", "RESULT_FILE", "derive_config", "gradiometer_class_study", "gradiometer_class_table", "scale_at_ratio"]
 
 RESULT_FILE = "gradiometer_class.json"
 """Name of the study file inside the output folder."""
@@ -103,23 +102,16 @@ def derive_config(cfg, factors: dict[str, float]):
     ConfigError
         A scaled value out of its range (an angle beyond the small-angle limit), as one line.
     """
-    from aidnav.io.scenario import format_validation_error
-    from aidnav.io.schema import ScenarioConfig
-    from aidnav.io.sensor_schema import PRESET_DIR, resolve_presets
+    from aidnav.io.scenario import vary
 
-    raw = cfg.model_dump(mode="json")
-    sensors = raw["sensors"]
-    sensors["imu"] = resolve_presets({"imu": {"preset": "perfect", "rate_hz": cfg.sensors.imu.rate_hz}}, [PRESET_DIR])["imu"]
-    grad = sensors["gradiometer"]
-    for key in ERROR_FIELDS:
-        grad[key] = (np.asarray(grad[key], dtype=float) * factors.get(key, 1.0)).tolist()
-    for est in raw["estimators"].values():
-        if est["kind"] == "ekf":
-            est["initial_error_scale"] = 0.0
+    grad = cfg.sensors.gradiometer
+    items = ["sensors.imu.preset=perfect", f"sensors.imu.rate_hz={cfg.sensors.imu.rate_hz!r}"]
+    items += [f"sensors.gradiometer.{key}={(np.asarray(getattr(grad, key), dtype=float) * factors.get(key, 1.0)).tolist()!r}" for key in ERROR_FIELDS]
+    items += [f"estimators.{name}.initial_error_scale=0.0" for name, est in cfg.estimators.items() if est.kind == "ekf"]
     try:
-        return ScenarioConfig.model_validate(raw)
-    except ValidationError as exc:
-        raise ConfigError(f"{format_validation_error(exc)} (gradiometer error factors {factors})") from None
+        return vary(cfg, *items)
+    except ConfigError as exc:
+        raise ConfigError(f"{exc} (gradiometer error factors {factors})") from None
 
 
 def scale_at_ratio(scales: Sequence[float], ratios: Sequence[float], target: float) -> dict:
@@ -213,7 +205,8 @@ def _row(runs: list[dict], pair: dict[str, str]) -> dict:
     return {"figures": figures, "normal": normal, "gradiometer": grad, "ratio": ratio("pos_rms_m"), "ratio_h": ratio("hpos_rms_m")}
 
 
-def _table(report: dict) -> str:
+def gradiometer_class_table(report: dict) -> str:
+    """The result of :func:`gradiometer_class_study` as a text table, with its s*."""
     """The compact table printed at the end."""
     names = report["estimators"]
     head = f"{'run':<13} {'normal 3-D':>11} {'grad 3-D':>11} {'normal hor':>11} {'grad hor':>11} {'ratio':>7} {'ratio_h':>7}"
@@ -234,15 +227,13 @@ def _table(report: dict) -> str:
 
 
 def _plot(path: Path, report: dict) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure
 
     names = report["estimators"]
     rows = [r for r in report["scales"] if r["scale"] > 0]
     s = [r["scale"] for r in rows]
-    fig, ax = plt.subplots(figsize=(7.5, 4.8))
+    fig = Figure(figsize=(7.5, 4.8), layout="tight")
+    ax = fig.subplots()
     ax.plot(s, [r["normal"]["pos_rms_m"] for r in rows], "o-", color="C0", label=f"{names['normal']} (normal gravity)")
     ax.plot(s, [r["gradiometer"]["pos_rms_m"] for r in rows], "s-", color="C1", label=f"{names['gradiometer']} (gradiometer gravity)")
     zero = [r for r in report["scales"] if r["scale"] == 0]
@@ -261,9 +252,7 @@ def _plot(path: Path, report: dict) -> None:
     ax.set_title(f"{report['scenario']}: {report['duration_s']:g} s, perfect IMU, {len(report['seeds'])} seed(s)", fontsize=10)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
-    fig.tight_layout()
     write_atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=120))
-    plt.close(fig)
 
 
 def gradiometer_class_study(
@@ -275,7 +264,6 @@ def gradiometer_class_study(
     seeds: int = 1,
     workers: int | None = None,
     scheduler: str | None = None,
-    progress: Callable[[str], Any] | None = print,
 ) -> dict:
     """Run the study on a scenario and write ``gradiometer_class.json`` and ``gradiometer_class.png``.
 
@@ -296,8 +284,6 @@ def gradiometer_class_study(
         Worker processes of the local cluster (default: the CPU count).
     scheduler : str, optional
         Address of a running dask scheduler instead of a local cluster.
-    progress : callable, optional
-        Receives the printed table (default :func:`print`).
 
     Returns
     -------
@@ -361,6 +347,4 @@ def gradiometer_class_study(
     report.update(runs=runs, cluster=cluster, wall_s=time.perf_counter() - t0)
     write_json_atomic(out / RESULT_FILE, report)
     _plot(out / "gradiometer_class.png", report)
-    if progress is not None:
-        progress(_table(report))
     return report

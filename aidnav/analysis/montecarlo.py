@@ -15,9 +15,9 @@ the streams of different runs are independent (the same construction as
 
 Execution
 ---------
-Each run is ``run_scenario(load_scenario(path, overrides + ["scenario.seed=<s>"]),
-DIR/runs/<k:04d>)``: the configuration is resolved and validated in the calling process
-(bad scenarios fail before any worker starts) and shipped to a worker, which simulates,
+Each run is ``run_scenario(vary(cfg, "scenario.seed=<s>"), DIR/runs/<k:04d>)``: the
+configuration is derived and validated in the calling process (bad scenarios fail before any
+worker starts) and shipped to a worker, which simulates,
 estimates and writes the run's results bundle. Without a scheduler address a
 ``LocalCluster`` of single-threaded worker *processes* is started (numba and numpy hold the
 GIL for most of a run, so threads would not scale); with one, the runs go to that cluster,
@@ -54,7 +54,7 @@ import secrets
 import sys
 import time
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -62,7 +62,7 @@ from aidnav.analysis.consistency import chi2_band, monte_carlo_consistency
 from aidnav.errors import ConfigError, DataError, field_error
 from aidnav.io.results import write_json_atomic
 
-__all__ = ["RESULT_FILE", "TIMING_METRICS", "aggregate", "montecarlo_command", "run_on_cluster", "run_one", "run_seeds"]
+__all__ = ["RESULT_FILE", "TIMING_METRICS", "aggregate", "montecarlo_study", "run_on_cluster", "run_one", "run_seeds"]
 
 RESULT_FILE = "montecarlo.json"
 """Name of the aggregate file inside the output folder."""
@@ -342,21 +342,20 @@ def run_on_cluster(
     return results, {**where, "startup_s": t1 - t0, "runs_s": t2 - t1}
 
 
-def montecarlo_command(
-    scenario_path,
+def montecarlo_study(
+    cfg,
     runs: int,
     out_dir,
     workers: int | None = None,
     scheduler: str | None = None,
-    overrides: Iterable[str] = (),
     base_seed: int | None = None,
 ) -> dict:
     """``aidnav montecarlo``: run a scenario ``runs`` times on dask.distributed and aggregate.
 
     Parameters
     ----------
-    scenario_path : str or Path
-        Scenario TOML file.
+    cfg : aidnav.io.schema.ScenarioConfig
+        The scenario; run ``k`` is ``vary(cfg, "scenario.seed=<seed k>")``.
     runs : int
         Number of runs (>= 1).
     out_dir : str or Path
@@ -367,8 +366,6 @@ def montecarlo_command(
     scheduler : str, optional
         Address of a running dask scheduler (``tcp://host:port``); default: a
         ``LocalCluster`` started and stopped here.
-    overrides : iterable of str
-        ``dotted.key=value`` overrides applied before the seed (``--set``).
     base_seed : int, optional
         Root of the run seeds (default: the scenario's ``scenario.seed``).
 
@@ -380,34 +377,33 @@ def montecarlo_command(
     Raises
     ------
     ConfigError
-        Bad scenario, override, run count or worker count (before anything runs).
+        Bad run count or worker count (before anything runs).
     DataError
         Every run failed (``montecarlo.json`` is written first, with the errors).
     """
-    from aidnav.io.scenario import load_scenario
+    from aidnav.io.scenario import vary
 
-    overrides = list(overrides)
     if not (isinstance(runs, int) and not isinstance(runs, bool) and runs >= 1):
         raise field_error("runs", "an integer >= 1", runs)
     if workers is not None and not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):
         raise field_error("workers", "an integer >= 1", workers)
-    base_cfg = load_scenario(scenario_path, overrides)
-    seed0 = base_cfg.scenario.seed if base_seed is None else base_seed
+    seed0 = cfg.scenario.seed if base_seed is None else base_seed
     seeds = run_seeds(seed0, runs)
     out = Path(out_dir).resolve()
     try:
         (out / "runs").mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ConfigError(f"out_dir: expected a writable folder, got {str(out)!r} ({exc.strerror})") from None
-    configs = [load_scenario(scenario_path, [*overrides, f"scenario.seed={s}"]) for s in seeds]
+    configs = [vary(cfg, f"scenario.seed={s}") for s in seeds]
     run_dirs = [str(out / "runs" / f"{k:04d}") for k in range(runs)]
 
     results, cluster = run_on_cluster(list(zip(configs, run_dirs, range(runs), seeds)), workers=workers, scheduler=scheduler)
 
+    source = cfg._source
     report = {
-        "scenario": base_cfg.scenario.name,
-        "scenario_path": str(Path(scenario_path).resolve()),
-        "overrides": overrides,
+        "scenario": cfg.scenario.name,
+        "scenario_path": None if source is None or source.path is None else str(source.path),
+        "overrides": [] if source is None else list(source.overrides),
         "base_seed": int(seed0),
         "seed_rule": "SeedSequence(base_seed, spawn_key=(k,)).generate_state(2, uint32) joined, >> 1",
         "runs_requested": runs,

@@ -53,7 +53,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Sequence
 
 import numpy as np
 from scipy.linalg import expm
@@ -63,8 +63,8 @@ from aidnav.earth import MEAN_RADIUS_M
 from aidnav.errors import field_error
 from aidnav.gravity import NormalField
 from aidnav.gravity.gradiometry import integrate_gradients
-from aidnav.io.results import write_json_atomic
-from aidnav.io.scenario import load_scenario
+from aidnav.io.results import write_atomic, write_json_atomic
+from aidnav.io.scenario import vary
 from aidnav.pipeline import build_truth, rngs, simulate_sensors
 from aidnav.progress import progress
 from aidnav.records import BaroSamples
@@ -355,11 +355,11 @@ def manoeuvre_bias_variance(f_up_mps2: np.ndarray, sigma_gain: float) -> np.ndar
     return sigma_gain**2 * np.abs(np.diff(f)) * (f.max() - f.min())
 
 
-def baro_error(scenario_path, overrides: Sequence[str], truth, level: str | None) -> tuple[np.ndarray, np.ndarray, object]:
+def baro_error(cfg, truth, level: str | None) -> tuple[np.ndarray, np.ndarray, object]:
     """Baro errors (time [s], total error [m], BaroConfig) of the scenario with a baro preset
     (None: the scenario's own baro section), drawn from the scenario's baro stream."""
-    extra = [] if level is None else [f"sensors.baro.preset={level}", "sensors.baro.enabled=true"]
-    cfg = load_scenario(scenario_path, list(overrides) + extra)
+    if level is not None:
+        cfg = vary(cfg, f"sensors.baro.preset={level}", "sensors.baro.enabled=true")
     b = cfg.sensors.baro
     n = int(math.floor(cfg.scenario.duration_s * b.rate_hz)) + 1
     t = np.arange(n) / b.rate_hz
@@ -387,10 +387,9 @@ def _gravity_tuning(dg: np.ndarray, dt_s: float) -> float:
 # ------------------------------------------------------------------ the study
 
 
-def vertical_command(
-    scenario_path: str | Path,
+def vertical_study(
+    cfg,
     out_dir: str | Path,
-    overrides: Iterable[str] = (),
     tau_s: float = 100.0,
     baro_levels: Sequence[str] = ("precise", "baro"),
     gravity_sources: Sequence[str] = GRAVITY_SOURCES,
@@ -401,12 +400,11 @@ def vertical_command(
 
     Parameters
     ----------
-    scenario_path : str or Path
-        Scenario TOML; its IMU, gravity field, trajectory and seed are used.
+    cfg : aidnav.io.schema.ScenarioConfig
+        The scenario; its IMU, gravity field, trajectory and seed are used, and its baro is
+        varied over ``baro_levels`` (:func:`aidnav.io.scenario.vary`).
     out_dir : str or Path
         Output directory (created).
-    overrides : iterable of str
-        ``--set`` items.
     tau_s : float
         Designed loop time constant [s].
     baro_levels : sequence of str
@@ -426,8 +424,6 @@ def vertical_command(
         The JSON document: ``methods`` (the scenario's own baro and its first gravity source:
         gradiometer if present, else normal), ``cases``, ``analytic``.
     """
-    overrides = list(overrides)
-    cfg = load_scenario(scenario_path, overrides)
     if not (dt_s > 0 and math.isfinite(dt_s)):
         raise field_error("dt_s", "a finite step > 0 s", dt_s)
     for g in gravity_sources:
@@ -462,7 +458,7 @@ def vertical_command(
     levels: list[str | None] = [None] + [lv for lv in dict.fromkeys(baro_levels) if lv != own]
     cases, series = [], {}
     for level in progress(levels, "vertical", unit="baro level"):
-        t_b, e_b, bcfg = baro_error(scenario_path, overrides, truth, level)
+        t_b, e_b, bcfg = baro_error(cfg, truth, level)
         # the loops see the reading at the end of each step, the filter its update value
         e_step = np.interp(t_grid[1:], t_b, e_b)
         noise_step = bcfg.noise_m
@@ -533,12 +529,10 @@ def vertical_command(
 
 
 def _plot(path: Path, t_s: np.ndarray, res: dict, sig_k: np.ndarray, title: str) -> None:
-    import matplotlib
+    from matplotlib.figure import Figure
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (ax0, ax1) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    fig = Figure(figsize=(9, 7), layout="tight")
+    ax0, ax1 = fig.subplots(2, 1, sharex=True)
     t_min = t_s / 60.0
     ax0.plot(t_min, res["unaided"], color="k", label="unaided")
     ax0.set_ylabel("δh [m]")
@@ -552,9 +546,7 @@ def _plot(path: Path, t_s: np.ndarray, res: dict, sig_k: np.ndarray, title: str)
     ax1.legend()
     ax1.grid(True, alpha=0.3)
     fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    write_atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=110))
 
 
 __all__ = [
@@ -572,5 +564,5 @@ __all__ = [
     "simulate_loop",
     "stability_threshold_tau_s",
     "steady_state_height_m",
-    "vertical_command",
+    "vertical_study",
 ]

@@ -21,7 +21,8 @@ import copy
 import re
 import tomllib
 import types
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
@@ -34,11 +35,13 @@ from aidnav.io.schema_data import resolve_data_paths
 from aidnav.io.sensor_schema import PRESET_DIR, resolve_presets
 
 __all__ = [
+    "ScenarioSource",
     "apply_overrides",
     "format_validation_error",
     "load_scenario",
     "scenario_from_dict",
     "scenario_to_dict",
+    "vary",
 ]
 
 
@@ -365,7 +368,7 @@ def scenario_from_dict(raw: dict, preset_dirs: Sequence[Path] = (PRESET_DIR,), s
     ConfigError
         Unknown preset or invalid value, as one line.
     """
-    raw = dict(raw)
+    tables, raw = raw, dict(raw)
     if simulate:
         raw.pop("estimators", None)
     if isinstance(raw.get("sensors"), dict):
@@ -374,9 +377,11 @@ def scenario_from_dict(raw: dict, preset_dirs: Sequence[Path] = (PRESET_DIR,), s
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"sensors: expected valid TOML in the preset files, got {exc}") from None
     try:
-        return (SimulationConfig if simulate else ScenarioConfig).model_validate(raw)
+        cfg = (SimulationConfig if simulate else ScenarioConfig).model_validate(raw)
     except ValidationError as exc:
         raise ConfigError(format_validation_error(exc)) from None
+    cfg._source = ScenarioSource(copy.deepcopy(tables), (), None, tuple(preset_dirs), simulate)
+    return cfg
 
 
 def _read_toml(path: Path) -> dict:
@@ -399,6 +404,27 @@ def _read_toml(path: Path) -> dict:
         raise ConfigError(f"{where}: expected valid TOML, got a syntax error: {what}") from None
 
 
+@dataclass(frozen=True)
+class ScenarioSource:
+    """How a configuration was made: its tables as read, the overrides applied to them in order,
+    and its file (absolute), from whose folder relative paths and local presets are taken."""
+
+    tables: Mapping[str, Any]
+    overrides: tuple[str, ...] = ()
+    path: Path | None = None
+    preset_dirs: tuple[Path, ...] = (PRESET_DIR,)
+    simulate: bool = False
+
+
+def _build(source: ScenarioSource) -> ScenarioConfig:
+    raw = apply_overrides(dict(source.tables), source.overrides)
+    if source.path is not None:
+        raw = resolve_trajectory_file(resolve_data_paths(raw, source.path.parent), source.path.parent)
+    cfg = scenario_from_dict(raw, source.preset_dirs, source.simulate)
+    cfg._source = source
+    return cfg
+
+
 def load_scenario(path: str | Path, overrides: Iterable[str] = (), simulate: bool = False) -> ScenarioConfig:
     """Read, override, expand and validate a scenario file.
 
@@ -414,7 +440,8 @@ def load_scenario(path: str | Path, overrides: Iterable[str] = (), simulate: boo
     Returns
     -------
     ScenarioConfig
-        The validated, frozen configuration (values in the units of their keys).
+        The validated, frozen configuration (values in the units of their keys); it remembers
+        how it was made, so that :func:`vary` can derive others from it.
 
     Raises
     ------
@@ -426,11 +453,50 @@ def load_scenario(path: str | Path, overrides: Iterable[str] = (), simulate: boo
     -----
     The ``file`` of every ``[data.*]`` table and ``trajectory.file`` are taken relative to the
     scenario file's folder.
+
+    Examples
+    --------
+    >>> cfg = load_scenario("scenarios/free-inertial.toml", ["scenario.duration_s=60"])
+    >>> cfg.scenario.duration_s
+    60.0
     """
-    path = Path(path)
-    raw = resolve_data_paths(apply_overrides(_read_toml(path), overrides), path.resolve().parent)
-    raw = resolve_trajectory_file(raw, path.resolve().parent)
-    return scenario_from_dict(raw, [path.resolve().parent / "sensors", PRESET_DIR], simulate)
+    tables, path = _read_toml(Path(path)), Path(path).resolve()
+    return _build(ScenarioSource(tables, tuple(overrides), path, (path.parent / "sensors", PRESET_DIR), simulate))
+
+
+def vary(cfg: ScenarioConfig, *overrides: str) -> ScenarioConfig:
+    """The scenario ``cfg`` with more ``dotted.key=value`` overrides: the one way to vary a scenario.
+
+    The overrides follow the ones ``cfg`` was made with (``--set`` or earlier :func:`vary`
+    calls), on the tables as read, so a changed ``preset`` is expanded afresh and a relative
+    path still resolves from the scenario's folder: the result equals the configuration loaded
+    with all the overrides at once.
+
+    Parameters
+    ----------
+    cfg : ScenarioConfig
+        A configuration from :func:`load_scenario`, :func:`scenario_from_dict` or :func:`vary`;
+        one validated directly from a dict varies its resolved tables (presets expanded).
+    *overrides : str
+        ``dotted.key=value`` items, read as ``--set`` reads them.
+
+    Returns
+    -------
+    ScenarioConfig
+
+    Raises
+    ------
+    ConfigError
+        As :func:`load_scenario`, for the key or value at fault.
+
+    Examples
+    --------
+    >>> cfg = load_scenario("scenarios/free-inertial.toml")
+    >>> vary(cfg, "scenario.seed=7", "scenario.duration_s=60").scenario.seed
+    7
+    """
+    source = cfg._source or ScenarioSource(scenario_to_dict(cfg), simulate=isinstance(cfg, SimulationConfig))
+    return _build(replace(source, overrides=source.overrides + tuple(overrides)))
 
 
 def scenario_to_dict(cfg: ScenarioConfig) -> dict:

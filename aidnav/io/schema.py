@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
-from typing import Annotated, Literal, Union
+from typing import Annotated, Any, Literal, Union
 
 import numpy as np
-from pydantic import ConfigDict, Field, field_validator, model_validator
+from pydantic import ConfigDict, Field, PrivateAttr, field_validator, model_validator
 
 from aidnav.earth import radii_of_curvature
 from aidnav.errors import ConfigError, field_error
@@ -802,6 +802,15 @@ class ScenarioConfig(_Section):
     sensors: SensorsConfig = SensorsConfig()
     estimators: dict[str, Estimator] = Field(min_length=1)
     output: OutputConfig = OutputConfig()
+    _source: Any = PrivateAttr(default=None)
+    """How the configuration was made (:class:`aidnav.io.scenario.ScenarioSource`), for
+    :func:`aidnav.io.scenario.vary`."""
+
+    def __eq__(self, other: object) -> bool:
+        """Equal configurations have equal values, however each was made."""
+        return type(self) is type(other) and self.__dict__ == other.__dict__
+
+    __hash__ = _Section.__hash__
 
     @model_validator(mode="after")
     def _consistent(self) -> ScenarioConfig:

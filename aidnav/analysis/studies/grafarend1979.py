@@ -26,7 +26,7 @@ from aidnav.analysis.studies import grafarend1979_quant as quant
 from aidnav.analysis.studies import grafarend1979_sim1 as sim1
 from aidnav.analysis.studies import grafarend1979_sim2 as sim2
 from aidnav.errors import ConfigError
-from aidnav.io.results import write_json_atomic
+from aidnav.io.results import write_atomic, write_json_atomic
 from aidnav.progress import progress
 
 __all__ = ["run_studies", "write_figures", "studies_grafarend1979_command"]
@@ -98,22 +98,23 @@ def _semilogy_rows(ax, rows, label, style, cols=(1, 2, 3), names=("X", "Y", "Z")
         ax.semilogy(a[:, 0], np.maximum(a[:, c], 1e-30), style, color=color, label=f"{label} {n}")
 
 
-def _save(fig, path: Path) -> Path:
-    """Lay out, write (PNG, 110 dpi) and close a figure; return its path."""
-    import matplotlib.pyplot as plt
+def _subplots(nrows: int = 1, ncols: int = 1, **kw):
+    """A figure on matplotlib's object API (no global backend) and its axes."""
+    from matplotlib.figure import Figure
 
+    fig = Figure(figsize=kw.pop("figsize"))
+    return fig, fig.subplots(nrows, ncols, **kw)
+
+
+def _save(fig, path: Path) -> Path:
+    """Lay out and write a figure (PNG, 110 dpi, atomically); return its path."""
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    write_atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=110))
     return path
 
 
 def write_figures(results: dict, out_dir: Path) -> list[Path]:
     """The report's nomographs: sweeps, traverses, quantization curves, Simulation II studies."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.ticker import NullFormatter
 
     out_dir = Path(out_dir)
@@ -124,7 +125,7 @@ def write_figures(results: dict, out_dir: Path) -> list[Path]:
     names = list(s1["sweeps"])
     ncol = 4
     nrow = -(-len(names) // ncol)
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4 * ncol, 3.2 * nrow), squeeze=False)
+    fig, axes = _subplots(nrow, ncol, figsize=(4 * ncol, 3.2 * nrow), squeeze=False)
     for ax, name in zip(axes.flat, names):
         for mode, style in (("sweeps", "-o"), ("sweeps_correct", "--s")):
             a = np.asarray(s1[mode][name])
@@ -141,7 +142,7 @@ def write_figures(results: dict, out_dir: Path) -> list[Path]:
     paths.append(_save(fig, out_dir / FIGURES[0]))
 
     # traverses: Table 3, accelerometer-only, gradiometer-only
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
+    fig, axes = _subplots(1, 3, figsize=(15, 4.5))
     for ax, key, title in zip(axes, ("table3", "acc_only", "grad_only"), ("Table 3", "accelerometers only", "gradiometers only")):
         _semilogy_rows(ax, s1[key]["report"], "report", "-o")
         _semilogy_rows(ax, s1[key]["correct"], "correct", "--s")
@@ -153,7 +154,7 @@ def write_figures(results: dict, out_dir: Path) -> list[Path]:
     paths.append(_save(fig, out_dir / FIGURES[1]))
 
     # quantization curves (section 6 nomographs), sigma_a^2 at its ground value
-    fig, ax = plt.subplots(figsize=(7, 5))
+    fig, ax = _subplots(figsize=(7, 5))
     for mode, style in (("report", "-"), ("correct", "--")):
         a = np.asarray(results["quantization"][mode], dtype=float)
         for k, dt in enumerate(quant.DT_GRID_S):
@@ -168,7 +169,7 @@ def write_figures(results: dict, out_dir: Path) -> list[Path]:
 
     # Simulation II
     s2 = results["sim2"]
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
+    fig, axes = _subplots(1, 3, figsize=(15, 4.5))
     for mode, style in (("report", "-o"), ("correct", "--s")):
         a = np.asarray(s2["dt_study"][mode], dtype=float)
         for k, dt in enumerate(sim2.DT_STUDY_S):

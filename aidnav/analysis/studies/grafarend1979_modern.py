@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+from aidnav.io.results import write_atomic
 from aidnav.io.scenario import load_scenario
 from aidnav.pipeline import run_scenario
 
@@ -150,15 +151,13 @@ def findings(cases: dict) -> list[dict]:
 
 def plot_modern(modern: dict, out_dir: Path) -> Path:
     """Bar chart of the horizontal and vertical rms errors of every case and estimator."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import numpy as np
+    from matplotlib.figure import Figure
 
     cases = modern["cases"]
     ests = sorted({e for c in cases.values() for e in c["runs"]})
-    fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))
+    fig = Figure(figsize=(13, 4.5), layout="tight")
+    axes = fig.subplots(1, 2)
     x = np.arange(len(cases))
     w = 0.8 / max(len(ests), 1)
     for ax, metric, title in zip(axes, ("hpos_rms_m", "h_rms_m"), ("horizontal rms [m]", "vertical rms [m]")):
@@ -170,8 +169,6 @@ def plot_modern(modern: dict, out_dir: Path) -> Path:
         ax.set_title(f"1 h runs: {title}")
         ax.grid(True, axis="y", which="both", alpha=0.3)
     axes[0].legend(fontsize=7)
-    fig.tight_layout()
     path = Path(out_dir) / "modern.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    write_atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=110))
     return path
