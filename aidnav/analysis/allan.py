@@ -602,7 +602,8 @@ def allan_study(samples: ImuSamples, source: str, out_dir) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     plot_path, toml_path = out / "allan.png", out / "imu_allan.toml"
     plot_allan(result, plot_path)
-    write_text_atomic(toml_path, _toml_snippet(result, Path(source).name))
+    snippet = _toml_snippet(result, Path(source).name)
+    write_text_atomic(toml_path, lambda fh: fh.write(snippet))
     return {
         "rate_hz": result.rate_hz,
         "duration_s": result.duration_s,
