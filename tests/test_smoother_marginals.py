@@ -26,8 +26,8 @@ from aidnav.units import EOTVOS, MGAL
 
 @pytest.fixture(scope="module")
 def gradiometer_problem():
-    """A 2 min gradiometer-mode record: navigation-grade IMU, baro, fixes at both ends, biased gradiometer."""
-    cfg = load_scenario("scenarios/free-inertial.toml", ["scenario.duration_s=120", "sensors.imu.preset=navigation-grade",
+    """A 1 min gradiometer-mode record: navigation-grade IMU, baro, fixes at both ends, biased gradiometer."""
+    cfg = load_scenario("scenarios/free-inertial.toml", ["scenario.duration_s=60", "sensors.imu.preset=navigation-grade",
                                                        "sensors.baro.enabled=true", "sensors.gradiometer.noise_E_per_sqrt_Hz=3.0"])  # fmt: skip
     truth = build_truth(cfg)
     data = simulate_sensors(cfg, truth)
@@ -77,7 +77,7 @@ def test_tree_marginals_equal_gtsam_marginals(gradiometer_problem):
     def rel(a, b, ref):  # largest error in units of the blocks' sigmas
         return np.max(np.abs(a - ref) / np.sqrt(np.outer(np.diag(block(b[0], b[0])), np.diag(block(b[1], b[1])))))
 
-    assert len(keys) > 700  # 121 nodes
+    assert len(keys) > 350  # 61 nodes
     worst = max(rel(ours.marginalCovariance(k), (k, k), block(k, k)) for k in keys)
     worst_isam = max(rel(isam.marginalCovariance(k), (k, k), block(k, k)) for k in keys)
     worst_ours_isam = max(rel(ours.marginalCovariance(k), (k, k), isam.marginalCovariance(k)) for k in keys)

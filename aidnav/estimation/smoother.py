@@ -1050,21 +1050,21 @@ class _Problem:
         return s
 
     def _nav_state(self, vals: gtsam.Values) -> _State:
-        poses = [vals.atPose3(_X(k)) for k in range(self.n)]
-        r = np.array([p.translation() for p in poses])
-        C = np.array([p.rotation().matrix() for p in poses])
-        v = np.array([vals.atVector(_V(k)) for k in range(self.n)])
+        pose = gtsam.utilities.extractPose3(vals)  # (n, 12): the rotation matrix by rows, the translation
+        r, C = pose[:, 9:], pose[:, :9].reshape(-1, 3, 3)
+        vectors = lambda c, m, d: gtsam.utilities.extractVectors(vals, c) if m else np.zeros((0, d))  # noqa: E731 (keys c0 .. c(m-1))
+        v = vectors("v", self.n, 3)
         bias = np.array([vals.atConstantBias(_B(k)).vector() for k in range(self.n)])
-        gamma = np.array([vals.atVector(_G(k)) for k in range(self.n - 1)])
-        hb = np.array([vals.atVector(_H(k))[0] for k in range(self.n)]) if self.baro is not None else None
+        gamma = vectors("g", self.n - 1, 3)
+        hb = vectors("h", self.n, 1)[:, 0] if self.baro is not None else None
         if self.correlated:
-            return _State(r, v, C, bias, gamma, hb, anomaly=np.array([vals.atVector(_A(k)) for k in range(self.n - 1)]))
+            return _State(r, v, C, bias, gamma, hb, anomaly=vectors("a", self.n - 1, 3))
         calib = vals.atVector(_K(0)) if self.calibrated else None
         if not self.grad_bias:
             return _State(r, v, C, bias, gamma, hb, calib=calib)
-        dgamma = np.array([vals.atVector(int(key)) for key in self.kU]).reshape(-1, 3)
-        grad_b = np.array([vals.atVector(_D(i)) for i in range(self.n_bias_groups)]) if self.grad_gm else None
-        dgamma_known = np.array([vals.atVector(int(key)) for key in self.kW])
+        dgamma = vectors("u", len(self.kU), 3)
+        grad_b = vectors("d", self.n_bias_groups, 5) if self.grad_gm else None
+        dgamma_known = vectors("w", len(self.kW), 3)
         return _State(r, v, C, bias, gamma, hb, dgamma, vals.atVector(_C(0)), grad_b, dgamma_known, calib=calib)
 
     # ---- nonlinear part
