@@ -69,9 +69,11 @@ def test_tree_marginals_equal_gtsam_marginals(gradiometer_problem):
     prm_isam.setFactorization("QR")
     isam = gtsam.ISAM2(prm_isam)
     full = gtsam.NonlinearFactorGraph(graph)
+    frozen = gtsam.GaussianFactorGraph()
     for x in linear:
-        for f in x.factors():
-            full.add(gtsam.LinearContainerFactor(f, values))
+        x.add_to(frozen)
+    for i in range(frozen.size()):
+        full.add(gtsam.LinearContainerFactor(frozen.at(i), values))
     isam.update(full, values)
 
     def rel(a, b, ref):  # largest error in units of the blocks' sigmas

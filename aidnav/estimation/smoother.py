@@ -798,21 +798,20 @@ class _Linear:
 
     def add_to(self, gfg: gtsam.GaussianFactorGraph) -> None:
         unit = gtsam.noiseModel.Unit.Create(self.b.shape[1])
-        nterm = len(self.keys)
-        for i in range(self.b.shape[0]):
-            if nterm > 3:
-                gfg.push_back(_jacobian_factor([int(k[i]) for k in self.keys], [A[i] for A in self.A], self.b[i], unit))
-            elif nterm == 1:
-                gfg.add(int(self.keys[0][i]), self.A[0][i], self.b[i], unit)
-            elif nterm == 2:
-                gfg.add(int(self.keys[0][i]), self.A[0][i], int(self.keys[1][i]), self.A[1][i], self.b[i], unit)
-            else:
-                gfg.add(int(self.keys[0][i]), self.A[0][i], int(self.keys[1][i]), self.A[1][i], int(self.keys[2][i]), self.A[2][i], self.b[i], unit)
-
-    def factors(self) -> list:
-        out = gtsam.GaussianFactorGraph()
-        self.add_to(out)
-        return [out.at(i) for i in range(out.size())]
+        keys = [np.broadcast_to(k, self.b.shape[:1]).tolist() for k in self.keys]
+        add = gfg.add
+        if len(keys) > 3:
+            for i, b in enumerate(self.b):
+                gfg.push_back(_jacobian_factor([k[i] for k in keys], [A[i] for A in self.A], b, unit))
+        elif len(keys) == 1:
+            for k0, A0, b in zip(*keys, *self.A, self.b):
+                add(k0, A0, b, unit)
+        elif len(keys) == 2:
+            for k0, k1, A0, A1, b in zip(*keys, *self.A, self.b):
+                add(k0, A0, k1, A1, b, unit)
+        else:
+            for k0, k1, k2, A0, A1, A2, b in zip(*keys, *self.A, self.b):
+                add(k0, A0, k1, A1, k2, A2, b, unit)
 
     @property
     def chi2(self) -> float:
@@ -1497,10 +1496,10 @@ def _gauss_newton(problem: _Problem, graph, values, state):
     p = problem.p
     cost, linear = _cost(problem, graph, values, state)
     ordering = None
-    keys = [(_X(k), _V(k)) for k in range(problem.n)]
+    keys = np.stack([problem.kX, problem.kV], axis=1).ravel().tolist()  # X_0, V_0, X_1, ...: 9 rows per node
     for it in range(1, p.max_iterations + 1):
         delta, ordering = _solve(graph, values, linear, ordering)
-        step = max(max(np.abs(delta.at(kx)[3:]).max(), np.abs(delta.at(kv)).max()) for kx, kv in keys)
+        step = float(np.abs(delta.vector(keys).reshape(-1, 9)[:, 3:]).max())  # position and velocity
         scale = 1.0
         for _ in range(8):
             trial = values.retract(delta if scale == 1.0 else _scaled(delta, scale))
@@ -1573,7 +1572,7 @@ class TreeMarginals:
             keys = c.keys()
             R, S = c.R(), c.S()
             model = c.get_model()
-            if model is not None:
+            if model is not None and not isinstance(model, gtsam.noiseModel.Unit):  # QR's conditionals are whitened
                 R, S = R / model.sigmas()[:, None], S / model.sigmas()[:, None]
             cond.append((keys, R, S, parent))
         # R^-1, R^-1 R^-T and A = R^-1 S, batched over the cliques of one shape
