@@ -11,10 +11,13 @@ the start fix: the INS with its height and vertical velocity reset to the baro's
 off after an hour with a navigation-grade IMU and diverges without bound after that (from
 there the Gauss-Newton loop needs many more iterations, or fails beyond a few hours).
 
-Prints one JSON line: ``preintegration_s``, ``build_s``, ``optimize_s``, ``covariance_s``,
-``wall_s`` (the :func:`aidnav.estimation.smoother.smooth` call), ``peak_mb`` (peak resident
-memory during that call, Linux ``clear_refs``; ``process_peak_mb`` includes the data
-simulation) and the problem size. Targets (1 h, 1 s nodes): ``wall_s`` <= 4 s, ``peak_mb`` <= 1024.
+Prints one JSON line: the breakdown ``preintegration_s``, ``build_s``, ``optimize_s`` (the
+Gauss-Newton loop), ``covariance_s`` (all node covariances; split into
+``covariance_elimination_s``, ``covariance_marginals_s``, ``covariance_products_s``), ``wall_s``
+(the :func:`aidnav.estimation.smoother.smooth` call), ``peak_mb`` (peak resident memory during
+that call, Linux ``clear_refs``; ``process_peak_mb`` includes the data simulation) and the
+problem size. Targets (1 s nodes): ``peak_mb`` <= 1024 for 1 h, and a ``wall_s`` linear in the
+record's length (10 h at most 11 times the 1 h).
 """
 
 from __future__ import annotations
