@@ -17,7 +17,8 @@ aidnav montecarlo SCENARIO.toml --runs N --out DIR [--workers K] [--scheduler AD
 Each subcommand is one ``_add_<command>`` function that declares its arguments and sets its
 handler; the handler takes the parsed arguments and returns the exit status. Bad input
 (``aidnav.errors.AidnavError``, or an unreadable file) ends the command with exactly one
-line ``aidnav: error: <message>`` on stderr and exit status 2, never a traceback.
+line ``aidnav: error: <message>`` on stderr and exit status 2, never a traceback. A Monte Carlo
+whose runs failed in part ends with status 1; an interrupted command with 130.
 """
 
 from __future__ import annotations
@@ -446,8 +447,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     Returns
     -------
     int
-        0 on success, 2 on bad input or a failed run (one ``aidnav: error:`` line on stderr),
-        130 when interrupted.
+        0 on success; 1 when some runs of a Monte Carlo failed (the others are aggregated, the
+        failures listed in ``montecarlo.json``); 2 on bad input or a failed run (one
+        ``aidnav: error:`` line on stderr); 130 when interrupted.
     """
     parser = build_parser()
     _quiet_libraries()

@@ -6,6 +6,8 @@ numerical derivatives, and an end-to-end EKF over the field of ``scenarios/cruis
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -276,7 +278,7 @@ def test_windows_average_the_samples_and_drop_partial_windows():
 
 # --------------------------------------------------------------------------- end to end
 
-SCENARIO = "scenarios/cruise-gradiometer.toml"
+SCENARIO = str(Path(__file__).resolve().parents[1] / "scenarios" / "cruise-gradiometer.toml")
 DURATION_S = 900.0
 
 
@@ -355,6 +357,17 @@ def test_scenario_gradient_map_table_is_validated_and_reaches_the_settings():
     ]:
         with pytest.raises(ConfigError, match=match):
             load_scenario(SCENARIO, base + extra)
+
+
+def test_a_relative_map_file_is_taken_from_the_scenario_folder(tmp_path, monkeypatch):
+    """Wherever the command runs, ``gradient_map.file = "m.npz"`` names the file beside the scenario."""
+    scenario = tmp_path / "case" / "s.toml"
+    scenario.parent.mkdir()
+    scenario.write_text(Path(SCENARIO).read_text())
+    monkeypatch.chdir(tmp_path)
+    est = "ekf-gradiometer"
+    cfg = load_scenario(scenario, [f'estimators.{est}.aids=["baro", "gradient_map"]', f'estimators.{est}.gradient_map={{file = "m.npz"}}'])
+    assert cfg.estimators[est].gradient_map.file == str(scenario.parent / "m.npz")
 
 
 def test_windows_of_a_rolling_body_are_averaged_in_one_inertial_frame():

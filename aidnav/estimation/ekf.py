@@ -64,7 +64,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from aidnav import frames, units
-from aidnav.errors import DataError, field_error
+from aidnav.errors import DataError, EstimationError, field_error
 from aidnav.estimation.aids import Aid, BaroAid, Event, GradientMapAid, Nominal, PositionFixAid, schedule
 from aidnav.estimation.error_model import ErrorModel, ErrorModelParams, discretize, sampled_rate_noise_density
 from aidnav.estimation.kalman import ChiSquareGate, gate_inflation, predict, update
@@ -836,7 +836,7 @@ class _Filter:
             if s < len(ka) - 1:
                 self.record(int(kb[s]), r_all[kk], v_all[kk], C_all[kk])
         if not np.isfinite(self.P).all():
-            raise DataError(f"ekf.P: expected a finite covariance, got non-finite values at t = {float(t[k1])!r} s")
+            raise EstimationError(f"ekf.P: expected a finite covariance, got non-finite values at t = {float(t[k1])!r} s")
         if self.log is not None:
             self.log.steps(i, Phi, Qd)
 

@@ -416,10 +416,20 @@ class ScenarioSource:
     simulate: bool = False
 
 
+def _resolve_map_files(raw: dict, folder: Path) -> dict:
+    """The tables with every relative ``estimators.<name>.gradient_map.file`` taken from ``folder``."""
+    for est in raw.get("estimators", {}).values() if isinstance(raw.get("estimators"), dict) else ():
+        table = est.get("gradient_map") if isinstance(est, dict) else None
+        if isinstance(table, dict) and isinstance(table.get("file"), str) and table["file"] and not Path(table["file"]).is_absolute():
+            table["file"] = str(folder / table["file"])
+    return raw
+
+
 def _build(source: ScenarioSource) -> ScenarioConfig:
     raw = apply_overrides(dict(source.tables), source.overrides)
     if source.path is not None:
-        raw = resolve_trajectory_file(resolve_data_paths(raw, source.path.parent), source.path.parent)
+        folder = source.path.parent
+        raw = _resolve_map_files(resolve_trajectory_file(resolve_data_paths(raw, folder), folder), folder)
     cfg = scenario_from_dict(raw, source.preset_dirs, source.simulate)
     cfg._source = source
     return cfg
@@ -451,8 +461,8 @@ def load_scenario(path: str | Path, overrides: Iterable[str] = (), simulate: boo
 
     Notes
     -----
-    The ``file`` of every ``[data.*]`` table and ``trajectory.file`` are taken relative to the
-    scenario file's folder.
+    The ``file`` of every ``[data.*]`` table, ``trajectory.file`` and the ``gradient_map.file``
+    of an estimator are taken relative to the scenario file's folder.
 
     Examples
     --------
