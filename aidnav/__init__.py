@@ -37,18 +37,18 @@ Errors
 
 ### Python API
 
-``load`` a scenario, ``run`` it in memory, look at the ``Run`` (summary, arrays,
-``Run.plot``) and ``Run.write`` its bundle (``aidnav.api``).
+``load`` a scenario, ``vary`` it, ``run`` it in memory, look at the ``Run`` (summary,
+arrays, ``Run.plot``) and ``Run.write`` its bundle (``aidnav.api``).
 """
 
 __version__ = "0.1.0"
 
-__all__ = ["load", "run", "Run", "__version__"]
+__all__ = ["load", "vary", "run", "Run", "__version__"]
 
 
 def __getattr__(name: str):
     """The API of :mod:`aidnav.api`, imported on first use (``import aidnav`` stays light)."""
-    if name in ("load", "run", "Run"):
+    if name in ("load", "vary", "run", "Run"):
         from aidnav import api
 
         return getattr(api, name)

@@ -1,9 +1,10 @@
 """aidnav from Python: load a scenario, run it in memory, look at the result, write a bundle.
 
-The four calls of a notebook session::
+The calls of a notebook session::
 
     import aidnav
     cfg = aidnav.load("scenarios/cruise-fixes.toml", ["scenario.duration_s=600"])
+    cfg = aidnav.vary(cfg, "scenario.seed=7")   # the one way to vary a scenario
     run = aidnav.run(cfg)                       # nothing written
     run.summary["runs"]["ekf-gradiometer"]["hpos_rms_m"]
     run.arrays["ekf-gradiometer"]["dr_n_m"]     # (n, 3) NED position errors [m]
@@ -24,10 +25,10 @@ from types import MappingProxyType
 import numpy as np
 
 from aidnav.errors import ConfigError
-from aidnav.io.scenario import load_scenario, scenario_to_dict
+from aidnav.io.scenario import load_scenario, scenario_to_dict, vary
 from aidnav.io.schema import ScenarioConfig
 
-__all__ = ["load", "run", "Run", "PLOTS"]
+__all__ = ["load", "vary", "run", "Run", "PLOTS"]
 
 PLOTS = ("track", "vertical", "position", "velocity", "attitude", "gravity", "states", "innovations")
 """What :meth:`Run.plot` draws: the figures of the run report."""

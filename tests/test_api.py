@@ -11,6 +11,7 @@ import pytest
 import aidnav
 import aidnav.api
 from aidnav.errors import ConfigError
+from aidnav.io import scenario
 from aidnav.pipeline import run_scenario
 
 OVERRIDES = ["scenario.duration_s=120", "sensors.fixes.interval_s=30"]
@@ -19,6 +20,13 @@ OVERRIDES = ["scenario.duration_s=120", "sensors.fixes.interval_s=30"]
 def test_the_examples_of_the_api_run():
     result = doctest.testmod(aidnav.api, optionflags=doctest.ELLIPSIS)
     assert result.attempted >= 10 and result.failed == 0
+
+
+def test_the_examples_of_loading_and_varying_run():
+    result = doctest.testmod(scenario, optionflags=doctest.ELLIPSIS)
+    assert result.attempted >= 4 and result.failed == 0
+    cfg = aidnav.load("scenarios/cruise-fixes.toml", OVERRIDES)
+    assert aidnav.vary(cfg, "scenario.seed=3") == aidnav.load("scenarios/cruise-fixes.toml", [*OVERRIDES, "scenario.seed=3"])
 
 
 @pytest.fixture(scope="module")
