@@ -454,14 +454,15 @@ def used_aids(est_cfg, data: SensorData) -> tuple[PositionFixes | None, BaroSamp
 
 def vehicle_aids(est_cfg, data: SensorData) -> tuple[list, np.ndarray | None]:
     """The land-vehicle aids an EKF's ``aids`` names (:mod:`aidnav.estimation.vehicle_aids`),
-    and the stops (k, 2) [s] its standstill detector found on the IMU (None without ZUPT/ZARU).
+    and the stops (k, 2) [s] its standstill detector found on the IMU, less the times at which the
+    odometer or the receiver's velocity, if any, says the vehicle moves (None without ZUPT/ZARU).
 
     Raises
     ------
     ConfigError
         ``gnss_velocity`` without receiver velocities in the data, ``odometer`` without speeds.
     """
-    from aidnav.estimation.standstill import StandstillDetector, epochs_in
+    from aidnav.estimation.standstill import StandstillDetector, confirmed, epochs_in
     from aidnav.estimation.vehicle_aids import GnssVelocityAid, NhcAid, OdometerAid, ZaruAid, ZuptAid
     from aidnav.ins.alignment import GnssVelocity
 
@@ -477,7 +478,13 @@ def vehicle_aids(est_cfg, data: SensorData) -> tuple[list, np.ndarray | None]:
     if "zupt" in names or "zaru" in names:
         s = est_cfg.standstill
         detector = StandstillDetector(s.sigma_f_mps2, s.sigma_w_dps * DEG, s.window_s, s.threshold, s.min_duration_s, s.margin_s)
-        stops = detector.stops(t, imu.f_b, imu.omega_ib_b)
+        speeds = []  # a speed sensor's "moving" overrules the IMU's "at rest"
+        if data.odometer is not None:
+            speeds.append((data.odometer.t_s, data.odometer.speed_mps, est_cfg.odometer.sigma_mps))
+        if data.gnss_velocity is not None:
+            v = data.gnss_velocity
+            speeds.append((v.t_s, v.v_n_mps, np.maximum(v.sigma_v_n_mps * est_cfg.gnss_velocity.sigma_scale, 1e-3)))
+        stops = confirmed(detector.stops(t, imu.f_b, imu.omega_ib_b), speeds, s.speed_gate_probability, s.min_duration_s)
         epochs = epochs_in(stops, t, s.interval_s)
         if "zupt" in names:
             aids.append(ZuptAid(epochs, est_cfg.zupt.sigma_mps))
@@ -611,13 +618,22 @@ def run_rts_estimator(cfg, data: SensorData, filtered: FilterRun) -> tuple[dict,
     return score_filter(res, cfg, data, time.perf_counter() - t0, innovation_arrays=False)
 
 
+def _block_sigma0(settings, block: str) -> np.ndarray | None:
+    """Initial sigmas of a block of an EKF's state (None if its layout has not the block)."""
+    if block not in settings.layout:
+        return None
+    return np.sqrt(np.diag(settings.initial_covariance)[settings.layout.slice(block)])
+
+
 def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth):
     """:class:`aidnav.estimation.smoother.SmootherParams` of a ``kind = "smoother"`` table.
 
     The start prior is the EKF's initial state with the NED sigmas of its ``P0``; the IMU,
     barometer and gradiometer noise models come from the sensor sections. A body-fixed
     gradiometer's scale factors and angles get a calibration variable (their configured values
-    as sigmas) and leave the bias prior; a stabilised unit's are folded into it.
+    as sigmas) and leave the bias prior; a stabilised unit's are folded into it. An EKF that
+    estimates the NHC mounting (``nhc_mounting``) gives the smoother a mounting variable of
+    that block's initial sigmas.
     """
     from aidnav.estimation.ekf import DEFAULT_AID_BLOCKS, default_block
     from aidnav.estimation.smoother import ImuNoise, SmootherParams, StatePrior
@@ -659,6 +675,7 @@ def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth):
         baro_bias_sigma_m=max(s.baro.bias_sigma_m, abs(s.baro.bias_m), 1e-3),
         baro_bias_tau_s=s.baro.bias_tau_s,
         odometer_scale_sigma=DEFAULT_AID_BLOCKS["odometer_scale"],
+        nhc_mounting_sigma=_block_sigma0(filtered.settings, "nhc_mounting"),
         max_iterations=est_cfg.max_iterations,
         **bias,
     )  # fmt: skip

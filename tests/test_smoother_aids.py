@@ -12,7 +12,7 @@ from aidnav import frames
 from aidnav.errors import ConfigError
 from aidnav.estimation.aids import PositionFixAid
 from aidnav.estimation.smoother import _State
-from aidnav.estimation.smoother_aids import NodeAids, _O
+from aidnav.estimation.smoother_aids import NodeAids, _M, _O
 from aidnav.estimation.vehicle_aids import GnssVelocityAid, NhcAid, OdometerAid, ZaruAid, ZuptAid
 from aidnav.ins.alignment import GnssVelocity
 from aidnav.records import ImuSamples
@@ -34,6 +34,7 @@ def _state() -> _State:
     bias = RNG.normal(0.0, [0.05] * 3 + [0.002] * 3, (N, 6))
     s = _State(r, v, C, bias, np.zeros((N - 1, 3)), None)
     s.odometer_scale = 0.015
+    s.nhc_mounting = np.array([0.004, -0.007])
     return s
 
 
@@ -62,6 +63,7 @@ def _values(s: _State) -> gtsam.Values:
         vals.insert(V(k), s.v[k])
         vals.insert(B(k), gtsam.imuBias.ConstantBias(s.bias[k, :3], s.bias[k, 3:]))
     vals.insert(_O(0), np.array([s.odometer_scale]))
+    vals.insert(_M(0), s.nhc_mounting)
     return vals
 
 
@@ -71,6 +73,7 @@ def _from(vals: gtsam.Values) -> _State:
                np.array([p.rotation().matrix() for p in poses]), np.array([vals.atConstantBias(B(k)).vector() for k in range(N)]),
                np.zeros((N - 1, 3)), None)  # fmt: skip
     s.odometer_scale = float(vals.atVector(_O(0))[0])
+    s.nhc_mounting = vals.atVector(_M(0))
     return s
 
 
@@ -88,12 +91,21 @@ def _perturbed(vals: gtsam.Values, key: int, j: int, eps: float) -> gtsam.Values
 NEGLECTED = {"gnss_velocity": 1e-4, "odometer": 0.0}
 
 
-@pytest.mark.parametrize("name", ["gnss_velocity", "zaru", "nhc", "odometer"])
-def test_linear_factor_jacobians_equal_central_differences(name):
+@pytest.mark.parametrize("name, mounting, lever", [("gnss_velocity", None, LEVER), ("zaru", None, LEVER), ("nhc", None, LEVER),
+                                                   ("odometer", None, LEVER), ("nhc", 0.01, LEVER), ("nhc", 0.01, 0.0 * LEVER)])  # fmt: skip
+def test_linear_factor_jacobians_equal_central_differences(name, mounting, lever):
+    """Every column of every linear factor; the NHC also with the mounting variable, with a lever
+    arm (four keys) and without one (the gyro-bias key left out)."""
     aids = [a for a in _aids() if a.name == name]
+    for a in aids:
+        if hasattr(a, "mounting_rpy_rad"):
+            a.lever_arm_b_m = lever
     imu, s0 = _imu(), _state()
     keys = {"X": np.array([X(k) for k in range(N)]), "V": np.array([V(k) for k in range(N)]), "B": np.array([B(k) for k in range(N)])}
-    node_aids = NodeAids(aids, imu, T_NODE, keys, 0.02)
+    node_aids = NodeAids(aids, imu, T_NODE, keys, 0.02, mounting_sigma=mounting)
+    if mounting is not None:
+        assert node_aids.has_mounting and [gtsam.Symbol(int(k[0])).chr() for k in node_aids.linear(s0, np.zeros((N, 3)))[0].keys][-1] == ord("m")
+        assert (len(node_aids.linear(s0, np.zeros((N, 3)))[0].keys) == 4) == bool(lever.any())
     accel = RNG.normal(0.0, 1.0, (N, 3))
     vals = _values(s0)
     (fac, *prior) = node_aids.linear(s0, accel)
@@ -114,6 +126,9 @@ def test_linear_factor_jacobians_equal_central_differences(name):
                 np.testing.assert_allclose(num[:, :3], A[m][:, :3], rtol=1e-5, atol=atol)
             else:
                 np.testing.assert_allclose(num, A[m], rtol=1e-5, atol=atol, err_msg=f"{name} term {t}")
+    if mounting is not None:  # the mounting prior
+        np.testing.assert_allclose(prior[0].A[0][0], np.eye(2) / mounting)
+        np.testing.assert_allclose(prior[0].b[0], -s0.nhc_mounting / mounting)
     if name == "odometer":  # the scale prior, and the bias the factor leaves out: below its noise
         assert len(prior) == 1 and prior[0].A[0][0, 0, 0] == pytest.approx(1 / 0.02)
         up = node_aids.linear(_from(_perturbed(vals, B(1), 5, 1.7e-4)), accel)[0].b

@@ -10,7 +10,7 @@ from aidnav import frames
 from aidnav.earth import OMEGA_IE_E
 from aidnav.estimation import StateLayout
 from aidnav.estimation.aids import Nominal
-from aidnav.estimation.standstill import StandstillDetector, epochs_in
+from aidnav.estimation.standstill import StandstillDetector, confirmed, epochs_in
 from aidnav.estimation.vehicle_aids import GnssVelocityAid, NhcAid, OdometerAid, ZaruAid, ZuptAid, vehicle_rotation
 from aidnav.ins.alignment import GnssVelocity
 from aidnav.ins.mechanization import StrapdownState
@@ -284,11 +284,14 @@ def test_glrt_finds_the_stops_of_the_ground_vehicle_drive():
     smooth, so a straight stretch at constant speed or constant acceleration reads as a stop too
     (to an IMU alone, with the window's own gravity magnitude, it is one: a fixed specific force
     and no rotation); the extra detections lie on such stretches, where the ZUPT gate has to
-    reject them."""
+    reject them. With the odometer, or the receiver's velocities outside the fix outages, the
+    stops confirmed (:func:`~aidnav.estimation.standstill.confirmed`) are the true ones only."""
+    from scipy.stats import chi2
+
     from aidnav.io.scenario import load_scenario
     from aidnav.pipeline import build_truth, simulate_sensors
 
-    cfg = load_scenario("scenarios/ground-vehicle.toml")
+    cfg = load_scenario("scenarios/ground-vehicle.toml", ["sensors.fixes.velocity_sigma_mps=0.05"])
     truth = build_truth(cfg)
     data = simulate_sensors(cfg, truth)
     imu = data.imu
@@ -305,6 +308,24 @@ def test_glrt_finds_the_stops_of_the_ground_vehicle_drive():
     for a, b in found:
         k = (ref.t_s >= a + w) & (ref.t_s <= b - w)
         assert np.abs(np.diff(ref.v_e[k], n=2, axis=0)).max() < 1e-3  # constant velocity or acceleration
+    assert len(found) > len(true)  # the stretches the IMU alone cannot tell from stops
+    odometer = (data.odometer.t_s, data.odometer.speed_mps, cfg.estimators["ekf"].odometer.sigma_mps)
+    velocity = (data.gnss_velocity.t_s, data.gnss_velocity.v_n_mps, data.gnss_velocity.sigma_v_n_mps)
+    outages = np.asarray(cfg.sensors.fixes.outages_s)
+    speed = np.linalg.norm(ref.v_e, axis=1)
+    gate_odometer = np.sqrt(chi2.ppf(est.speed_gate_probability, 1)) * odometer[2] + 4.0 * cfg.sensors.odometer.noise_mps
+    gate_velocity = (np.sqrt(chi2.ppf(est.speed_gate_probability, 3)) + 4.0) * 0.05
+    cases = (([odometer], np.zeros((0, 2)), gate_odometer), ([velocity], outages, gate_velocity), ([odometer, velocity], np.zeros((0, 2)), gate_odometer))
+    for speeds, blind, slowest in cases:
+        kept = confirmed(found, speeds, est.speed_gate_probability, est.min_duration_s)
+        print("confirmed stops [s]:", np.round(kept, 2).tolist())
+        for a, b in true:  # every true stop kept (but for a stray cut of 0.1 s, at the 1e-4 false-alarm rate)
+            covered = sum(max(0.0, min(b, k1) - max(a, k0)) for k0, k1 in kept)
+            assert covered >= b - a - 0.11
+        for a, b in kept:  # and nothing else (below the gate and 4 sigma of odometer noise), but in the outages of the velocities
+            k = (ref.t_s >= a) & (ref.t_s <= b)
+            blinded = ((blind[:, 0] - 1.0 <= a) & (b <= blind[:, 1] + 1.0)).any()
+            assert blinded or speed[k].max() < slowest, (a, b, speed[k].max())
 
 
 ODOMETER_STATES = (

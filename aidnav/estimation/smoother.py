@@ -321,6 +321,9 @@ class SmootherParams:
         Two position priors/fixes at one node whose difference exceeds this chi-square (3 dof) raise.
     odometer_scale_sigma : float
         Prior sigma of the odometer's scale factor (with an odometer aid).
+    nhc_mounting_sigma : float or (2,) array_like, optional
+        Prior sigmas of the mounting's pitch and yaw errors [rad] (with an NHC aid): a mounting
+        variable, as the EKF's ``nhc_mounting`` block; None: the configured mounting.
     covariances : bool
         Compute the per-node covariances (:class:`TreeMarginals`).
     """
@@ -346,6 +349,7 @@ class SmootherParams:
     tolerance_m: float = 1e-2
     contradiction_chi2: float = 30.0
     odometer_scale_sigma: float = 0.02
+    nhc_mounting_sigma: Any = None
     covariances: bool = True
 
     def __post_init__(self):
@@ -895,6 +899,7 @@ class _State:
     anomaly: np.ndarray | None = None  # (n - 1, 3) A_k, field mode with a correlation length
     calib: np.ndarray | None = None  # (p,) the estimated calibration errors (gradiometer mode)
     odometer_scale: float = 0.0  # the odometer's scale factor (with an odometer aid)
+    nhc_mounting: np.ndarray = field(default_factory=lambda: np.zeros(2))  # the mounting's pitch and yaw errors [rad]
 
 
 class _Problem:
@@ -910,7 +915,8 @@ class _Problem:
             from aidnav.estimation.smoother_aids import NodeAids
 
             kB = np.array([_B(k) for k in range(n)], dtype=np.int64)
-            self.aids = NodeAids(aids, imu, self.t, {"X": self.kX, "V": self.kV, "B": kB}, params.odometer_scale_sigma)
+            self.aids = NodeAids(aids, imu, self.t, {"X": self.kX, "V": self.kV, "B": kB}, params.odometer_scale_sigma,
+                                 mounting_sigma=params.nhc_mounting_sigma)
         self.kG = np.array([_G(k) for k in range(n - 1)], dtype=np.int64)
         self.t_mid = 0.5 * (self.t[1:] + self.t[:-1])
         self.fixes = fixes
@@ -1441,10 +1447,8 @@ def _setup(imu, initial, fixes, baro, gradiometer, params, known_gravity, aids) 
 
 
 def _aid_states(problem: _Problem, state: _State, sigmas: dict) -> dict:
-    """The aids' own estimates and their sigmas (``odometer_scale``, ``sigma_odometer_scale``)."""
-    if problem.aids is None or not problem.aids.has_scale:
-        return {}
-    return {"odometer_scale": state.odometer_scale, **{f"sigma_{k}": v for k, v in sigmas.items()}}
+    """The aids' own estimates and their sigmas (``odometer_scale``, ``nhc_mounting``, their ``sigma_``)."""
+    return {} if problem.aids is None else problem.aids.states(state, sigmas)
 
 
 def _check_span(imu: ImuSamples, fixes, baro) -> None:

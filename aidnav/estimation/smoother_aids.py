@@ -35,8 +35,13 @@ x])``, ``r_e + C_eb dr`` (the retraction's first order).
     is left out (a lever of 1 m and a gyro bias error of 0.01 deg/s: 2e-4 m/s against
     centimetres of odometer noise).
 
-The mounting ``C_vb`` is the configured one (the ``nhc_mounting`` block is an EKF state; the
-smoother has no mounting variable). Every factor is a linear factor relinearised at each
+The mounting ``C_vb = Exp(-(0, m)) C_vb0`` (``aidnav.estimation.vehicle_aids.vehicle_rotation``)
+is the configured ``C_vb0`` or, with ``mounting_sigma``, has its pitch and yaw errors ``m`` as one
+constant variable ``M`` (prior zero, that sigma; the EKF's ``nhc_mounting`` block): the NHC factor
+then has the column ``[v_v x] J_l(-(0, m)) E_yz`` of ``M`` (rows y, z), its key after the others
+(four keys with a lever arm; a zero lever arm leaves out the gyro-bias key, whose column is then
+zero). The odometer factor uses the current ``m`` and leaves out its column, the forward row
+``(0, -v_z, v_y)`` of ``[v_v x]``: second order where the NHC holds. Every factor is a linear factor relinearised at each
 Gauss-Newton iteration, with arrays over all epochs at once (no Python factor inside gtsam).
 """
 
@@ -51,7 +56,7 @@ from aidnav.earth import OMEGA_IE_E
 from aidnav.errors import field_error
 from aidnav.estimation.measurements import MIN_SIGMA_M
 from aidnav.estimation.smoother import _Linear, _State
-from aidnav.estimation.vehicle_aids import vehicle_rotation
+from aidnav.estimation.vehicle_aids import _left_jacobian, vehicle_rotation
 from aidnav.records import nearest_sample
 
 SMOOTHER_AIDS = ("gnss_velocity", "nhc", "odometer", "zaru", "zupt")
@@ -59,6 +64,8 @@ SMOOTHER_AIDS = ("gnss_velocity", "nhc", "odometer", "zaru", "zupt")
 
 _O = gtsam.symbol_shorthand.O
 """Key of the odometer scale factor (one constant variable)."""
+_M = gtsam.symbol_shorthand.M
+"""Key of the mounting's pitch and yaw errors [rad] (one constant variable)."""
 
 _YZ = np.array([1, 2])
 
@@ -90,6 +97,9 @@ class NodeAids:
         Key arrays ``"X"``, ``"V"``, ``"B"`` (n,) of the nodes.
     odometer_scale_sigma : float
         Prior sigma of the odometer scale factor.
+    mounting_sigma : float or (2,) array_like, optional
+        Prior sigmas of the mounting's pitch and yaw errors [rad] (with ``nhc``); None: the
+        configured mounting.
     gate_probability : float
         The ZUPT's gate: the Tukey constant is the square root of the chi-square quantile (3 dof).
 
@@ -99,7 +109,8 @@ class NodeAids:
         An aid the smoother does not take, or one given twice.
     """
 
-    def __init__(self, aids, imu, t_node_s: np.ndarray, keys: dict, odometer_scale_sigma: float, gate_probability: float = 0.999):
+    def __init__(self, aids, imu, t_node_s: np.ndarray, keys: dict, odometer_scale_sigma: float, gate_probability: float = 0.999,
+                 mounting_sigma: float | None = None):
         self.by_name = {}
         for aid in aids:
             if aid.name not in SMOOTHER_AIDS:
@@ -109,6 +120,12 @@ class NodeAids:
             self.by_name[aid.name] = aid
         self.t, self.kX, self.kV, self.kB = t_node_s, keys["X"], keys["V"], keys["B"]
         self.imu, self.scale_sigma = imu, float(odometer_scale_sigma)
+        self.mounting_sigma = None
+        if mounting_sigma is not None and "nhc" in self.by_name:
+            sig = np.broadcast_to(np.asarray(mounting_sigma, dtype=float), (2,)).copy()
+            if not (np.isfinite(sig).all() and (sig > 0).all()):
+                raise field_error("nhc_mounting.sigma0", "pitch and yaw sigmas > 0 [rad]", mounting_sigma)
+            self.mounting_sigma = sig
         self.tukey = float(np.sqrt(chi2.ppf(gate_probability, 3)))
         self.node_sample = nearest_sample(imu.t_s, t_node_s)
         self.epochs = {}  # name -> (epoch indices inside the record, their nodes, their IMU samples)
@@ -122,18 +139,36 @@ class NodeAids:
         """Whether the graph carries the odometer scale variable."""
         return "odometer" in self.by_name
 
+    @property
+    def has_mounting(self) -> bool:
+        """Whether the graph carries the mounting variable."""
+        return self.mounting_sigma is not None
+
     # ---- variables
     def insert(self, vals: gtsam.Values, s: _State) -> None:
         if self.has_scale:
             vals.insert(_O(0), np.array([s.odometer_scale]))
+        if self.has_mounting:
+            vals.insert(_M(0), np.asarray(s.nhc_mounting, dtype=float))
 
     def extract(self, vals: gtsam.Values, s: _State) -> None:
         if self.has_scale:
             s.odometer_scale = float(vals.atVector(_O(0))[0])
+        if self.has_mounting:
+            s.nhc_mounting = np.array(vals.atVector(_M(0)))
 
     @property
     def unknowns(self) -> int:
-        return int(self.has_scale)
+        return int(self.has_scale) + 2 * int(self.has_mounting)
+
+    def states(self, s: _State, sigmas: dict) -> dict:
+        """The aids' own estimates (``odometer_scale``, ``nhc_mounting`` [rad]) and their ``sigma_`` entries."""
+        out = {}
+        if self.has_scale:
+            out["odometer_scale"] = s.odometer_scale
+        if self.has_mounting:
+            out["nhc_mounting"] = np.asarray(s.nhc_mounting, dtype=float).tolist()
+        return out | {f"sigma_{k}": v for k, v in sigmas.items()}
 
     # ---- factors
     def nonlinear(self) -> list:
@@ -209,7 +244,7 @@ class NodeAids:
     def _vehicle(self, s: _State, aid, nodes: np.ndarray, v_e: np.ndarray):
         """``v_v`` (m, 3) of the aid's point and its Jacobians: rotation (m, 3, 3), velocity (m, 3, 3), gyro bias (m, 3, 3)."""
         l = aid.lever_arm_b_m
-        C_vb = vehicle_rotation(aid.mounting_rpy_rad)
+        C_vb = vehicle_rotation(aid.mounting_rpy_rad, s.nhc_mounting if self.has_mounting else (0.0, 0.0))
         C = s.C[nodes]
         v_b = np.einsum("nji,nj->ni", C, v_e)
         v_v = (v_b + np.cross(self._rates(s, nodes, self.node_sample[nodes]), l)) @ C_vb.T
@@ -221,11 +256,19 @@ class NodeAids:
         nodes, count, _, _ = self._per_node("nhc")
         v_v, J_phi, J_v, J_g = self._vehicle(s, aid, nodes, s.v[nodes])
         W = np.sqrt(count)[:, None] / np.sqrt(np.diag(aid.R))[None]  # (m, 2)
-        J_b = np.zeros((len(nodes), 2, 6))
-        J_b[:, :, 3:] = J_g[:, _YZ]
-        return [_Linear([self.kX[nodes], self.kV[nodes], self.kB[nodes]],
-                        [W[:, :, None] * _pose(J_phi[:, _YZ]), W[:, :, None] * J_v[:, _YZ], W[:, :, None] * J_b],
-                        -W * v_v[:, _YZ])]  # fmt: skip
+        keys, A = [self.kX[nodes], self.kV[nodes]], [W[:, :, None] * _pose(J_phi[:, _YZ]), W[:, :, None] * J_v[:, _YZ]]
+        if aid.lever_arm_b_m.any() or not self.has_mounting:
+            J_b = np.zeros((len(nodes), 2, 6))
+            J_b[:, :, 3:] = J_g[:, _YZ]
+            keys, A = keys + [self.kB[nodes]], A + [W[:, :, None] * J_b]
+        out = []
+        if self.has_mounting:
+            J_l = _left_jacobian(-np.array([0.0, *s.nhc_mounting]))
+            J_m = (_skew(v_v) @ J_l)[:, _YZ][:, :, _YZ]
+            keys, A = keys + [np.full(len(nodes), _M(0), dtype=np.int64)], A + [W[:, :, None] * J_m]
+            sig = self.mounting_sigma
+            out.append(_Linear([np.array([_M(0)])], [np.diag(1.0 / sig)[None]], -np.asarray(s.nhc_mounting, dtype=float)[None] / sig))
+        return [_Linear(keys, A, -W * v_v[:, _YZ])] + out
 
     def _odometer(self, s: _State, accel: np.ndarray) -> list[_Linear]:
         aid = self.by_name["odometer"]
@@ -241,5 +284,8 @@ class NodeAids:
         return [meas, prior]
 
     def marginals(self, isam) -> dict:
-        """Sigmas of the aids' own variables from the converged ISAM2 (``odometer_scale``)."""
-        return {"odometer_scale": float(np.sqrt(isam.marginalCovariance(_O(0))[0, 0]))} if self.has_scale else {}
+        """Sigmas of the aids' own variables from the converged ISAM2 (``odometer_scale``, ``nhc_mounting`` [rad])."""
+        out = {"odometer_scale": float(np.sqrt(isam.marginalCovariance(_O(0))[0, 0]))} if self.has_scale else {}
+        if self.has_mounting:
+            out["nhc_mounting"] = np.sqrt(np.diag(isam.marginalCovariance(_M(0)))).tolist()
+        return out

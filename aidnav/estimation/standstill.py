@@ -16,6 +16,13 @@ given sigmas (an idling engine) raises ``T``, which the sigmas given to the dete
 the IMU's datasheet noise, have to cover. Stops are the runs of windows at rest lasting at
 least ``min_duration_s``; the first and last ``margin_s`` of each are dropped (the vehicle
 settles and starts).
+
+To an IMU alone a drive at constant velocity on a smooth road is a stop (a fixed specific
+force, no rotation). :func:`confirmed` cuts from the stops the times at which a speed sensor
+says the vehicle moves: an odometer speed or a GNSS velocity that is not zero at the
+chi-square gate of its own sigmas (probability 0.9999: 3.9 sigma for an odometer, 4.6 sigma
+of each axis for a GNSS velocity), each sample holding for half the sample spacing around it.
+Where no speed sample is near (a GNSS outage), the IMU's stop stands.
 """
 
 from __future__ import annotations
@@ -125,3 +132,49 @@ def epochs_in(stops: np.ndarray, t_s, interval_s: float) -> np.ndarray:
     t = np.asarray(t_s, dtype=float)
     e = np.concatenate(out) if out else np.zeros(0)
     return e[(e >= t[0]) & (e <= t[-1])]
+
+
+def confirmed(stops: np.ndarray, speeds, probability: float = 0.9999, min_duration_s: float = 0.0) -> np.ndarray:
+    """The parts of ``stops`` (k, 2) [s] that no speed sensor contradicts (see the module docstring).
+
+    Parameters
+    ----------
+    stops : (k, 2) ndarray
+        Start and end times [s] of the IMU's stops.
+    speeds : sequence of (t_s, v_mps, sigma_mps)
+        Speed records: epochs (m,) [s], increasing, velocities (m, d) [m/s] (an odometer's
+        speed, d = 1; a GNSS velocity, d = 3) and their sigmas (m, d) or (d,) [m/s].
+    probability : float
+        A sample says "moving" when ``sum((v / sigma)^2)`` exceeds the chi-square quantile of
+        this probability (d dof); it holds for half the sample spacing to either side.
+    min_duration_s : float
+        Shortest part kept [s].
+
+    Returns
+    -------
+    (j, 2) ndarray
+    """
+    if not (np.isfinite(probability) and 0.0 < probability < 1.0):
+        raise field_error("standstill.speed_gate_probability", "in (0, 1)", probability)
+    cuts = [np.zeros((0, 2))]
+    for t_s, v_mps, sigma_mps in speeds:
+        t = np.asarray(t_s, dtype=float)
+        if len(t) < 2:
+            continue
+        v = np.asarray(v_mps, dtype=float).reshape(len(t), -1)
+        d2 = np.sum((v / np.asarray(sigma_mps, dtype=float)) ** 2, axis=1)
+        moving = t[d2 > chi2.ppf(probability, v.shape[1])]
+        half = 0.5 * float(np.median(np.diff(t)))
+        cuts.append(np.stack([moving - half, moving + half], axis=1))
+    cut = np.concatenate(cuts)
+    cut = cut[np.argsort(cut[:, 0])]
+    out = []
+    for a, b in np.asarray(stops, dtype=float).reshape(-1, 2):
+        start = a
+        for c0, c1 in cut[(cut[:, 1] > a) & (cut[:, 0] < b)]:
+            if c0 - start >= min_duration_s and c0 > start:
+                out.append((start, c0))
+            start = max(start, c1)
+        if b - start >= min_duration_s and b > start:
+            out.append((start, b))
+    return np.array(out, dtype=float).reshape(-1, 2)

@@ -58,6 +58,10 @@ class StandstillConfig(StrictModel):
         Shortest stop [s]; time dropped at each end of a stop [s].
     interval_s : float
         Spacing of the ZUPT and ZARU epochs inside a stop [s].
+    speed_gate_probability : float
+        An odometer speed or a GNSS velocity outside the chi-square gate of this probability
+        about zero (its own sigmas) says the vehicle moves: the detector's stop is cut there
+        (:func:`aidnav.estimation.standstill.confirmed`).
     """
 
     sigma_f_mps2: float = Field(0.05, gt=0.0)
@@ -67,6 +71,7 @@ class StandstillConfig(StrictModel):
     min_duration_s: float = Field(2.0, ge=0.0)
     margin_s: float = Field(0.5, ge=0.0)
     interval_s: float = Field(0.5, gt=0.0)
+    speed_gate_probability: float = Field(0.9999, gt=0.0, lt=1.0)
 
 
 class ZuptConfig(StrictModel):
