@@ -216,13 +216,14 @@ def test_twenty_seed_nees_with_gnss_velocity_is_inside_the_chi_square_band():
 
 def vehicle_nees(seeds, duration_s: float, speed_mps: float, aids: str, *extra) -> tuple[list[float], dict]:
     """Mean NEES of the 9 navigation states of ekf-normal-gravity on a straight level track of
-    cruise-fixes at ``speed_mps`` (0: standing still), one value per seed, and the last summary.
-    The generator's track has no sideslip and no vertical velocity in the body axes, so the
-    NHC holds exactly; standing still, the ZUPT and ZARU do."""
+    cruise-fixes at ``speed_mps`` (0: standing still), one value per seed, and the last summary
+    with ``nees_pos_att`` and ``nees_vel``: the NEES of position and attitude (6 dof) and of
+    velocity (3 dof), one per seed. The generator's track has no sideslip and no vertical
+    velocity in the body axes, so the NHC holds exactly; standing still, the ZUPT and ZARU do."""
     from aidnav.io.scenario import load_scenario
-    from aidnav.pipeline import build_truth, rngs, run_ekf_estimator, simulate_sensors
+    from aidnav.pipeline import build_truth, rngs, run_ekf_estimator, score, simulate_sensors
 
-    out, truth, figures = [], None, {}
+    out, truth, figures, blocks = [], None, {}, {"nees_pos_att": [], "nees_vel": []}
     for seed in seeds:
         cfg = load_scenario(
             "scenarios/cruise-fixes.toml",
@@ -232,10 +233,14 @@ def vehicle_nees(seeds, duration_s: float, speed_mps: float, aids: str, *extra) 
         )  # fmt: skip
         truth = build_truth(cfg) if truth is None else truth
         data = simulate_sensors(cfg, truth)
-        arrays, figures, _ = run_ekf_estimator(cfg.estimators["ekf-normal-gravity"], cfg, truth, data, rngs(seed)["init"].standard_normal(9))
+        arrays, figures, run = run_ekf_estimator(cfg.estimators["ekf-normal-gravity"], cfg, truth, data, rngs(seed)["init"].standard_normal(9))
         out.append(float(np.mean(arrays["nees"])))
-        figures = {**figures, "x_hat_end": arrays["x_hat"][-1].tolist(), "sigma_x_end": arrays["sigma_x"][-1].tolist()}
-    return out, figures
+        sc = score(data, run.result.trajectory, run.result.k)
+        e, P = sc.e_nav, run.result.P_nav[sc.sel]
+        for key, idx in (("nees_pos_att", np.r_[0:3, 6:9]), ("nees_vel", np.arange(3, 6))):
+            blocks[key].append(float(np.mean(np.einsum("ni,nij,nj->n", e[:, idx], np.linalg.inv(P[:, idx][:, :, idx]), e[:, idx]))))
+        figures = {**figures, "x_hat_end": arrays["x_hat"][-1].tolist(), "sigma_x_end": arrays["sigma_x"][-1].tolist(), "config": cfg}
+    return out, figures | blocks
 
 
 def test_zupt_and_zaru_standing_still_are_consistent_and_find_the_whole_stop():
@@ -267,15 +272,50 @@ def test_twenty_seed_nees_with_nhc():
     assert lo <= np.mean(values) <= hi
 
 
+def exact_zupt_nees(vrw_mps_per_sqrt_s: float, sigma_mps: float, interval_s: float, step_s: float) -> float:
+    """Expected NEES of one velocity axis of a filter whose ZUPTs of sigma ``sigma_mps`` every
+    ``interval_s`` measure a velocity that is exactly zero, scored every ``step_s`` after the
+    updates: a random walk of the accelerometer's white noise, the filter's variance ``P`` and
+    the true error's ``S`` (``S = (1 - K)^2 S``, no measurement noise), steady state."""
+    q, r = vrw_mps_per_sqrt_s**2, sigma_mps**2
+    P = S = r
+    ratios = []
+    for cycle in range(4000):
+        for j in range(int(round(interval_s / step_s))):
+            P, S = P + q * step_s, S + q * step_s
+            if j == int(round(interval_s / step_s)) - 1:
+                K = P / (P + r)
+                P, S = (1.0 - K) * P, (1.0 - K) ** 2 * S
+            if cycle >= 2000:
+                ratios.append(S / P)
+    return float(np.mean(ratios))
+
+
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="standing still with ZUPT and ZARU the filter is conservative: mean NEES 6.85 "
-                   "against the band (7.24, 10.95); unchanged with ZUPT/ZARU sigmas 10x and 50x smaller, cause not found")  # fmt: skip
 def test_twenty_seed_nees_with_zupt_zaru_standing_still():
+    """Standing still the truth's velocity is exactly zero, so a ZUPT is an exact measurement;
+    the filter takes it with the R of a real vehicle's creep (0.01 m/s) and is conservative in
+    velocity only: over 20 seeds the position and attitude NEES (6 dof) is in its band while
+    the velocity NEES is 0.93 of 3 (mean of the nine 6.90, below the band (7.24, 10.95)). With
+    a ZUPT sigma of 1e-4 m/s, below the accelerometer noise's growth between two ZUPTs
+    (7e-4 m/s in 0.5 s), the velocity NEES is what the exact measurement predicts (0.76 per
+    axis: 0 just after each update, 1 between them) and the nine states' NEES is in the band."""
     from aidnav.analysis.consistency import chi2_band
 
+    sigma = 1e-4
+    nine, figures = vehicle_nees(range(621, 641), 300.0, 0.0, '["zupt", "zaru"]', f"estimators.ekf-normal-gravity.zupt.sigma_mps={sigma}",
+                                 "sensors.fixes.enabled=false", "sensors.baro.enabled=false")  # fmt: skip
+    six, vel, cfg = figures["nees_pos_att"], figures["nees_vel"], figures["config"]
+    est = cfg.estimators["ekf-normal-gravity"]
+    g = 9.80665
+    predicted = 3 * exact_zupt_nees(cfg.sensors.imu.accel_vrw_ug_per_sqrt_hz * 1e-6 * g, sigma, est.standstill.interval_s, est.covariance_step_s)
+    print(f"NEES over 20 seeds: nine states {np.mean(nine):.3g}, position and attitude {np.mean(six):.3g}, "
+          f"velocity {np.mean(vel):.3g} (exact-measurement prediction {predicted:.3g})")  # fmt: skip
+    lo6, hi6 = chi2_band(6, 20, 0.95)
+    assert lo6 <= np.mean(six) <= hi6
+    assert np.mean(vel) == pytest.approx(predicted, rel=0.1)
     lo, hi = chi2_band(9, 20, 0.95)
-    values, _ = vehicle_nees(range(621, 641), 300.0, 0.0, '["zupt", "zaru"]', "sensors.fixes.enabled=false", "sensors.baro.enabled=false")
-    assert lo <= np.mean(values) <= hi
+    assert lo <= np.mean(nine) <= hi
 
 
 def test_glrt_finds_the_stops_of_the_ground_vehicle_drive():
@@ -364,3 +404,16 @@ def test_odometer_from_a_scenario_estimates_its_scale_factor_consistently():
     assert lo <= np.mean(values) <= hi
     k = figures["states"].index("odometer_scale.s")
     assert abs(figures["x_hat_end"][k] - 0.01) < 3 * figures["sigma_x_end"][k]
+
+
+@pytest.mark.slow
+def test_twenty_seed_nees_with_the_odometer():
+    """20 seeds of the straight track with a fix every 30 s, the NHC and a 1 % odometer scale
+    factor: the NEES of the nine navigation states is inside the 95 % chi-square band."""
+    from aidnav.analysis.consistency import chi2_band
+
+    values, figures = vehicle_nees(range(821, 841), 300.0, 15.0, '["fixes", "nhc", "odometer"]', *ODOMETER_SENSOR)
+    print(f"NEES over 20 seeds: nine states {np.mean(values):.3g}, position and attitude {np.mean(figures['nees_pos_att']):.3g}, "
+          f"velocity {np.mean(figures['nees_vel']):.3g}")  # fmt: skip
+    lo, hi = chi2_band(9, 20, 0.95)
+    assert lo <= np.mean(values) <= hi

@@ -41,6 +41,12 @@ def _check(obj, name: str, ok, expected: str) -> None:
     object.__setattr__(obj, name, value)
 
 
+def _check_ramps(obj) -> None:
+    """A segment with a ramp in and a ramp out: ``transition_s > 0`` and ``duration_s >= 2 transition_s``."""
+    _check(obj, "transition_s", _positive, "> 0 s")
+    _check(obj, "duration_s", lambda x: x >= 2.0 * obj.transition_s, f">= 2 * transition_s = {2.0 * obj.transition_s!r} s")
+
+
 def _positive(x: float) -> bool:
     return x > 0.0
 
@@ -146,8 +152,7 @@ class Climb:
     transition_s: float = 10.0
 
     def __post_init__(self):
-        _check(self, "transition_s", _positive, "> 0 s")
-        _check(self, "duration_s", lambda x: x >= 2.0 * self.transition_s, f">= 2 * transition_s = {2.0 * self.transition_s!r} s")
+        _check_ramps(self)
         _check(self, "rate_mps", _any, "a finite vertical speed [m/s]")
 
 
@@ -221,8 +226,7 @@ class Grade:
     transition_s: float = 5.0
 
     def __post_init__(self):
-        _check(self, "transition_s", _positive, "> 0 s")
-        _check(self, "duration_s", lambda x: x >= 2.0 * self.transition_s, f">= 2 * transition_s = {2.0 * self.transition_s!r} s")
+        _check_ramps(self)
         _check(self, "grade", lambda x: abs(x) < 1.0, "a grade (rise over run) in (-1, 1)")
 
 
