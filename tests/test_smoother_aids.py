@@ -187,10 +187,11 @@ VEHICLE_AIDS = '["baro", "fixes", "zupt", "zaru", "nhc"]'
 GAPS_S = ((120.0, 135.0), (280.0, 310.0), (345.0, 405.0))  # the scenario's fix outages
 
 
-def ground_runs(seed: int, aid_lists, extra=(), modelled: bool = True):
+def ground_runs(seed: int, aid_lists, extra=(), modelled: bool = True, mounting_sigma=None):
     """Smoother runs on the ground-vehicle drive, one per ``aids`` list, from a start prior drawn
     about the truth and an initial trajectory metres off; the truth at the IMU samples. ``modelled``:
-    the IMU errors the smoother does not estimate switched off."""
+    the IMU errors the smoother does not estimate switched off; ``mounting_sigma`` [rad]: a
+    mounting variable."""
     from aidnav.estimation.smoother import ImuNoise, SmootherParams, StatePrior, smooth
     from aidnav.gravity import NormalField
     from aidnav.io.scenario import load_scenario
@@ -213,13 +214,14 @@ def ground_runs(seed: int, aid_lists, extra=(), modelled: bool = True):
     init = Trajectory(ref.t_s, ref.r_e + (r0 - ref.r_e[0]), ref.v_e, ref.C_eb)
     noise = ImuNoise.from_imu_params(imu_params(cfg.sensors.imu))
     params = SmootherParams(noise, [prior], gravity_field=NormalField(), gravity_sigma_mps2=1e-6, baro_noise_m=cfg.sensors.baro.noise_m,
-                            baro_bias_sigma_m=max(cfg.sensors.baro.bias_sigma_m, abs(cfg.sensors.baro.bias_m)), baro_bias_tau_s=cfg.sensors.baro.bias_tau_s)  # fmt: skip
+                            baro_bias_sigma_m=max(cfg.sensors.baro.bias_sigma_m, abs(cfg.sensors.baro.bias_m)), baro_bias_tau_s=cfg.sensors.baro.bias_tau_s,
+                            nhc_mounting_sigma=mounting_sigma)  # fmt: skip
     out = []
     for i in range(len(aid_lists)):
         est = cfg.estimators[f"s{i}"]
         aids, _ = vehicle_aids(est, data)
         out.append(smooth(data.imu, init, data.fixes if "fixes" in est.aids else None, data.baro, params=params, aids=aids))
-    return out, ref
+    return out, ref if mounting_sigma is None else (ref, data.errors)
 
 
 def horizontal_errors(res, ref) -> np.ndarray:
@@ -247,6 +249,22 @@ def test_vehicle_aids_beat_the_fixes_alone_in_the_outages():
     k, sigma = odo.aid_states["odometer_scale"], odo.aid_states["sigma_odometer_scale"]
     print(f"odometer scale factor {k:.5f} +- {sigma:.5f} (true 0.005)")
     assert abs(k - 0.005) < 3 * sigma < 0.002
+
+
+def test_the_smoother_estimates_the_nhc_mounting():
+    """The first 200 s of the ground-vehicle drive (a stop, two corners, a hill and a 15 s outage),
+    the IMU 0.5 deg off the vehicle axes (the MEMS preset's mounting misalignment): the mounting
+    variable's pitch and yaw are the misalignment's ``(m_Y, m_Z)`` within 3 sigma (the sensor
+    axes are ``C_cb = Exp(m)`` from the body's, so the vehicle sees them through
+    ``Exp(-m) = Exp(-(0, x_m))`` to first order in the roll), a sigma well below the prior's 1 deg."""
+    sigma = np.radians(1.0)
+    (res,), (ref, errors) = ground_runs(13, [VEHICLE_AIDS], ["scenario.duration_s=200", "sensors.imu.mounting_misalignment_arcsec=1800"],
+                                        mounting_sigma=sigma)  # fmt: skip
+    true = np.asarray(errors["imu"].mounting_misalignment_rad)[1:]
+    est, sig = np.array(res.aid_states["nhc_mounting"]), np.array(res.aid_states["sigma_nhc_mounting"])
+    print(f"mounting pitch, yaw {np.degrees(est).round(3)} +- {np.degrees(sig).round(3)} deg, true {np.degrees(true).round(3)} deg")
+    assert (np.abs(est - true) < 3 * sig).all() and (sig < 0.2 * sigma).all()
+    assert np.abs(true).max() > 5 * sig.max()  # a misalignment the estimate resolves
 
 
 def ground_nees(seeds, aids: str = VEHICLE_AIDS, extra=()) -> list[float]:

@@ -215,8 +215,8 @@ def test_twenty_seed_nees_with_gnss_velocity_is_inside_the_chi_square_band():
 
 
 def vehicle_nees(seeds, duration_s: float, speed_mps: float, aids: str, *extra) -> tuple[list[float], dict]:
-    """Mean NEES of the 9 navigation states of ekf-normal-gravity on a straight level track of
-    cruise-fixes at ``speed_mps`` (0: standing still), one value per seed, and the last summary
+    """Mean NEES of the 9 navigation states of ekf-normal-gravity over every node on a straight level
+    track of cruise-fixes at ``speed_mps`` (0: standing still), one value per seed, and the last summary
     with ``nees_pos_att`` and ``nees_vel``: the NEES of position and attitude (6 dof) and of
     velocity (3 dof), one per seed. The generator's track has no sideslip and no vertical
     velocity in the body axes, so the NHC holds exactly; standing still, the ZUPT and ZARU do."""
@@ -234,7 +234,7 @@ def vehicle_nees(seeds, duration_s: float, speed_mps: float, aids: str, *extra) 
         truth = build_truth(cfg) if truth is None else truth
         data = simulate_sensors(cfg, truth)
         arrays, figures, run = run_ekf_estimator(cfg.estimators["ekf-normal-gravity"], cfg, truth, data, rngs(seed)["init"].standard_normal(9))
-        out.append(float(np.mean(arrays["nees"])))
+        out.append(float(figures["nees_mean"]))  # every node (the 1 Hz arrays fall on update instants)
         sc = score(data, run.result.trajectory, run.result.k)
         e, P = sc.e_nav, run.result.P_nav[sc.sel]
         for key, idx in (("nees_pos_att", np.r_[0:3, 6:9]), ("nees_vel", np.arange(3, 6))):
@@ -299,7 +299,9 @@ def test_twenty_seed_nees_with_zupt_zaru_standing_still():
     the velocity NEES is 0.93 of 3 (mean of the nine 6.90, below the band (7.24, 10.95)). With
     a ZUPT sigma of 1e-4 m/s, below the accelerometer noise's growth between two ZUPTs
     (7e-4 m/s in 0.5 s), the velocity NEES is what the exact measurement predicts (0.76 per
-    axis: 0 just after each update, 1 between them) and the nine states' NEES is in the band."""
+    axis: 0 just after each update, 1 between them) and the nine states' NEES is in the band.
+    Every node counts: the 1 Hz arrays sample the instants just after an update, where the
+    exact measurement leaves no velocity error (their mean of the nine is 5.98)."""
     from aidnav.analysis.consistency import chi2_band
 
     sigma = 1e-4
