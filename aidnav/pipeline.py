@@ -31,12 +31,13 @@ from aidnav.progress import progress
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, Motion, PositionFixes, Trajectory, WheelSpeeds, nearest_sample
 from aidnav.sensors.baro import corrupt_baro
 from aidnav.sensors.clock import sample_times
-from aidnav.sensors.fixes import simulate_fixes, simulate_gnss_velocity
+from aidnav.sensors.fixes import fix_times, simulate_fixes, simulate_gnss_velocity
 from aidnav.sensors.gradiometer import corrupt_gradients
 from aidnav.sensors.ideal import ideal_baro, ideal_gradients, ideal_imu
-from aidnav.sensors.imu import corrupt_imu, imu_params
+from aidnav.sensors.imu import ImuErrorStream, check_imu_rate, imu_params
 from aidnav.sensors.odometer import simulate_odometer
 from aidnav.truth import Accelerate, Climb, Grade, Level, RoadTurn, Start, Static, TabulatedMotion, Turn, build_profile, read_motion_file
+from aidnav.truth.sampled import CHUNK_SAMPLES, SampledMotion
 from aidnav.units import ARCSEC, DEG, EOTVOS, MGAL
 
 STREAMS = ("clock", "imu", "gradiometer", "baro", "fixes", "init", "map", "field", "known_gravity", "gnss_velocity", "odometer")
@@ -228,9 +229,22 @@ def _sampled(truth: Truth, clock_cfg, rate_hz: float, duration_s: float, rng) ->
     return times.t_tag_s, truth.profile.motion(times.t_true_s)
 
 
-BYTES_PER_IMU_SAMPLE = 8 * 40
-"""A lower bound of the memory one IMU sample holds in stage 2 [B]: its record (7 floats), the
-truth at its instant (position, velocity, attitude and rates, about 30) and its time tags."""
+BYTES_PER_IMU_SAMPLE = 8 * 15
+"""Memory one IMU sample holds for the whole run [B]: its record (7 floats), the realised IMU
+biases (6) and its two time tags. The truth and the ideal and error series are evaluated in
+chunks of :data:`~aidnav.truth.sampled.CHUNK_SAMPLES` (about 0.2 GB, whatever the duration)."""
+BYTES_PER_CHUNK_SAMPLE = 8 * 70
+"""Working memory of one sample of a chunk [B]: its motion (25 floats), ideal outputs and error series."""
+
+
+def _kept_node_bytes(est_cfg, sensors, rts: bool) -> float:
+    """Memory of one node of an EKF whose whole result is kept [B] (its record, about twice over
+    while it is joined) and, for an RTS pass, of its smoothing record (about ``n^2 / 3`` floats
+    a node at 1 Hz measurements, :mod:`aidnav.estimation.smoothing_record`)."""
+    from aidnav.estimation.ekf import settings_from_config
+
+    n = settings_from_config(est_cfg, sensors).layout.size
+    return 2 * 8 * (15 + 81 + 2 * n) + 1000 + (8 * n * n / 3 if rts else 0.0)
 
 
 def _installed_memory_b() -> float:
@@ -241,23 +255,64 @@ def _installed_memory_b() -> float:
         return math.inf
 
 
+def memory_need_b(cfg) -> float:
+    """A lower bound of the memory a simulated run holds [B]: its IMU record and one chunk of
+    the sensor stage (:data:`BYTES_PER_IMU_SAMPLE`, :data:`BYTES_PER_CHUNK_SAMPLE`), and the
+    whole node record of every EKF a later estimator needs (the filter of an RTS pass, with
+    its smoothing record; a smoother's start); any other EKF is scored as it goes and keeps
+    only its decimated arrays."""
+    duration_s = cfg.scenario.duration_s
+    n = duration_s * cfg.sensors.imu.rate_hz
+    need_b = n * BYTES_PER_IMU_SAMPLE + min(n, CHUNK_SAMPLES) * BYTES_PER_CHUNK_SAMPLE
+    smoothed = {e.filter for e in cfg.estimators.values() if e.kind == "rts"}
+    needed = smoothed | {e.init for e in cfg.estimators.values() if e.kind == "smoother"}
+    for name in needed:
+        est_cfg = cfg.estimators[name]
+        need_b += duration_s / est_cfg.covariance_step_s * _kept_node_bytes(est_cfg, cfg.sensors, name in smoothed)
+    return need_b
+
+
 def check_memory(cfg) -> None:
-    """Refuse, before any allocation, a scenario whose IMU record cannot fit in memory.
+    """Refuse, before any allocation, a scenario whose records cannot fit in memory (:func:`memory_need_b`).
 
     Raises
     ------
     ConfigError
-        ``scenario.duration_s`` at ``sensors.imu.rate_hz`` needs more than the installed memory.
+        ``scenario.duration_s`` needs more than the installed memory.
     """
     n = cfg.scenario.duration_s * cfg.sensors.imu.rate_hz
-    need_b, have_b = n * BYTES_PER_IMU_SAMPLE, _installed_memory_b()
+    need_b, have_b = memory_need_b(cfg), _installed_memory_b()
     if need_b > have_b:
         raise field_error(
             "scenario.duration_s",
-            f"a duration whose {n:.3g} IMU samples at {cfg.sensors.imu.rate_hz:g} Hz fit in memory "
+            f"a duration whose {n:.3g} IMU samples at {cfg.sensors.imu.rate_hz:g} Hz (and the node record of "
+            f"every EKF an RTS pass or a smoother needs) fit in memory "
             f"(they need at least {need_b / 2**30:.3g} GiB, the machine has {have_b / 2**30:.3g} GiB)",
             cfg.scenario.duration_s,
         )
+
+
+def simulate_imu(truth: Truth, times, params, rng, chunk: int | None = None) -> tuple[ImuSamples, object]:
+    """The IMU record, ``chunk`` samples at a time (:data:`~aidnav.truth.sampled.CHUNK_SAMPLES` by default): the truth at the true sampling instants
+    ``times.t_true_s``, its ideal outputs, corrupted by the error model
+    (:class:`aidnav.sensors.imu.ImuErrorStream`, whose processes and random draws go on from
+    chunk to chunk: any ``chunk`` gives the same record bit for bit), tagged ``times.t_tag_s``.
+
+    Returns
+    -------
+    imu : ImuSamples
+    errors : aidnav.sensors.imu.ImuErrors
+    """
+    t_tag, t_true = times.t_tag_s, times.t_true_s
+    check_imu_rate(t_tag, params)
+    n, chunk = len(t_tag), chunk or CHUNK_SAMPLES
+    stream = ImuErrorStream(params, rng, n)
+    f_b, omega_ib_b = np.empty((n, 3)), np.empty((n, 3))
+    for a in range(0, n, chunk):
+        k = slice(a, min(a + chunk, n))
+        ideal = ideal_imu(truth.profile.motion(t_true[k]), truth.field)
+        f_b[k], omega_ib_b[k] = stream.corrupt(ideal.f_b, ideal.omega_ib_b)
+    return ImuSamples(t_tag, f_b, omega_ib_b), stream.errors(t_tag)
 
 
 def simulate_sensors(cfg, truth: Truth) -> SensorData:
@@ -276,11 +331,10 @@ def simulate_sensors(cfg, truth: Truth) -> SensorData:
     rng = rngs(cfg.scenario.seed)
     s = cfg.sensors
     duration = cfg.scenario.duration_s
-    t_imu, motion = _sampled(truth, s.clock, s.imu.rate_hz, duration, rng["clock"])
-    ideal = ideal_imu(motion, truth.field)
-    imu, imu_errors = corrupt_imu(ImuSamples(t_imu, ideal.f_b, ideal.omega_ib_b), imu_params(s.imu), rng["imu"])
+    times = sample_times(0.0, duration, s.imu.rate_hz, s.clock, rng["clock"])
+    imu, imu_errors = simulate_imu(truth, times, imu_params(s.imu), rng["imu"])
     errors = {"imu": imu_errors}
-    truth_at_imu = truth.profile.motion(t_imu) if s.clock.enabled else motion
+    truth_at_imu = SampledMotion(truth.profile, imu.t_s)
     gradiometer = baro = fixes = None
     if s.gradiometer.enabled:
         t_g, motion_g = _sampled(truth, s.clock, s.gradiometer.rate_hz, duration, rng["clock"])
@@ -296,9 +350,11 @@ def simulate_sensors(cfg, truth: Truth) -> SensorData:
         baro, errors["baro"] = corrupt_baro(BaroSamples(t_b, ideal_baro(motion_b).h_m), s.baro, rng["baro"])
     velocity = None
     if s.fixes.enabled:
-        fixes, errors["fix_outliers"] = simulate_fixes(truth_at_imu, s.fixes, rng["fixes"])
+        span_s = (float(imu.t_s[0]), float(imu.t_s[-1]))
+        around = truth_at_imu.around(fix_times(*span_s, s.fixes))
+        fixes, errors["fix_outliers"] = simulate_fixes(around, s.fixes, rng["fixes"], span_s)
         if any(s.fixes.velocity_sigma_mps):
-            velocity = simulate_gnss_velocity(truth_at_imu, fixes.t_s, s.fixes.velocity_sigma_mps, rng["gnss_velocity"])
+            velocity = simulate_gnss_velocity(around, fixes.t_s, s.fixes.velocity_sigma_mps, rng["gnss_velocity"])
     odometer = simulate_odometer(truth_at_imu, s.odometer, rng["odometer"]) if s.odometer.enabled else None
     return SensorData(imu, gradiometer, baro, fixes, truth_at_imu, errors, gnss_velocity=velocity, odometer=odometer)
 
@@ -317,14 +373,19 @@ def gravity_source(est_cfg, truth: Truth, data: SensorData, r0_e: np.ndarray | N
     """
     if truth is None:  # recorded data: the schema allows only normal gravity
         return make_gravity_source(est_cfg.gravity)
-    r0 = data.truth_at_imu.r_e[:1] if r0_e is None else np.reshape(r0_e, (1, 3))
+    r0 = data.truth_at_imu.take(slice(0, 1)).r_e if r0_e is None else np.reshape(r0_e, (1, 3))
     gamma0_e = truth.field.gravitation(r0)[0] if est_cfg.gravity == "gradiometer" else None
     return make_gravity_source(est_cfg.gravity, field=truth.field, samples=data.gradiometer, gamma0_e=gamma0_e, rule=est_cfg.gradient_rule)
 
 
+def decimation_step(rate_hz: float, t_s: np.ndarray) -> int:
+    """The sample step that keeps about ``rate_hz`` samples per second of the times ``t_s`` (their median interval)."""
+    return max(1, int(round(1.0 / (rate_hz * np.median(np.diff(t_s)))))) if len(t_s) > 1 else 1
+
+
 def decimate(n: int, rate_hz: float, t_s: np.ndarray) -> np.ndarray:
     """Indices of about ``rate_hz`` samples per second, always including the last one."""
-    step = max(1, int(round(1.0 / (rate_hz * np.median(np.diff(t_s)))))) if n > 1 else 1
+    step = decimation_step(rate_hz, t_s) if n > 1 else 1
     idx = np.arange(0, n, step)
     return idx if idx[-1] == n - 1 else np.append(idx, n - 1)
 
@@ -366,15 +427,16 @@ class Scored:
     e_nav: np.ndarray
 
 
-def score(data: SensorData, est: Trajectory, k: np.ndarray) -> Scored | None:
-    """Errors of the estimate ``est`` at the IMU samples ``k`` (None without truth or reference).
+def score(data: SensorData, est: Trajectory, k: np.ndarray, wander_start=None) -> Scored | None:
+    """Errors of the estimate ``est`` at the IMU samples ``k`` (None without truth or reference),
+    the wander frame going on from ``wander_start`` (a previous part's ``wander_end``).
 
     Against a reference track the estimated point is carried to the reference point,
     ``r_hat + C_hat_eb l_b`` (the track's lever arm ``l_b``).
     """
     if not data.recorded:
         ref_n = data.truth_at_imu.take(k)
-        err = nav_errors(est, ref_n)
+        err = nav_errors(est, ref_n, wander_start)
         psi_e = -frames.dcm_to_rotvec(est.C_eb @ np.swapaxes(ref_n.C_eb, 1, 2))
         return Scored(np.arange(len(k)), err, np.hstack([est.r_e - ref_n.r_e, est.v_e - ref_n.v_e, psi_e]))
     ref = data.reference
@@ -384,7 +446,7 @@ def score(data: SensorData, est: Trajectory, k: np.ndarray) -> Scored | None:
     sel = np.flatnonzero(ref.k[j] == k)
     j = j[sel]
     r_point_e = est.r_e[sel] + est.C_eb[sel] @ ref.lever_arm_b_m
-    err = track_errors(ref.t_s[j], r_point_e, est.v_e[sel], ref.r_e[j], ref.v_e[j])
+    err = track_errors(ref.t_s[j], r_point_e, est.v_e[sel], ref.r_e[j], ref.v_e[j], wander_start)
     return Scored(sel, err, r_point_e - ref.r_e[j])
 
 
@@ -407,16 +469,16 @@ def _sigma_summary(sigma_r_n_m: np.ndarray) -> dict[str, float]:
     }
 
 
-def _scored_nodes(data: SensorData, est: Trajectory, k: np.ndarray) -> tuple[Scored | None, np.ndarray]:
+def _scored_nodes(data: SensorData, est: Trajectory, k: np.ndarray, wander_start=None) -> tuple[Scored | None, np.ndarray]:
     """:func:`score` and the nodes kept in the arrays: those the reference covers (all without one)."""
-    sc = score(data, est, k)
+    sc = score(data, est, k, wander_start)
     return sc, (sc.sel if sc is not None else np.arange(len(est)))
 
 
 def run_ins_estimator(est_cfg, cfg, truth: Truth, data: SensorData) -> tuple[dict, dict]:
     """Free inertial navigation from the known initial state (the truth's, or the alignment's);
     returns (arrays, summary figures)."""
-    initial = data.initial if data.recorded else initial_state(data.truth_at_imu)
+    initial = data.initial if data.recorded else initial_state(data.truth_at_imu.take(slice(0, 1)))
     t0 = time.perf_counter()
     est = mechanize(data.imu, initial, gravity_source(est_cfg, truth, data))
     wall = time.perf_counter() - t0
@@ -518,69 +580,129 @@ def _sigma_ned(C_en: np.ndarray, P_e: np.ndarray) -> np.ndarray:
     return np.sqrt(np.maximum(np.einsum("nii->ni", P_n), 0.0))
 
 
-def score_filter(res, cfg, data: SensorData, wall_s: float, innovation_arrays: bool = True) -> tuple[dict, dict]:
-    """Arrays and summary figures of a filter or RTS result (:class:`aidnav.estimation.ekf.EkfResult`).
+class FilterScore:
+    """Arrays and summary figures of a filter or RTS result (:class:`aidnav.estimation.ekf.EkfResult`),
+    built part by part as the filter hands its nodes on (the whole result is one part).
 
     Sigmas and the NIS of every measurement; errors and the NEES (:func:`score`: of the nine
     navigation states against the truth, of the position against a reference track)
-    when the run has either. Without ``innovation_arrays`` the innovations stay out of the
-    arrays (an RTS result: they are its filter's, saved with the filter).
+    when the run has either. The arrays keep the nodes at ``output.decimate_hz``
+    (:func:`decimate` over the whole run, its step set by the first part's node times); the
+    summary figures are over every node. Without ``innovation_arrays`` the innovations stay
+    out of the arrays (an RTS result: they are its filter's, saved with the filter).
     """
-    from aidnav.estimation.aids import AID_CODES
 
-    sc, keep = _scored_nodes(data, res.trajectory, res.k)
-    est, P_nav = res.trajectory.take(keep), res.P_nav[keep]
-    C_en = frames.C_en_at(est.r_e)
-    sig_r, sig_v, sig_psi = (_sigma_ned(C_en, P_nav[:, b, b]) for b in (slice(0, 3), slice(3, 6), slice(6, 9)))
-    idx = decimate(len(est), cfg.output.decimate_hz, est.t_s)
-    inn = res.innovations
-    arrays = dict(
-        **_trajectory_arrays(est, sc.err if sc is not None else None, idx),
-        sigma_r_n_m=sig_r[idx], sigma_h_m=sig_r[idx, 2], sigma_v_n_mps=sig_v[idx], sigma_psi_n_rad=sig_psi[idx],
-        x_hat=res.estimate[keep][idx], sigma_x=res.sigma[keep][idx],
-    )  # fmt: skip
-    if innovation_arrays:
-        arrays.update(
-            innov_t_s=inn.t_s, innov_aid=inn.aid, innov_dim=inn.dim, innovation=inn.innovation,
-            innov_sigma=inn.sigma, nis=inn.nis, nis_threshold=inn.threshold, accepted=inn.accepted,
+    def __init__(self, cfg, data: SensorData, innovation_arrays: bool = True):
+        self.cfg, self.data, self.innovation_arrays = cfg, data, innovation_arrays
+        self.step = None
+        self.seen = 0  # scored nodes so far
+        self.rows: list[dict] = []  # the kept rows of each part
+        self.last: dict | None = None  # the last scored node (always kept)
+        self.sums: dict[str, float] = {}
+        self.maxima: dict[str, float] = {}
+        self.final: dict[str, float] = {}
+        self.innovations, self.labels, self.aids, self.nees_dof = [], (), (), 0
+        self.wander = None  # where the wander frame goes on from (the last part's end)
+
+    def add(self, res) -> FilterScore:
+        """Score one part (consecutive nodes and their measurements)."""
+        self.innovations.append(res.innovations)
+        self.labels, self.aids = res.labels, res.aids
+        sc, keep = _scored_nodes(self.data, res.trajectory, res.k, self.wander)
+        if not len(keep):
+            return self
+        if sc is not None:
+            self.wander = sc.err.wander_end
+        est, P_nav = res.trajectory.take(keep), res.P_nav[keep]
+        C_en = frames.C_en_at(est.r_e)
+        sig_r, sig_v, sig_psi = (_sigma_ned(C_en, P_nav[:, b, b]) for b in (slice(0, 3), slice(3, 6), slice(6, 9)))
+        if self.step is None:
+            self.step = decimation_step(self.cfg.output.decimate_hz, est.t_s)
+        rows = dict(
+            **_trajectory_arrays(est, sc.err if sc is not None else None, slice(None)),
+            sigma_r_n_m=sig_r, sigma_h_m=sig_r[:, 2], sigma_v_n_mps=sig_v, sigma_psi_n_rad=sig_psi,
+            x_hat=res.estimate[keep], sigma_x=res.sigma[keep],
         )  # fmt: skip
-    names = {code: kind for kind, code in AID_CODES.items()}
-    rejected = np.flatnonzero(~inn.accepted)
-    figures = {"wall_s": wall_s, **_sigma_summary(sig_r)}
-    if sc is not None:
-        d = sc.e_nav.shape[1]
-        nees_k = nees(sc.e_nav, P_nav[:, :d, :d])
-        arrays["nees"] = nees_k[idx]
-        figures.update(error_summary(sc.err), nees_mean=float(nees_k.mean()), nees_dof=d)
-    figures |= {
-        "nis_mean": float(inn.nis.mean()) if len(inn.nis) else 0.0,
-        "measurements": {kind: int(np.sum(inn.aid == AID_CODES[kind])) for kind in res.aids},
-        "rejected": {kind: int(np.sum(~inn.accepted & (inn.aid == AID_CODES[kind]))) for kind in res.aids},
-        "reopened": {kind: int(np.sum(inn.reopened & (inn.aid == AID_CODES[kind]))) for kind in res.aids},
-        "rejected_list": [
-            {"t_s": float(inn.t_s[j]), "aid": names[int(inn.aid[j])], "nis": float(inn.nis[j]), "threshold": float(inn.threshold[j])}
-            for j in rejected[:MAX_REPORTED_REJECTIONS]
-        ],
-        "states": list(res.labels),
-    }
-    return arrays, figures
+        stats = {"hpos_sigma": np.hypot(sig_r[:, 0], sig_r[:, 1]), "h_sigma": sig_r[:, 2]}
+        if sc is not None:
+            d = sc.e_nav.shape[1]
+            rows["nees"] = nees(sc.e_nav, P_nav[:, :d, :d])
+            self.nees_dof = d
+            stats.update(pos=np.linalg.norm(sc.err.dr_n_m, axis=1), hpos=np.linalg.norm(sc.err.dr_n_m[:, :2], axis=1), h=np.abs(sc.err.dh_m),
+                         nees=rows["nees"])  # fmt: skip
+        for name, x in stats.items():
+            sq = name in ("pos", "hpos", "h")
+            self.sums[name] = self.sums.get(name, 0.0) + float(np.sum(np.square(x) if sq else x))
+            self.maxima[name] = max(self.maxima.get(name, -np.inf), float(x.max()))
+            self.final[name] = float(x[-1])
+        sel = np.flatnonzero((self.seen + np.arange(len(est))) % self.step == 0)
+        self.rows.append({name: a[sel] for name, a in rows.items()})
+        self.last = None if (self.seen + len(est) - 1) % self.step == 0 else {name: a[-1:] for name, a in rows.items()}
+        self.seen += len(est)
+        return self
+
+    def finish(self, wall_s: float) -> tuple[dict, dict]:
+        """The arrays and summary figures of the whole run."""
+        from aidnav.estimation.aids import AID_CODES
+        from aidnav.estimation.ekf import EkfResult
+
+        parts = self.rows + ([self.last] if self.last is not None else [])
+        arrays = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
+        inn = EkfResult.joined_innovations(self.innovations)
+        if self.innovation_arrays:
+            arrays.update(
+                innov_t_s=inn.t_s, innov_aid=inn.aid, innov_dim=inn.dim, innovation=inn.innovation,
+                innov_sigma=inn.sigma, nis=inn.nis, nis_threshold=inn.threshold, accepted=inn.accepted,
+            )  # fmt: skip
+        n = self.seen
+        figures = {"wall_s": wall_s, "sigma_hpos_max_m": self.maxima["hpos_sigma"], "sigma_h_max_m": self.maxima["h_sigma"]}
+        if "pos" in self.sums:
+            rms = {name: float(np.sqrt(self.sums[name] / n)) for name in ("pos", "hpos", "h")}
+            figures.update(
+                pos_rms_m=rms["pos"], pos_max_m=self.maxima["pos"], pos_final_m=self.final["pos"],
+                hpos_rms_m=rms["hpos"], hpos_max_m=self.maxima["hpos"], h_rms_m=rms["h"], h_max_m=self.maxima["h"],
+                nees_mean=self.sums["nees"] / n, nees_dof=self.nees_dof,
+            )  # fmt: skip
+        names = {code: kind for kind, code in AID_CODES.items()}
+        rejected = np.flatnonzero(~inn.accepted)
+        figures |= {
+            "nis_mean": float(inn.nis.mean()) if len(inn.nis) else 0.0,
+            "measurements": {kind: int(np.sum(inn.aid == AID_CODES[kind])) for kind in self.aids},
+            "rejected": {kind: int(np.sum(~inn.accepted & (inn.aid == AID_CODES[kind]))) for kind in self.aids},
+            "reopened": {kind: int(np.sum(inn.reopened & (inn.aid == AID_CODES[kind]))) for kind in self.aids},
+            "rejected_list": [
+                {"t_s": float(inn.t_s[j]), "aid": names[int(inn.aid[j])], "nis": float(inn.nis[j]), "threshold": float(inn.threshold[j])}
+                for j in rejected[:MAX_REPORTED_REJECTIONS]
+            ],
+            "states": list(self.labels),
+        }
+        return arrays, figures
 
 
-def run_ekf_estimator(est_cfg, cfg, truth: Truth, data: SensorData, z_init: np.ndarray, store_smoothing: bool = False, observer=None):
+def score_filter(res, cfg, data: SensorData, wall_s: float, innovation_arrays: bool = True) -> tuple[dict, dict]:
+    """Arrays and summary figures of a whole filter or RTS result (:class:`FilterScore` of one part)."""
+    return FilterScore(cfg, data, innovation_arrays).add(res).finish(wall_s)
+
+
+def run_ekf_estimator(
+    est_cfg, cfg, truth: Truth, data: SensorData, z_init: np.ndarray, store_smoothing: bool = False, observer=None, keep_result: bool = True
+):
     """The error-state EKF of one ``[estimators.<name>]`` table.
 
     Aids whose sensor is disabled are skipped. The filter starts from the truth perturbed
     by :func:`perturbed_initial` (recorded data: from the alignment, with its covariance as the
-    navigation block of ``P0``) and is scored by :func:`score_filter`. With
-    ``store_smoothing`` it keeps what an RTS pass over it needs; an ``observer``
-    (:class:`aidnav.estimation.ekf.CovarianceObserver`) follows its covariance.
+    navigation block of ``P0``) and is scored by :class:`FilterScore` part by part as it
+    goes. With ``store_smoothing`` it keeps what an RTS pass over it needs; an ``observer``
+    (:class:`aidnav.estimation.ekf.CovarianceObserver`) follows its covariance. Without
+    ``keep_result`` the filter's parts are dropped once scored (a long run's memory stays
+    flat) and the returned run holds no result.
 
     Returns
     -------
     arrays, figures : dict
     run : FilterRun
     """
-    from aidnav.estimation.ekf import run_ekf, settings_from_config
+    from aidnav.estimation.ekf import EkfResult, run_ekf, settings_from_config
 
     fixes, baro = used_aids(est_cfg, data)
     settings = settings_from_config(est_cfg, cfg.sensors, baro=baro is not None)
@@ -589,17 +711,27 @@ def run_ekf_estimator(est_cfg, cfg, truth: Truth, data: SensorData, z_init: np.n
         settings = dataclasses.replace(settings, initial_covariance=P0, fix_lever_arm_b_m=data.fix_lever_arm_b_m)
         initial = data.initial
     else:
-        initial = perturbed_initial(data.truth_at_imu, settings.initial_covariance[:9, :9], est_cfg.initial_error_scale * z_init)
+        initial = perturbed_initial(data.truth_at_imu.take(slice(0, 1)), settings.initial_covariance[:9, :9], est_cfg.initial_error_scale * z_init)
     gradient_map = build_gradient_map(est_cfg, truth, data, cfg.scenario.seed)
     extra, stops = vehicle_aids(est_cfg, data)
+    scored, parts, scoring_s = FilterScore(cfg, data), [], [0.0]
+
+    def sink(part) -> None:  # score each part as the filter hands it on (timed apart from the filter)
+        t = time.perf_counter()
+        scored.add(part)
+        if keep_result:
+            parts.append(part)
+        scoring_s[0] += time.perf_counter() - t
+
     t0 = time.perf_counter()
-    res = run_ekf(
+    run_ekf(
         data.imu, initial, gravity_source(est_cfg, truth, data, initial.r_e[0]), settings,
         fixes=fixes, baro=baro, gradiometer=data.gradiometer,
-        gradient_map=gradient_map, store_smoothing=store_smoothing, observer=observer, aids=extra,
+        gradient_map=gradient_map, store_smoothing=store_smoothing, observer=observer, aids=extra, sink=sink,
     )  # fmt: skip
-    wall = time.perf_counter() - t0
-    arrays, figures = score_filter(res, cfg, data, wall)
+    wall = time.perf_counter() - t0 - scoring_s[0]
+    arrays, figures = scored.finish(wall)
+    res = EkfResult.joined(parts) if keep_result else None
     if stops is not None:
         figures["stops_s"] = stops.tolist()
     return arrays, figures, FilterRun(res, initial, settings)
@@ -814,10 +946,11 @@ def run_estimators(cfg, truth: Truth, data: SensorData):
     """
     z_init = rngs(cfg.scenario.seed)["init"].standard_normal(9)
     smoothed = {e.filter for e in cfg.estimators.values() if e.kind == "rts"}
+    needed = smoothed | {e.init for e in cfg.estimators.values() if e.kind == "smoother"}
     filters = {}
     for name, est_cfg in cfg.estimators.items():
         if est_cfg.kind == "ekf":
-            arrays, figures, filters[name] = run_ekf_estimator(est_cfg, cfg, truth, data, z_init, name in smoothed)
+            arrays, figures, filters[name] = run_ekf_estimator(est_cfg, cfg, truth, data, z_init, name in smoothed, keep_result=name in needed)
         elif est_cfg.kind == "rts":
             arrays, figures = run_rts_estimator(cfg, data, filters[est_cfg.filter])
         elif est_cfg.kind == "smoother":
@@ -830,17 +963,23 @@ def run_estimators(cfg, truth: Truth, data: SensorData):
 def reference_arrays(cfg, data: SensorData) -> dict[str, np.ndarray]:
     """``arrays/truth.npz``: what the run is scored against, decimated: the truth, the reference
     track of recorded data, or (recorded data without one) the position fixes, for the track map."""
-    if not data.recorded:
-        t_s, r_e, v_e = data.truth_at_imu.t_s, data.truth_at_imu.r_e, data.truth_at_imu.v_e
-    elif data.reference is not None:
-        t_s, r_e, v_e = data.reference.t_s, data.reference.r_e, data.reference.v_e
-    elif data.fixes is not None:
-        t_s, r_e, v_e = data.fixes.t_s, data.fixes.r_e, np.gradient(data.fixes.r_e, data.fixes.t_s, axis=0)
+    rate_hz = cfg.output.decimate_hz
+    if not data.recorded:  # the truth evaluated at the kept samples only
+        t_s = data.truth_at_imu.t_s
+        idx = decimate(len(t_s), rate_hz, t_s)
+        ref = data.truth_at_imu.take(idx)
+        r_e, v_e = ref.r_e, ref.v_e
     else:
-        raise ConfigError("data: expected [data.reference] or [data.fixes] (something to draw the track from), got neither")
-    idx = decimate(len(t_s), cfg.output.decimate_hz, t_s)
-    lat, lon, h = frames.ecef_to_geodetic(r_e[idx])
-    return dict(t_s=t_s[idx], r_e=r_e[idx], v_e=v_e[idx], lat_rad=lat, lon_rad=lon, h_m=h)
+        if data.reference is not None:
+            t_s, r_e, v_e = data.reference.t_s, data.reference.r_e, data.reference.v_e
+        elif data.fixes is not None:
+            t_s, r_e, v_e = data.fixes.t_s, data.fixes.r_e, np.gradient(data.fixes.r_e, data.fixes.t_s, axis=0)
+        else:
+            raise ConfigError("data: expected [data.reference] or [data.fixes] (something to draw the track from), got neither")
+        idx = decimate(len(t_s), rate_hz, t_s)
+        r_e, v_e = r_e[idx], v_e[idx]
+    lat, lon, h = frames.ecef_to_geodetic(r_e)
+    return dict(t_s=t_s[idx], r_e=r_e, v_e=v_e, lat_rad=lat, lon_rad=lon, h_m=h)
 
 
 def execute(cfg, keep: Callable[[str, dict], object]) -> dict:

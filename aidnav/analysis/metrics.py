@@ -37,6 +37,9 @@ class NavErrors:
         The same errors in the reference's wander-azimuth frame (:func:`wander_frames`).
     wander_rad : (n,) or None
         Azimuth of the wander frame's x axis, clockwise from north [rad].
+    wander_end : (down_e, x_e) or None
+        The ellipsoid normal and the wander frame's x axis at the last epoch (ECEF): where the
+        wander frame of the track's next part goes on from (``wander_start``).
     """
 
     t_s: np.ndarray
@@ -48,6 +51,7 @@ class NavErrors:
     dv_w_mps: np.ndarray | None = None
     psi_w_rad: np.ndarray | None = None
     wander_rad: np.ndarray | None = None
+    wander_end: tuple | None = None
 
 
 @numba.njit(cache=True)
@@ -71,13 +75,16 @@ def _transport(x0, down):
     return x
 
 
-def wander_frames(r_e) -> tuple[np.ndarray, np.ndarray]:
+def wander_frames(r_e, start: tuple | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Pole-safe local-level frames along a track: ``C_ew`` and the wander angle.
 
     Parameters
     ----------
     r_e : (n, 3) array_like
         ECEF positions of the track, in time order [m].
+    start : (down_e, x_e), optional
+        The normal and the x axis at the epoch before the first (the ``wander_end`` of the
+        track's previous part): the frame goes on from there, as over the whole track.
 
     Returns
     -------
@@ -90,7 +97,10 @@ def wander_frames(r_e) -> tuple[np.ndarray, np.ndarray]:
     """
     C_en = frames.C_en_at(np.atleast_2d(np.asarray(r_e, dtype=float)))
     down = np.ascontiguousarray(C_en[:, :, 2])
-    x = _transport(np.ascontiguousarray(C_en[0, :, 0]), down)
+    if start is None:
+        x = _transport(np.ascontiguousarray(C_en[0, :, 0]), down)
+    else:
+        x = _transport(np.asarray(start[1], dtype=float), np.vstack([start[0], down]))[1:]
     C_ew = np.stack([x, np.cross(down, x), down], axis=-1)
     wander = np.arctan2(np.einsum("ni,ni->n", x, C_en[:, :, 1]), np.einsum("ni,ni->n", x, C_en[:, :, 0]))
     return C_ew, wander
@@ -106,26 +116,28 @@ def _ned_errors(r_est_e, v_est_e, r_ref_e, v_ref_e) -> tuple[np.ndarray, np.ndar
     return dr_n, dv_n, h_est - h_ref, C_ne
 
 
-def _errors(t_s, r_est_e, v_est_e, r_ref_e, v_ref_e, psi_e=None) -> NavErrors:
-    """Errors in NED and in the wander frame; ``psi_e`` the ECEF attitude error rotation vector."""
+def _errors(t_s, r_est_e, v_est_e, r_ref_e, v_ref_e, psi_e=None, wander_start=None) -> NavErrors:
+    """Errors in NED and in the wander frame (going on from ``wander_start``); ``psi_e`` the ECEF attitude error rotation vector."""
     dr_n, dv_n, dh, C_ne = _ned_errors(r_est_e, v_est_e, r_ref_e, v_ref_e)
-    C_ew, wander = wander_frames(r_ref_e)
+    C_ew, wander = wander_frames(r_ref_e, wander_start)
     to_w = lambda x_e: np.einsum("nji,nj->ni", C_ew, x_e)  # noqa: E731
     psi = (None, None) if psi_e is None else (np.einsum("nij,nj->ni", C_ne, psi_e), to_w(psi_e))
     return NavErrors(
         np.asarray(t_s, dtype=float), dr_n, dv_n, dh, psi[0],
-        to_w(r_est_e - r_ref_e), to_w(v_est_e - v_ref_e), psi[1], wander,
+        to_w(r_est_e - r_ref_e), to_w(v_est_e - v_ref_e), psi[1], wander, (C_ew[-1, :, 2].copy(), C_ew[-1, :, 0].copy()),
     )  # fmt: skip
 
 
-def track_errors(t_s, r_est_e, v_est_e, r_ref_e, v_ref_e) -> NavErrors:
+def track_errors(t_s, r_est_e, v_est_e, r_ref_e, v_ref_e, wander_start=None) -> NavErrors:
     """Errors of estimated positions and velocities (n, 3) [m, m/s], ECEF, against a
-    reference track without attitude (a GNSS track) at the same epochs ``t_s``."""
-    return _errors(t_s, r_est_e, v_est_e, r_ref_e, v_ref_e)
+    reference track without attitude (a GNSS track) at the same epochs ``t_s``; the wander
+    frame goes on from ``wander_start`` (:func:`wander_frames`)."""
+    return _errors(t_s, r_est_e, v_est_e, r_ref_e, v_ref_e, wander_start=wander_start)
 
 
-def nav_errors(estimate: Trajectory, reference: Trajectory) -> NavErrors:
-    """Errors of ``estimate`` against ``reference`` sampled at the same epochs.
+def nav_errors(estimate: Trajectory, reference: Trajectory, wander_start=None) -> NavErrors:
+    """Errors of ``estimate`` against ``reference`` sampled at the same epochs (the wander
+    frame going on from ``wander_start``, :func:`wander_frames`).
 
     Raises
     ------
@@ -137,7 +149,7 @@ def nav_errors(estimate: Trajectory, reference: Trajectory) -> NavErrors:
             f"nav_errors: expected the reference at the estimate's {len(estimate)} epochs, got {len(reference)} epochs"
         )
     dC_e = estimate.C_eb @ np.swapaxes(reference.C_eb, 1, 2)
-    return _errors(reference.t_s, estimate.r_e, estimate.v_e, reference.r_e, reference.v_e, frames.dcm_to_rotvec(dC_e))
+    return _errors(reference.t_s, estimate.r_e, estimate.v_e, reference.r_e, reference.v_e, frames.dcm_to_rotvec(dC_e), wander_start)
 
 
 def _rms(x: np.ndarray) -> float:

@@ -78,6 +78,9 @@ from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, Position
 MAX_CHUNK_STEPS = 100
 """Most covariance steps propagated per INS call between measurement nodes."""
 
+NODES_PER_PART = 10_000
+"""Nodes the filter records before it hands them on as one part of its result (:func:`run_ekf`)."""
+
 DEFAULT_NAV_SIGMA0 = {"pos": 1.0, "vel": 0.01, "att": 1.0e-5}
 """Default initial sigmas of the navigation blocks: 1 m, 0.01 m/s, 10 urad (2 arcsec) per ECEF axis."""
 
@@ -485,6 +488,25 @@ class EkfResult:
     smoothing: SmoothingRecord | None = None
     aids: tuple[str, ...] = ()
 
+    @classmethod
+    def joined(cls, parts: list[EkfResult]) -> EkfResult:
+        """The result of a run from its consecutive parts (:func:`run_ekf`'s ``sink``)."""
+        if len(parts) == 1:
+            return parts[0]
+        cat = lambda name: np.concatenate([getattr(p, name) for p in parts])  # noqa: E731
+        tr = [p.trajectory for p in parts]
+        trajectory = Trajectory(*(np.concatenate([getattr(t, f) for t in tr]) for f in ("t_s", "r_e", "v_e", "C_eb")))
+        inn = cls.joined_innovations([p.innovations for p in parts])
+        last = parts[-1]
+        return cls(trajectory, cat("k"), cat("P_nav"), cat("sigma"), cat("estimate"), last.labels, inn, last.smoothing, last.aids)
+
+    @staticmethod
+    def joined_innovations(parts: list[Innovations]) -> Innovations:
+        """The innovations of consecutive parts of a run, in processing order."""
+        if len(parts) == 1:
+            return parts[0]
+        return Innovations(*(np.concatenate([getattr(p, f) for p in parts]) for f in Innovations.__dataclass_fields__))
+
 
 # --------------------------------------------------------------------------- compensation
 
@@ -631,7 +653,7 @@ class CovarianceObserver:
 class _Filter:
     """The state of one EKF run: nominal INS state, compensation, error state ``x``, ``P``, schedule and records."""
 
-    def __init__(self, imu, initial, gravity, settings: EkfSettings, aids, gradiometer, store_smoothing: bool, observer):
+    def __init__(self, imu, initial, gravity, settings: EkfSettings, aids, gradiometer, store_smoothing: bool, observer, sink):
         self.layout = layout = settings.layout
         self.settings = settings
         self.model = ErrorModel(layout, settings.model)
@@ -664,6 +686,7 @@ class _Filter:
         self.x = np.zeros(layout.size)
         self.P = np.array(settings.initial_covariance)
         self.scale = np.sqrt(np.diag(settings.initial_covariance))  # typical state sizes, for the series' convergence
+        self.sink, self.recorded = sink, 0
         self.rec = {"k": [], "r": [], "v": [], "C": [], "x": [], "P_nav": [], "var": [], "version": []}
         self.inn = {"t": [], "aid": [], "dim": [], "y": [], "s": [], "nis": [], "thr": [], "acc": [], "reo": []}
         self.rejections = {a.name: 0 for a in self.aids}  # consecutive rejections per aid
@@ -677,7 +700,8 @@ class _Filter:
     def record(self, k: int, r, v, C) -> None:
         rec = self.rec
         if self.log is not None:
-            self.log.keep(len(rec["k"]), self.P)
+            self.log.keep(self.recorded, self.P)
+        self.recorded += 1
         rec["k"].append(k)
         rec["r"].append(r)
         rec["v"].append(v)
@@ -688,6 +712,8 @@ class _Filter:
         rec["version"].append(len(self.comp.history) - 1)
         if self.observer is not None:
             self.observer.node(self.P)
+        if len(rec["k"]) >= NODES_PER_PART and self.log is None:  # a smoothing record keeps the run in one part
+            self.hand_on()
 
     def record_state(self, k: int) -> None:
         """Record node ``k`` at the nominal state after its measurements."""
@@ -842,7 +868,15 @@ class _Filter:
 
     # ---------------------------------------------------------------- output
 
-    def result(self) -> EkfResult:
+    def hand_on(self) -> None:
+        """Hand the nodes and measurements recorded since the last part to the sink, as one part."""
+        if self.rec["k"]:
+            self.sink(self.part())
+            self.rec = {name: [] for name in self.rec}
+            self.inn = {name: [] for name in self.inn}
+
+    def part(self) -> EkfResult:
+        """The nodes and measurements recorded since the last part."""
         layout, rec, inn, t, w = self.layout, self.rec, self.inn, self.t, self.width
         sp, sv, sa = layout.slice("pos"), layout.slice("vel"), layout.slice("att")
         k_nodes = np.array(rec["k"], dtype=np.int64)
@@ -884,7 +918,8 @@ def run_ekf(
     gradient_map=None,
     aids=(),
     observer: CovarianceObserver | None = None,
-) -> EkfResult:
+    sink=None,
+) -> EkfResult | None:
     """Run the closed-loop EKF over the IMU record.
 
     Parameters
@@ -915,10 +950,17 @@ def run_ekf(
         Further aids (each name once, none of those the records above give).
     observer : CovarianceObserver, optional
         Follows the covariance (the error budget).
+    sink : callable, optional
+        Takes the result in consecutive parts as the filter goes (an :class:`EkfResult` of
+        :data:`NODES_PER_PART` nodes and the measurements processed with them, each handed on
+        as soon as it is recorded; ``EkfResult.joined`` of the parts is the whole result), so
+        that a long run keeps of them only what it needs. With ``store_smoothing`` the run is
+        one part.
 
     Returns
     -------
-    EkfResult
+    EkfResult or None
+        The whole result; None with a ``sink`` (the parts went to it).
 
     Raises
     ------
@@ -928,7 +970,8 @@ def run_ekf(
         or a covariance that stops being finite.
     """
     std = standard_aids(settings, imu, fixes=fixes, baro=baro, gradiometer=gradiometer, gradient_map=gradient_map)
-    f = _Filter(imu, initial, gravity, settings, std + list(aids), gradiometer, store_smoothing, observer)
+    parts = []
+    f = _Filter(imu, initial, gravity, settings, std + list(aids), gradiometer, store_smoothing, observer, sink or parts.append)
     with threadpool_limits(1):
         f.process(0, 0)
         f.record_state(0)
@@ -939,4 +982,5 @@ def run_ekf(
             f.process(int(f.nodes[j]), j)
             f.record_state(int(f.nodes[j]))
             i = j
-    return f.result()
+    f.hand_on()
+    return None if sink is not None else EkfResult.joined(parts)

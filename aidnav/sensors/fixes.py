@@ -98,7 +98,7 @@ def fix_times(t0_s: float, t1_s: float, params: FixesConfig) -> np.ndarray:
     return t[keep]
 
 
-def simulate_fixes(truth: Trajectory, params: FixesConfig, rng: np.random.Generator) -> tuple[PositionFixes, np.ndarray]:
+def simulate_fixes(truth: Trajectory, params: FixesConfig, rng: np.random.Generator, span_s: tuple[float, float] | None = None) -> tuple[PositionFixes, np.ndarray]:
     """Simulated position fixes along the truth (module notes give the model).
 
     Parameters
@@ -108,6 +108,9 @@ def simulate_fixes(truth: Trajectory, params: FixesConfig, rng: np.random.Genera
     params : FixesConfig
     rng : numpy.random.Generator
         The stage's generator; draws are noise (m, 3), outlier flags (m,), outlier directions (m, 3).
+    span_s : (float, float), optional
+        Start and end [s] of the record the fixes fall in; by default the span of ``truth``
+        (which then need only hold the samples around the fix times).
 
     Returns
     -------
@@ -116,7 +119,8 @@ def simulate_fixes(truth: Trajectory, params: FixesConfig, rng: np.random.Genera
     outlier_mask : (m,) bool ndarray
         Which fixes are outliers.
     """
-    t = fix_times(float(truth.t_s[0]), float(truth.t_s[-1]), params)
+    t0_s, t1_s = (float(truth.t_s[0]), float(truth.t_s[-1])) if span_s is None else span_s
+    t = fix_times(t0_s, t1_s, params)
     m = len(t)
     r_true = hermite_position(truth, t)
     sigma = np.broadcast_to(np.asarray(params.sigma_m, dtype=float), (m, 3))

@@ -73,6 +73,7 @@ output is the increment divided by ``dt``.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 
@@ -230,21 +231,102 @@ class ImuErrors:
     C_cb: np.ndarray
 
 
-def _triad(rng: np.random.Generator, p: TriadParams, x_b: np.ndarray, C_cb: np.ndarray, dt_s: float):
-    """Corrupt one triad; the draw order is fixed (part of the seed contract)."""
-    n = x_b.shape[0]
-    b0 = rng.standard_normal(3) * p.bias
-    s = rng.standard_normal(3) * p.scale_factor
-    eps = rng.standard_normal(6) * p.nonorthogonality_rad
-    bias = (
-        b0
-        + gauss_markov(rng, n, p.bias_instability, p.bias_instability_tau_s, dt_s)
-        + random_walk(rng, n, p.bias_random_walk, dt_s)
-    )
-    noise = white_noise(rng, n, p.white_noise, dt_s)
-    M = (np.eye(3) + np.diag(s) + nonorthogonality_matrix(eps)) @ C_cb
-    out = quantize(x_b @ M.T + bias + noise, p.quantization)
-    return out, TriadErrors(bias=bias, turn_on_bias=b0, scale_factor=s, nonorthogonality_rad=eps, M=M)
+def _skipped(rng: np.random.Generator, n: int) -> np.random.Generator:
+    """A copy of ``rng`` at its present state; ``rng`` itself is moved on by ``n`` standard normals
+    (drawn and dropped in blocks, so that memory does not grow with ``n``)."""
+    here = copy.deepcopy(rng)
+    for a in range(0, n, _SKIP_BLOCK):
+        rng.standard_normal(min(_SKIP_BLOCK, n - a))
+    return here
+
+
+_SKIP_BLOCK = 1 << 20
+
+
+class _TriadStream:
+    """One triad's error model applied chunk by chunk; the draw order is fixed (part of the seed contract).
+
+    The constants ``b_0``, ``S``, ``N`` are drawn at once; then, for ``n`` samples, the
+    Gauss-Markov bias, the random-walk bias and the white noise each take their ``3 n``
+    standard normals from the stream in that order. Each process draws from a copy of the
+    generator set at its place in the stream, so chunks taken one after the other give the
+    record drawn whole bit for bit; the processes carry their last values (and the quantiser
+    its remainder) from chunk to chunk.
+    """
+
+    def __init__(self, rng: np.random.Generator, p: TriadParams, C_cb: np.ndarray, dt_s: float, n: int):
+        self.p, self.dt_s = p, dt_s
+        b0 = rng.standard_normal(3) * p.bias
+        s = rng.standard_normal(3) * p.scale_factor
+        eps = rng.standard_normal(6) * p.nonorthogonality_rad
+        self.M = (np.eye(3) + np.diag(s) + nonorthogonality_matrix(eps)) @ C_cb
+        self.rng_gm, self.rng_rw, self.rng_w = (_skipped(rng, 3 * n) for _ in range(3))
+        self.gm = self.rw = None
+        self.carry = np.zeros(3)
+        self.bias = np.empty((n, 3))
+        self.k = 0
+        self.constants = dict(turn_on_bias=b0, scale_factor=s, nonorthogonality_rad=eps)
+
+    def corrupt(self, x_b: np.ndarray) -> np.ndarray:
+        """The next ``len(x_b)`` corrupted samples of the true vectors ``x_b`` (m, 3)."""
+        p, m = self.p, x_b.shape[0]
+        gm = gauss_markov(self.rng_gm, m, p.bias_instability, p.bias_instability_tau_s, self.dt_s, x_prev=self.gm)
+        rw = random_walk(self.rng_rw, m, p.bias_random_walk, self.dt_s, x_prev=self.rw)
+        if m:
+            self.gm, self.rw = gm[-1], rw[-1]
+        bias = self.constants["turn_on_bias"] + gm + rw
+        noise = white_noise(self.rng_w, m, p.white_noise, self.dt_s)
+        self.bias[self.k : self.k + m] = bias
+        self.k += m
+        return quantize(x_b @ self.M.T + bias + noise, p.quantization, self.carry)
+
+    def errors(self) -> TriadErrors:
+        return TriadErrors(bias=self.bias, M=self.M, **self.constants)
+
+
+class ImuErrorStream:
+    """The IMU error model over a record of ``n`` samples, applied chunk by chunk.
+
+    :func:`corrupt_imu` is one chunk of the whole record; a long run feeds the ideal
+    samples in chunks (:meth:`corrupt`) and gets the same numbers bit for bit.
+
+    Parameters
+    ----------
+    params : ImuParams
+    rng : numpy.random.Generator
+        The IMU stage's generator (its draws: the mounting misalignment, then each triad's,
+        :class:`_TriadStream`).
+    n : int
+        Samples of the whole record.
+    """
+
+    def __init__(self, params: ImuParams, rng: np.random.Generator, n: int):
+        self.m = rng.standard_normal(3) * params.mounting_misalignment_rad
+        self.C_cb = Rotation.from_rotvec(self.m).as_matrix()
+        self.accel = _TriadStream(rng, params.accel, self.C_cb, params.dt_s, n)
+        self.gyro = _TriadStream(rng, params.gyro, self.C_cb, params.dt_s, n)
+
+    def corrupt(self, f_b: np.ndarray, omega_ib_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Corrupted specific force and rate of the next chunk of ideal samples (m, 3) each."""
+        return self.accel.corrupt(f_b), self.gyro.corrupt(omega_ib_b)
+
+    def errors(self, t_s: np.ndarray) -> ImuErrors:
+        """The realised errors of the record (after its last chunk)."""
+        for a in (self.C_cb, self.m):
+            a.setflags(write=False)
+        return ImuErrors(t_s=t_s, accel=self.accel.errors(), gyro=self.gyro.errors(), mounting_misalignment_rad=self.m, C_cb=self.C_cb)
+
+
+def check_imu_rate(t_s: np.ndarray, params: ImuParams) -> None:
+    """Raise :class:`DataError` unless the sample times are uniform at ``params.rate_hz``."""
+    if len(t_s) >= 2:
+        dt = np.diff(t_s)
+        k = int(np.argmax(np.abs(dt - params.dt_s)))
+        if abs(dt[k] - params.dt_s) > 1e-6 * params.dt_s:
+            raise DataError(
+                f"ImuSamples.t_s: expected a uniform step of 1/rate_hz = {params.dt_s!r} s, "
+                f"got t[{k + 1}] - t[{k}] = {float(dt[k])!r} s"
+            )
 
 
 def corrupt_imu(ideal: ImuSamples, params: ImuParams, rng: np.random.Generator) -> tuple[ImuSamples, ImuErrors]:
@@ -274,19 +356,7 @@ def corrupt_imu(ideal: ImuSamples, params: ImuParams, rng: np.random.Generator) 
         The sample times are not uniform at ``params.rate_hz``.
     """
     t = ideal.t_s
-    if len(t) >= 2:
-        dt = np.diff(t)
-        k = int(np.argmax(np.abs(dt - params.dt_s)))
-        if abs(dt[k] - params.dt_s) > 1e-6 * params.dt_s:
-            raise DataError(
-                f"ImuSamples.t_s: expected a uniform step of 1/rate_hz = {params.dt_s!r} s, "
-                f"got t[{k + 1}] - t[{k}] = {float(dt[k])!r} s"
-            )
-    m = rng.standard_normal(3) * params.mounting_misalignment_rad
-    C_cb = Rotation.from_rotvec(m).as_matrix()
-    f_b, accel = _triad(rng, params.accel, ideal.f_b, C_cb, params.dt_s)
-    omega_ib_b, gyro = _triad(rng, params.gyro, ideal.omega_ib_b, C_cb, params.dt_s)
-    C_cb.setflags(write=False)
-    m.setflags(write=False)
-    errors = ImuErrors(t_s=t, accel=accel, gyro=gyro, mounting_misalignment_rad=m, C_cb=C_cb)
-    return ImuSamples(t_s=t, f_b=f_b, omega_ib_b=omega_ib_b), errors
+    check_imu_rate(t, params)
+    stream = ImuErrorStream(params, rng, len(t))
+    f_b, omega_ib_b = stream.corrupt(ideal.f_b, ideal.omega_ib_b)
+    return ImuSamples(t_s=t, f_b=f_b, omega_ib_b=omega_ib_b), stream.errors(t)
