@@ -18,7 +18,7 @@ import numpy as np
 
 from aidnav import frames
 from aidnav.analysis.consistency import nees
-from aidnav.analysis.metrics import NavErrors, error_summary, nav_errors, track_errors
+from aidnav.analysis.metrics import ErrorMoments, NavErrors, error_summary, nav_errors, track_errors
 from aidnav.errors import ConfigError, field_error
 from aidnav.gravity import FieldSum, NormalField, PointMasses, Prisms, disturbance
 from aidnav.ins import make_gravity_source, mechanize
@@ -598,9 +598,8 @@ class FilterScore:
         self.seen = 0  # scored nodes so far
         self.rows: list[dict] = []  # the kept rows of each part
         self.last: dict | None = None  # the last scored node (always kept)
-        self.sums: dict[str, float] = {}
-        self.maxima: dict[str, float] = {}
-        self.final: dict[str, float] = {}
+        self.errors: ErrorMoments | None = None
+        self.nees_sum, self.sigma_max = 0.0, {"hpos": -np.inf, "h": -np.inf}
         self.innovations, self.labels, self.aids, self.nees_dof = [], (), (), 0
         self.wander = None  # where the wander frame goes on from (the last part's end)
 
@@ -623,18 +622,14 @@ class FilterScore:
             sigma_r_n_m=sig_r, sigma_h_m=sig_r[:, 2], sigma_v_n_mps=sig_v, sigma_psi_n_rad=sig_psi,
             x_hat=res.estimate[keep], sigma_x=res.sigma[keep],
         )  # fmt: skip
-        stats = {"hpos_sigma": np.hypot(sig_r[:, 0], sig_r[:, 1]), "h_sigma": sig_r[:, 2]}
+        sigma_max = _sigma_summary(sig_r)
+        self.sigma_max = {k: max(v, sigma_max[f"sigma_{k}_max_m"]) for k, v in self.sigma_max.items()}
         if sc is not None:
             d = sc.e_nav.shape[1]
             rows["nees"] = nees(sc.e_nav, P_nav[:, :d, :d])
-            self.nees_dof = d
-            stats.update(pos=np.linalg.norm(sc.err.dr_n_m, axis=1), hpos=np.linalg.norm(sc.err.dr_n_m[:, :2], axis=1), h=np.abs(sc.err.dh_m),
-                         nees=rows["nees"])  # fmt: skip
-        for name, x in stats.items():
-            sq = name in ("pos", "hpos", "h")
-            self.sums[name] = self.sums.get(name, 0.0) + float(np.sum(np.square(x) if sq else x))
-            self.maxima[name] = max(self.maxima.get(name, -np.inf), float(x.max()))
-            self.final[name] = float(x[-1])
+            self.nees_dof, self.nees_sum = d, self.nees_sum + float(np.sum(rows["nees"]))
+            moments = ErrorMoments.of(sc.err)
+            self.errors = moments if self.errors is None else self.errors + moments
         sel = np.flatnonzero((self.seen + np.arange(len(est))) % self.step == 0)
         self.rows.append({name: a[sel] for name, a in rows.items()})
         self.last = None if (self.seen + len(est) - 1) % self.step == 0 else {name: a[-1:] for name, a in rows.items()}
@@ -654,15 +649,9 @@ class FilterScore:
                 innov_t_s=inn.t_s, innov_aid=inn.aid, innov_dim=inn.dim, innovation=inn.innovation,
                 innov_sigma=inn.sigma, nis=inn.nis, nis_threshold=inn.threshold, accepted=inn.accepted,
             )  # fmt: skip
-        n = self.seen
-        figures = {"wall_s": wall_s, "sigma_hpos_max_m": self.maxima["hpos_sigma"], "sigma_h_max_m": self.maxima["h_sigma"]}
-        if "pos" in self.sums:
-            rms = {name: float(np.sqrt(self.sums[name] / n)) for name in ("pos", "hpos", "h")}
-            figures.update(
-                pos_rms_m=rms["pos"], pos_max_m=self.maxima["pos"], pos_final_m=self.final["pos"],
-                hpos_rms_m=rms["hpos"], hpos_max_m=self.maxima["hpos"], h_rms_m=rms["h"], h_max_m=self.maxima["h"],
-                nees_mean=self.sums["nees"] / n, nees_dof=self.nees_dof,
-            )  # fmt: skip
+        figures = {"wall_s": wall_s, "sigma_hpos_max_m": self.sigma_max["hpos"], "sigma_h_max_m": self.sigma_max["h"]}
+        if self.errors is not None:
+            figures.update(self.errors.summary(), nees_mean=self.nees_sum / self.seen, nees_dof=self.nees_dof)
         names = {code: kind for kind, code in AID_CODES.items()}
         rejected = np.flatnonzero(~inn.accepted)
         figures |= {

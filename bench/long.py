@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    .venv/bin/python bench/long.py [--hours 1 6 24] [--set KEY=VALUE ...]
+    .venv/bin/python bench/long.py [--hours 1 6 24] [--set KEY=VALUE ...] [--out DIR]
 
 Each duration is a fresh ``aidnav run`` process (report included) of the ``pyins33`` case of
 ``bench/ekf.py``: the cruise-fixes trajectory (beyond its hour the aircraft flies straight on),
@@ -11,7 +11,9 @@ arrays saved at ``output.decimate_hz``. A thread in the process samples its resi
 (``/proc/self/statm``) every 0.5 s. Prints one JSON object, per duration: ``wall_s``,
 ``peak_mb`` (``ru_maxrss``), ``rss_mb_at`` (the resident memory at 10 %, 20 %, ... 100 % of
 the run's wall time: flat for a streaming run), ``report`` (whether ``report.html`` was
-written) and ``status``; and ``load_before``/``load_after`` (``os.getloadavg``).
+written), ``arrays_mb`` (the size of the bundle's arrays) and ``status``; and
+``load_before``/``load_after`` (``os.getloadavg``). The bundles are written to ``--out DIR``
+(``DIR/<hours>h``, kept) or to a temporary folder removed afterwards.
 """
 
 from __future__ import annotations
@@ -58,20 +60,22 @@ def one(hours: float, overrides: list[str], out: Path) -> dict:
     if proc.returncode != 0 or line is None:
         return {"status": "failed", "error": proc.stderr.strip().splitlines()[-1:] or [f"exit {proc.returncode}"]}
     res = json.loads(line[5:])
-    return {"status": "ok", **res, "report": (out / "report.html").exists()}
+    arrays_mb = sum(f.stat().st_size for f in (out / "arrays").glob("*.npz")) / 2**20
+    return {"status": "ok", **res, "report": (out / "report.html").exists(), "arrays_mb": arrays_mb}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--hours", type=float, nargs="+", default=[1.0, 6.0, 24.0])
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--out", type=Path, help="keep the bundles here (DIR/<hours>h)")
     args = ap.parse_args()
     load_before = os.getloadavg()
     runs = {}
     with tempfile.TemporaryDirectory(prefix="aidnav-bench-long-") as tmp:
         for h in args.hours:
             t0 = time.perf_counter()
-            runs[f"{h:g}h"] = one(h, args.overrides, Path(tmp) / f"{h:g}h")
+            runs[f"{h:g}h"] = one(h, args.overrides, (args.out or Path(tmp)) / f"{h:g}h")
             runs[f"{h:g}h"]["process_s"] = time.perf_counter() - t0
     print(json.dumps({"case": "pyins33", "runs": runs, "load_before": load_before, "load_after": os.getloadavg()}, indent=2))
 

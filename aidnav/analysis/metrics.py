@@ -152,8 +152,38 @@ def nav_errors(estimate: Trajectory, reference: Trajectory, wander_start=None) -
     return _errors(reference.t_s, estimate.r_e, estimate.v_e, reference.r_e, reference.v_e, frames.dcm_to_rotvec(dC_e), wander_start)
 
 
-def _rms(x: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(np.square(x))))
+@dataclass(frozen=True)
+class ErrorMoments:
+    """What the summary error figures are made of, for consecutive parts of a run to be added
+    (``a + b``): per magnitude (``pos``, ``hpos``, ``h``) the sum of squares, the maximum and
+    the last value, and the number of epochs."""
+
+    n: int
+    sum_sq: dict
+    max: dict
+    final: dict
+
+    @classmethod
+    def of(cls, err: NavErrors) -> ErrorMoments:
+        mags = {"pos": np.linalg.norm(err.dr_n_m, axis=1), "hpos": np.linalg.norm(err.dr_n_m[:, :2], axis=1), "h": np.abs(err.dh_m)}
+        return cls(
+            len(err.t_s), {k: float(np.sum(np.square(x))) for k, x in mags.items()},
+            {k: float(x.max()) for k, x in mags.items()}, {k: float(x[-1]) for k, x in mags.items()},
+        )  # fmt: skip
+
+    def __add__(self, later: ErrorMoments) -> ErrorMoments:
+        return ErrorMoments(
+            self.n + later.n, {k: v + later.sum_sq[k] for k, v in self.sum_sq.items()},
+            {k: max(v, later.max[k]) for k, v in self.max.items()}, later.final,
+        )  # fmt: skip
+
+    def summary(self) -> dict[str, float]:
+        """The figures of :func:`error_summary`."""
+        rms = {k: float(np.sqrt(v / self.n)) for k, v in self.sum_sq.items()}
+        return {
+            "pos_rms_m": rms["pos"], "pos_max_m": self.max["pos"], "pos_final_m": self.final["pos"],
+            "hpos_rms_m": rms["hpos"], "hpos_max_m": self.max["hpos"], "h_rms_m": rms["h"], "h_max_m": self.max["h"],
+        }  # fmt: skip
 
 
 def error_summary(err: NavErrors) -> dict[str, float]:
@@ -166,15 +196,4 @@ def error_summary(err: NavErrors) -> dict[str, float]:
         ``h_*`` from the ellipsoidal height error; ``_rms`` over all epochs, ``_max`` of the
         magnitude, ``_final`` at the last epoch [m].
     """
-    pos = np.linalg.norm(err.dr_n_m, axis=1)
-    hpos = np.linalg.norm(err.dr_n_m[:, :2], axis=1)
-    h = np.abs(err.dh_m)
-    return {
-        "pos_rms_m": _rms(pos),
-        "pos_max_m": float(pos.max()),
-        "pos_final_m": float(pos[-1]),
-        "hpos_rms_m": _rms(hpos),
-        "hpos_max_m": float(hpos.max()),
-        "h_rms_m": _rms(h),
-        "h_max_m": float(h.max()),
-    }
+    return ErrorMoments.of(err).summary()

@@ -109,8 +109,8 @@ def simulate_fixes(truth: Trajectory, params: FixesConfig, rng: np.random.Genera
     rng : numpy.random.Generator
         The stage's generator; draws are noise (m, 3), outlier flags (m,), outlier directions (m, 3).
     span_s : (float, float), optional
-        Start and end [s] of the record the fixes fall in; by default the span of ``truth``
-        (which then need only hold the samples around the fix times).
+        Start and end [s] of the record the fixes fall in, by default the span of ``truth``;
+        with it ``truth`` need only hold the samples around the fix times.
 
     Returns
     -------
