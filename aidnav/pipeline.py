@@ -1072,7 +1072,7 @@ def simulate_scenario(cfg, out_dir: Path, file_format: str = "csv") -> dict[str,
         raise ConfigError(f"format: expected one of {list(SIMULATE_FORMATS)}, got {file_format!r}")
     truth = build_truth(cfg)
     data = simulate_sensors(cfg, truth)
-    records = dict(truth=data.truth_at_imu, imu=data.imu, gradiometer=data.gradiometer, baro=data.baro, fixes=data.fixes,
+    records = dict(truth=data.truth_at_imu.motion, imu=data.imu, gradiometer=data.gradiometer, baro=data.baro, fixes=data.fixes,
                    odometer=data.odometer, fix_velocity=data.gnss_velocity)  # fmt: skip
     if file_format == "hdf5":
         return {"hdf5": write_sensor_hdf5(Path(out_dir) / "sensors.h5", **records)}, truth.notes
