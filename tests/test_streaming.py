@@ -116,3 +116,21 @@ def test_the_memory_check_allows_a_day_of_ekf_and_refuses_a_too_long_rts_with_it
     assert pipeline.memory_need_b(load_scenario(SCENARIO, ["scenario.duration_s=86400", rts])) > 2 * pipeline.memory_need_b(day)
     with pytest.raises(ConfigError, match=r"scenario.duration_s: expected a duration whose 2.59e\+08 IMU samples .* need at least [0-9.]+ GiB"):
         pipeline.check_memory(load_scenario(SCENARIO, ["scenario.duration_s=2592000", rts]))
+
+
+def test_the_parts_of_a_filter_join_to_its_whole_result(monkeypatch):
+    cfg = load_scenario(SCENARIO, [*SHORT, "scenario.duration_s=20"])
+    truth = pipeline.build_truth(cfg)
+    data = pipeline.simulate_sensors(cfg, truth)
+    est = cfg.estimators["ekf-normal-gravity"]
+    z = pipeline.rngs(cfg.scenario.seed)["init"].standard_normal(9)
+    whole = pipeline.run_ekf_estimator(est, cfg, truth, data, z)[2].result
+    monkeypatch.setattr(ekf, "NODES_PER_PART", 7)
+    joined = pipeline.run_ekf_estimator(est, cfg, truth, data, z)[2].result
+    for name in ("k", "P_nav", "sigma", "estimate"):
+        np.testing.assert_array_equal(getattr(joined, name), getattr(whole, name), err_msg=name)
+    for name in ("t_s", "r_e", "v_e", "C_eb"):
+        np.testing.assert_array_equal(getattr(joined.trajectory, name), getattr(whole.trajectory, name), err_msg=name)
+    for name in ("t_s", "innovation", "nis", "accepted"):
+        np.testing.assert_array_equal(getattr(joined.innovations, name), getattr(whole.innovations, name), err_msg=name)
+    assert len(whole.k) > 5 * 7 and len(whole.innovations.t_s) > 3
