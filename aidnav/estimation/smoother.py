@@ -110,8 +110,8 @@ from __future__ import annotations
 
 import math
 import time
-from itertools import accumulate
 from dataclasses import dataclass, field
+from itertools import accumulate
 from typing import Any, Sequence
 
 import gtsam
