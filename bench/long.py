@@ -7,7 +7,9 @@ Run from the repository root::
 Each duration is a fresh ``aidnav run`` process (report included) of the ``pyins33`` case of
 ``bench/ekf.py``: the cruise-fixes trajectory (beyond its hour the aircraft flies straight on),
 100 Hz navigation-grade IMU, 33 states, 0.1 s covariance step, a position fix every second,
-arrays saved at ``output.decimate_hz``. A thread in the process samples its resident memory
+arrays saved at ``output.decimate_hz``. Flown straight on, the aircraft heads south and
+reaches the South Pole after about 18 h: a day needs ``--set trajectory.path=geodesic`` (a
+rhumb-line path is refused within 0.1 deg of a pole). A thread in the process samples its resident memory
 (``/proc/self/statm``) every 0.5 s. Prints one JSON object, per duration: ``wall_s``,
 ``peak_mb`` (``ru_maxrss``), ``rss_mb_at`` (the resident memory at 10 %, 20 %, ... 100 % of
 the run's wall time: flat for a streaming run), ``report`` (whether ``report.html`` was
