@@ -37,7 +37,7 @@ from aidnav.sensors.ideal import ideal_baro, ideal_gradients, ideal_imu
 from aidnav.sensors.imu import ImuErrorStream, check_imu_rate, imu_params
 from aidnav.sensors.odometer import simulate_odometer
 from aidnav.truth import Accelerate, Climb, Grade, Level, RoadTurn, Start, Static, TabulatedMotion, Turn, build_profile, read_motion_file
-from aidnav.truth.sampled import CHUNK_SAMPLES, SampledMotion
+from aidnav.truth.sampled import SampledMotion
 from aidnav.units import ARCSEC, DEG, EOTVOS, MGAL
 
 STREAMS = ("clock", "imu", "gradiometer", "baro", "fixes", "init", "map", "field", "known_gravity", "gnss_velocity", "odometer")
@@ -229,10 +229,12 @@ def _sampled(truth: Truth, clock_cfg, rate_hz: float, duration_s: float, rng) ->
     return times.t_tag_s, truth.profile.motion(times.t_true_s)
 
 
+CHUNK_SAMPLES = 360_000
+"""IMU samples the sensor stage makes at once (an hour at 100 Hz)."""
 BYTES_PER_IMU_SAMPLE = 8 * 15
 """Memory one IMU sample holds for the whole run [B]: its record (7 floats), the realised IMU
 biases (6) and its two time tags. The truth and the ideal and error series are evaluated in
-chunks of :data:`~aidnav.truth.sampled.CHUNK_SAMPLES` (about 0.2 GB, whatever the duration)."""
+chunks of :data:`CHUNK_SAMPLES` (about 0.2 GB, whatever the duration)."""
 BYTES_PER_CHUNK_SAMPLE = 8 * 70
 """Working memory of one sample of a chunk [B]: its motion (25 floats), ideal outputs and error series."""
 
@@ -293,7 +295,7 @@ def check_memory(cfg) -> None:
 
 
 def simulate_imu(truth: Truth, times, params, rng, chunk: int | None = None) -> tuple[ImuSamples, object]:
-    """The IMU record, ``chunk`` samples at a time (:data:`~aidnav.truth.sampled.CHUNK_SAMPLES` by default): the truth at the true sampling instants
+    """The IMU record, ``chunk`` samples at a time (:data:`CHUNK_SAMPLES` by default): the truth at the true sampling instants
     ``times.t_true_s``, its ideal outputs, corrupted by the error model
     (:class:`aidnav.sensors.imu.ImuErrorStream`, whose processes and random draws go on from
     chunk to chunk: any ``chunk`` gives the same record bit for bit), tagged ``times.t_tag_s``.

@@ -6,7 +6,7 @@ ground vehicle: ``Level``, ``Accelerate``, ``RoadTurn``, ``Grade``,
 ``Static``), then ask ``Profile.motion`` for an ``aidnav.records.Motion``
 at any times. A ``TabulatedMotion`` (waypoints, or a motion file read by
 ``read_motion_file``) offers the same ``motion``. ``sampled.SampledMotion`` is the truth at
-a sensor's instants, evaluated only where a stage asks for it (a long run never holds it whole).
+a sensor's instants, evaluated only where a stage needs it (a long run never holds it whole).
 """
 
 from aidnav.truth.profiles import PATHS, Profile, build_profile

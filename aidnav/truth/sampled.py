@@ -1,11 +1,10 @@
-"""The truth at a sensor's sample instants, evaluated where it is asked for.
+"""The truth at a sensor's sample instants, evaluated where a stage needs it.
 
 A day at 100 Hz is 8.6 million instants; the truth there (position, velocity, attitude and
 their derivatives, 25 floats an instant) would take 1.7 GB. :class:`SampledMotion` keeps the
-instants and the trajectory and evaluates the motion at the samples a stage asks for
-(:meth:`SampledMotion.take`), in chunks over a range (:meth:`SampledMotion.chunks`). The
-trajectory's motion at a sample does not depend on which other samples are evaluated with it,
-so these give the whole record's values bit for bit.
+instants and the trajectory and evaluates the motion at the samples a stage needs
+(:meth:`SampledMotion.take`). The trajectory's motion at a sample does not depend on which
+other samples are evaluated with it, so this gives the whole record's values bit for bit.
 """
 
 from __future__ import annotations
@@ -15,9 +14,6 @@ from functools import cached_property
 import numpy as np
 
 from aidnav.records import Motion
-
-CHUNK_SAMPLES = 360_000
-"""Samples evaluated at once by the chunked stages (an hour at 100 Hz, about 70 MB of motion)."""
 
 
 class SampledMotion:
@@ -33,7 +29,7 @@ class SampledMotion:
     Attributes
     ----------
     motion : Motion
-        The whole record, evaluated once when first asked for (short runs, analyses);
+        The whole record, evaluated once on first use (short runs, analyses);
         the other attributes of a :class:`Motion` (``r_e``, ``v_e``, ...) are read from it.
     """
 
@@ -47,12 +43,6 @@ class SampledMotion:
     def take(self, sel) -> Motion:
         """The motion at the samples ``sel`` (increasing indices, a slice or a boolean mask)."""
         return self.trajectory.motion(self.t_s[sel])
-
-    def chunks(self, size: int = CHUNK_SAMPLES):
-        """``(slice, Motion)`` over the whole record, ``size`` samples at a time."""
-        for a in range(0, len(self), size):
-            sl = slice(a, min(a + size, len(self)))
-            yield sl, self.take(sl)
 
     def around(self, t_s: np.ndarray) -> Motion:
         """The motion at the samples on both sides of each of the times ``t_s`` (inside the
