@@ -1025,10 +1025,10 @@ class _Problem:
     # ---- values
     def values(self, s: _State) -> gtsam.Values:
         vals = gtsam.Values()
-        for k in range(self.n):
-            vals.insert(_X(k), gtsam.Pose3(gtsam.Rot3(s.C[k]), s.r[k]))
+        for k in range(self.n):  # the overload named: gtsam's Python insert tries its 47 in turn otherwise
+            vals.insert(_X(k), pose3=gtsam.Pose3(gtsam.Rot3(s.C[k]), s.r[k]))
             vals.insert(_V(k), s.v[k])
-            vals.insert(_B(k), gtsam.imuBias.ConstantBias(s.bias[k, :3], s.bias[k, 3:]))
+            vals.insert(_B(k), constant_bias=gtsam.imuBias.ConstantBias(s.bias[k, :3], s.bias[k, 3:]))
             if s.baro_bias is not None:
                 vals.insert(_H(k), np.array([s.baro_bias[k]]))
         for k in range(self.n - 1):
