@@ -568,72 +568,161 @@ def _skew(u):
 
 
 @numba.njit(cache=True)
-def _sparse_product(A, rows, cols, nnz, B, out):
-    """``out = A B`` (n, n) in place for ``A`` whose non-zero entries are ``A[rows[q], cols[q]]``, ``q < nnz``."""
-    out[:] = 0.0
-    for q in range(nnz):
-        r, c = rows[q], cols[q]
-        a = A[r, c]
-        for b in range(B.shape[1]):
-            out[r, b] += a * B[c, b]
-
-
-@numba.njit(cache=True)
 def _taylor(F, G, Qc, dt_s, tol, max_order, scale):
     """Taylor series of ``Phi`` and ``Qd`` for each of the ``k`` steps ``(k, n, n)``, to convergence.
 
     Each series stops at the first order that changes no entry by more than ``tol``: of
     ``|Phi_ij| + scale_i / scale_j`` for ``Phi`` (``scale`` all zero: of ``|Phi_ij|``), of
-    ``sqrt(Qd_ii Qd_jj)`` for ``Qd``. ``F`` is sparse (a tenth of its entries are non-zero),
-    so each term is a product with its non-zero entries only. Returns ``Phi``, ``Qd`` and
-    per step whether both series stopped within ``max_order`` terms.
+    ``sqrt(Qd_ii Qd_jj)`` for ``Qd``. Both use the structure of ``F``:
+
+    * a state whose row of ``F`` holds its diagonal entry alone (a constant, random-walk or
+      Gauss-Markov sensor state) has the row ``exp(F_ii dt)`` of ``Phi``; the other rows
+      ``d`` are the series ``T_j = T_{j-1} (F dt) / j`` of those rows, ``T_0 = I_d``;
+    * ``Qd`` is zero outside the states that the noise ``G Qc G^T`` reaches through ``F``
+      (the constant states are not among them), and its series runs on those states;
+    * each product runs over the non-zero entries of ``F`` only, the work arrays are
+      allocated once for the stack, and ``Qd`` is built symmetric.
+
+    Returns ``Phi``, ``Qd`` and per step whether both series stopped within ``max_order`` terms.
     """
-    k, n = F.shape[0], F.shape[1]
+    k, n, m = F.shape[0], F.shape[1], G.shape[2]
     floor = np.zeros((n, n))
     for a in range(n):
         for b in range(n):
             if scale[b] > 0:
                 floor[a, b] = scale[a] / scale[b]
-    Phi = np.empty_like(F)
-    Qd = np.empty_like(F)
+    Phi = np.zeros_like(F)
+    Qd = np.zeros_like(F)
     done = np.zeros(k, dtype=np.bool_)
-    rows = np.empty(n * n, dtype=np.int64)
+    rows = np.empty(n * n, dtype=np.int64)  # non-zero entries of F dt
     cols = np.empty(n * n, dtype=np.int64)
-    work = np.empty((n, n))
+    vals = np.empty(n * n)
+    dyn = np.empty(n, dtype=np.int64)  # rows with an off-diagonal entry, and each state's place among them
+    dyn_at = np.empty(n, dtype=np.int64)
+    reach = np.empty(n, dtype=np.int64)  # states the noise reaches, and each state's place among them
+    reach_at = np.empty(n, dtype=np.int64)
+    term_phi = np.empty((n, n))
+    work_phi = np.empty((n, n))
+    term_q = np.empty((n, n))
+    work_q = np.empty((n, n))
+    qd = np.empty((n, n))
+    noisy = np.empty(m, dtype=np.bool_)  # noise inputs with a non-zero density, and the non-zero entries of Qc dt
+    q_rows = np.empty(m * m, dtype=np.int64)
+    q_cols = np.empty(m * m, dtype=np.int64)
+    q_vals = np.empty(m * m)
+    g_rows = np.empty((m, n), dtype=np.int64)  # the non-zero entries of G, by column
+    g_nnz = np.empty(m, dtype=np.int64)
     for s in range(k):
-        A = F[s] * dt_s
-        nnz = 0
+        nnz = nd = 0
         for a in range(n):
+            dyn_at[a] = -1
             for b in range(n):
-                if A[a, b] != 0.0:
-                    rows[nnz], cols[nnz] = a, b
+                if F[s, a, b] != 0.0:
+                    rows[nnz], cols[nnz], vals[nnz] = a, b, F[s, a, b] * dt_s
                     nnz += 1
-        term_phi = np.eye(n)
-        phi = np.eye(n)
-        term_q = (G[s] @ Qc[s] @ G[s].T) * dt_s
-        qd = term_q.copy()
-        phi_done = q_done = False
+                    if b != a and dyn_at[a] < 0:
+                        dyn_at[a] = nd
+                        dyn[nd] = a
+                        nd += 1
+        phi = Phi[s]
+        for a in range(n):
+            if dyn_at[a] < 0:
+                phi[a, a] = math.exp(F[s, a, a] * dt_s)
+        # the noise's reach: rows of G Qc G^T, then the states F leads them to
+        nq = 0
+        for e in range(m):
+            noisy[e] = False
+            for c in range(m):
+                if Qc[s, e, c] != 0.0:
+                    q_rows[nq], q_cols[nq], q_vals[nq] = e, c, Qc[s, e, c] * dt_s
+                    nq += 1
+                    noisy[e] = noisy[c] = True
+        nz = 0
+        for a in range(n):
+            reach_at[a] = -1
+        for e in range(m):
+            g_nnz[e] = 0
+            for a in range(n):
+                if G[s, a, e] != 0.0:
+                    g_rows[e, g_nnz[e]] = a
+                    g_nnz[e] += 1
+                    if noisy[e] and reach_at[a] < 0:
+                        reach_at[a] = nz
+                        reach[nz] = a
+                        nz += 1
+        grown = True
+        while grown:
+            grown = False
+            for q in range(nnz):
+                if reach_at[cols[q]] >= 0 and reach_at[rows[q]] < 0:
+                    reach_at[rows[q]] = nz
+                    reach[nz] = rows[q]
+                    nz += 1
+                    grown = True
+        # Phi: the rows d
+        for i in range(nd):
+            for b in range(n):
+                term_phi[i, b] = 0.0
+                phi[dyn[i], b] = 0.0
+            term_phi[i, dyn[i]] = 1.0
+            phi[dyn[i], dyn[i]] = 1.0
+        # Qd on the reached states (compact indices): M_1 = G Qc G^T dt
+        for i in range(nz):
+            for j in range(nz):
+                term_q[i, j] = 0.0
+        for q in range(nq):  # over the non-zero entries of Qc and G
+            e, c, v = q_rows[q], q_cols[q], q_vals[q]
+            for u in range(g_nnz[e]):
+                a = g_rows[e, u]
+                ga = G[s, a, e] * v
+                for w in range(g_nnz[c]):
+                    b = g_rows[c, w]
+                    term_q[reach_at[a], reach_at[b]] += ga * G[s, b, c]
+        for i in range(nz):
+            for j in range(i, nz):
+                t = 0.5 * (term_q[i, j] + term_q[j, i])
+                term_q[i, j] = term_q[j, i] = t
+                qd[i, j] = qd[j, i] = t
+        phi_done = nd == 0
+        q_done = nz == 0
         for j in range(1, max_order + 1):
             if not phi_done:
-                _sparse_product(A, rows, cols, nnz, term_phi, work)
-                term_phi = work / j
-                phi += term_phi
+                for i in range(nd):
+                    for b in range(n):
+                        work_phi[i, b] = 0.0
+                for q in range(nnz):  # T A: column cols[q] gains column rows[q] of T times the entry
+                    r, c, v = rows[q], cols[q], vals[q]
+                    for i in range(nd):
+                        work_phi[i, c] += term_phi[i, r] * v
                 phi_done = True
-                for a in range(n):
+                for i in range(nd):
+                    a = dyn[i]
                     for b in range(n):
-                        if abs(term_phi[a, b]) > tol * (abs(phi[a, b]) + floor[a, b]):
+                        t = work_phi[i, b] / j
+                        term_phi[i, b] = t
+                        phi[a, b] += t
+                        if phi_done and abs(t) > tol * (abs(phi[a, b]) + floor[a, b]):
                             phi_done = False
-                            break
-                    if not phi_done:
-                        break
             if not q_done:
-                _sparse_product(A, rows, cols, nnz, term_q, work)
-                term_q = (work + work.T) / (j + 1)
-                qd += term_q
+                for i in range(nz):
+                    for b in range(nz):
+                        work_q[i, b] = 0.0
+                for q in range(nnz):  # A M over the reached states
+                    ri, ci = reach_at[rows[q]], reach_at[cols[q]]
+                    if ri >= 0 and ci >= 0:
+                        v = vals[q]
+                        for b in range(nz):
+                            work_q[ri, b] += v * term_q[ci, b]
+                for i in range(nz):
+                    for b in range(i, nz):
+                        t = (work_q[i, b] + work_q[b, i]) / (j + 1)
+                        term_q[i, b] = term_q[b, i] = t
+                        qd[i, b] += t
+                        qd[b, i] = qd[i, b]
                 q_done = True
-                for a in range(n):
-                    for b in range(n):
-                        if term_q[a, b] ** 2 > tol**2 * abs(qd[a, a] * qd[b, b]):
+                for i in range(nz):
+                    for b in range(i, nz):
+                        if term_q[i, b] ** 2 > tol**2 * abs(qd[i, i] * qd[b, b]):
                             q_done = False
                             break
                     if not q_done:
@@ -641,8 +730,9 @@ def _taylor(F, G, Qc, dt_s, tol, max_order, scale):
             if phi_done and q_done:
                 done[s] = True
                 break
-        Phi[s] = phi
-        Qd[s] = 0.5 * (qd + qd.T)
+        for i in range(nz):
+            for j in range(nz):
+                Qd[s, reach[i], reach[j]] = qd[i, j]
     return Phi, Qd, done
 
 
