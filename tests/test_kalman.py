@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from filterpy.kalman import update as filterpy_update
 from scipy.stats import chi2
 
 from aidnav.errors import ConfigError, DataError
@@ -31,6 +32,28 @@ def test_joseph_update_equals_the_standard_form_for_the_optimal_gain():
     np.testing.assert_allclose(res.P, (np.eye(n) - K @ H) @ P, rtol=1e-9, atol=1e-11 * np.abs(P).max())
     assert res.nis == pytest.approx(y @ np.linalg.solve(S, y), rel=1e-12)
     assert res.accepted and res.threshold == np.inf
+
+
+@pytest.mark.parametrize("n, m", [(33, 1), (33, 3), (48, 5)])
+def test_update_equals_filterpy(n, m):
+    """The expanded Joseph form equals :func:`filterpy.kalman.update` (symmetrised) to 1e-12 of
+    ``sqrt(P_ii P_jj)``, with sigmas over eight decades and a sparse ``H``."""
+    rng = np.random.default_rng(n + m)
+    sig = 10.0 ** rng.uniform(-6.0, 2.0, n)
+    C = random_spd(rng, n, (-1.0, 0.0))
+    d = np.sqrt(np.diag(C))
+    P = C / np.outer(d, d) * np.outer(sig, sig)
+    H = np.zeros((m, n))
+    H[:, :m] = np.eye(m)
+    H[0, 7] = 0.3
+    R, x, z = random_spd(rng, m, (-1.0, 0.0)), rng.normal(size=n) * sig, rng.normal(size=m)
+    res = update(x, P, z, H, R, gate=None)
+    x_f, P_f = filterpy_update(x, P, z, R, H)
+    P_f = 0.5 * (P_f + P_f.T)
+    s = np.sqrt(np.diag(P_f))
+    assert np.abs((res.P - P_f) / np.outer(s, s)).max() < 1e-12
+    assert np.abs(res.dx - (x_f - x)).max() <= 1e-12 * np.abs(x_f - x).max()
+    assert np.array_equal(res.P, res.P.T)
 
 
 def test_joseph_update_stays_symmetric_positive_definite_with_navigation_scales():
@@ -68,6 +91,39 @@ def test_predict_matches_the_formula_and_a_stack_equals_sequential_steps():
         predict(P, Phis[0][:3], Qds[0])
     with pytest.raises(DataError, match="Qd.*4 steps"):
         predict(P, Phis, Qds[:2])
+
+
+def test_structured_propagation_equals_the_dense_product():
+    """48 states: 12 navigation-like rows dense (with zeros in them), 36 sensor rows diagonal
+    (constants at 1, Gauss-Markov below 1, one random walk with noise), 10 chained steps;
+    and a Phi without a diagonal row. Each equals ``Phi P Phi^T + Qd`` to 1e-12 of
+    ``sqrt(P_ii P_jj)``, every step into ``out``."""
+    rng = np.random.default_rng(7)
+    n, d, k = 48, 12, 10
+    P = random_spd(rng, n, (-8.0, 4.0))
+    Phis = np.zeros((k, n, n))
+    Phis[:, :d] = 0.05 * rng.normal(size=(k, d, n)) * (rng.uniform(size=(k, d, n)) < 0.7)
+    for s in range(k):
+        Phis[s, :d, :d] += np.eye(d)
+        Phis[s, d:, d:] = np.diag(np.where(np.arange(n - d) % 3 == 0, np.exp(-rng.uniform(1e-5, 0.1, n - d)), 1.0))
+    Qds = np.stack([random_spd(rng, n, (-12.0, -4.0)) for _ in range(k)])
+    Qds[:, d + 1 :, :] = Qds[:, :, d + 1 :] = 0.0  # noise on the navigation rows and one sensor state
+    out = np.empty((k, n, n))
+    last = predict(P, Phis, Qds, out=out)
+    ref = P
+    for s in range(k):
+        ref = Phis[s] @ ref @ Phis[s].T + Qds[s]
+        sd = np.sqrt(np.diag(ref))
+        assert np.abs((out[s] - ref) / np.outer(sd, sd)).max() < 1e-12
+        assert np.array_equal(out[s], out[s].T)
+    assert np.shares_memory(last, out[-1])
+    np.testing.assert_array_equal(predict(P, Phis, Qds), last)
+    dense = np.eye(n) + 0.05 * rng.normal(size=(n, n))
+    ref = dense @ P @ dense.T + Qds[0]
+    sd = np.sqrt(np.diag(ref))
+    assert np.abs((predict(P, dense, Qds[0]) - ref) / np.outer(sd, sd)).max() < 1e-12
+    with pytest.raises(DataError, match="out"):
+        predict(P, Phis, Qds, out=np.empty((k - 1, n, n)))
 
 
 def constant_velocity(dt_s, q):

@@ -2,8 +2,8 @@
 
 :mod:`~aidnav.estimation.states` defines the named error-state blocks,
 :mod:`~aidnav.estimation.error_model` the continuous model ``F, G, Qc`` and its Van Loan
-discretisation, :mod:`~aidnav.estimation.kalman` the filterpy-based predict/update with
-chi-square gating (the package's only filterpy import).
+discretisation, :mod:`~aidnav.estimation.kalman` the compiled predict and Joseph update (equal
+to filterpy's to rounding) with chi-square gating.
 """
 
 import importlib
@@ -21,7 +21,7 @@ _HOME = {
     "StateLayout": "states",
 }
 """Module of each name the package exports: loaded on first use, so that importing the package
-(the scenario schema needs only the states) does not load filterpy and scipy.stats."""
+(the scenario schema needs only the states) does not load the numba kernels and scipy.stats."""
 
 __all__ = sorted(_HOME)
 

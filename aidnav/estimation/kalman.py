@@ -1,12 +1,14 @@
 """Kalman core of the error-state EKF: predict, Joseph-form update, chi-square gate, NIS.
 
-This module is the package's only import of filterpy: the correction is
-:func:`filterpy.kalman.update` (Joseph form ``P = (I - K H) P (I - K H)^T + K R K^T``,
-which stays symmetric positive semi-definite for any gain). The covariance propagation
-``Phi P Phi^T + Qd`` is filterpy's ``predict`` without the (zero) state, compiled with
-numba so that a stack of steps costs one call. The gate and the NIS are computed here, before the update,
-so a rejected measurement costs no correction; :func:`gate_inflation` gives the least
-covariance inflation with which a rejected measurement would pass.
+The correction is the Joseph form ``P = (I - K H) P (I - K H)^T + K R K^T`` (symmetric positive
+semi-definite for any gain), computed expanded as ``P - K U^T - U K^T + K S K^T`` with
+``U = P H^T`` in ``O(n^2 m)`` (a measurement has one to five rows), compiled; it equals
+:func:`filterpy.kalman.update` to rounding. The covariance propagation ``Phi P Phi^T + Qd`` is
+filterpy's ``predict`` without the (zero) state, compiled with numba so that a stack of steps
+costs one call, on the block structure of ``Phi`` (:func:`predict`). The gate and the NIS are
+computed here, before the update, so a rejected measurement costs no correction;
+:func:`gate_inflation` gives the least covariance inflation with which a rejected measurement
+would pass.
 
 Measurement convention
 ----------------------
@@ -30,7 +32,6 @@ from functools import lru_cache
 
 import numba
 import numpy as np
-from filterpy.kalman import update as _filterpy_update
 from scipy.optimize import brentq
 from scipy.stats import chi2 as _chi2
 
@@ -117,23 +118,30 @@ class UpdateResult:
     threshold: float
 
 
-def predict(P, Phi, Qd) -> np.ndarray:
-    """Propagate the covariance: ``P = Phi P Phi^T + Qd`` (symmetrised), over one or more steps.
+def predict(P, Phi, Qd, out=None) -> np.ndarray:
+    """Propagate the covariance: ``P = Phi P Phi^T + Qd`` (symmetric), over one or more steps.
 
     ``Phi`` and ``Qd`` may be stacks ``(k, n, n)`` of consecutive steps (from a vectorised
     :func:`aidnav.estimation.error_model.discretize`), applied in order. This is the
     covariance half of :func:`filterpy.kalman.predict`, compiled, because the closed-loop
-    filter has no state to predict (it is zero).
+    filter has no state to predict (it is zero). Each step uses the structure of ``Phi``:
+    the rows that hold their diagonal entry alone (the sensor blocks: constant, random walk,
+    Gauss-Markov) are a diagonal ``D``, so with the other rows ``d``, ``R = Phi_d P``
+    (``d x n``), ``P_dd = R Phi_d^T``, ``P_ds = R_s D`` and ``P_ss = D P_ss D`` (plus
+    ``Qd``), the upper triangle computed and mirrored: the dense product to rounding at a
+    fraction of its cost.
 
     Parameters
     ----------
     P : (n, n) array_like
     Phi, Qd : (n, n) or (k, n, n) array_like
+    out : (k, n, n) ndarray, optional
+        Receives the covariance after each step.
 
     Returns
     -------
     (n, n) ndarray
-        Covariance after the last step.
+        Covariance after the last step (``out[-1]`` with ``out``).
     """
     P = np.asarray(P, dtype=float)
     n = _square("P", P)
@@ -145,15 +153,65 @@ def predict(P, Phi, Qd) -> np.ndarray:
     Phi, Qd = Phi.reshape(-1, n, n), Qd.reshape(-1, n, n)
     if Phi.shape[0] != Qd.shape[0]:
         raise DataError(f"predict.Qd: expected {Phi.shape[0]} steps (as Phi), got {Qd.shape[0]}")
-    return _propagate(P, np.ascontiguousarray(Phi), np.ascontiguousarray(Qd))
+    if out is None:
+        out = np.empty((2, n, n))
+        propagate_into(P, np.ascontiguousarray(Phi), np.ascontiguousarray(Qd), out, True)
+        return out[(Phi.shape[0] - 1) % 2].copy()
+    if out.shape != Phi.shape or out.dtype != np.float64 or not out.flags.c_contiguous:
+        raise DataError(f"predict.out: expected a C-contiguous float array of shape {Phi.shape}, got {out.shape}")
+    propagate_into(P, np.ascontiguousarray(Phi), np.ascontiguousarray(Qd), out, False)
+    return out[-1]
 
 
 @numba.njit(cache=True)
-def _propagate(P, Phi, Qd):
-    for k in range(Phi.shape[0]):
-        P = Phi[k] @ P @ Phi[k].T + Qd[k]
-        P = 0.5 * (P + P.T)
-    return P
+def propagate_into(P, Phi, Qd, out, alternate):
+    """``Phi P Phi^T + Qd`` step by step into ``out[s]`` (``alternate``: into ``out[s % 2]``)."""
+    n = P.shape[0]
+    dyn = np.empty(n, dtype=np.int64)
+    is_dyn = np.empty(n, dtype=np.bool_)
+    R = np.empty((n, n))
+    prev = P
+    for s in range(Phi.shape[0]):
+        A, Q = Phi[s], Qd[s]
+        new = out[s % 2] if alternate else out[s]
+        nd = 0
+        for i in range(n):
+            is_dyn[i] = False
+            for j in range(n):
+                if j != i and A[i, j] != 0.0:
+                    is_dyn[i] = True
+                    dyn[nd] = i
+                    nd += 1
+                    break
+        for u in range(nd):  # R = Phi_d P
+            i = dyn[u]
+            for c in range(n):
+                R[u, c] = 0.0
+            for j in range(n):
+                a = A[i, j]
+                if a != 0.0:
+                    for c in range(n):
+                        R[u, c] += a * prev[j, c]
+        for i in range(n):  # static rows
+            if not is_dyn[i]:
+                for j in range(i, n):
+                    if not is_dyn[j]:
+                        new[i, j] = A[i, i] * prev[i, j] * A[j, j] + 0.5 * (Q[i, j] + Q[j, i])
+                        new[j, i] = new[i, j]
+        for u in range(nd):  # dynamic rows
+            i = dyn[u]
+            for c in range(n):
+                if is_dyn[c]:
+                    if c < i:
+                        continue
+                    acc = 0.0
+                    for j in range(n):
+                        acc += R[u, j] * A[c, j]
+                else:
+                    acc = R[u, c] * A[c, c]
+                new[i, c] = acc + 0.5 * (Q[i, c] + Q[c, i])
+                new[c, i] = new[i, c]
+        prev = new
 
 
 def update(x, P, z, H, R, gate: ChiSquareGate | None = ChiSquareGate()) -> UpdateResult:
@@ -192,21 +250,89 @@ def update(x, P, z, H, R, gate: ChiSquareGate | None = ChiSquareGate()) -> Updat
             raise DataError(f"update.{name}: expected shape {shape}, got {a.shape}")
         if not np.isfinite(a).all():
             raise DataError(f"update.{name}: expected finite values, got {a!r}")
-    y = z - H @ x
-    PHt = P @ H.T
-    S = H @ PHt + R
-    S = 0.5 * (S + S.T)
-    try:
-        L = np.linalg.cholesky(S)
-    except np.linalg.LinAlgError:
-        raise DataError(f"update.S: expected a positive-definite innovation covariance, got {S!r}") from None
-    u = np.linalg.solve(L, y)
+    y, PHt, S, L, ok = _innovation(x, P, z, H, R)
+    if not ok:
+        raise DataError(f"update.S: expected a positive-definite innovation covariance, got {S!r}")
+    u = _forward(L, y)
     nis = float(u @ u)
     threshold = np.inf if gate is None else gate.threshold(m)
     if nis > threshold:
         return UpdateResult(np.zeros(n), P, y, S, nis, False, threshold)
-    x_post, P_post = _filterpy_update(x, P, z, R, H)
-    return UpdateResult(x_post - x, 0.5 * (P_post + P_post.T), y, S, nis, True, threshold)
+    dx, P_post = _joseph(P, PHt, S, L, y)
+    return UpdateResult(dx, P_post, y, S, nis, True, threshold)
+
+
+@numba.njit(cache=True)
+def _innovation(x, P, z, H, R):
+    """``y = z - H x``, ``U = P H^T``, ``S = H U + R`` (symmetrised) and its Cholesky factor (``ok``: positive definite)."""
+    n, m = P.shape[0], H.shape[0]
+    y = z - H @ x
+    U = np.zeros((n, m))
+    for c in range(m):
+        for j in range(n):
+            h = H[c, j]
+            if h != 0.0:
+                for i in range(n):
+                    U[i, c] += P[i, j] * h
+    S = np.empty((m, m))
+    for a in range(m):
+        for b in range(a, m):
+            acc = 0.0
+            for j in range(n):
+                acc += H[a, j] * U[j, b]
+            S[a, b] = S[b, a] = acc + 0.5 * (R[a, b] + R[b, a])
+    L = np.zeros((m, m))
+    for a in range(m):
+        for b in range(a + 1):
+            acc = S[a, b]
+            for c in range(b):
+                acc -= L[a, c] * L[b, c]
+            if a == b:
+                if not acc > 0.0:
+                    return y, U, S, L, False
+                L[a, a] = np.sqrt(acc)
+            else:
+                L[a, b] = acc / L[b, b]
+    return y, U, S, L, True
+
+
+@numba.njit(cache=True)
+def _forward(L, b):
+    """``L^-1 b`` for lower-triangular ``L`` (m, m) and ``b`` (m,) or (m, k)."""
+    out = b.copy()
+    for a in range(L.shape[0]):
+        for c in range(a):
+            out[a] -= L[a, c] * out[c]
+        out[a] /= L[a, a]
+    return out
+
+
+@numba.njit(cache=True)
+def _joseph(P, U, S, L, y):
+    """``dx = K y`` and the Joseph form with ``K = U S^-1``, ``U = P H^T``, in ``O(n^2 m)``.
+
+    ``(I - K H) P (I - K H)^T + K R K^T = P - K U^T - U K^T + K S K^T`` for any ``K`` (with
+    ``S = H P H^T + R``); computed on the upper triangle and mirrored.
+    """
+    n, m = U.shape
+    Li_Ut = _forward(L, U.T.copy())  # L^-1 U^T (m, n)
+    K = np.empty((n, m))  # U S^-1 = (L^-T L^-1 U^T)^T
+    for i in range(n):
+        for a in range(m - 1, -1, -1):
+            acc = Li_Ut[a, i]
+            for c in range(a + 1, m):
+                acc -= L[c, a] * K[i, c]
+            K[i, a] = acc / L[a, a]
+    dx = K @ y
+    KS = K @ S
+    out = np.empty_like(P)
+    for i in range(n):
+        for j in range(i, n):
+            acc = 0.5 * (P[i, j] + P[j, i])
+            for a in range(m):
+                acc += KS[i, a] * K[j, a] - K[i, a] * U[j, a] - U[i, a] * K[j, a]
+            out[i, j] = out[j, i] = acc
+    return dx, out
 
 
 def gate_inflation(x, P, z, H, R, gate: ChiSquareGate, D) -> float | None:

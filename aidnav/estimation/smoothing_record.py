@@ -29,6 +29,7 @@ import numba
 import numpy as np
 
 from aidnav.errors import DataError
+from aidnav.estimation.kalman import propagate_into
 
 CHECKPOINT_NODES = 100
 """Interval of the nodes whose covariance is kept even without measurements (bounds a stretch)."""
@@ -228,13 +229,10 @@ def unpack_symmetric(upper: np.ndarray, n: int) -> np.ndarray:
 @numba.njit(cache=True)
 def _propagate_each(P, Phi, Qd):
     """``P`` and the covariances after each of the steps ``Phi, Qd`` (k, n, n), as (k + 2, n, n)
-    with the last left empty: the operations of :func:`aidnav.estimation.kalman.predict`, step by step."""
+    with the last left empty: :func:`aidnav.estimation.kalman.predict`'s kernel, step by step."""
     out = np.empty((Phi.shape[0] + 2, P.shape[0], P.shape[1]))
     out[0] = P
-    for k in range(Phi.shape[0]):
-        P = Phi[k] @ P @ Phi[k].T + Qd[k]
-        P = 0.5 * (P + P.T)
-        out[k + 1] = P
+    propagate_into(P, Phi, Qd, out[1:-1], False)
     return out
 
 
