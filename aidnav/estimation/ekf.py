@@ -58,7 +58,8 @@ The estimator never sees the truth: it gets the sensor records, the initial nomi
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import time
+from dataclasses import dataclass, field
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -77,6 +78,10 @@ from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, Position
 
 MAX_CHUNK_STEPS = 100
 """Most covariance steps propagated per INS call between measurement nodes."""
+TIMING_PARTS = ("mechanization", "phi_qd", "covariance", "updates")
+"""The parts of a run :attr:`EkfResult.timing_s` times: the INS (compensation included), ``F, G,
+Qc`` and their discretisation, the covariance propagation and the nodes' records, the
+measurements (gate, update, closed-loop reset)."""
 
 NODES_PER_PART = 10_000
 """Nodes the filter records before it hands them on as one part of its result (:func:`run_ekf`)."""
@@ -476,6 +481,8 @@ class EkfResult:
         only with ``run_ekf(..., store_smoothing=True)``.
     aids : tuple of str
         Names of the run's aids.
+    timing_s : dict
+        Wall time of each of :data:`TIMING_PARTS` [s].
     """
 
     trajectory: Trajectory
@@ -487,6 +494,7 @@ class EkfResult:
     innovations: Innovations
     smoothing: SmoothingRecord | None = None
     aids: tuple[str, ...] = ()
+    timing_s: dict = field(default_factory=dict)
 
     @classmethod
     def joined(cls, parts: list[EkfResult]) -> EkfResult:
@@ -498,7 +506,7 @@ class EkfResult:
         trajectory = Trajectory(*(np.concatenate([getattr(t, f) for t in tr]) for f in ("t_s", "r_e", "v_e", "C_eb")))
         inn = cls.joined_innovations([p.innovations for p in parts])
         last = parts[-1]
-        return cls(trajectory, cat("k"), cat("P_nav"), cat("sigma"), cat("estimate"), last.labels, inn, last.smoothing, last.aids)
+        return cls(trajectory, cat("k"), cat("P_nav"), cat("sigma"), cat("estimate"), last.labels, inn, last.smoothing, last.aids, last.timing_s)
 
     @staticmethod
     def joined_innovations(parts: list[Innovations]) -> Innovations:
@@ -522,7 +530,7 @@ class _Compensation:
             name: (layout[name].tau_s if layout[name].process == "gauss_markov" and layout[name].tau_s is not None else None)
             for name in self.value
         }
-        self._K = {"acc": np.zeros((3, 3)), "gyro": np.zeros((3, 3))}
+        self._inverse = {"acc": None, "gyro": None}  # (I + K_hat)^-1 of each triad (None: the identity)
         self.history = [(dict(self.value), dict(self.t_ref))]  # one entry per correction
 
     def estimates(self, version: np.ndarray, t_s: np.ndarray) -> np.ndarray:
@@ -550,17 +558,16 @@ class _Compensation:
         y = np.array(raw, dtype=float)
         for name in (f"{triad}_bias", f"{triad}_bias_instability"):
             if name in self.value:
-                y -= self.current(name, t_s)
-        K = self._K[triad]
-        if K.any():
-            y = np.linalg.solve(np.eye(3) + K, y.T).T
-        return y
+                y -= self.value[name] if self.tau[name] is None else self.current(name, t_s)
+        inverse = self._inverse[triad]
+        return y if inverse is None else y @ inverse.T
 
     def absorb(self, x: np.ndarray, t_s: float) -> None:
         """Add the corrections of the compensation blocks in ``x`` and zero them in ``x``."""
-        for name in self.value:
+        for name, v in self.value.items():
             s = self.layout.slice(name)
-            self.value[name] = self.current(name, t_s)[0] + x[s]
+            tau = self.tau[name]
+            self.value[name] = (v if tau is None else v * np.exp(-(t_s - self.t_ref[name]) / tau)) + x[s]
             self.t_ref[name] = t_s
             x[s] = 0.0
         for triad in ("acc", "gyro"):
@@ -570,7 +577,7 @@ class _Compensation:
             if f"{triad}_misalignment" in self.value:
                 for c, (i, j) in enumerate(MISALIGNMENT_PAIRS):
                     K[i, j] = self.value[f"{triad}_misalignment"][c]
-            self._K[triad] = K
+            self._inverse[triad] = np.linalg.inv(np.eye(3) + K) if K.any() else None
         self.history.append((dict(self.value), dict(self.t_ref)))
 
 
@@ -583,6 +590,8 @@ def discretize_steps(F: np.ndarray, G: np.ndarray, Qc: np.ndarray, dts: np.ndarr
     :func:`~aidnav.estimation.error_model.discretize` (Taylor series to convergence, for
     typical state sizes ``scale`` (n,)) on each group of steps of one length.
     """
+    if np.ptp(dts) <= 1e-9:  # one length
+        return discretize(F, G, Qc, float(dts[0]), method="taylor", scale=scale)
     Phi = np.empty_like(F)
     Qd = np.empty_like(F)
     for dt in np.unique(np.round(dts, 12)):
@@ -686,8 +695,10 @@ class _Filter:
         self.x = np.zeros(layout.size)
         self.P = np.array(settings.initial_covariance)
         self.scale = np.sqrt(np.diag(settings.initial_covariance))  # typical state sizes, for the series' convergence
-        self.sink, self.recorded = sink, 0
-        self.rec = {"k": [], "r": [], "v": [], "C": [], "x": [], "P_nav": [], "var": [], "version": []}
+        self.sink, self.recorded, self.in_part = sink, 0, 0  # nodes recorded, and in the part not yet handed on
+        self.rec = {"k": [], "r": [], "v": [], "C": [], "x": [], "P_nav": [], "var": [], "version": []}  # stacks of nodes
+        self.P_steps = np.empty((MAX_CHUNK_STEPS, layout.size, layout.size))  # the covariances of a chunk's steps
+        self.timing = dict.fromkeys(TIMING_PARTS, 0.0)
         self.inn = {"t": [], "aid": [], "dim": [], "y": [], "s": [], "nis": [], "thr": [], "acc": [], "reo": []}
         self.rejections = {a.name: 0 for a in self.aids}  # consecutive rejections per aid
         self.log = SmoothingLog(len(self.nodes), np.searchsorted(self.nodes, event_k), layout.size) if store_smoothing else None
@@ -697,36 +708,41 @@ class _Filter:
 
     # ---------------------------------------------------------------- records
 
-    def record(self, k: int, r, v, C) -> None:
+    def record(self, k, r, v, C, x, P) -> None:
+        """Record the nodes ``k`` (m,): nominal ``r, v, C`` (m, ...), error states ``x`` (m, n), covariances ``P`` (m, n, n)."""
         rec = self.rec
         if self.log is not None:
-            self.log.keep(self.recorded, self.P)
-        self.recorded += 1
+            for q in range(len(k)):
+                self.log.keep(self.recorded + q, P[q])
+        self.recorded += len(k)
+        self.in_part += len(k)
         rec["k"].append(k)
         rec["r"].append(r)
         rec["v"].append(v)
         rec["C"].append(C)
-        rec["x"].append(self.x.copy())
-        rec["P_nav"].append(self.P[:9, :9].copy())
-        rec["var"].append(np.diag(self.P).copy())
-        rec["version"].append(len(self.comp.history) - 1)
-        if self.observer is not None:
-            self.observer.node(self.P)
-        if len(rec["k"]) >= NODES_PER_PART and self.log is None:  # a smoothing record keeps the run in one part
+        rec["x"].append(x)
+        rec["P_nav"].append(P[:, :9, :9].copy())
+        rec["var"].append(np.diagonal(P, axis1=1, axis2=2).copy())
+        rec["version"].append(np.full(len(k), len(self.comp.history) - 1))
+        if self.in_part >= NODES_PER_PART and self.log is None:  # a smoothing record keeps the run in one part
             self.hand_on()
 
     def record_state(self, k: int) -> None:
         """Record node ``k`` at the nominal state after its measurements."""
-        self.record(k, self.state.r_e, self.state.v_e, self.state.C_eb)
+        self.record([k], self.state.r_e[None], self.state.v_e[None], self.state.C_eb[None], self.x[None].copy(), self.P[None])
+        if self.observer is not None:
+            self.observer.node(self.P)
 
     # ---------------------------------------------------------------- closed loop
 
     def recompensate(self, k: int) -> None:
         imu, t, comp, state = self.imu, self.t, self.comp, self.state
+        k_1 = max(k - 1, 0)
         for attr, triad, raw in (("f_b", "acc", imu.f_b), ("omega_ib_b", "gyro", imu.omega_ib_b)):
-            setattr(state, attr, comp.apply(triad, raw[k : k + 1], t[k : k + 1])[0])
+            y = comp.apply(triad, raw[k_1 : k + 1], t[k_1 : k + 1])
+            setattr(state, attr, y[-1])
             if k > 0:
-                setattr(state, attr + "_km1", comp.apply(triad, raw[k - 1 : k], t[k - 1 : k])[0])
+                setattr(state, attr + "_km1", y[0])
 
     def feed_back(self, k: int) -> None:
         """Closed-loop reset; the open-loop blocks (normal-gravity ``gravity``, the gradiometer biases) stay in ``x``."""
@@ -792,6 +808,9 @@ class _Filter:
     def process(self, k: int, node: int) -> None:
         """The measurements processed at IMU sample ``k`` (node index ``node``)."""
         events = self.by_k.get(k, ())
+        if not events and self.log is None:
+            return
+        t0 = time.perf_counter()
         forced = self.reopen(events)
         if self.log is not None:
             self.log.before_updates(node, self.x, self.P)
@@ -805,8 +824,10 @@ class _Filter:
             inn["t"].append(m.t_s)
             inn["aid"].append(e.code)
             inn["dim"].append(dim)
-            inn["y"].append(np.pad(res.innovation, (0, self.width - dim)))
-            inn["s"].append(np.pad(np.sqrt(np.diag(res.S)), (0, self.width - dim)))
+            padded = np.zeros((2, self.width))
+            padded[0, :dim], padded[1, :dim] = res.innovation, np.sqrt(np.diag(res.S))
+            inn["y"].append(padded[0])
+            inn["s"].append(padded[1])
             inn["nis"].append(res.nis)
             inn["thr"].append(self.gate(e).threshold(dim))
             inn["acc"].append(res.accepted)
@@ -817,6 +838,7 @@ class _Filter:
                 self.x = self.x + res.dx
                 self.P = res.P
                 self.feed_back(k)
+        self.timing["updates"] += time.perf_counter() - t0
 
     # ---------------------------------------------------------------- propagation
 
@@ -829,20 +851,21 @@ class _Filter:
 
     def propagate(self, i: int, j: int) -> None:
         """INS and covariance from node ``i`` to node ``j``, recording the nodes between."""
-        imu, t, comp, state, nodes = self.imu, self.t, self.comp, self.state, self.nodes
+        t0 = time.perf_counter()
+        imu, t, comp, state, nodes, layout = self.imu, self.t, self.comp, self.state, self.nodes, self.layout
         k0, k1 = int(nodes[i]), int(nodes[j])
         ts = t[k0 + 1 : k1 + 1]
         f_c = comp.apply("acc", imu.f_b[k0 + 1 : k1 + 1], ts)
         w_c = comp.apply("gyro", imu.omega_ib_b[k0 + 1 : k1 + 1], ts)
         if self.restored is not None:
             self.restored.restore_rotation(float(t[k0]), float(t[k1]), lambda w, tt: comp.apply("gyro", w, tt))
-        start = (state.r_e.copy(), state.v_e.copy(), state.C_eb.copy(), state.f_b.copy(), state.omega_ib_b.copy())
-        traj = self.strap.propagate(state, k1, f_c, w_c).trajectory
-        r_all = np.vstack([start[0][None], traj.r_e])
-        v_all = np.vstack([start[1][None], traj.v_e])
-        C_all = np.concatenate([start[2][None], traj.C_eb])
-        f_all = np.vstack([start[3][None], f_c])
-        w_all = np.vstack([start[4][None], w_c])
+        m = k1 - k0  # the nominal states at samples k0 .. k1
+        r_all, v_all, f_e, gamma = np.empty((m + 1, 3)), np.empty((m + 1, 3)), np.empty((m, 3)), np.empty((m, 3))
+        C_all = np.empty((m + 1, 3, 3))
+        r_all[0], v_all[0], C_all[0] = state.r_e, state.v_e, state.C_eb
+        f_all, w_all = np.vstack([state.f_b, f_c]), np.vstack([state.omega_ib_b, w_c])
+        self.strap.advance(state, k1, f_c, w_c, (r_all[1:], v_all[1:], C_all[1:], f_e, gamma))
+        t1 = time.perf_counter()
         ka, kb = nodes[i:j], nodes[i + 1 : j + 1]
         mid = (ka + kb) // 2 - k0
         Gamma = self.normal.gradient(r_all[mid])
@@ -851,20 +874,33 @@ class _Filter:
         F, G, Qc = self.model.continuous(v_all[mid], C_all[mid], f_all[mid], w_all[mid], Gamma, C_em, G_m)
         dts = t[kb] - t[ka]
         Phi, Qd = discretize_steps(F, G, Qc, dts, self.scale)
+        t2 = time.perf_counter()
         if self.observer is not None:
             self.observer.prepare(Phi, F, G, Qc, dts, self.scale)
-        for s in range(len(ka)):
-            self.x = Phi[s] @ self.x
-            self.P = predict(self.P, Phi[s], Qd[s])
-            if self.observer is not None:
-                self.observer.step(s)
-            kk = int(kb[s]) - k0
-            if s < len(ka) - 1:
-                self.record(int(kb[s]), r_all[kk], v_all[kk], C_all[kk])
+        L = len(ka)
+        P_steps = self.P_steps[:L]
+        predict(self.P, Phi, Qd, out=P_steps)
+        X = np.zeros((L, layout.size))
+        if self.x.any():  # open-loop blocks
+            for s in range(L):
+                X[s] = self.x = Phi[s] @ self.x
+        self.P = P_steps[-1].copy()
         if not np.isfinite(self.P).all():
             raise EstimationError(f"ekf.P: expected a finite covariance, got non-finite values at t = {float(t[k1])!r} s")
+        kk = kb[:-1] - k0
+        self.record(kb[:-1], r_all[kk], v_all[kk], C_all[kk], X[:-1], P_steps[:-1])
+        if self.observer is not None:
+            for s in range(L):
+                self.observer.step(s)
+                if s < L - 1:
+                    self.observer.node(P_steps[s])
         if self.log is not None:
             self.log.steps(i, Phi, Qd)
+        t3 = time.perf_counter()
+        timing = self.timing
+        timing["mechanization"] += t1 - t0
+        timing["phi_qd"] += t2 - t1
+        timing["covariance"] += t3 - t2
 
     # ---------------------------------------------------------------- output
 
@@ -874,20 +910,22 @@ class _Filter:
             self.sink(self.part())
             self.rec = {name: [] for name in self.rec}
             self.inn = {name: [] for name in self.inn}
+            self.in_part = 0
 
     def part(self) -> EkfResult:
-        """The nodes and measurements recorded since the last part."""
-        layout, rec, inn, t, w = self.layout, self.rec, self.inn, self.t, self.width
+        """The nodes and measurements recorded since the last part (with the run's timing so far)."""
+        layout, inn, t, w = self.layout, self.inn, self.t, self.width
+        rec = {key: np.concatenate(value) for key, value in self.rec.items()}
         sp, sv, sa = layout.slice("pos"), layout.slice("vel"), layout.slice("att")
-        k_nodes = np.array(rec["k"], dtype=np.int64)
-        x_nodes = np.array(rec["x"])
-        C_nodes = np.array(rec["C"])
+        k_nodes = rec["k"].astype(np.int64)
+        x_nodes = rec["x"]
+        C_nodes = rec["C"]
         psi = x_nodes[:, sa]
         moved = np.flatnonzero(np.abs(psi).max(axis=1) > 0.0)
         if len(moved):
             C_nodes[moved] = frames.rotvec_to_dcm(psi[moved]) @ C_nodes[moved]
-        trajectory = Trajectory(t[k_nodes], np.array(rec["r"]) - x_nodes[:, sp], np.array(rec["v"]) - x_nodes[:, sv], C_nodes)
-        estimate = x_nodes + self.comp.estimates(np.array(rec["version"]), t[k_nodes])
+        trajectory = Trajectory(t[k_nodes], rec["r"] - x_nodes[:, sp], rec["v"] - x_nodes[:, sv], C_nodes)
+        estimate = x_nodes + self.comp.estimates(rec["version"], t[k_nodes])
         innovations = Innovations(
             np.array(inn["t"], dtype=float),
             np.array(inn["aid"], dtype=np.int64),
@@ -899,10 +937,11 @@ class _Filter:
             np.array(inn["acc"], dtype=bool),
             np.array(inn["reo"], dtype=bool),
         )
-        sigma = np.sqrt(np.maximum(np.array(rec["var"]), 0.0))
+        sigma = np.sqrt(np.maximum(rec["var"], 0.0))
         smoothing = None if self.log is None else self.log.freeze(x_nodes)
         aids = tuple(a.name for a in self.aids)
-        return EkfResult(trajectory, k_nodes, np.array(rec["P_nav"]), sigma, estimate, layout.labels, innovations, smoothing, aids)
+        timing = {key: float(value) for key, value in self.timing.items()}
+        return EkfResult(trajectory, k_nodes, rec["P_nav"], sigma, estimate, layout.labels, innovations, smoothing, aids, timing)
 
 
 def run_ekf(

@@ -189,10 +189,16 @@ class Strapdown:
         k0 = state.k
         if not (k0 < k_end < len(self.imu)):
             raise DataError(f"k_end: expected {k0} < k_end < {len(self.imu)}, got {k_end}")
-        m = k_end - k0
-        out = _empty_outputs(m)
-        self._advance(state, k_end, f_b, omega_ib_b, out)
+        out = _empty_outputs(k_end - k0)
+        self.advance(state, k_end, f_b, omega_ib_b, out)
         return _propagation(np.array(self.imu.t_s[k0 + 1 : k_end + 1]), out)
+
+    def advance(self, state: StrapdownState, k_end: int, f_b, omega_ib_b, out: tuple[np.ndarray, ...]) -> None:
+        """:meth:`propagate` into the arrays ``out`` (``r_e, v_e`` (m, 3), ``C_eb`` (m, 3, 3),
+        ``f_e, gamma_e`` (m, 3), ``m = k_end - state.k``, C-contiguous), without a record."""
+        if not (state.k < k_end < len(self.imu)):
+            raise DataError(f"k_end: expected {state.k} < k_end < {len(self.imu)}, got {k_end}")
+        self._advance(state, k_end, f_b, omega_ib_b, out)
 
     def run(self, initial: Trajectory) -> Propagation:
         """Mechanize the whole record from ``initial``; the output includes the initial sample."""
