@@ -20,8 +20,12 @@ Cases
 Prints one JSON object: ``wall_s`` (the slowest estimator of the case: the filter only, after
 a short warm-up run that loads the compiled kernels), ``wall_by_estimator_s``, ``states``,
 ``measurements``, ``simulate_s`` (truth and sensor simulation, not part of ``wall_s``),
-``peak_mb`` (peak resident set size of the process, ``ru_maxrss``, simulation included) and
-the position RMS of each estimator against the truth.
+``peak_mb`` (peak resident set size of the process, ``ru_maxrss``, simulation included), the
+position RMS of each estimator against the truth, and ``breakdown_s``: per estimator the wall time
+of the filter's parts (``aidnav.estimation.ekf.TIMING_PARTS``: ``mechanization``, the INS with its
+compensation; ``phi_qd``, ``F, G, Qc`` and their discretisation; ``covariance``, the propagation of
+``P`` and the nodes' records; ``updates``, gate, update and closed-loop reset) and ``other``, the
+rest of ``wall_by_estimator_s`` (set-up, results, scoring).
 """
 
 from __future__ import annotations
@@ -70,11 +74,12 @@ def main(argv=None) -> None:
     data = simulate_sensors(cfg, truth)
     simulate_s = time.perf_counter() - t0
     z_init = rngs(cfg.scenario.seed)["init"].standard_normal(9)
-    wall, states, pos_rms, meas = {}, {}, {}, {}
+    wall, states, pos_rms, meas, breakdown = {}, {}, {}, {}, {}
     for name, est in cfg.estimators.items():
         t1 = time.perf_counter()
-        _, figures, _ = run_ekf_estimator(est, cfg, truth, data, z_init)
+        _, figures, run = run_ekf_estimator(est, cfg, truth, data, z_init)
         wall[name] = time.perf_counter() - t1
+        breakdown[name] = {**run.result.timing_s, "other": wall[name] - sum(run.result.timing_s.values())}
         states[name] = len(figures["states"])
         pos_rms[name] = figures["pos_rms_m"]
         meas[name] = figures["measurements"]
@@ -90,6 +95,7 @@ def main(argv=None) -> None:
                 "simulate_s": simulate_s,
                 "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
                 "pos_rms_m": pos_rms,
+                "breakdown_s": breakdown,
             },
             indent=2,
         )
