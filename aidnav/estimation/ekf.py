@@ -536,13 +536,13 @@ class _Compensation:
     def estimates(self, version: np.ndarray, t_s: np.ndarray) -> np.ndarray:
         """The compensation of every block at times ``t_s`` (N,), each under its history ``version``, as (N, n)."""
         out = np.zeros((len(t_s), self.layout.size))
-        for ver in np.unique(version):
-            rows = np.flatnonzero(version == ver)
-            value, t_ref = self.history[ver]
-            for name, v in value.items():
-                s = self.layout.slice(name)
-                decay = 1.0 if self.tau[name] is None else np.exp(-(t_s[rows, None] - t_ref[name]) / self.tau[name])
-                out[rows, s] = v * decay
+        for name, tau in self.tau.items():
+            v = np.array([value[name] for value, _ in self.history])[version]
+            if tau is None:
+                out[:, self.layout.slice(name)] = v
+            else:
+                t_ref = np.array([t_ref[name] for _, t_ref in self.history])[version]
+                out[:, self.layout.slice(name)] = v * np.exp(-(t_s[:, None] - t_ref[:, None]) / tau)
         return out
 
     def current(self, name: str, t_s) -> np.ndarray:
