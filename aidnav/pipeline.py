@@ -229,14 +229,15 @@ def _sampled(truth: Truth, clock_cfg, rate_hz: float, duration_s: float, rng) ->
     return times.t_tag_s, truth.profile.motion(times.t_true_s)
 
 
-CHUNK_SAMPLES = 360_000
-"""IMU samples the sensor stage makes at once (an hour at 100 Hz)."""
+CHUNK_SAMPLES = 60_000
+"""IMU samples the sensor stage makes at once (ten minutes at 100 Hz)."""
 BYTES_PER_IMU_SAMPLE = 8 * 15
 """Memory one IMU sample holds for the whole run [B]: its record (7 floats), the realised IMU
 biases (6) and its two time tags. The truth and the ideal and error series are evaluated in
-chunks of :data:`CHUNK_SAMPLES` (about 0.2 GB, whatever the duration)."""
-BYTES_PER_CHUNK_SAMPLE = 8 * 70
-"""Working memory of one sample of a chunk [B]: its motion (25 floats), ideal outputs and error series."""
+chunks of :data:`CHUNK_SAMPLES` (about 60 MB, whatever the duration)."""
+BYTES_PER_CHUNK_SAMPLE = 1000
+"""Working memory of one sample of a chunk [B]: its motion (25 floats) and the intermediate
+arrays of its evaluation, ideal outputs and error series (measured with tracemalloc)."""
 
 
 def _kept_node_bytes(est_cfg, sensors, rts: bool) -> float:
