@@ -1,9 +1,8 @@
 """Kalman core of the error-state EKF: predict, Joseph-form update, chi-square gate, NIS.
 
-The correction is the Joseph form ``P = (I - K H) P (I - K H)^T + K R K^T`` (symmetric positive
-semi-definite for any gain), computed expanded as ``P - K U^T - U K^T + K S K^T`` with
-``U = P H^T`` in ``O(n^2 m)`` (a measurement has one to five rows), compiled; it equals
-:func:`filterpy.kalman.update` to rounding. The covariance propagation ``Phi P Phi^T + Qd`` is
+This module is the package's only import of filterpy: the correction is
+:func:`filterpy.kalman.update` (Joseph form ``P = (I - K H) P (I - K H)^T + K R K^T``, which
+stays symmetric positive semi-definite for any gain). The covariance propagation ``Phi P Phi^T + Qd`` is
 filterpy's ``predict`` without the (zero) state, compiled with numba so that a stack of steps
 costs one call, on the block structure of ``Phi`` (:func:`predict`). The gate and the NIS are
 computed here, before the update, so a rejected measurement costs no correction;
@@ -32,6 +31,7 @@ from functools import lru_cache
 
 import numba
 import numpy as np
+from filterpy.kalman import update as _filterpy_update
 from scipy.optimize import brentq
 from scipy.stats import chi2 as _chi2
 
@@ -258,8 +258,8 @@ def update(x, P, z, H, R, gate: ChiSquareGate | None = ChiSquareGate()) -> Updat
     threshold = np.inf if gate is None else gate.threshold(m)
     if nis > threshold:
         return UpdateResult(np.zeros(n), P, y, S, nis, False, threshold)
-    dx, P_post = _joseph(P, PHt, S, L, y)
-    return UpdateResult(dx, P_post, y, S, nis, True, threshold)
+    x_post, P_post = _filterpy_update(x, P, z, R, H)
+    return UpdateResult(x_post - x, 0.5 * (P_post + P_post.T), y, S, nis, True, threshold)
 
 
 @numba.njit(cache=True)
@@ -305,34 +305,6 @@ def _forward(L, b):
             out[a] -= L[a, c] * out[c]
         out[a] /= L[a, a]
     return out
-
-
-@numba.njit(cache=True)
-def _joseph(P, U, S, L, y):
-    """``dx = K y`` and the Joseph form with ``K = U S^-1``, ``U = P H^T``, in ``O(n^2 m)``.
-
-    ``(I - K H) P (I - K H)^T + K R K^T = P - K U^T - U K^T + K S K^T`` for any ``K`` (with
-    ``S = H P H^T + R``); computed on the upper triangle and mirrored.
-    """
-    n, m = U.shape
-    Li_Ut = _forward(L, U.T.copy())  # L^-1 U^T (m, n)
-    K = np.empty((n, m))  # U S^-1 = (L^-T L^-1 U^T)^T
-    for i in range(n):
-        for a in range(m - 1, -1, -1):
-            acc = Li_Ut[a, i]
-            for c in range(a + 1, m):
-                acc -= L[c, a] * K[i, c]
-            K[i, a] = acc / L[a, a]
-    dx = K @ y
-    KS = K @ S
-    out = np.empty_like(P)
-    for i in range(n):
-        for j in range(i, n):
-            acc = 0.5 * (P[i, j] + P[j, i])
-            for a in range(m):
-                acc += KS[i, a] * K[j, a] - K[i, a] * U[j, a] - U[i, a] * K[j, a]
-            out[i, j] = out[j, i] = acc
-    return dx, out
 
 
 def gate_inflation(x, P, z, H, R, gate: ChiSquareGate, D) -> float | None:
