@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from aidnav.analysis.consistency import monte_carlo_consistency
-from aidnav.estimation.measurements import AID_CODES
+from aidnav.estimation.aids import AID_CODES
 from aidnav.io.scenario import load_scenario
 from aidnav.pipeline import build_truth, rngs, run_ekf_estimator, simulate_sensors
 
