@@ -729,17 +729,25 @@ def run_ekf_estimator(
     return arrays, figures, FilterRun(res, initial, settings)
 
 
-def run_rts_estimator(cfg, data: SensorData, filtered: FilterRun) -> tuple[dict, dict]:
+def run_rts_estimator(cfg, truth: Truth | None, data: SensorData, filtered: FilterRun) -> tuple[dict, dict]:
     """The RTS smoother over an EKF's stored record, scored like the filter.
 
     Its arrays leave out the innovations (they are the filter's, in the filter's file); its
-    summary figures keep the filter's measurement counts and NIS for reference.
+    summary figures keep the filter's measurement counts and NIS for reference. Where the
+    filter carries a ``gravity`` block, the gravity products along the track at its nodes
+    (:func:`aidnav.estimation.gravity_products.filter_gravity_products`), as the smoother's.
     """
+    from aidnav.estimation.gravity_products import filter_gravity_products
     from aidnav.estimation.rts import rts_smooth
 
     t0 = time.perf_counter()
     res = rts_smooth(filtered.result)
-    return score_filter(res, cfg, data, time.perf_counter() - t0, innovation_arrays=False)
+    arrays, figures = score_filter(res, cfg, data, time.perf_counter() - t0, innovation_arrays=False)
+    gp = filter_gravity_products(res)
+    if gp is not None:
+        g_arrays, figures["gravity"] = _gravity_recovery(gp, truth)
+        arrays.update(g_arrays)
+    return arrays, figures
 
 
 def _block_sigma0(settings, block: str) -> np.ndarray | None:
@@ -820,12 +828,9 @@ def within(record, t_s: np.ndarray):
     return None if record is None else record.take((record.t_s >= t_s[0]) & (record.t_s <= t_s[-1]))
 
 
-def _gravity_recovery(res, truth: Truth | None) -> tuple[dict, dict]:
-    """The gravity products along the track (estimate and sigma, with a simulated truth also the
-    true values) as arrays, and their summary figures."""
-    from aidnav.estimation.smoother import gravity_products
-
-    gp = gravity_products(res)
+def _gravity_recovery(gp, truth: Truth | None) -> tuple[dict, dict]:
+    """The gravity products along the track (:class:`aidnav.estimation.gravity_products.GravityProducts`:
+    estimate and sigma, with a simulated truth also the true values) as arrays, and their summary figures."""
     arrays = dict(gravity_t_s=gp.t_s, dg_est_mgal=gp.dg_mps2 / MGAL, xi_est_arcsec=gp.xi_rad / ARCSEC, eta_est_arcsec=gp.eta_rad / ARCSEC)
     rms = lambda x: float(np.sqrt(np.mean(np.square(x))))  # noqa: E731
     figures = {"resolution_m": gp.spacing_m}
@@ -855,7 +860,7 @@ def run_smoother_estimator(est_cfg, cfg, truth: Truth, data: SensorData, filtere
     the recovered gravity disturbance and deflections of the vertical along the track against
     the true field's.
     """
-    from aidnav.estimation.smoother import KnownGravity, smooth
+    from aidnav.estimation.smoother import KnownGravity, gravity_products, smooth
 
     fixes, baro = used_aids(est_cfg, data)
     params = smoother_params(est_cfg, cfg, filtered, truth)
@@ -902,7 +907,7 @@ def run_smoother_estimator(est_cfg, cfg, truth: Truth, data: SensorData, filtere
         nees_k = nees(sc.err.dr_n_m, res.P_r_n_m2[keep])
         arrays["nees"] = nees_k[idx]
         figures.update(error_summary(sc.err), nees_mean=float(nees_k.mean()), nees_dof=3)
-    g_arrays, figures["gravity"] = _gravity_recovery(res, truth)
+    g_arrays, figures["gravity"] = _gravity_recovery(gravity_products(res), truth)
     arrays.update(g_arrays)
     return arrays, figures
 
@@ -944,7 +949,7 @@ def run_estimators(cfg, truth: Truth, data: SensorData):
         if est_cfg.kind == "ekf":
             arrays, figures, filters[name] = run_ekf_estimator(est_cfg, cfg, truth, data, z_init, name in smoothed, keep_result=name in needed)
         elif est_cfg.kind == "rts":
-            arrays, figures = run_rts_estimator(cfg, data, filters[est_cfg.filter])
+            arrays, figures = run_rts_estimator(cfg, truth, data, filters[est_cfg.filter])
         elif est_cfg.kind == "smoother":
             arrays, figures = run_smoother_estimator(est_cfg, cfg, truth, data, filters[est_cfg.init])
         else:

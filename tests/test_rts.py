@@ -16,16 +16,20 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from scipy import stats
 from scipy.linalg import expm
 
 from aidnav import frames
 from aidnav.analysis.consistency import chi2_band, nees
 from aidnav.errors import DataError, EstimationError
 from aidnav.estimation.ekf import run_ekf, settings_from_config
+from aidnav.estimation.gravity_products import filter_gravity_products
 from aidnav.estimation.rts import rts_backward, rts_smooth
 from aidnav.estimation.smoothing_record import _StepLog
 from aidnav.io.scenario import load_scenario
+from aidnav.gravity import NormalField, disturbance, gravity
 from aidnav.pipeline import build_truth, gravity_source, perturbed_initial, rngs, simulate_sensors
+from aidnav.units import MGAL
 
 SCENARIO = "scenarios/cruise-fixes.toml"
 GAPS = ["scenario.duration_s=600", "sensors.fixes.interval_s=200", "sensors.fixes.sigma_m=0.1"]
@@ -343,3 +347,75 @@ def test_a_result_without_the_record_is_refused(runs):
     filt, _, _ = runs[0]
     with pytest.raises(EstimationError, match="store_smoothing=True"):
         rts_smooth(replace(filt, smoothing=None))
+
+
+# --------------------------------------------------------------------------- gravity products
+
+
+def product_errors(res) -> np.ndarray:
+    """Normalised errors (3, N) of the gravity disturbance, xi and eta of a run of the gaps
+    scenario against the true anomaly at the estimated points."""
+    gp = filter_gravity_products(res)
+    xi, eta, dg = disturbance(truth_of_the_gaps_scenario().anomaly, gp.r_e)
+    return np.stack([(gp.dg_mps2 - dg) / gp.sigma_dg_mps2, (gp.xi_rad - xi) / gp.sigma_xi_rad, (gp.eta_rad - eta) / gp.sigma_eta_rad])
+
+
+def test_smoothed_gravity_products_are_recovered_within_their_sigma(runs):
+    """Gradiometer gravity: the filter records the integrated gravitation after each reset and the
+    covariance of (dr, dgamma), the RTS smooths both; its disturbance and deflections along the
+    track have errors far below the signal and squared normalised errors averaging about one
+    over four seeds (loose bounds: four records correlated over minutes; the 20-seed test below
+    is the strict one). Without the position term of the sigma, or with the filter's gravitation
+    before its resets, the errors leave these bounds."""
+    truth = truth_of_the_gaps_scenario()
+    z2 = []
+    for filt, smooth, data in runs:
+        assert filt.gamma_e.shape == (len(filt.k), 3) and filt.P_gravity.shape == (len(filt.k), 6, 6)
+        assert smooth.gamma_e is filt.gamma_e
+        np.testing.assert_array_equal(smooth.P_gravity[-1], filt.P_gravity[-1])
+        assert (np.einsum("kii->ki", smooth.P_gravity) <= np.einsum("kii->ki", filt.P_gravity) * (1 + 1e-9) + 1e-300).all()
+        gp = filter_gravity_products(smooth)
+        _, _, dg = disturbance(truth.anomaly, gp.r_e)
+        assert gp.spacing_m == pytest.approx(0.1 * 250.0, rel=0.05)  # the filter's 0.1 s nodes at 250 m/s
+        assert np.sqrt(np.mean((gp.dg_mps2 - dg) ** 2)) < 0.25 * np.sqrt(np.mean(dg**2))
+        z2.append(np.mean(product_errors(smooth) ** 2, axis=1))
+    z2 = np.mean(z2, axis=0)
+    print(f"RTS gravity products, mean z^2 of disturbance, xi, eta over {len(runs)} seeds: {np.round(z2, 2)}")
+    assert np.all((0.25 < z2) & (z2 < 2.5)), z2
+
+
+def test_normal_gravity_products_are_minus_the_anomaly_block():
+    """Normal gravity: the block is minus the anomaly (ECEF), so the products are its NED
+    components with the opposite sign and their variances those of the block rotated to NED."""
+    cfg = load_scenario(SCENARIO, [*GAPS, "scenario.duration_s=120", "scenario.seed=11"])
+    truth = truth_of_the_gaps_scenario()
+    data = simulate_sensors(cfg, truth)
+    est = cfg.estimators["ekf-normal-gravity"]
+    settings = settings_from_config(est, cfg.sensors)
+    initial = perturbed_initial(data.truth_at_imu, settings.initial_covariance[:9, :9], np.zeros(9))
+    res = rts_smooth(run_ekf(data.imu, initial, gravity_source(est, truth, data), settings, fixes=data.fixes, baro=data.baro, store_smoothing=True))
+    assert res.gamma_e is None
+    gp = filter_gravity_products(res)
+    C_en = frames.C_en_at(res.trajectory.r_e)
+    g = [res.labels.index(f"gravity.{c}") for c in "xyz"]
+    x_n = np.einsum("nji,nj->ni", C_en, res.estimate[:, g])
+    g_mps2 = np.linalg.norm(gravity(NormalField(), res.trajectory.r_e), axis=1)
+    np.testing.assert_allclose(gp.dg_mps2, -x_n[:, 2], rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(gp.xi_rad * g_mps2, x_n[:, 0], rtol=1e-9, atol=1e-15)  # xi = -dg_N / g
+    np.testing.assert_allclose(gp.eta_rad * g_mps2, x_n[:, 1], rtol=1e-9, atol=1e-15)
+    P_n = np.swapaxes(C_en, 1, 2) @ res.P_gravity[:, 3:, 3:] @ C_en
+    np.testing.assert_allclose(gp.sigma_dg_mps2, np.sqrt(P_n[:, 2, 2]), rtol=1e-9)
+    np.testing.assert_allclose(gp.sigma_xi_rad * g_mps2, np.sqrt(P_n[:, 0, 0]), rtol=1e-9)
+    assert np.abs(gp.dg_mps2).max() > 0.1 * MGAL  # the fixes and the baro see some of the anomaly
+
+
+@pytest.mark.slow
+def test_smoothed_gravity_products_are_consistent_over_20_seeds():
+    """20 seeds of the gaps scenario: at every node the squared normalised errors of each
+    product summed over the seeds (20 dof) are inside their two-sided 95 % band at >= 90 % of
+    the nodes."""
+    totals = np.sum([product_errors(rts_smooth(ekf_run(seed)[0])) ** 2 for seed in range(100, 120)], axis=0)
+    lo, hi = stats.chi2.ppf([0.025, 0.975], 20)
+    inside = {name: float(np.mean((t > lo) & (t < hi))) for name, t in zip(("disturbance", "xi", "eta"), totals)}
+    print(f"RTS gravity products, fraction of nodes inside the 95 % band over 20 seeds: {inside}")
+    assert all(f >= 0.9 for f in inside.values()), inside

@@ -483,6 +483,13 @@ class EkfResult:
         Names of the run's aids.
     timing_s : dict
         Wall time of each of :data:`TIMING_PARTS` [s].
+    gamma_e : (N, 3) or None
+        Gradiometer gravity: the gravitation ``gamma_hat`` the INS integrates, at each node
+        after its resets [m/s^2], ECEF; ``gamma_hat - x_g`` (``x_g`` the ``gravity`` column of
+        ``estimate``) estimates the gravitation at the true position.
+    P_gravity : (N, 6, 6) or None
+        With a ``gravity`` block: covariance of ``(dr, x_g)`` [m, m/s^2], ECEF (the products
+        of :mod:`aidnav.estimation.gravity_products`).
     """
 
     trajectory: Trajectory
@@ -495,6 +502,8 @@ class EkfResult:
     smoothing: SmoothingRecord | None = None
     aids: tuple[str, ...] = ()
     timing_s: dict = field(default_factory=dict)
+    gamma_e: np.ndarray | None = None
+    P_gravity: np.ndarray | None = None
 
     @classmethod
     def joined(cls, parts: list[EkfResult]) -> EkfResult:
@@ -506,7 +515,11 @@ class EkfResult:
         trajectory = Trajectory(*(np.concatenate([getattr(t, f) for t in tr]) for f in ("t_s", "r_e", "v_e", "C_eb")))
         inn = cls.joined_innovations([p.innovations for p in parts])
         last = parts[-1]
-        return cls(trajectory, cat("k"), cat("P_nav"), cat("sigma"), cat("estimate"), last.labels, inn, last.smoothing, last.aids, last.timing_s)
+        gamma, P_gravity = (None if getattr(last, name) is None else cat(name) for name in ("gamma_e", "P_gravity"))
+        return cls(
+            trajectory, cat("k"), cat("P_nav"), cat("sigma"), cat("estimate"), last.labels, inn, last.smoothing, last.aids, last.timing_s,
+            gamma, P_gravity,
+        )  # fmt: skip
 
     @staticmethod
     def joined_innovations(parts: list[Innovations]) -> Innovations:
@@ -696,7 +709,10 @@ class _Filter:
         self.P = np.array(settings.initial_covariance)
         self.scale = np.sqrt(np.diag(settings.initial_covariance))  # typical state sizes, for the series' convergence
         self.sink, self.recorded, self.in_part = sink, 0, 0  # nodes recorded, and in the part not yet handed on
-        self.rec = {"k": [], "r": [], "v": [], "C": [], "x": [], "P_nav": [], "var": [], "version": []}  # stacks of nodes
+        self.rec = {"k": [], "r": [], "v": [], "C": [], "x": [], "P_nav": [], "var": [], "version": [], "gamma": []}  # stacks of nodes
+        self.pos_gravity = np.r_[layout.slice("pos"), layout.slice("gravity")] if "gravity" in layout else None
+        if self.pos_gravity is not None:
+            self.rec["P_gravity"] = []
         self.P_steps = np.empty((MAX_CHUNK_STEPS, layout.size, layout.size))  # the covariances of a chunk's steps
         self.timing = dict.fromkeys(TIMING_PARTS, 0.0)
         self.inn = {"t": [], "aid": [], "dim": [], "y": [], "s": [], "nis": [], "thr": [], "acc": [], "reo": []}
@@ -708,8 +724,9 @@ class _Filter:
 
     # ---------------------------------------------------------------- records
 
-    def record(self, k, r, v, C, x, P) -> None:
-        """Record the nodes ``k`` (m,): nominal ``r, v, C`` (m, ...), error states ``x`` (m, n), covariances ``P`` (m, n, n)."""
+    def record(self, k, r, v, C, x, P, gamma) -> None:
+        """Record the nodes ``k`` (m,): nominal ``r, v, C`` (m, ...), error states ``x`` (m, n), covariances ``P`` (m, n, n)
+        and the INS's gravitation ``gamma`` (m, 3)."""
         rec = self.rec
         if self.log is not None:
             for q in range(len(k)):
@@ -724,12 +741,15 @@ class _Filter:
         rec["P_nav"].append(P[:, :9, :9].copy())
         rec["var"].append(np.diagonal(P, axis1=1, axis2=2).copy())
         rec["version"].append(np.full(len(k), len(self.comp.history) - 1))
+        rec["gamma"].append(gamma)
+        if self.pos_gravity is not None:
+            rec["P_gravity"].append(P[:, self.pos_gravity][:, :, self.pos_gravity])
         if self.in_part >= NODES_PER_PART and self.log is None:  # a smoothing record keeps the run in one part
             self.hand_on()
 
     def record_state(self, k: int) -> None:
         """Record node ``k`` at the nominal state after its measurements."""
-        self.record([k], self.state.r_e[None], self.state.v_e[None], self.state.C_eb[None], self.x[None].copy(), self.P[None])
+        self.record([k], self.state.r_e[None], self.state.v_e[None], self.state.C_eb[None], self.x[None].copy(), self.P[None], self.state.gamma_e[None].copy())
         if self.observer is not None:
             self.observer.node(self.P)
 
@@ -888,7 +908,7 @@ class _Filter:
         if not np.isfinite(self.P).all():
             raise EstimationError(f"ekf.P: expected a finite covariance, got non-finite values at t = {float(t[k1])!r} s")
         kk = kb[:-1] - k0
-        self.record(kb[:-1], r_all[kk], v_all[kk], C_all[kk], X[:-1], P_steps[:-1])
+        self.record(kb[:-1], r_all[kk], v_all[kk], C_all[kk], X[:-1], P_steps[:-1], gamma[kk - 1])
         if self.observer is not None:
             for s in range(L):
                 self.observer.step(s)
@@ -941,7 +961,8 @@ class _Filter:
         smoothing = None if self.log is None else self.log.freeze(x_nodes)
         aids = tuple(a.name for a in self.aids)
         timing = {key: float(value) for key, value in self.timing.items()}
-        return EkfResult(trajectory, k_nodes, rec["P_nav"], sigma, estimate, layout.labels, innovations, smoothing, aids, timing)
+        gamma = rec["gamma"] if self.is_grad else None
+        return EkfResult(trajectory, k_nodes, rec["P_nav"], sigma, estimate, layout.labels, innovations, smoothing, aids, timing, gamma, rec.get("P_gravity"))
 
 
 def run_ekf(

@@ -158,8 +158,13 @@ def _sweep(x_filt, P_filt, Phi, pred, x_next, P_next, cov_block, x_s, P_s, var_s
         x_next = x_filt[j] + (x_next - x_bar) @ Gt
         P_next = P_filt[j] + Gt.T @ (P_next - P_bar) @ Gt
         P_next = 0.5 * (P_next + P_next.T)
-        x_s[j], P_s[j], var_s[j] = x_next, P_next[cov_block, cov_block], np.diag(P_next)
+        x_s[j], P_s[j], var_s[j] = x_next, _block(P_next, cov_block), np.diag(P_next)
     return x_next, P_next
+
+
+def _block(P: np.ndarray, rows) -> np.ndarray:
+    """The rows and columns ``rows`` (a slice or an index array) of ``P``."""
+    return P[rows, rows] if isinstance(rows, slice) else P[np.ix_(rows, rows)]
 
 
 def _solve_psd(S: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -206,7 +211,8 @@ def rts_smooth(result: EkfResult) -> EkfResult:
         each node corrected by the smoothed navigation error, ``P_nav`` the smoothed
         covariance of ``(dr, dv, psi)`` [m, m/s, rad] (ECEF), ``sigma`` the smoothed sigmas,
         ``estimate`` the filter's compensation plus the smoothed error state (same meaning
-        as the filter's), ``innovations`` the filter's; ``smoothing`` is None.
+        as the filter's), ``P_gravity`` the smoothed covariance of ``(dr, x_g)``,
+        ``innovations`` and ``gamma_e`` the filter's; ``smoothing`` is None.
 
     Raises
     ------
@@ -223,16 +229,18 @@ def rts_smooth(result: EkfResult) -> EkfResult:
         raise DataError(f"result.smoothing.x: expected shape {(N, n)} (the result's nodes and states), got {rec.x.shape}")
     x_bar = rec.x_prior - rec.reset
     slot = {int(j): m for m, j in enumerate(rec.update_nodes)}
-    x_s, P_nav, var = np.empty((N, n)), np.empty((N, 9, 9)), np.empty((N, n))
+    grav = [] if result.P_gravity is None else [i for i, label in enumerate(result.labels) if label.startswith("gravity.")]
+    kept_rows = np.r_[np.arange(9), grav].astype(np.int64)  # the navigation block, then the gravity block
+    x_s, P_kept, var = np.empty((N, n)), np.empty((N, len(kept_rows), len(kept_rows))), np.empty((N, n))
     x_next, P_next = rec.x[-1], rec.posterior(N - 1)
-    x_s[-1], P_nav[-1], var[-1] = x_next, P_next[_NAV, _NAV], np.diag(P_next)
+    x_s[-1], P_kept[-1], var[-1] = x_next, _block(P_next, kept_rows), np.diag(P_next)
     kept = rec.kept_nodes.tolist()
     with threadpool_limits(1):  # 9 ... 50 states: threaded BLAS only adds overhead
         for a, b in zip(kept[-2::-1], kept[:0:-1]):  # stretch by stretch, the last first
             P, Phi = rec.stretch(a, b)
             pred = {b - a: (x_bar[slot[b]], rec.prior(slot[b]))} if b in slot else {}
             rows = slice(a, b)
-            x_next, P_next = _sweep(rec.x[a : b + 1], P, Phi, pred, x_next, P_next, _NAV, x_s[rows], P_nav[rows], var[rows])
+            x_next, P_next = _sweep(rec.x[a : b + 1], P, Phi, pred, x_next, P_next, kept_rows, x_s[rows], P_kept[rows], var[rows])
     if not (np.isfinite(x_s).all() and np.isfinite(var).all()):
         raise DataError("rts: expected finite smoothed moments, got non-finite values (non-finite input)")
     dx = x_s - rec.x
@@ -240,4 +248,9 @@ def rts_smooth(result: EkfResult) -> EkfResult:
     C_nominal = np.swapaxes(frames.rotvec_to_dcm(rec.x[:, _ATT]), 1, 2) @ traj.C_eb
     smoothed = Trajectory(traj.t_s, traj.r_e - dx[:, _POS], traj.v_e - dx[:, _VEL], frames.rotvec_to_dcm(x_s[:, _ATT]) @ C_nominal)
     sigma = np.sqrt(np.maximum(var, 0.0))
-    return EkfResult(smoothed, result.k, P_nav, sigma, result.estimate + dx, result.labels, result.innovations, aids=result.aids)
+    pos_gravity = np.r_[0:3, 9 : 9 + len(grav)]
+    P_gravity = None if not grav else np.ascontiguousarray(P_kept[:, pos_gravity][:, :, pos_gravity])
+    return EkfResult(
+        smoothed, result.k, np.ascontiguousarray(P_kept[:, _NAV, _NAV]), sigma, result.estimate + dx, result.labels, result.innovations,
+        aids=result.aids, gamma_e=result.gamma_e, P_gravity=P_gravity,
+    )  # fmt: skip

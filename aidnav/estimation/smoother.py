@@ -122,8 +122,9 @@ from scipy.spatial.transform import Rotation, Slerp
 from aidnav import frames
 from aidnav.earth import OMEGA_IE_E
 from aidnav.errors import ConfigError, DataError, EstimationError
+from aidnav.estimation.gravity_products import GravityProducts, anomaly_products
 from aidnav.estimation.states import GRADIENT_COMPONENTS, per_component
-from aidnav.gravity import NormalField, gravity
+from aidnav.gravity import NormalField
 from aidnav.ins import GradiometerGravity, check_imu_steps
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory, nearest_sample
 from aidnav.sensors.gradiometer import CALIBRATION_OBSERVABLE, calibration_sensitivity, tensor_from_float_outputs
@@ -485,53 +486,15 @@ def estimated_disturbance(result: SmootherResult) -> tuple[np.ndarray, np.ndarra
     xi_rad, eta_rad : (n - 1,) north and east deflections [rad]
     dg_mps2 : (n - 1,) gravity disturbance, positive down [m/s^2]
     """
-    r = result.r_gravity_e
-    normal = NormalField()
-    d_n = np.einsum("nji,nj->ni", frames.C_en_at(r), result.gamma_e - normal.gravitation(r))
-    g = np.linalg.norm(gravity(normal, r), axis=1)
-    return -d_n[:, 0] / g, -d_n[:, 1] / g, d_n[:, 2]
-
-
-@dataclass(frozen=True, eq=False)
-class GravityProducts:
-    """Gravity disturbance and deflections of the vertical along the track, with their sigmas.
-
-    One value per node interval, at its estimated midpoint: the along-track resolution is
-    the node spacing (``spacing_m``, 250 m at 250 m/s with 1 s nodes). The sigmas are of the
-    anomalous gravitation at the estimated midpoint (``P_anomaly_n_mps2`` of the result), so
-    they include the error of the location through the normal gradient.
-
-    Attributes
-    ----------
-    t_s : (m,) midpoint times [s]; r_e : (m, 3) estimated midpoints [m], ECEF
-    xi_rad, eta_rad : (m,) north and east deflections [rad]; dg_mps2 : (m,) disturbance, positive down [m/s^2]
-    sigma_xi_rad, sigma_eta_rad, sigma_dg_mps2 : (m,) their sigmas (gradiometer mode; None otherwise)
-    spacing_m : float
-        Median along-track distance between the values [m].
-    """
-
-    t_s: np.ndarray
-    r_e: np.ndarray
-    xi_rad: np.ndarray
-    eta_rad: np.ndarray
-    dg_mps2: np.ndarray
-    sigma_xi_rad: np.ndarray
-    sigma_eta_rad: np.ndarray
-    sigma_dg_mps2: np.ndarray
-    spacing_m: float
+    gp = gravity_products(result)
+    return gp.xi_rad, gp.eta_rad, gp.dg_mps2
 
 
 def gravity_products(result: SmootherResult) -> GravityProducts:
-    """The geodetic products of a smoother run (:func:`estimated_disturbance`) with their sigmas
-    (None without ``P_anomaly_n_mps2``: field mode, or no covariances)."""
-    xi, eta, dg = estimated_disturbance(result)
-    r = result.r_gravity_e
-    spacing = float(np.median(np.linalg.norm(np.diff(r, axis=0), axis=1))) if len(r) > 1 else 0.0
-    if result.P_anomaly_n_mps2 is None:
-        return GravityProducts(result.t_gravity_s, r, xi, eta, dg, None, None, None, spacing)
-    g = np.linalg.norm(gravity(NormalField(), r), axis=1)
-    s = np.sqrt(np.einsum("nii->ni", result.P_anomaly_n_mps2))
-    return GravityProducts(result.t_gravity_s, r, xi, eta, dg, s[:, 0] / g, s[:, 1] / g, s[:, 2], spacing)
+    """The geodetic products of a smoother run, one per node interval at its estimated midpoint
+    (the along-track resolution is the node spacing), with their sigmas (None without
+    ``P_anomaly_n_mps2``: field mode, or no covariances)."""
+    return anomaly_products(result.t_gravity_s, result.r_gravity_e, result.gamma_e, result.P_anomaly_n_mps2)
 
 
 # --------------------------------------------------------------------------------------------

@@ -137,7 +137,7 @@ def _figures(truth: Series, runs: list[Series]) -> list[ReportFigure]:
             f"Every estimator: {_CAPTIONS[quantity]}, each with its own ±3σ dashed.")  # fmt: skip
     add(gravity_figure(runs), "gravity.png",
         "Gravity products along the track: the gravity disturbance [mGal] and the deflections of the vertical "
-        "[arcsec] each estimator recovers, against the true field's.")  # fmt: skip
+        "[arcsec] each estimator recovers (±σ shaded where it gives σ), against the true field's.")  # fmt: skip
     for s in progress(runs, "report", unit="estimator"):
         for quantity in QUANTITIES:
             has_sigma = QUANTITIES[quantity].sigma in s.arrays

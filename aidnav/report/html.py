@@ -39,10 +39,10 @@ METRIC_LABELS = {
     "gravity.eta_rms_error_arcsec": "east-west deflection of the vertical η recovered, RMS error [arcsec]",
     "gravity.disturbance_rms_mgal": "true gravity disturbance along the track, RMS [mGal]",
     "gravity.deflection_rms_arcsec": "true deflection of the vertical along the track, RMS of its magnitude [arcsec]",
-    "gravity.resolution_m": "along-track spacing of the gravity products, one value per node interval [m]",
-    "gravity.disturbance_sigma_rms_mgal": "σ the smoother gives its gravity disturbance, RMS along the track [mGal]",
-    "gravity.xi_sigma_rms_arcsec": "σ the smoother gives its deflection ξ, RMS along the track [arcsec]",
-    "gravity.eta_sigma_rms_arcsec": "σ the smoother gives its deflection η, RMS along the track [arcsec]",
+    "gravity.resolution_m": "along-track spacing of the gravity products, one value per node (interval) [m]",
+    "gravity.disturbance_sigma_rms_mgal": "σ the estimator gives its gravity disturbance, RMS along the track [mGal]",
+    "gravity.xi_sigma_rms_arcsec": "σ the estimator gives its deflection ξ, RMS along the track [arcsec]",
+    "gravity.eta_sigma_rms_arcsec": "σ the estimator gives its deflection η, RMS along the track [arcsec]",
 }
 """Plain-language names of the summary figures (nested tables by dotted key)."""
 

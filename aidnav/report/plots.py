@@ -335,7 +335,7 @@ GRAVITY_PRODUCTS = (
 )
 _GRAVITY_KEYS = {"dg": ("dg_est_mgal", "dg_true_mgal"), "xi": ("xi_est_arcsec", "xi_true_arcsec"), "eta": ("eta_est_arcsec", "eta_true_arcsec")}
 _GRAVITY_SIGMA_KEYS = {"dg": "sigma_dg_mgal", "xi": "sigma_xi_arcsec", "eta": "sigma_eta_arcsec"}
-"""Sigma of each product, where the estimator gives one (the gradiometer-mode smoother)."""
+"""Sigma of each product, where the estimator gives one (the gradiometer-mode smoother, an RTS pass with a ``gravity`` block)."""
 
 
 def gravity_figure(estimates: list[Series]) -> Figure | None:
