@@ -397,6 +397,46 @@ def test_windows_of_a_rolling_body_are_averaged_in_one_inertial_frame():
     np.testing.assert_allclose(chain(q), attitude(q), rtol=0, atol=alpha * 0.01**2 / 8)
 
 
+def test_body_windows_restore_the_rotation_terms_from_the_compensated_rates():
+    """A body-fixed unit in a 0.1 rad/s turn with a gyro bias of 2-3e-5 rad/s: the raw rates
+    put 2 |omega| |b| (thousands of E) into the restored Omega^2; the aid rebuilds each window
+    from the filter's compensated rates, so an exactly compensated bias gives the perfect
+    gyro's measurement, and the residual gyro bias enters through H (central differences)."""
+    from aidnav.estimation.aids import GradientMapAid, Nominal
+    from aidnav.ins.mechanization import StrapdownState
+    from aidnav.records import ImuSamples
+
+    layout = StateLayout(tuple(BlockSpec(b, 1.0) for b in ("pos", "vel", "att", "gyro_bias", "gravity", "gradiometer_bias")))
+    w = np.array([0.02, -0.01, 0.1])  # inertial body rate [rad/s], constant: a steady turn
+    bias = np.array([2e-5, -1e-5, 3e-5])
+    t_imu = np.arange(0.0, 4.0001, 0.01)
+    t_g = np.arange(0.0, 4.0001, 0.1)
+    C_ib = frames.rotvec_to_dcm(w * t_g[:, None])  # body attitude in an inertial frame (Earth's turn neglected over 4 s)
+    Gamma_b = np.swapaxes(C_ib, 1, 2) @ MAP.gradient(R_E)[0] @ C_ib
+    W = frames.skew(w)
+    G_m = C_BM.T @ (Gamma_b - W @ W) @ C_BM  # the sensed tensor, instrument axes
+    grad = GradiometerSamples(t_g, G_m, "body", C_bm=C_BM)
+
+    def measurement(raw_bias, compensate, i=1):
+        imu = ImuSamples(t_imu, np.zeros((len(t_imu), 3)), np.broadcast_to(w + raw_bias, (len(t_imu), 3)).copy())
+        aid = GradientMapAid(imu, grad, MAP, 1.0, S_NOISE, 0.5 * EOTVOS)
+        k = int(np.argmin(np.abs(t_imu - aid.t_s[i])))
+        z3 = np.zeros(3)
+        ins = StrapdownState(k, float(t_imu[k]), R_E, V_E, C_EB, z3, w, z3, w, 0.01, z3, np.zeros((3, 3)))
+        return aid.measure(i, Nominal(layout, ins, lambda name, t: np.zeros(3), compensate))
+
+    perfect = measurement(np.zeros(3), lambda triad, raw, t: raw)
+    exact = measurement(bias, lambda triad, raw, t: raw - bias)
+    raw = measurement(bias, None)  # the record's rates, uncompensated
+    np.testing.assert_allclose(exact.z, perfect.z, rtol=0, atol=1e-6 * EOTVOS)
+    assert np.abs(raw.z - perfect.z).max() > 1e3 * EOTVOS
+    d = np.array([1e-6, -2e-6, 1.5e-6])  # residual gyro bias x_bg: compensated rate = true rate + d
+    dz = 0.5 * (measurement(bias, lambda triad, r, t: r - bias + d).z - measurement(bias, lambda triad, r, t: r - bias - d).z)
+    H = exact.H[:, layout.slice("gyro_bias")]
+    np.testing.assert_allclose(dz, H @ d, rtol=0, atol=1e-6 * np.abs(dz).max())
+    assert np.abs(dz).max() > 10 * EOTVOS
+
+
 def test_pipeline_map_matching_from_the_scenario_keys(tmp_path):
     """The "gradient_map" aid set from the command line (`--set`) on cruise-gradiometer, 10 min:
     the map is built from the true field around the track, the matches are counted in the

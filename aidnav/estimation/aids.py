@@ -37,12 +37,15 @@ from aidnav.earth import OMEGA_IE_E
 from aidnav.errors import DataError, field_error
 from aidnav.estimation.kalman import ChiSquareGate
 from aidnav.estimation.measurements import (
+    GyroAttitude,
     Measurement,
     baro_height,
     gradient_map_match,
+    gradient_windows,
     position_fix,
 )
-from aidnav.estimation.states import BARO_BIAS_BLOCKS, GRADIOMETER_BLOCKS, StateLayout
+from aidnav.estimation.states import BARO_BIAS_BLOCKS, GRADIOMETER_BLOCKS, GYRO_BIAS_BLOCKS, StateLayout
+from aidnav.ins import GradiometerGravity
 from aidnav.ins.mechanization import StrapdownState
 from aidnav.records import nearest_sample
 
@@ -63,11 +66,15 @@ class Nominal:
     compensation : callable ``(block, t_s) -> (size,) ndarray``
         The nominal value the filter has fed back into a sensor block (``baro_bias``, an
         odometer scale factor) at time ``t_s``; zeros for a block without one.
+    compensate : callable ``(triad, raw, t_s) -> ndarray``, optional
+        The filter's IMU compensation ``(I + K_hat)^-1 (y_tilde - b_hat)`` of raw samples
+        (``triad`` ``"acc"`` or ``"gyro"``, samples (m, 3) at times (m,)); None: the raw samples.
     """
 
     layout: StateLayout
     ins: StrapdownState
     compensation: Callable[[str, float], np.ndarray]
+    compensate: Callable[[str, np.ndarray, np.ndarray], np.ndarray] | None = None
 
     @property
     def omega_eb_b(self) -> np.ndarray:
@@ -167,13 +174,25 @@ class BaroAid(Aid):
 class GradientMapAid(Aid):
     """Gradient-map matching of windowed gradiometer tensors (:func:`~aidnav.estimation.measurements.gradient_map_match`).
 
+    The record's tensors are freed of the rotation terms as the gradiometer gravity source
+    does it and averaged over windows of ``window_s`` (:func:`~aidnav.estimation.measurements.gradient_windows`).
+    A body-fixed unit's window is rebuilt at its measurement from the rates the filter
+    compensates (``Nominal.compensate``), as the INS restores them: ``dev(Omega_ib_b^2)``
+    of each sample, and the samples carried to the window's body axes with the compensated
+    gyros (:class:`~aidnav.estimation.measurements.GyroAttitude`); the residual gyro bias
+    then enters through ``dT_c_dw``, the window mean of
+    ``D (dw w^T + w dw^T) D^T`` per unit ``dw`` (``D`` the carriage to the window's axes; the
+    trace-free part is what the measurement compares). The carriage's own error from the
+    residual rate (its rotation over half a window acting on the tensor) is neglected.
+
     Parameters
     ----------
-    windows : aidnav.estimation.measurements.GradientWindows
-        The averaged tensors (one measurement per window, at its mean time).
+    imu : aidnav.records.ImuSamples
+        The raw IMU record the filter runs on (its span and, body-fixed, its gyros).
     gradiometer : aidnav.records.GradiometerSamples
-        The record the windows came from (its mounting).
     gradient_map : aidnav.gravity.gradient_map.GradientMap
+    window_s : float
+        Averaging window [s].
     noise_density : (5, k) array_like
         Gradiometer white noise of the components [1/s^2 sqrt(s)], instrument axes.
     map_sigma : float
@@ -183,22 +202,44 @@ class GradientMapAid(Aid):
 
     name = "gradient_map"
     dim = 5
-    states = GRADIOMETER_BLOCKS
+    states = GRADIOMETER_BLOCKS + GYRO_BIAS_BLOCKS
 
-    def __init__(self, windows, gradiometer, gradient_map, noise_density, map_sigma: float, gate: ChiSquareGate | None = None):
-        self.windows, self.t_s, self.gate = windows, windows.t_s, gate
-        self.gradiometer, self.gradient_map = gradiometer, gradient_map
+    def __init__(self, imu, gradiometer, gradient_map, window_s: float, noise_density, map_sigma: float, gate: ChiSquareGate | None = None):
+        self.imu, self.gradiometer, self.gradient_map, self.gate = imu, gradiometer, gradient_map, gate
         self.noise_density, self.map_sigma = noise_density, float(map_sigma)
-        lo, hi = (np.searchsorted(gradiometer.t_s, windows.t_s + sign * 0.5 * windows.duration_s) for sign in (-1.0, 1.0))
+        self.bound = GradiometerGravity(gradiometer, np.zeros(3)).bind(imu)
+        t = imu.t_s
+        carrier = GyroAttitude(t, imu.omega_ib_b) if gradiometer.mounting == "body" else None
+        self.windows = w = gradient_windows(self.bound.grad_t_s, self.bound.grad_T, window_s, float(t[0]), float(t[-1]), carrier)
+        self.t_s = w.t_s
+        lo, hi = (np.searchsorted(gradiometer.t_s, w.t_s + sign * 0.5 * w.duration_s) for sign in (-1.0, 1.0))
         sums = np.concatenate([np.zeros((1, 3, 3)), np.cumsum(gradiometer.G_m, axis=0)])
         self.G_m = (sums[hi] - sums[lo]) / np.maximum(hi - lo, 1)[:, None, None]  # window means of the sensed tensor
+
+    def body_window(self, i: int, compensate) -> tuple[np.ndarray, np.ndarray]:
+        """Window ``i`` of a body-fixed unit from the rates ``compensate(raw, t_s)``: its mean
+        tensor ``T_c`` (3, 3) and ``dT_c_dw`` (3, 3, 3), body axes at the window's mean time."""
+        a, b = self.windows.samples[i]
+        bound, t_imu = self.bound, self.imu.t_s
+        t_g = bound.grad_t_s[a:b]
+        bound.restore_rotation(float(t_g[0]), float(t_g[-1]), compensate)
+        k = slice(max(int(np.searchsorted(t_imu, t_g[0], side="right")) - 1, 0), int(np.searchsorted(t_imu, t_g[-1])) + 1)
+        carrier = GyroAttitude(t_imu[k], compensate(self.imu.omega_ib_b[k], t_imu[k]))
+        D = carrier(self.windows.t_s[i : i + 1])[0].T @ carrier(t_g)
+        w = compensate(bound.grad_omega[a:b], t_g)
+        E = np.einsum("ka,nb->nkab", np.eye(3), w)  # e_k w^T per sample (n, 3, 3, 3)
+        dT = D[:, None] @ (E + np.swapaxes(E, -1, -2)) @ np.swapaxes(D, 1, 2)[:, None]
+        return np.mean(D @ bound.grad_T[a:b] @ np.swapaxes(D, 1, 2), axis=0), np.mean(dT, axis=0)
 
     def measure(self, i: int, nominal: Nominal) -> Measurement:
         w, s = self.windows, nominal.ins
         t_w = float(w.t_s[i])
+        T_c, dT_c_dw = w.T_c[i], None
+        if self.gradiometer.mounting == "body" and nominal.compensate is not None:
+            T_c, dT_c_dw = self.body_window(i, lambda raw, t: nominal.compensate("gyro", raw, t))
         return gradient_map_match(
-            nominal.layout, t_w, s.r_e, s.v_e, s.C_eb, nominal.omega_eb_b, t_w - s.t_s, w.T_c[i],
-            float(w.duration_s[i]), self.gradiometer, self.gradient_map, self.noise_density, self.map_sigma, self.G_m[i],
+            nominal.layout, t_w, s.r_e, s.v_e, s.C_eb, nominal.omega_eb_b, t_w - s.t_s, T_c,
+            float(w.duration_s[i]), self.gradiometer, self.gradient_map, self.noise_density, self.map_sigma, self.G_m[i], dT_c_dw,
         )  # fmt: skip
 
 

@@ -69,7 +69,7 @@ from aidnav.errors import DataError, EstimationError, field_error
 from aidnav.estimation.aids import Aid, BaroAid, Event, GradientMapAid, Nominal, PositionFixAid, schedule
 from aidnav.estimation.error_model import ErrorModel, ErrorModelParams, discretize, sampled_rate_noise_density
 from aidnav.estimation.kalman import ChiSquareGate, gate_inflation, predict, update
-from aidnav.estimation.measurements import GRADIENT_MAP_WINDOW_S, GyroAttitude, Measurement, gradient_windows
+from aidnav.estimation.measurements import GRADIENT_MAP_WINDOW_S, Measurement
 from aidnav.estimation.smoothing_record import SmoothingLog, SmoothingRecord
 from aidnav.estimation.states import BARO_BIAS_BLOCKS, MISALIGNMENT_PAIRS, BlockSpec, StateLayout
 from aidnav.gravity import NormalField
@@ -619,8 +619,8 @@ def standard_aids(settings: EkfSettings, imu: ImuSamples, *, fixes=None, baro=No
     Position fixes with ``settings.fix_lever_arm_b_m``, baro samples with
     ``settings.baro_sigma_m``, and with ``gradient_map`` the gradiometer record averaged over
     windows of ``settings.map_window_s`` (rotation-free tensors, as the gradiometer gravity
-    source has them; a body-fixed unit's samples carried to the window's body axes with the
-    raw gyros, :class:`~aidnav.estimation.measurements.GyroAttitude`).
+    source has them; a body-fixed unit's rotation terms restored from the compensated rates,
+    :class:`~aidnav.estimation.aids.GradientMapAid`).
 
     Raises
     ------
@@ -635,11 +635,7 @@ def standard_aids(settings: EkfSettings, imu: ImuSamples, *, fixes=None, baro=No
     if gradient_map is not None:
         if gradiometer is None:
             raise DataError("gradiometer: expected the GradiometerSamples to match against gradient_map, got None")
-        t = imu.t_s
-        bound = GradiometerGravity(gradiometer, np.zeros(3)).bind(imu)
-        carrier = GyroAttitude(t, imu.omega_ib_b) if gradiometer.mounting == "body" else None
-        windows = gradient_windows(bound.grad_t_s, bound.grad_T, settings.map_window_s, float(t[0]), float(t[-1]), carrier)
-        aids.append(GradientMapAid(windows, gradiometer, gradient_map, settings.map_noise_density, settings.map_sigma))
+        aids.append(GradientMapAid(imu, gradiometer, gradient_map, settings.map_window_s, settings.map_noise_density, settings.map_sigma))
     return aids
 
 
@@ -797,7 +793,7 @@ class _Filter:
 
         if self.state.k != k:
             raise DataError(f"ekf: expected the INS at sample {k} to measure there, got sample {self.state.k}")
-        return Nominal(layout, self.state, compensation)
+        return Nominal(layout, self.state, compensation, self.comp.apply)
 
     def measure(self, e: Event) -> Measurement:
         return self.aids[e.aid].measure(e.i, self.nominal(e.k))

@@ -95,7 +95,7 @@ import numpy as np
 
 from aidnav import earth, frames
 from aidnav.errors import DataError, field_error
-from aidnav.estimation.states import BARO_BIAS_BLOCKS, GRADIENT_COMPONENTS, GRADIOMETER_BIAS_BLOCKS, StateLayout
+from aidnav.estimation.states import BARO_BIAS_BLOCKS, GRADIENT_COMPONENTS, GRADIOMETER_BIAS_BLOCKS, GYRO_BIAS_BLOCKS, StateLayout
 from aidnav.sensors.gradiometer import common_calibration_sensitivity
 from aidnav.units import EOTVOS
 
@@ -361,11 +361,14 @@ class GradientWindows:
         for a stabilised one.
     duration_s : (w,) ndarray
         Samples in the window divided by the sampling rate [s]: the averaging time of the noise.
+    samples : (w, 2) int ndarray
+        First and one-past-last index of each window's samples in the input arrays.
     """
 
     t_s: np.ndarray
     T_c: np.ndarray
     duration_s: np.ndarray
+    samples: np.ndarray
 
 
 def gradient_windows(
@@ -402,22 +405,23 @@ def gradient_windows(
     dt = float(np.median(np.diff(t)))
     if not (np.isfinite(window_s) and window_s >= 2.0 * dt):
         raise field_error("gradient_map.window_s", f">= two gradiometer sample intervals ({2.0 * dt:.6g} s)", window_s)
-    inside = (t >= t_min_s) & (t <= t_max_s)
+    inside = np.flatnonzero((t >= t_min_s) & (t <= t_max_s))
     t, T = t[inside], T[inside]
     if len(t) == 0:
-        return GradientWindows(np.zeros(0), np.zeros((0, 3, 3)), np.zeros(0))
+        return GradientWindows(np.zeros(0), np.zeros((0, 3, 3)), np.zeros(0), np.zeros((0, 2), dtype=np.int64))
     w = np.floor((t - t[0]) / window_s + 1e-9).astype(np.int64)
     counts = np.bincount(w)
     full = int(round(window_s / dt))
     keep = np.flatnonzero(counts >= max(2, int(0.9 * full)))  # a dropped sample is tolerated, a cut window is not
     t_mean = np.bincount(w, weights=t) / np.maximum(counts, 1)
+    samples = inside[0] + np.stack([np.searchsorted(w, keep), np.searchsorted(w, keep, side="right")], axis=1)
     if carrier_attitude is not None:
         used = np.isin(w, keep)
         D = np.swapaxes(carrier_attitude(t_mean[keep]), 1, 2)[np.searchsorted(keep, w[used])] @ carrier_attitude(t[used])
         w, T = w[used], D @ T[used] @ np.swapaxes(D, 1, 2)
     sums_T = np.stack([np.bincount(w, weights=T[:, i, j], minlength=len(counts))[keep] for i in range(3) for j in range(3)], axis=1).reshape(-1, 3, 3)
     n = counts[keep].astype(float)
-    return GradientWindows(t_mean[keep], sums_T / n[:, None, None], n * dt)
+    return GradientWindows(t_mean[keep], sums_T / n[:, None, None], n * dt, samples)
 
 
 def gradient_map_match(
@@ -435,6 +439,7 @@ def gradient_map_match(
     noise_density,
     map_sigma: float,
     G_m=None,
+    dT_c_dw=None,
 ) -> Measurement:
     """Linearised gradient-map measurement of one window (see the module docstring).
 
@@ -469,6 +474,11 @@ def gradient_map_match(
         act on it (columns ``-P(C_em dD C_me)`` of a ``gradiometer_calibration`` block,
         ``dD`` of :func:`aidnav.sensors.gradiometer.common_calibration_sensitivity`); required with
         that block.
+    dT_c_dw : (3, 3, 3) array_like, optional
+        Body-fixed unit: ``dT_c_dw[k]`` the change of ``T_c`` per unit residual error of the
+        body rate about axis ``k`` that restored its rotation terms [1/s^2 per rad/s]
+        (:class:`aidnav.estimation.aids.GradientMapAid`): the columns ``-P(C_ec dT_c_dw[k] C_ce)``
+        of each gyro bias block the layout has.
 
     Returns
     -------
@@ -503,6 +513,11 @@ def gradient_map_match(
     if gradiometer.mounting == "body":
         E = frames.skew(np.eye(3))  # E[k] = [e_k x]
         H[:, layout.slice("att")] = trace_free_components(E @ G_meas - G_meas @ E).T
+    if dT_c_dw is not None:
+        rate = -trace_free_components(C_ec @ np.asarray(dT_c_dw, dtype=float) @ C_ec.T).T
+        for name in GYRO_BIAS_BLOCKS:
+            if name in layout:
+                H[:, layout.slice(name)] = rate
     L_em = component_map(C_em)
     for name in GRADIOMETER_BIAS_BLOCKS:
         if name in layout:

@@ -147,6 +147,9 @@ GRADIOMETER_BLOCKS = (*GRADIOMETER_BIAS_BLOCKS, "gradiometer_calibration")
 BARO_BIAS_BLOCKS = ("baro_bias", "baro_bias_instability")
 """The blocks whose sum is the barometric height bias."""
 
+GYRO_BIAS_BLOCKS = ("gyro_bias", "gyro_bias_instability")
+"""The blocks whose sum is the residual gyro bias ``x_bg``."""
+
 Process = Literal["constant", "random_walk", "gauss_markov"]
 _PROCESSES = ("constant", "random_walk", "gauss_markov")
 

@@ -58,9 +58,7 @@ from aidnav.errors import DataError, field_error
 from aidnav.estimation.aids import Aid, Nominal
 from aidnav.estimation.kalman import ChiSquareGate
 from aidnav.estimation.measurements import MIN_SIGMA_M, Measurement, _C_en
-
-GYRO_BIAS_BLOCKS = ("gyro_bias", "gyro_bias_instability")
-"""The blocks whose sum is the residual gyro bias ``x_g``."""
+from aidnav.estimation.states import GYRO_BIAS_BLOCKS
 
 _YZ = np.array([1, 2])
 
