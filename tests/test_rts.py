@@ -192,19 +192,15 @@ def test_bad_input_gives_a_clear_error():
 
 
 @functools.cache
-def truth_of(scenario: str = SCENARIO, overrides: tuple[str, ...] = tuple(GAPS)):
-    return build_truth(load_scenario(scenario, list(overrides)))  # the seed changes only the sensor errors
-
-
 def truth_of_the_gaps_scenario():
-    return truth_of()
+    return build_truth(load_scenario(SCENARIO, GAPS))  # the seed changes only the sensor errors
 
 
-def ekf_run(seed: int, *, store_smoothing: bool = True, scenario: str = SCENARIO, overrides: tuple[str, ...] = tuple(GAPS), name: str = "ekf-gradiometer"):
-    cfg = load_scenario(scenario, [*overrides, f"scenario.seed={seed}"])
-    truth = truth_of(scenario, overrides)
+def ekf_run(seed: int, *, store_smoothing: bool = True):
+    cfg = load_scenario(SCENARIO, [*GAPS, f"scenario.seed={seed}"])
+    truth = truth_of_the_gaps_scenario()
     data = simulate_sensors(cfg, truth)
-    est = cfg.estimators[name]
+    est = cfg.estimators["ekf-gradiometer"]
     settings = settings_from_config(est, cfg.sensors)
     ref = data.truth_at_imu
     initial = perturbed_initial(ref, settings.initial_covariance[:9, :9], est.initial_error_scale * rngs(seed)["init"].standard_normal(9))
@@ -356,11 +352,11 @@ def test_a_result_without_the_record_is_refused(runs):
 # --------------------------------------------------------------------------- gravity products
 
 
-def product_errors(res, truth) -> np.ndarray:
-    """Normalised errors (3, N) of the gravity disturbance, xi and eta of a run against the
-    true anomaly at the estimated points."""
+def product_errors(res) -> np.ndarray:
+    """Normalised errors (3, N) of the gravity disturbance, xi and eta of a run of the gaps
+    scenario against the true anomaly at the estimated points."""
     gp = filter_gravity_products(res)
-    xi, eta, dg = disturbance(truth.anomaly, gp.r_e)
+    xi, eta, dg = disturbance(truth_of_the_gaps_scenario().anomaly, gp.r_e)
     return np.stack([(gp.dg_mps2 - dg) / gp.sigma_dg_mps2, (gp.xi_rad - xi) / gp.sigma_xi_rad, (gp.eta_rad - eta) / gp.sigma_eta_rad])
 
 
@@ -382,7 +378,7 @@ def test_smoothed_gravity_products_are_recovered_within_their_sigma(runs):
         _, _, dg = disturbance(truth.anomaly, gp.r_e)
         assert gp.spacing_m == pytest.approx(0.1 * 250.0, rel=0.05)  # the filter's 0.1 s nodes at 250 m/s
         assert np.sqrt(np.mean((gp.dg_mps2 - dg) ** 2)) < 0.25 * np.sqrt(np.mean(dg**2))
-        z2.append(np.mean(product_errors(smooth, truth) ** 2, axis=1))
+        z2.append(np.mean(product_errors(smooth) ** 2, axis=1))
     z2 = np.mean(z2, axis=0)
     print(f"RTS gravity products, mean z^2 of disturbance, xi, eta over {len(runs)} seeds: {np.round(z2, 2)}")
     assert np.all((0.25 < z2) & (z2 < 2.5)), z2
@@ -413,21 +409,13 @@ def test_normal_gravity_products_are_minus_the_anomaly_block():
     assert np.abs(gp.dg_mps2).max() > 0.1 * MGAL  # the fixes and the baro see some of the anomaly
 
 
-BOUNDARY_VALUE = ("scenario.duration_s=600", "sensors.fixes.interval_s=600")
-"""The first 10 min of ``scenarios/boundary-value.toml``, fixes at both ends (1 s covariance step)."""
-
-
 @pytest.mark.slow
 def test_smoothed_gravity_products_are_consistent_over_20_seeds():
-    """20 seeds of the boundary-value EKF (10 min, fixes at both ends) and its RTS pass: at
-    every node the squared normalised errors of each product summed over the seeds (20 dof)
-    are inside their two-sided 95 % band at >= 90 % of the nodes."""
-    kw = dict(scenario="scenarios/boundary-value.toml", overrides=BOUNDARY_VALUE, name="ekf")
-    truth = truth_of(kw["scenario"], BOUNDARY_VALUE)
-    z = [product_errors(rts_smooth(ekf_run(seed, **kw)[0]), truth) for seed in range(100, 120)]
-    totals = np.sum(np.square(z), axis=0)
-    lo, hi = stats.chi2.ppf([0.025, 0.975], len(z))
+    """20 seeds of the gaps scenario: at every node the squared normalised errors of each
+    product summed over the seeds (20 dof) are inside their two-sided 95 % band at >= 90 % of
+    the nodes."""
+    totals = np.sum([product_errors(rts_smooth(ekf_run(seed)[0])) ** 2 for seed in range(100, 120)], axis=0)
+    lo, hi = stats.chi2.ppf([0.025, 0.975], 20)
     inside = {name: float(np.mean((t > lo) & (t < hi))) for name, t in zip(("disturbance", "xi", "eta"), totals)}
-    print(f"RTS gravity products, mean z^2 {np.round(np.mean(np.square(z), axis=(0, 2)), 2)}; "
-          f"fraction of nodes inside the 95 % band over {len(z)} seeds: {inside}")  # fmt: skip
+    print(f"RTS gravity products, fraction of nodes inside the 95 % band over 20 seeds: {inside}")
     assert all(f >= 0.9 for f in inside.values()), inside
