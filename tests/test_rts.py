@@ -365,8 +365,7 @@ def test_smoothed_gravity_products_are_recovered_within_their_sigma(runs):
     covariance of (dr, dgamma), the RTS smooths both; its disturbance and deflections along the
     track have errors far below the signal and squared normalised errors averaging about one
     over four seeds (loose bounds: four records correlated over minutes; the 20-seed test below
-    is the strict one). Without the position term of the sigma, or with the filter's gravitation
-    before its resets, the errors leave these bounds."""
+    is the strict one)."""
     truth = truth_of_the_gaps_scenario()
     z2 = []
     for filt, smooth, data in runs:
