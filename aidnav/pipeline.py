@@ -315,7 +315,9 @@ def simulate_imu(truth: Truth, times, params, rng, chunk: int | None = None) -> 
         k = slice(a, min(a + chunk, n))
         ideal = ideal_imu(truth.profile.motion(t_true[k]), truth.field)
         f_b[k], omega_ib_b[k] = stream.corrupt(ideal.f_b, ideal.omega_ib_b)
-    return ImuSamples(t_tag, f_b, omega_ib_b), stream.errors(t_tag)
+    imu = ImuSamples(t_tag, f_b, omega_ib_b)  # read-only copies: the working arrays go before the errors are copied
+    del f_b, omega_ib_b
+    return imu, stream.errors(t_tag)
 
 
 def simulate_sensors(cfg, truth: Truth) -> SensorData:

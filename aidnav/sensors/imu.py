@@ -281,7 +281,10 @@ class _TriadStream:
         return quantize(x_b @ self.M.T + bias + noise, p.quantization, self.carry)
 
     def errors(self) -> TriadErrors:
-        return TriadErrors(bias=self.bias, M=self.M, **self.constants)
+        """The realised errors (after the last chunk); the stream lets go of its bias series
+        (the errors hold a read-only copy), so that a long record is not held twice."""
+        bias, self.bias = self.bias, None
+        return TriadErrors(bias=bias, M=self.M, **self.constants)
 
 
 class ImuErrorStream:
@@ -314,7 +317,9 @@ class ImuErrorStream:
         """The realised errors of the record (after its last chunk)."""
         for a in (self.C_cb, self.m):
             a.setflags(write=False)
-        return ImuErrors(t_s=t_s, accel=self.accel.errors(), gyro=self.gyro.errors(), mounting_misalignment_rad=self.m, C_cb=self.C_cb)
+        accel = self.accel.errors()
+        gyro = self.gyro.errors()
+        return ImuErrors(t_s=t_s, accel=accel, gyro=gyro, mounting_misalignment_rad=self.m, C_cb=self.C_cb)
 
 
 def check_imu_rate(t_s: np.ndarray, params: ImuParams) -> None:
