@@ -79,7 +79,7 @@ def main(argv=None) -> None:
     for name in runs[0]:
         nees = np.array([r[name]["nees"] for r in runs])
         nis = {}
-        for kind, dof in (("fix", 3), ("baro", 1)):
+        for kind, dof in (("fixes", 3), ("baro", 1)):
             values = [r[name]["nis"][kind] for r in runs]
             if len(values[0]) and all(len(v) == len(values[0]) for v in values):
                 nis[kind] = monte_carlo_consistency(np.array(values), dof).as_dict()
