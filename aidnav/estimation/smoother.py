@@ -99,11 +99,8 @@ An own Gauss-Newton loop (no Python factor inside gtsam's optimizers): gtsam lin
 IMU factors, the linear factors above are appended as ``JacobianFactor`` s and the system is
 solved by multifrontal QR (``EliminateQR``: navigation-grade noise spans about 1e17 in the
 Hessian, where Cholesky fails); a step that raises the cost is halved (up to 8 times).
-Covariances: the graph linearized at the solution, eliminated once more by multifrontal QR in
-the loop's ordering, and the marginals of every node read from that Bayes tree in one pass
-from the root (:class:`TreeMarginals`: exact, linear in the record's length; one gtsam
-marginal query per variable walks to the root each, and a joint query per interval for the
-gravity products cost most of a gradiometer run).
+Covariances: ISAM2 (QR) at the solution, one marginal query per variable and, for the gravity
+products, one joint query per interval (:class:`IsamMarginals`).
 """
 
 from __future__ import annotations
@@ -111,7 +108,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from itertools import accumulate
 from typing import Any, Sequence
 
 import gtsam
@@ -326,7 +322,7 @@ class SmootherParams:
         Prior sigmas of the mounting's pitch and yaw errors [rad] (with an NHC aid): a mounting
         variable, as the EKF's ``nhc_mounting`` block; None: the configured mounting.
     covariances : bool
-        Compute the per-node covariances (:class:`TreeMarginals`).
+        Compute the per-node covariances (:class:`IsamMarginals`).
     """
 
     imu: ImuNoise
@@ -418,7 +414,7 @@ class SmootherResult:
     timings_s : dict
         ``preintegration_s``, ``build_s``, ``optimize_s``, ``covariance_s`` [s]; the last split into
         ``covariance_elimination_s`` (linearization and QR at the solution), ``covariance_marginals_s``
-        (:class:`TreeMarginals`) and ``covariance_products_s`` (NED covariances, the anomaly's).
+        (:class:`IsamMarginals`) and ``covariance_products_s`` (NED covariances, the anomaly's).
     gradiometer_bias_m : (n, 5) or None
         Gradiometer mode with ``params.gradiometer_bias_sigma``: estimated bias ``B_m`` of the
         measured tensor [1/s^2] at the nodes (``Gamma_measured = Gamma + B``), trace-free
@@ -1355,11 +1351,11 @@ def smooth(
     problem, graph, state, preintegration_s = _setup(imu, initial, fixes, baro, gradiometer, params, known_gravity, aids)
     values = problem.values(state)
     t_opt = time.perf_counter()
-    values, state, linear, iterations, ordering = _gauss_newton(problem, graph, values, state)
+    values, state, linear, iterations = _gauss_newton(problem, graph, values, state)
     chi2 = 2.0 * graph.error(values) + sum(x.chi2 for x in linear)
     rows = 15 * (problem.n - 1) + sum(x.b.size for x in linear) + (problem.aids.rows() if problem.aids is not None else 0)
     t_cov = time.perf_counter()
-    cov, cov_timings = _covariances(problem, graph, linear, values, state, ordering) if params.covariances else ((None,) * 9 + ({},), {})
+    cov, cov_timings = _covariances(problem, graph, linear, values, state) if params.covariances else ((None,) * 9 + ({},), {})
     t_end = time.perf_counter()
     timings = {
         "preintegration_s": preintegration_s,
@@ -1458,7 +1454,7 @@ def _gauss_newton(problem: _Problem, graph, values, state):
     """Gauss-Newton with step halving; raise :class:`EstimationError` when it does not converge.
 
     Converged when the largest position [m] and velocity [m/s] step is below ``tolerance_m``.
-    Returns the solution (values, state, linear factors), the iterations and the elimination ordering.
+    Returns the solution (values, state, linear factors) and the iterations.
     """
     p = problem.p
     cost, linear = _cost(problem, graph, values, state)
@@ -1479,7 +1475,7 @@ def _gauss_newton(problem: _Problem, graph, values, state):
             raise EstimationError(f"smoother: expected the cost to decrease, got {trial_cost:.6g} >= {cost:.6g} after 8 step halvings at iteration {it}")
         values, state, cost, linear = trial, trial_state, trial_cost, trial_linear
         if step * scale < p.tolerance_m:
-            return values, state, linear, it, ordering
+            return values, state, linear, it
     raise EstimationError(f"smoother: expected convergence (step < {p.tolerance_m:g} m) within {p.max_iterations} iterations, got a last step of {step * scale:.4g} m")
 
 
@@ -1489,122 +1485,54 @@ def _scaled(delta: gtsam.VectorValues, scale: float) -> gtsam.VectorValues:
     return out
 
 
-class TreeMarginals:
-    """Exact marginal covariances of every variable, and of chosen pairs, from one Bayes tree.
+class IsamMarginals:
+    """Marginal covariances of the converged graph from ISAM2 with QR factorization.
 
-    The tree of a multifrontal QR elimination holds per clique the conditional
-    ``R x_F + S x_S = d`` of its frontal variables ``F`` given its separator ``S``. From the
-    root down, the joint covariance of a clique's ``F`` and ``S`` follows from the covariance
-    of ``S``, a part of the parent clique's joint (the running intersection property):
-    ``P_FS = -R^-1 S P_SS`` and ``P_FF = R^-1 R^-T - P_FS (R^-1 S)^T``. One pass over the
-    cliques, each once: linear in the record's length, where one query per variable on
-    gtsam's trees costs a walk to the root each. Two variables of one factor meet in the
-    clique of the one eliminated first, so their cross-covariance is exact too.
+    The graph and the linear factors are given to ISAM2 at the solution; each query walks its
+    Bayes tree (``marginalCovariance``, ``jointMarginalCovariance``). A one-pass recursion over
+    the cliques from the root was tried and dropped: on the ground-vehicle drive its position
+    sigmas left a dense inverse of the same linearized system by 4 % after 300 nodes and grew
+    without bound after 357.
 
     Parameters
     ----------
-    tree : gtsam.GaussianBayesTree
-    dims : dict
-        Dimension of every variable (key -> int).
-    pairs : iterable of (key, key)
-        Pairs whose cross-covariance is kept; each two variables of a common factor.
+    graph : gtsam.NonlinearFactorGraph
+    linear : list of _Linear
+        The linear factors, added as ``LinearContainerFactor`` s.
+    values : gtsam.Values
+        The solution.
     """
 
-    def __init__(self, tree: gtsam.GaussianBayesTree, dims: dict, pairs=(), chunk: int = 2048):
-        self._partners: dict[int, set] = {}
-        for a, b in pairs:
-            self._partners.setdefault(int(a), set()).add(int(b))
-            self._partners.setdefault(int(b), set()).add(int(a))
-        self._dims = dims
-        self._marginal, self._cross = {}, {}
-        # cliques parents first (depth first), in chunks: the small inverses of a chunk batched by size
-        stack = [(root, -1) for root in tree.roots()]
-        joints: dict[int, tuple] = {}  # clique number -> (key offsets, joint covariance, children left)
-        number = 0
-        while stack:
-            part = []
-            while stack and len(part) < chunk:
-                clique, parent = stack.pop()
-                part.append((clique.conditional(), parent))
-                n_child = clique.nrChildren()
-                stack.extend((clique[i], number) for i in range(n_child))
-                joints[number] = n_child
-                number += 1
-            self._chunk(part, number - len(part), joints)
-
-    def _chunk(self, part: list, first: int, joints: dict) -> None:
-        dims = self._dims
-        cond = []
-        for c, parent in part:
-            keys = c.keys()
-            R, S = c.R(), c.S()
-            model = c.get_model()
-            if model is not None and not isinstance(model, gtsam.noiseModel.Unit):  # QR's conditionals are whitened
-                R, S = R / model.sigmas()[:, None], S / model.sigmas()[:, None]
-            cond.append((keys, R, S, parent))
-        # R^-1, R^-1 R^-T and A = R^-1 S, batched over the cliques of one shape
-        shapes: dict[tuple, list] = {}
-        for i, (_, R, S, _) in enumerate(cond):
-            shapes.setdefault((R.shape[1], S.shape[1]), []).append(i)
-        inv = [None] * len(cond)
-        for (nf, ns), idx in shapes.items():
-            R_inv = np.linalg.inv(np.array([cond[i][1] for i in idx]))
-            RR = R_inv @ np.swapaxes(R_inv, 1, 2)
-            A = R_inv @ np.array([cond[i][2] for i in idx]) if ns else None
-            for j, i in enumerate(idx):
-                inv[i] = (RR[j], None if A is None else A[j])
-        for i, ((keys, R, S, parent), (RR, A)) in enumerate(zip(cond, inv)):
-            d = [dims[k] for k in keys]
-            start = [0, *accumulate(d)]
-            nf = R.shape[1]
-            n_frontal = start.index(nf)
-            if A is None:
-                P = RR
-            else:
-                parent_at, parent_P, left = joints[parent]
-                at = [j for k in keys[n_frontal:] for j in range(parent_at[k], parent_at[k] + dims[k])]
-                P = np.empty((start[-1], start[-1]))
-                P_ss = P[nf:, nf:] = parent_P[at][:, at]
-                P_fs = P[:nf, nf:] = -A @ P_ss
-                P[nf:, :nf] = P_fs.T
-                P[:nf, :nf] = RR - P_fs @ A.T
-                if left == 1:
-                    del joints[parent]
-                else:
-                    joints[parent] = (parent_at, parent_P, left - 1)
-            at = dict(zip(keys, start))
-            for k, j0, j1 in zip(keys[:n_frontal], start, start[1:]):
-                self._marginal[k] = P[j0:j1, j0:j1].copy()
-                for b in self._partners.get(k, ()):
-                    if b in at:
-                        self._cross[(k, b)] = P[j0:j1, at[b] : at[b] + dims[b]].copy()
-            if joints[first + i]:
-                joints[first + i] = (at, P, joints[first + i])
-            else:
-                del joints[first + i]
+    def __init__(self, graph, linear, values):
+        prm = gtsam.ISAM2Params()
+        prm.setFactorization("QR")
+        self._isam = gtsam.ISAM2(prm)
+        gfg = gtsam.GaussianFactorGraph()
+        for x in linear:
+            x.add_to(gfg)
+        full = gtsam.NonlinearFactorGraph(graph)
+        for i in range(gfg.size()):
+            full.add(gtsam.LinearContainerFactor(gfg.at(i), values))
+        self._isam.update(full, values)
 
     def marginalCovariance(self, key: int) -> np.ndarray:  # noqa: N802 (gtsam's name: the aids query either)
         """Marginal covariance of one variable (in its tangent space)."""
-        return self._marginal[int(key)]
+        return self._isam.marginalCovariance(int(key))
 
     def cross(self, a: int, b: int) -> np.ndarray:
-        """Cross-covariance ``E[dx_a dx_b^T]`` of a pair given at construction."""
-        a, b = int(a), int(b)
-        return self._cross[(a, b)] if (a, b) in self._cross else self._cross[(b, a)].T
+        """Cross-covariance ``E[dx_a dx_b^T]`` of two variables."""
+        return self._isam.jointMarginalCovariance([int(a), int(b)]).at(int(a), int(b))
 
 
-def _covariances(problem: _Problem, graph, linear, values, state, ordering):
-    """Per-node covariances on the converged graph: one multifrontal QR elimination at the
-    solution (the Gauss-Newton loop's ordering) and :class:`TreeMarginals`; in gradiometer
+def _covariances(problem: _Problem, graph, linear, values, state):
+    """Per-node covariances on the converged graph (:class:`IsamMarginals`); in gradiometer
     mode also the joint of each interval's first pose and its gravitation (gravity products).
-    Returns the covariances and the timings ``covariance_elimination_s``, ``covariance_marginals_s``,
-    ``covariance_products_s``."""
+    Returns the covariances and the timings ``covariance_elimination_s`` (ISAM2 at the
+    solution), ``covariance_marginals_s``, ``covariance_products_s``."""
     t0 = time.perf_counter()
-    tree = _linearized(graph, linear, values).eliminateMultifrontal(ordering, gtsam.EliminateQR)
+    marg = IsamMarginals(graph, linear, values)
     t1 = time.perf_counter()
     n = problem.n
-    pairs = zip(problem.kX[:-1], problem.kG) if problem.gradiometer else ()
-    marg = TreeMarginals(tree, values.dims(), pairs)
     P_x = np.array([marg.marginalCovariance(k) for k in problem.kX])
     P_v = np.array([marg.marginalCovariance(k) for k in problem.kV])
     t2 = time.perf_counter()
