@@ -11,6 +11,7 @@ from aidnav.analysis.outages import RECOVERY_MIN_S, outage_windows, outages_stud
 from aidnav.errors import ConfigError
 from aidnav.io.scenario import load_scenario
 from aidnav.records import PositionFixes
+from aidnav.report.studies import outages_figure
 
 
 @pytest.mark.parametrize("length_s", [15.0, 30.0, 60.0])
@@ -105,5 +106,8 @@ def test_a_length_that_does_not_fit_is_skipped_and_a_chosen_gap_is_scored(tmp_pa
     assert "fits between 30.0 s and" in reason and "600.0 s" in reason and any("skipped" in l for l in lines)
     chosen = outages_study(cfg, tmp_path, gaps_s=[(100.0, 130.0)])
     assert list(chosen) == ["chosen"] and chosen["chosen"]["ekf"]["gaps_s"] == [[100.0, 130.0]]
+    for doc, x in ((result, [15.0]), (chosen, [30.0])):  # the report's figure: skipped lengths left out, a chosen gap at its length
+        (median, _) = outages_figure(doc).axes[0].get_lines()
+        assert median.get_xdata().tolist() == x
     with pytest.raises(ConfigError, match=r"outages\.gap: expected start < end within the fixes"):
         outages_study(cfg, tmp_path, gaps_s=[(390.0, 500.0)])

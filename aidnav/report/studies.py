@@ -220,16 +220,28 @@ def _montecarlo(doc: Mapping, out_dir: Path) -> tuple[list[str], list[ReportFigu
 
 
 def outages_figure(doc: Mapping) -> Figure:
-    """Median and largest horizontal error inside the gaps against the gap length, per estimator."""
-    lengths = sorted(doc, key=float)
-    names = list(dict.fromkeys(n for k in lengths for n in doc[k]))
+    """Median and largest horizontal error inside the gaps against the gap length, per estimator.
+
+    A length's entry maps each estimator to its scores; a skipped length (``{"skipped": why}``)
+    draws nothing, and chosen gaps (``"chosen"``) sit at their mean length."""
+    scored = {k: {n: v for n, v in entry.items() if isinstance(v, Mapping)} for k, entry in doc.items()}
+    scored = {k: e for k, e in scored.items() if e}
+
+    def length(key: str) -> float:
+        try:
+            return float(key)
+        except ValueError:
+            return float(np.mean([b - a for a, b in next(iter(scored[key].values()))["gaps_s"]]))
+
+    lengths = sorted(scored, key=length)
+    names = list(dict.fromkeys(n for k in lengths for n in scored[k]))
     fig = Figure(figsize=(10.5, 4.2), layout="constrained")
     ax = fig.add_subplot(1, 1, 1)
-    x = np.array([float(k) for k in lengths])
+    x = np.array([length(k) for k in lengths])
     for j, name in enumerate(names):
         color = f"C{j % 10}"
-        med = [doc[k].get(name, {}).get("median_m", np.nan) for k in lengths]
-        top = [doc[k].get(name, {}).get("max_m", np.nan) for k in lengths]
+        med = [scored[k].get(name, {}).get("median_m", np.nan) for k in lengths]
+        top = [scored[k].get(name, {}).get("max_m", np.nan) for k in lengths]
         ax.plot(x, med, "o-", color=color, label=f"{name}: median")
         ax.plot(x, top, "s--", color=color, lw=0.8, label=f"{name}: maximum")
     ax.set_xlabel("gap length [s]")
