@@ -207,7 +207,6 @@ def _row(runs: list[dict], pair: dict[str, str]) -> dict:
 
 def gradiometer_class_table(report: dict) -> str:
     """The result of :func:`gradiometer_class_study` as a text table, with its s*."""
-    """The compact table printed at the end."""
     names = report["estimators"]
     head = f"{'run':<13} {'normal 3-D':>11} {'grad 3-D':>11} {'normal hor':>11} {'grad hor':>11} {'ratio':>7} {'ratio_h':>7}"
     lines = [f"{report['scenario']}, {report['duration_s']:g} s, {len(report['seeds'])} seed(s): {names['normal']} / {names['gradiometer']} position RMS [m]", head]

@@ -368,7 +368,12 @@ def scenario_from_dict(raw: dict, preset_dirs: Sequence[Path] = (PRESET_DIR,), s
     ConfigError
         Unknown preset or invalid value, as one line.
     """
-    tables, raw = raw, dict(raw)
+    return _build(ScenarioSource(copy.deepcopy(raw), (), None, tuple(preset_dirs), simulate))
+
+
+def _validate(raw: dict, preset_dirs: Sequence[Path], simulate: bool) -> ScenarioConfig:
+    """Expand the presets of raw tables and validate them (the last step of :func:`_build`)."""
+    raw = dict(raw)
     if simulate:
         raw.pop("estimators", None)
     if isinstance(raw.get("sensors"), dict):
@@ -377,11 +382,9 @@ def scenario_from_dict(raw: dict, preset_dirs: Sequence[Path] = (PRESET_DIR,), s
         except tomllib.TOMLDecodeError as exc:
             raise ConfigError(f"sensors: expected valid TOML in the preset files, got {exc}") from None
     try:
-        cfg = (SimulationConfig if simulate else ScenarioConfig).model_validate(raw)
+        return (SimulationConfig if simulate else ScenarioConfig).model_validate(raw)
     except ValidationError as exc:
         raise ConfigError(format_validation_error(exc)) from None
-    cfg._source = ScenarioSource(copy.deepcopy(tables), (), None, tuple(preset_dirs), simulate)
-    return cfg
 
 
 def _read_toml(path: Path) -> dict:
@@ -426,11 +429,11 @@ def _resolve_map_files(raw: dict, folder: Path) -> dict:
 
 
 def _build(source: ScenarioSource) -> ScenarioConfig:
-    raw = apply_overrides(dict(source.tables), source.overrides)
+    raw = apply_overrides(source.tables, source.overrides)
     if source.path is not None:
         folder = source.path.parent
         raw = _resolve_map_files(resolve_trajectory_file(resolve_data_paths(raw, folder), folder), folder)
-    cfg = scenario_from_dict(raw, source.preset_dirs, source.simulate)
+    cfg = _validate(raw, source.preset_dirs, source.simulate)
     cfg._source = source
     return cfg
 
