@@ -250,7 +250,7 @@ def update(x, P, z, H, R, gate: ChiSquareGate | None = ChiSquareGate()) -> Updat
             raise DataError(f"update.{name}: expected shape {shape}, got {a.shape}")
         if not np.isfinite(a).all():
             raise DataError(f"update.{name}: expected finite values, got {a!r}")
-    y, PHt, S, L, ok = _innovation(x, P, z, H, R)
+    y, _, S, L, ok = _innovation(x, P, z, H, R)  # P H^T is filterpy's to form again
     if not ok:
         raise DataError(f"update.S: expected a positive-definite innovation covariance, got {S!r}")
     u = _forward(L, y)
