@@ -41,7 +41,7 @@ Errors
 arrays, ``Run.plot``) and ``Run.write`` its bundle (``aidnav.api``).
 """
 
-__version__ = "0.1.0"
+from aidnav._version import __version__
 
 __all__ = ["load", "vary", "run", "Run", "__version__"]
 

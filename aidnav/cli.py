@@ -32,7 +32,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from aidnav import __version__
+from aidnav._version import __version__
 from aidnav.errors import AidnavError
 from aidnav.io.results import RUN_METRICS, write_json_atomic
 from aidnav.io.scenario import load_scenario
@@ -145,7 +145,7 @@ def _add_simulate(commands: argparse._SubParsersAction) -> None:
 
 
 def _allan(args: argparse.Namespace) -> int:
-    from aidnav.analysis.allan import allan_study
+    from aidnav.studies.allan import allan_study
     from aidnav.io.recorded import read_imu_options
     from aidnav.io.scenario import parse_assignments
 
@@ -190,7 +190,7 @@ def _report_line(out_dir: Path) -> str:
 
 
 def _studies_grafarend1979(args: argparse.Namespace) -> int:
-    from aidnav.analysis.studies.grafarend1979 import studies_grafarend1979_command
+    from aidnav.studies.grafarend1979 import studies_grafarend1979_command
 
     studies_grafarend1979_command(args.out, modern=not args.no_modern)
     print(f"study: {args.out / 'grafarend1979.json'}")
@@ -199,7 +199,7 @@ def _studies_grafarend1979(args: argparse.Namespace) -> int:
 
 
 def _studies_vertical(args: argparse.Namespace) -> int:
-    from aidnav.analysis.vertical import vertical_study
+    from aidnav.studies.vertical import vertical_study
 
     vertical_study(load_scenario(args.scenario, args.set), args.out, tau_s=args.tau)
     print(f"study: {args.out / 'vertical.json'}")
@@ -208,7 +208,7 @@ def _studies_vertical(args: argparse.Namespace) -> int:
 
 
 def _studies_outages(args: argparse.Namespace) -> int:
-    from aidnav.analysis.outages import outages_study
+    from aidnav.studies.outages import outages_study
 
     cfg = load_scenario(args.scenario, args.set)
     outages_study(cfg, args.out, lengths_s=args.lengths, progress=print, settle_s=args.settle, tail_s=args.tail, max_gaps=args.max_gaps,
@@ -219,7 +219,7 @@ def _studies_outages(args: argparse.Namespace) -> int:
 
 
 def _time_offset(args: argparse.Namespace) -> int:
-    from aidnav.analysis.time_offset import time_offset_study
+    from aidnav.studies.time_offset import time_offset_study
 
     r = time_offset_study(load_scenario(args.scenario, args.set), min_speed_mps=args.min_speed, window_s=args.window, search_s=args.search)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -231,7 +231,7 @@ def _time_offset(args: argparse.Namespace) -> int:
 
 
 def _studies_gradiometer_class(args: argparse.Namespace) -> int:
-    from aidnav.analysis.gradiometer_class import RESULT_FILE, gradiometer_class_study, gradiometer_class_table
+    from aidnav.studies.gradiometer_class import RESULT_FILE, gradiometer_class_study, gradiometer_class_table
 
     cfg = load_scenario(args.scenario, args.set)
     report = gradiometer_class_study(cfg, args.out, scales=args.scales, target=args.target, seeds=args.seeds, workers=args.workers, scheduler=args.scheduler)
@@ -343,7 +343,7 @@ def _add_report(commands: argparse._SubParsersAction) -> None:
 
 
 def _montecarlo(args: argparse.Namespace) -> int:
-    from aidnav.analysis.montecarlo import montecarlo_study
+    from aidnav.studies.montecarlo import montecarlo_study
 
     cfg = load_scenario(args.scenario, args.set)
     result = montecarlo_study(cfg, args.runs, args.out, workers=args.workers, scheduler=args.scheduler, base_seed=args.seed)
@@ -373,7 +373,7 @@ def _add_montecarlo(commands: argparse._SubParsersAction) -> None:
 
 
 def _budget(args: argparse.Namespace) -> int:
-    from aidnav.analysis.budget import budget_study, budget_table
+    from aidnav.studies.budget import budget_study, budget_table
 
     print(budget_table(budget_study(load_scenario(args.scenario, args.set), args.out, estimator=args.estimator)))
     print(f"budget: {args.out / 'budget.json'}")

@@ -681,9 +681,9 @@ def study_figures(work_dir: Path) -> dict[str, bytes]:
     dict
         File name -> PNG bytes (``grafarend1979-sim1_sweeps.png``, ``ekf-cruise-position-all.png``, ...).
     """
-    from aidnav.analysis.gradiometer_class import gradiometer_class_study
-    from aidnav.analysis.outages import outages_study
-    from aidnav.analysis.studies.grafarend1979 import run_studies, write_figures
+    from aidnav.studies.gradiometer_class import gradiometer_class_study
+    from aidnav.studies.outages import outages_study
+    from aidnav.studies.grafarend1979 import run_studies, write_figures
     from aidnav.io.scenario import load_scenario
     from aidnav.pipeline import run_scenario
     from aidnav.report.plots import figure_png

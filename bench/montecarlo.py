@@ -36,7 +36,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from aidnav.analysis.montecarlo import montecarlo_study
+from aidnav.studies.montecarlo import montecarlo_study
 from aidnav.io.scenario import load_scenario
 
 

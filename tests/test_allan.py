@@ -10,7 +10,7 @@ import pytest
 
 from aidnav import units
 from aidnav import cli
-from aidnav.analysis.allan import FLICKER_FACTOR, allan_study, analyse_imu, gauss_markov_avar, model_avar, readings
+from aidnav.studies.allan import FLICKER_FACTOR, allan_study, analyse_imu, gauss_markov_avar, model_avar, readings
 from aidnav.errors import ConfigError, DataError
 from aidnav.io.export import write_sensor_csv
 from aidnav.io.recorded import read_imu_options

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from aidnav.analysis.montecarlo import montecarlo_study
+from aidnav.studies.montecarlo import montecarlo_study
 from aidnav.errors import ConfigError
 from aidnav.io.scenario import load_scenario
 from aidnav.pipeline import run_scenario

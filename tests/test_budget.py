@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from aidnav import frames
-from aidnav.analysis.budget import budget_study, error_budget
+from aidnav.studies.budget import budget_study, error_budget
 from aidnav.errors import ConfigError
 from aidnav.estimation.ekf import settings_from_config
 from aidnav.io.scenario import load_scenario

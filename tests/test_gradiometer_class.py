@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from aidnav import cli
-from aidnav.analysis.gradiometer_class import ERROR_FIELDS, ERROR_GROUPS, RESULT_FILE, derive_config, gradiometer_class_study, scale_at_ratio
+from aidnav.studies.gradiometer_class import ERROR_FIELDS, ERROR_GROUPS, RESULT_FILE, derive_config, gradiometer_class_study, scale_at_ratio
 from aidnav.errors import ConfigError
 from aidnav.estimation.ekf import default_block, settings_from_config
 from aidnav.io.schema_aiding import GradiometerConfig

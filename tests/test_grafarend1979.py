@@ -9,11 +9,11 @@ import json
 import numpy as np
 import pytest
 
-from aidnav.analysis.studies import grafarend1979_quant as quant
-from aidnav.analysis.studies import grafarend1979_sim1 as sim1
-from aidnav.analysis.studies import grafarend1979_sim2 as sim2
-from aidnav.analysis.studies.grafarend1979 import JSON_NAME, run_studies, studies_grafarend1979_command
-from aidnav.analysis.studies.grafarend1979_model import (
+from aidnav.studies import grafarend1979_quant as quant
+from aidnav.studies import grafarend1979_sim1 as sim1
+from aidnav.studies import grafarend1979_sim2 as sim2
+from aidnav.studies.grafarend1979 import JSON_NAME, run_studies, studies_grafarend1979_command
+from aidnav.studies.grafarend1979_model import (
     FOUR_POINT_7_3_8,
     THREE_POINT,
     THREE_POINT_AS_PRINTED_7_3_7,
@@ -457,7 +457,7 @@ def test_run_studies_needs_a_folder_for_modern():
 
 @pytest.mark.slow
 def test_modern_study_short_flights(tmp_path):
-    from aidnav.analysis.studies.grafarend1979_modern import MODERN_CASES, ModernCase, modern_study
+    from aidnav.studies.grafarend1979_modern import MODERN_CASES, ModernCase, modern_study
 
     picked = [c for c in MODERN_CASES if c.name in ("perfect-imu", "nav-grade", "nav-grade-clock-1us", "ekf-baro", "ekf-no-baro")]
     short = tuple(ModernCase(c.name, c.overrides + ("scenario.duration_s=300",), c.question, c.scenario) for c in picked)

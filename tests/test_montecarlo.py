@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from dask.distributed import Client
 
-from aidnav.analysis import montecarlo
-from aidnav.analysis.montecarlo import RESULT_FILE, aggregate, montecarlo_study, run_one, run_seeds
+from aidnav.studies import montecarlo
+from aidnav.studies.montecarlo import RESULT_FILE, aggregate, montecarlo_study, run_one, run_seeds
 from aidnav.errors import ConfigError
 from aidnav.io.scenario import load_scenario
 from aidnav.pipeline import run_scenario

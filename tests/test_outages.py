@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from aidnav.analysis.outages import RECOVERY_MIN_S, outage_windows, outages_study, score_gaps, without_fixes
+from aidnav.studies.outages import RECOVERY_MIN_S, outage_windows, outages_study, score_gaps, without_fixes
 from aidnav.errors import ConfigError
 from aidnav.io.scenario import load_scenario
 from aidnav.records import PositionFixes

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aidnav.analysis import vertical as v
+from aidnav.studies import vertical as v
 from aidnav.errors import ConfigError
 from aidnav.io.scenario import load_scenario
 

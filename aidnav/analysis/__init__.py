@@ -1,4 +1,4 @@
-"""Analysis of sensor logs and estimator results.
+"""Analysis of estimator results: the errors against a reference and their consistency.
 
 Modules
 -------
@@ -7,18 +7,4 @@ metrics
     ``summary.json`` figures.
 consistency
     NEES/NIS and their chi-square bands, single runs and Monte Carlo.
-allan
-    Overlapping Allan deviation of a static IMU log (allantools), the IEEE Std 952 readings
-    (ARW/VRW at τ = 1 s, bias instability σ_min/0.664, rate random walk at τ = 3 s on the +½
-    slope), a fit of the simulated noise model, the plot and a ``[sensors.imu]`` snippet; the
-    back end of ``aidnav allan``.
-montecarlo
-    Seeded runs of a scenario on dask.distributed and their statistics (``aidnav montecarlo``).
-budget
-    Error budget: the EKF's covariance split by error source (``aidnav budget``).
-vertical
-    The vertical channel: unaided, baro loops and the Kalman baro-bias filter, analytic and
-    simulated (``aidnav studies vertical``).
-studies
-    The 1979 report's studies in report and correct modes (``aidnav studies grafarend1979``).
 """

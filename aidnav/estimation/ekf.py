@@ -640,7 +640,7 @@ def standard_aids(settings: EkfSettings, imu: ImuSamples, *, fixes=None, baro=No
 
 
 class CovarianceObserver:
-    """What follows the filter's covariance step by step (the error budget, :mod:`aidnav.analysis.budget`).
+    """What follows the filter's covariance step by step (the error budget, :mod:`aidnav.studies.budget`).
 
     The filter calls :meth:`start` once, then in the order of the run :meth:`prepare` for
     each chunk of covariance steps and :meth:`step` for each of its steps, :meth:`inflate` and

@@ -54,7 +54,7 @@ import h5py
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from aidnav import __version__
+from aidnav._version import __version__
 from aidnav.errors import DataError
 from aidnav.io.results import write_atomic, write_json_atomic, write_text_atomic
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory, WheelSpeeds

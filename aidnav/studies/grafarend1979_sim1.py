@@ -24,7 +24,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from aidnav.analysis.studies.grafarend1979_model import (
+from aidnav.studies.grafarend1979_model import (
     THREE_POINT,
     GroundValues,
     check_mode,

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from aidnav.analysis.studies.grafarend1979_model import (
+from aidnav.studies.grafarend1979_model import (
     FOUR_POINT_7_3_8,
     THREE_POINT,
     THREE_POINT_AS_PRINTED_7_3_7,

@@ -367,7 +367,7 @@ def point3_covariance(g: GroundValues, mode: str) -> np.ndarray:
     """Covariance of point 3 from points 1, 2 and the 19 parameters (5.2.11-5.2.14), 3x3 [m^2].
 
     ``correct`` only; the report's own point-3 figures are reproduced by
-    :func:`aidnav.analysis.studies.grafarend1979_sim1.report_point3_covariance`.
+    :func:`aidnav.studies.grafarend1979_sim1.report_point3_covariance`.
     """
     check_mode(mode)
     inputs = inputs_sim1(g, mode)

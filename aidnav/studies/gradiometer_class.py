@@ -26,13 +26,13 @@ its ``states`` table (listed under ``fixed_filter_blocks``).
 Seeds
 -----
 Seed 0 is the scenario's ``scenario.seed`` (one seed reproduces ``aidnav run`` with the same
-overrides); seed ``k >= 1`` is :func:`aidnav.analysis.montecarlo.run_seeds` ``(seed, N)[k]``.
+overrides); seed ``k >= 1`` is :func:`aidnav.studies.montecarlo.run_seeds` ``(seed, N)[k]``.
 Every configuration runs on the same seeds, so the scales share their random draws (the sensor
 errors are the unit draws times the scaled sigmas).
 
 Execution and scores
 --------------------
-Each run is :func:`aidnav.analysis.montecarlo.run_one` (the ``aidnav run`` pipeline, bundle in
+Each run is :func:`aidnav.studies.montecarlo.run_one` (the ``aidnav run`` pipeline, bundle in
 ``DIR/runs/s<scale>-<k>`` or ``DIR/runs/<group>-<k>``) on a dask ``LocalCluster`` of single-threaded worker processes or on
 the scheduler at ``scheduler``. Per estimator and configuration: ``pos_rms_m`` and
 ``hpos_rms_m``, the RMS over the seeds of each run's 3-D and horizontal position RMS (the RMS
@@ -296,7 +296,7 @@ def gradiometer_class_study(
     DataError
         A run failed (the JSON is written first, with the runs and their errors).
     """
-    from aidnav.analysis.montecarlo import run_on_cluster, run_seeds
+    from aidnav.studies.montecarlo import run_on_cluster, run_seeds
 
     t0 = time.perf_counter()
     scales = _check_arguments(scales, target, seeds, workers)
