@@ -28,13 +28,13 @@ from aidnav.io.results import ResultsBundle
 from aidnav.io.schema import PointMassAnomaly
 from aidnav.io.scenario import scenario_to_dict
 from aidnav.progress import progress
-from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, Motion, PositionFixes, Trajectory, WheelSpeeds, nearest_sample
+from aidnav.records import BaroSamples, GnssVelocity, GradiometerSamples, ImuSamples, Motion, PositionFixes, Trajectory, WheelSpeeds, nearest_sample
 from aidnav.sensors.baro import corrupt_baro
 from aidnav.sensors.clock import sample_times
 from aidnav.sensors.fixes import fix_times, simulate_fixes, simulate_gnss_velocity
 from aidnav.sensors.gradiometer import corrupt_gradients
 from aidnav.sensors.ideal import ideal_baro, ideal_gradients, ideal_imu
-from aidnav.sensors.imu import ImuErrorStream, check_imu_rate, imu_params
+from aidnav.sensors.imu import ImuErrorStream, check_imu_rate
 from aidnav.sensors.odometer import simulate_odometer
 from aidnav.truth import Accelerate, Climb, Grade, Level, RoadTurn, Start, Static, TabulatedMotion, Turn, build_profile, read_motion_file
 from aidnav.truth.sampled import SampledMotion
@@ -337,7 +337,7 @@ def simulate_sensors(cfg, truth: Truth) -> SensorData:
     s = cfg.sensors
     duration = cfg.scenario.duration_s
     times = sample_times(0.0, duration, s.imu.rate_hz, s.clock, rng["clock"])
-    imu, imu_errors = simulate_imu(truth, times, imu_params(s.imu), rng["imu"])
+    imu, imu_errors = simulate_imu(truth, times, s.imu.spec, rng["imu"])
     errors = {"imu": imu_errors}
     truth_at_imu = SampledMotion(truth.profile, imu.t_s)
     gradiometer = baro = fixes = None
@@ -531,7 +531,6 @@ def vehicle_aids(est_cfg, data: SensorData) -> tuple[list, np.ndarray | None]:
     """
     from aidnav.estimation.standstill import StandstillDetector, confirmed, epochs_in
     from aidnav.estimation.vehicle_aids import GnssVelocityAid, NhcAid, OdometerAid, ZaruAid, ZuptAid
-    from aidnav.ins.alignment import GnssVelocity
 
     names, imu = est_cfg.aids, data.imu
     t = imu.t_s
@@ -771,7 +770,8 @@ def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth):
     """
     from aidnav.estimation.ekf import DEFAULT_AID_BLOCKS, default_block
     from aidnav.estimation.smoother import ImuNoise, SmootherParams, StatePrior
-    from aidnav.sensors.gradiometer import CALIBRATION_OBSERVABLE, calibration_errors
+    from aidnav.gravity.gradiometer_floats import CALIBRATION_OBSERVABLE
+    from aidnav.sensors.gradiometer import calibration_errors
 
     s = cfg.sensors
     init = filtered.initial
@@ -799,7 +799,7 @@ def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth):
             if gm.sigma.any():
                 bias.update(gradiometer_bias_gm_sigma=gm.sigma, gradiometer_bias_tau_s=float(np.max(gm.tau_s)))
     return SmootherParams(
-        ImuNoise.from_imu_params(imu_params(s.imu)), [prior],
+        ImuNoise.from_imu_params(s.imu.spec), [prior],
         node_interval_s=est_cfg.node_interval_s,
         gravity_field=field,
         gravity_sigma_mps2=est_cfg.gravity_sigma_mgal * MGAL,

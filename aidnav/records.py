@@ -227,6 +227,27 @@ class PositionFixes(_Record):
 
 
 @dataclass(frozen=True, eq=False)
+class GnssVelocity(FrozenArrays):
+    """Velocity of the GNSS antenna relative to the Earth, NED.
+
+    Attributes
+    ----------
+    t_s : (n,) epochs [s]
+    v_n_mps : (n, 3) velocity, north-east-down [m/s]
+    sigma_v_n_mps : (n, 3) one-sigma per axis [m/s]
+    """
+
+    t_s: np.ndarray
+    v_n_mps: np.ndarray
+    sigma_v_n_mps: np.ndarray
+
+    @property
+    def speed_mps(self) -> np.ndarray:
+        """Horizontal speed [m/s]."""
+        return np.hypot(self.v_n_mps[:, 0], self.v_n_mps[:, 1])
+
+
+@dataclass(frozen=True, eq=False)
 class WheelSpeeds(_Record):
     """Odometer or wheel-speed output.
 

@@ -39,7 +39,6 @@ from aidnav.ins import Strapdown, make_gravity_source, mechanize  # noqa: E402
 from aidnav.io.scenario import load_scenario  # noqa: E402
 from aidnav.pipeline import build_truth, initial_state, simulate_sensors  # noqa: E402
 from aidnav.records import PositionFixes, Trajectory  # noqa: E402
-from aidnav.sensors.imu import imu_params  # noqa: E402
 
 SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "free-inertial.toml"
 
@@ -112,7 +111,7 @@ def main(argv=None) -> dict:
     else:
         ins = mechanize(data.imu, initial_state(ref), make_gravity_source("normal"))
     rss_before = _reset_peak_rss()
-    prm = SmootherParams(ImuNoise.from_imu_params(imu_params(cfg.sensors.imu)), [start], node_interval_s=args.node_interval,
+    prm = SmootherParams(ImuNoise.from_imu_params(cfg.sensors.imu.spec), [start], node_interval_s=args.node_interval,
                          gravity_field=truth.field, baro_bias_sigma_m=2.0)  # fmt: skip
     t0 = time.perf_counter()
     res = smooth(data.imu, ins, fixes, data.baro, params=prm)

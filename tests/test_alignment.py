@@ -11,14 +11,13 @@ from scipy.spatial.transform import Rotation
 from aidnav import earth, frames
 from aidnav.errors import ConfigError, DataError
 from aidnav.ins.alignment import (
-    GnssVelocity,
     coarse_alignment,
     detect_static_window,
     estimate_time_offset,
     gnss_velocity,
     level,
 )
-from aidnav.records import ImuSamples, PositionFixes
+from aidnav.records import GnssVelocity, ImuSamples, PositionFixes
 from aidnav.units import DEG
 
 DRIVE_SCENARIO = Path(__file__).resolve().parents[1] / "scenarios" / "real-drive.toml"
@@ -226,7 +225,8 @@ def test_a_record_that_never_stops_aligns_in_motion(drive_ekf_attitude, start_s,
 
 
 def test_the_course_speed_threshold_follows_the_velocity_sigma():
-    from aidnav.ins.alignment import AUTO_COURSE_SIGMA_RAD, GnssVelocity, course_speed_threshold
+    from aidnav.ins.alignment import AUTO_COURSE_SIGMA_RAD, course_speed_threshold
+    from aidnav.records import GnssVelocity
 
     sig = np.full((50, 3), 0.02)
     v = GnssVelocity(np.arange(50.0), np.zeros((50, 3)), sig)

@@ -16,7 +16,7 @@ from aidnav.io.export import write_sensor_csv
 from aidnav.io.recorded import read_imu_options
 from aidnav.io.schema_imu import ImuConfig
 from aidnav.records import ImuSamples
-from aidnav.sensors.imu import corrupt_imu, imu_params
+from aidnav.sensors.imu import corrupt_imu
 
 OMEGA_E = 7.292115e-5  # WGS84 Earth rate [rad/s]
 
@@ -30,7 +30,7 @@ def static_log(duration_s: float, rate_hz: float, seed: int, **keys) -> ImuSampl
         f_b=np.tile([0.0, 0.0, -9.81], (n, 1)),
         omega_ib_b=np.tile([OMEGA_E * math.cos(lat), 0.0, -OMEGA_E * math.sin(lat)], (n, 1)),
     )
-    out, _ = corrupt_imu(ideal, imu_params(ImuConfig(rate_hz=rate_hz, **keys)), np.random.default_rng(seed))
+    out, _ = corrupt_imu(ideal, ImuConfig(rate_hz=rate_hz, **keys).spec, np.random.default_rng(seed))
     return out
 
 

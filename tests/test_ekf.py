@@ -25,7 +25,7 @@ from aidnav.estimation.states import MISALIGNMENT_PAIRS
 from aidnav.io.scenario import load_scenario
 from aidnav.pipeline import build_truth, gravity_source, initial_state, rngs, run_ekf_estimator, run_scenario, simulate_sensors
 from aidnav.records import ImuSamples, PositionFixes
-from aidnav.sensors.imu import imu_params, nonorthogonality_matrix
+from aidnav.sensors.imu import nonorthogonality_matrix
 
 SCENARIO = "scenarios/cruise-fixes.toml"
 
@@ -200,7 +200,7 @@ def test_initial_misalignment_covariance_matches_the_imu_error_model():
     idx = np.r_[np.arange(layout.slice("acc_misalignment").start, layout.slice("acc_misalignment").stop),
                 np.arange(layout.slice("gyro_misalignment").start, layout.slice("gyro_misalignment").stop)]  # fmt: skip
     P0 = settings.initial_covariance[np.ix_(idx, idx)]
-    p = imu_params(cfg.sensors.imu)
+    p = cfg.sensors.imu.spec
     rng = np.random.default_rng(9)
     n = 8000
     samples = np.empty((n, 12))

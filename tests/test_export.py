@@ -299,7 +299,7 @@ def test_simulate_hdf5_holds_the_same_numbers_as_the_csv_export(tmp_path, capsys
 
 
 def _velocity_and_odometer(records):
-    from aidnav.ins.alignment import GnssVelocity
+    from aidnav.records import GnssVelocity
     from aidnav.records import WheelSpeeds
 
     rng = np.random.default_rng(7)
@@ -340,7 +340,7 @@ def test_fix_velocities_and_odometer_round_trip_bit_exact(tmp_path, records, fmt
 
 
 def test_fix_velocities_at_other_epochs_are_rejected(tmp_path, records):
-    from aidnav.ins.alignment import GnssVelocity
+    from aidnav.records import GnssVelocity
 
     v, _ = _velocity_and_odometer(records)
     late = GnssVelocity(v.t_s + 0.5, v.v_n_mps, v.sigma_v_n_mps)

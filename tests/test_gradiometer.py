@@ -15,16 +15,8 @@ from aidnav.frames import skew
 from aidnav.io.schema_aiding import GradiometerConfig
 from aidnav.io.sensor_schema import PRESET_DIR, resolve_presets
 from aidnav.records import GradiometerSamples
-from aidnav.sensors.gradiometer import (
-    CALIBRATION_NAMES,
-    calibration_errors,
-    calibration_sensitivity,
-    closure,
-    corrupt_gradients,
-    float_outputs,
-    laplace_trace,
-    tensor_from_float_outputs,
-)
+from aidnav.gravity.gradiometer_floats import CALIBRATION_NAMES, calibration_sensitivity, closure, float_outputs, tensor_from_float_outputs
+from aidnav.sensors.gradiometer import calibration_errors, corrupt_gradients, laplace_trace
 
 VEC6 = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 """The report's ordering of the six gradients: xx, xy, xz, yy, yz, zz."""

@@ -17,7 +17,7 @@ from aidnav.errors import ConfigError
 from aidnav.estimation import BlockSpec, ErrorModel, ErrorModelParams, StateLayout
 from aidnav.estimation.ekf import settings_from_config
 from aidnav.io.scenario import load_scenario
-from aidnav.sensors.gradiometer import COMMON_CALIBRATION_NAMES, common_calibration_sensitivity, float_outputs, tensor_from_float_outputs
+from aidnav.gravity.gradiometer_floats import COMMON_CALIBRATION_NAMES, common_calibration_sensitivity, float_outputs, tensor_from_float_outputs
 from aidnav.units import EOTVOS
 from test_body_gradiometer import SCENARIO, _nees
 

@@ -14,7 +14,7 @@ from aidnav.errors import DataError
 from aidnav.io.schema_imu import ImuConfig
 from aidnav.io.sensor_schema import PRESET_DIR, resolve_presets
 from aidnav.records import ImuSamples
-from aidnav.sensors.imu import corrupt_imu, imu_params
+from aidnav.sensors.imu import corrupt_imu
 
 OMEGA_E = 7.292115e-5  # WGS84 Earth rate [rad/s]
 
@@ -38,7 +38,7 @@ def moving_imu(n: int, rate_hz: float, seed: int = 99) -> ImuSamples:
 
 
 def run(ideal: ImuSamples, seed: int = 0, **keys):
-    params = imu_params(ImuConfig(rate_hz=1.0 / (ideal.t_s[1] - ideal.t_s[0]), **keys))
+    params = ImuConfig(rate_hz=1.0 / (ideal.t_s[1] - ideal.t_s[0]), **keys).spec
     return corrupt_imu(ideal, params, np.random.default_rng(seed))
 
 
@@ -197,7 +197,7 @@ def test_quantization_step_and_remainder_carry():
 def test_same_seed_same_samples_different_seed_different():
     ideal = moving_imu(2000, 100.0)
     table = resolve_presets({"imu": {"preset": "navigation-grade"}}, [PRESET_DIR])["imu"]
-    params = imu_params(ImuConfig(**table))
+    params = ImuConfig(**table).spec
     a, ea = corrupt_imu(ideal, params, np.random.default_rng(np.random.SeedSequence(7)))
     b, eb = corrupt_imu(ideal, params, np.random.default_rng(np.random.SeedSequence(7)))
     c, _ = corrupt_imu(ideal, params, np.random.default_rng(np.random.SeedSequence(8)))
@@ -210,7 +210,7 @@ def test_same_seed_same_samples_different_seed_different():
 
 def test_non_uniform_time_is_rejected():
     ideal = static_imu(10, 100.0)
-    params = imu_params(ImuConfig(rate_hz=50.0))
+    params = ImuConfig(rate_hz=50.0).spec
     with pytest.raises(DataError, match="uniform step"):
         corrupt_imu(ideal, params, np.random.default_rng(0))
 
@@ -271,7 +271,7 @@ def test_all_presets_are_present_and_valid():
 
 def test_perfect_preset_is_error_free():
     ideal = moving_imu(500, 100.0)
-    out, _ = corrupt_imu(ideal, imu_params(load("perfect")), np.random.default_rng(0))
+    out, _ = corrupt_imu(ideal, load("perfect").spec, np.random.default_rng(0))
     np.testing.assert_array_equal(out.f_b, ideal.f_b)
     np.testing.assert_array_equal(out.omega_ib_b, ideal.omega_ib_b)
 
@@ -294,7 +294,7 @@ def test_grafarend_preset_reproduces_table_2_accelerometer_variance():
     assert cfg.rate_hz == 10.0
     n = 100_000
     ideal = static_imu(n, cfg.rate_hz)
-    out, _ = corrupt_imu(ideal, imu_params(cfg), np.random.default_rng(5))
+    out, _ = corrupt_imu(ideal, cfg.spec, np.random.default_rng(5))
     var = (out.f_b - ideal.f_b).var(axis=0)
     assert np.all(np.abs(var / 0.01 - 1.0) < 5.0 * math.sqrt(2.0 / n) + 1e-4)  # + rounding of the preset value
     np.testing.assert_array_equal(out.omega_ib_b, ideal.omega_ib_b)  # no gyro errors in Table 2

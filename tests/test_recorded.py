@@ -356,7 +356,8 @@ def test_the_time_offset_command_gives_the_offset_left_and_the_value_to_set(tmp_
 
 def test_the_time_offset_of_a_straight_road_is_refused():
     """Constant heading: the course carries no timing; the estimator refuses instead of returning noise."""
-    from aidnav.ins.alignment import GnssVelocity, estimate_time_offset
+    from aidnav.ins.alignment import estimate_time_offset
+    from aidnav.records import GnssVelocity
     from aidnav.records import ImuSamples
 
     rng = np.random.default_rng(4)

@@ -31,8 +31,8 @@ from aidnav.ins import make_gravity_source, mechanize
 from aidnav.io.scenario import load_scenario
 from aidnav.pipeline import build_truth, initial_state, simulate_sensors
 from aidnav.records import ImuSamples, PositionFixes, Trajectory
-from aidnav.sensors.imu import imu_params
-from aidnav.sensors.gradiometer import calibration_errors, corrupt_gradients, tensor_from_float_outputs
+from aidnav.gravity.gradiometer_floats import tensor_from_float_outputs
+from aidnav.sensors.gradiometer import calibration_errors, corrupt_gradients
 from aidnav.units import ARCSEC, EOTVOS, MGAL, PPM
 
 SCENARIO = "scenarios/free-inertial.toml"
@@ -74,7 +74,7 @@ def _mission(duration_s: float, seed: int, extra: tuple[str, ...] = ()):
     C0 = frames.rotvec_to_dcm(C_en[0] @ rng.normal(0.0, SIGMA_PSI_RAD, 3))[0] @ ref.C_eb[0]
     start = StatePrior(float(ref.t_s[0]), r_fix[0], np.full(3, SIGMA_FIX_M), v0, np.full(3, SIGMA_V_MPS), C0, np.full(3, SIGMA_PSI_RAD))
     ins = mechanize(data.imu, Trajectory(ref.t_s[:1], r_fix[:1], v0[None], C0[None]), make_gravity_source("normal"))
-    noise = ImuNoise.from_imu_params(imu_params(cfg.sensors.imu))
+    noise = ImuNoise.from_imu_params(cfg.sensors.imu.spec)
     return cfg, truth, data, fixes, start, ins, noise
 
 

@@ -14,7 +14,7 @@ from aidnav.estimation.aids import PositionFixAid
 from aidnav.estimation.smoother import _State
 from aidnav.estimation.smoother_aids import NodeAids, _M, _O
 from aidnav.estimation.vehicle_aids import GnssVelocityAid, NhcAid, OdometerAid, ZaruAid, ZuptAid
-from aidnav.ins.alignment import GnssVelocity
+from aidnav.records import GnssVelocity
 from aidnav.records import ImuSamples
 
 X, V, B = gtsam.symbol_shorthand.X, gtsam.symbol_shorthand.V, gtsam.symbol_shorthand.B
@@ -197,7 +197,6 @@ def ground_runs(seed: int, aid_lists, extra=(), modelled: bool = True, mounting_
     from aidnav.io.scenario import load_scenario
     from aidnav.pipeline import build_truth, simulate_sensors, vehicle_aids
     from aidnav.records import Trajectory
-    from aidnav.sensors.imu import imu_params
 
     tables = [f'estimators.s{i}={{kind="smoother", init="ekf", gravity="normal", aids={a}}}' for i, a in enumerate(aid_lists)]
     cfg = load_scenario(GROUND, [f"scenario.seed={seed}", *(GROUND_MODELLED if modelled else ()), *tables, *extra])
@@ -212,7 +211,7 @@ def ground_runs(seed: int, aid_lists, extra=(), modelled: bool = True, mounting_
     C0 = frames.rotvec_to_dcm(C_en0 @ rng.normal(0.0, sig_psi))[0] @ ref.C_eb[0]
     prior = StatePrior(float(ref.t_s[0]), r0, sig_r, v0, sig_v, C0, sig_psi)
     init = Trajectory(ref.t_s, ref.r_e + (r0 - ref.r_e[0]), ref.v_e, ref.C_eb)
-    noise = ImuNoise.from_imu_params(imu_params(cfg.sensors.imu))
+    noise = ImuNoise.from_imu_params(cfg.sensors.imu.spec)
     params = SmootherParams(noise, [prior], gravity_field=NormalField(), gravity_sigma_mps2=1e-6, baro_noise_m=cfg.sensors.baro.noise_m,
                             baro_bias_sigma_m=max(cfg.sensors.baro.bias_sigma_m, abs(cfg.sensors.baro.bias_m)), baro_bias_tau_s=cfg.sensors.baro.bias_tau_s,
                             nhc_mounting_sigma=mounting_sigma)  # fmt: skip

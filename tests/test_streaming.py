@@ -14,7 +14,7 @@ from aidnav.errors import ConfigError
 from aidnav.io.scenario import load_scenario
 from aidnav.records import ImuSamples
 from aidnav.sensors.fixes import simulate_fixes
-from aidnav.sensors.imu import ImuErrorStream, corrupt_imu, imu_params
+from aidnav.sensors.imu import ImuErrorStream, corrupt_imu
 from aidnav.sensors.processes import gauss_markov, quantize, random_walk
 
 SCENARIO = "scenarios/cruise-fixes.toml"
@@ -45,7 +45,7 @@ def test_error_processes_drawn_in_chunks_are_the_whole_process():
 
 def test_the_imu_error_model_in_chunks_is_the_record_corrupted_whole():
     cfg = load_scenario(SCENARIO, SHORT)
-    params = imu_params(cfg.sensors.imu)
+    params = cfg.sensors.imu.spec
     n = 2001
     t = np.arange(n) * params.dt_s
     rng = np.random.default_rng(1)

@@ -12,7 +12,7 @@ from aidnav.estimation import StateLayout
 from aidnav.estimation.aids import Nominal
 from aidnav.estimation.standstill import StandstillDetector, confirmed, epochs_in
 from aidnav.estimation.vehicle_aids import GnssVelocityAid, NhcAid, OdometerAid, ZaruAid, ZuptAid, vehicle_rotation
-from aidnav.ins.alignment import GnssVelocity
+from aidnav.records import GnssVelocity
 from aidnav.ins.mechanization import StrapdownState
 
 LAYOUT = StateLayout(

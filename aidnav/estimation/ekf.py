@@ -73,6 +73,7 @@ from aidnav.estimation.measurements import GRADIENT_MAP_WINDOW_S, Measurement
 from aidnav.estimation.smoothing_record import SmoothingLog, SmoothingRecord
 from aidnav.estimation.states import BARO_BIAS_BLOCKS, MISALIGNMENT_PAIRS, BlockSpec, StateLayout
 from aidnav.gravity import NormalField
+from aidnav.gravity.gradiometer_floats import GRADIENT_REBUILD
 from aidnav.ins import GradiometerGravity, Strapdown, check_imu_steps
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory, nearest_sample
 
@@ -99,18 +100,6 @@ TYPICAL_GRADIENT_PER_S2 = 3000.0 * units.EOTVOS
 """Gradient magnitude that scale-factor and angle errors of a gradiometer act on [1/s^2]."""
 DEFAULT_MAP_SIGMA = 1.0 * units.EOTVOS
 """Default error of a gradient map per independent component [1/s^2]."""
-
-GRADIENT_REBUILD = np.array(
-    [
-        [0.0, -1 / 3, 0.0, 0.0, 0.0, 1 / 3],  # xx = T/3 + (y5 - y1)/3
-        [-0.5, 0.0, 0.0, 0.5, -0.5, 0.0],  # xy = (y3 - y4 - y0)/2
-        [0.5, 0.0, 0.0, 0.5, 0.5, 0.0],  # xz = (y0 + y3 + y4)/2
-        [0.0, 1 / 3, -1 / 3, 0.0, 0.0, 0.0],  # yy = T/3 + (y1 - y2)/3
-        [0.5, 0.0, 0.0, -0.5, -0.5, 0.0],  # yz = (y0 - y3 - y4)/2
-    ]
-)
-"""Map from the six float outputs to the trace-free components ``xx, xy, xz, yy, yz``
-(:func:`aidnav.sensors.gradiometer.tensor_from_float_outputs`)."""
 
 _IMU_BLOCKS = {  # block -> (triad, role)
     "acc_bias": ("acc", "bias"),
@@ -300,11 +289,9 @@ def default_block(name: str, gravity: str, sensors, *, calibrated: bool = False)
     ``psi`` as one rotation ``rho`` of sigma ``hypot(xi, psi)``) the bias is the output bias
     alone.
     """
-    from aidnav.sensors.imu import imu_params  # the sensor stage is only needed to derive defaults
-
     if name in DEFAULT_NAV_SIGMA0:
         return _block(name, DEFAULT_NAV_SIGMA0[name])
-    p = imu_params(sensors.imu)
+    p = sensors.imu.spec
     triad = p.accel if name.startswith("acc") else p.gyro
     if name in ("acc_bias", "gyro_bias"):
         return _block(name, triad.bias, process="random_walk", density=triad.bias_random_walk)
@@ -365,8 +352,6 @@ def settings_from_config(est_cfg, sensors, *, baro: bool = True) -> EkfSettings:
     from ``est_cfg.gradient_map`` and its noise from ``sensors.gradiometer`` (whatever
     the gravity source).
     """
-    from aidnav.sensors.imu import imu_params
-
     blocks = []
     calibrated = any((e if isinstance(e, str) else e.name) == "gradiometer_calibration" for e in est_cfg.states)
     for entry in est_cfg.states:
@@ -387,7 +372,7 @@ def settings_from_config(est_cfg, sensors, *, baro: bool = True) -> EkfSettings:
             spec = BlockSpec(name, **{**keep, **given})
         blocks.append(spec)
     layout = StateLayout(tuple(blocks))
-    p = imu_params(sensors.imu)
+    p = sensors.imu.spec
     P0 = layout.initial_covariance() + mounting_cross_covariance(layout, p.mounting_misalignment_rad)
     grad_noise = sampling = 0.0
     if est_cfg.gravity == "gradiometer":

@@ -80,7 +80,7 @@ the meaning of the ``gravity`` state ``x_g`` depends on the INS gravity source:
     ``dGamma v_hat = C_em (B_m + N x_c G_m + n_m) C_me v_hat``; ``B_m`` is the sum of the
     ``gradiometer_bias`` and ``gradiometer_bias_instability`` blocks present, ``N x_c G_m``
     the ``gradiometer_calibration`` errors ``x_c`` acting on the sensed tensor ``G_m``
-    (:func:`aidnav.sensors.gradiometer.common_calibration_sensitivity`; on a body-fixed unit its
+    (:func:`aidnav.gravity.gradiometer_floats.common_calibration_sensitivity`; on a body-fixed unit its
     rotation terms, some 1e5 E in a turn, dwarf the gradients) and ``n_m = S w`` the white
     noise of the independent trace-free components ``xx, xy, xz, yy, yz``
     (``zz = -xx - yy``), instrument axes m, with ``w`` unit white noise and ``S`` from
@@ -143,7 +143,7 @@ from aidnav.earth import OMEGA_IE_E
 from aidnav.errors import DataError, field_error
 from aidnav.estimation.states import GRADIENT_COMPONENTS, GRADIOMETER_BLOCKS, MISALIGNMENT_PAIRS, StateLayout, per_component
 from aidnav.frames import skew
-from aidnav.sensors.gradiometer import common_calibration_sensitivity
+from aidnav.gravity.gradiometer_floats import common_calibration_sensitivity
 
 GravitySource = Literal["truth", "normal", "gradiometer"]
 _SOURCES = ("truth", "normal", "gradiometer")

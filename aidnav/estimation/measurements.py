@@ -96,7 +96,7 @@ import numpy as np
 from aidnav import earth, frames
 from aidnav.errors import DataError, field_error
 from aidnav.estimation.states import BARO_BIAS_BLOCKS, GRADIENT_COMPONENTS, GRADIOMETER_BIAS_BLOCKS, GYRO_BIAS_BLOCKS, StateLayout
-from aidnav.sensors.gradiometer import common_calibration_sensitivity
+from aidnav.gravity.gradiometer_floats import common_calibration_sensitivity
 from aidnav.units import EOTVOS
 
 _CALIBRATION = common_calibration_sensitivity()
@@ -472,7 +472,7 @@ def gradient_map_match(
     G_m : (3, 3) array_like, optional
         Window mean of the sensed tensor [1/s^2], instrument axes: the calibration errors
         act on it (columns ``-P(C_em dD C_me)`` of a ``gradiometer_calibration`` block,
-        ``dD`` of :func:`aidnav.sensors.gradiometer.common_calibration_sensitivity`); required with
+        ``dD`` of :func:`aidnav.gravity.gradiometer_floats.common_calibration_sensitivity`); required with
         that block.
     dT_c_dw : (3, 3, 3) array_like, optional
         Body-fixed unit: ``dT_c_dw[k]`` the change of ``T_c`` per unit residual error of the

@@ -70,13 +70,13 @@ gravitation at the interval midpoint.
     tie's sigma per metre and E). Cost on the 1 h boundary-value record (3600 nodes): about
     +30 % run time (the constant alone, or with the Gauss-Markov part every 10 s).
 * Gradiometer calibration (``SmootherParams.gradiometer_calibration_sigma``): the output scale
-    factors and the unit's angles (``aidnav.sensors.gradiometer.CALIBRATION_NAMES``) change
+    factors and the unit's angles (``aidnav.gravity.gradiometer_floats.CALIBRATION_NAMES``) change
     the rebuilt tensor by ``sum_p S_p(G_m) c_p``, linear in the sensed tensor ``G_m`` (for a
     body-fixed unit ``Gamma - Omega^2``: in a turn the rotation terms are 1e5-1e6 E, so 100 ppm
     and 10 arcsec make tens of E, and a bias sized on a typical gradient does not carry them).
     One variable ``K`` holds the errors that act on the tensor, with a prior of the configured
     sigmas; each link and known-gravity tie reads ``(Gamma_k - B_e - sum_p S_p,k c_p) dr`` with
-    ``S_p,k`` the sensitivity (``aidnav.sensors.gradiometer.calibration_sensitivity``)
+    ``S_p,k`` the sensitivity (``aidnav.gravity.gradiometer_floats.calibration_sensitivity``)
     of the recorded tensors averaged over the link's window like the tensors themselves, so
     its factor gains the key ``K`` (four keys: built through a ``CustomFactor`` linearized
     once). The sensitivity is evaluated on the measured tensors (its error is second order, 1e-4 of the tens of E).
@@ -121,9 +121,9 @@ from aidnav.errors import ConfigError, DataError, EstimationError
 from aidnav.estimation.gravity_products import GravityProducts, anomaly_products
 from aidnav.estimation.states import GRADIENT_COMPONENTS, per_component
 from aidnav.gravity import NormalField
+from aidnav.gravity.gradiometer_floats import CALIBRATION_OBSERVABLE, REBUILD, calibration_sensitivity
 from aidnav.ins import GradiometerGravity, check_imu_steps
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory, nearest_sample
-from aidnav.sensors.gradiometer import CALIBRATION_OBSERVABLE, calibration_sensitivity, tensor_from_float_outputs
 
 _X, _V, _B, _G, _H = (gtsam.symbol_shorthand.X, gtsam.symbol_shorthand.V, gtsam.symbol_shorthand.B,
                       gtsam.symbol_shorthand.G, gtsam.symbol_shorthand.H)  # fmt: skip
@@ -170,7 +170,7 @@ class ImuNoise:
 
     @classmethod
     def from_imu_params(cls, p: Any) -> ImuNoise:
-        """From :class:`aidnav.sensors.imu.ImuParams` (or anything with its ``accel``/``gyro`` triads).
+        """From an :class:`aidnav.sensors.imu.ImuSpec` (or anything with its ``accel``/``gyro`` triads).
 
         The largest axis of each figure is used; the scale-factor, non-orthogonality and
         misalignment terms are not states of the smoother.
@@ -265,7 +265,7 @@ class SmootherParams:
     Attributes
     ----------
     imu : ImuNoise
-        Stochastic IMU model (``ImuNoise.from_imu_params(imu_params(cfg))``).
+        Stochastic IMU model (``ImuNoise.from_imu_params(sensors.imu.spec)``).
     priors : sequence of StatePrior
         At least one; the first fixes the state at the start.
     node_interval_s : float
@@ -302,7 +302,7 @@ class SmootherParams:
         fraction of ``gradiometer_bias_tau_s``).
     gradiometer_calibration_sigma : (36,) array_like, optional
         Gradiometer mode: prior sigma of the unit's calibration errors, in the order of
-        :data:`aidnav.sensors.gradiometer.CALIBRATION_NAMES` (output scale factors [-], angles
+        :data:`aidnav.gravity.gradiometer_floats.CALIBRATION_NAMES` (output scale factors [-], angles
         [rad]; a zero: known to be zero). None: no calibration variable.
     baro_noise_m, baro_bias_sigma_m, baro_bias_tau_s : float
         Baro white noise [m], Gauss-Markov bias sigma [m] and correlation time [s].
@@ -426,7 +426,7 @@ class SmootherResult:
         error against the gravitation at the true midpoint.
     gradiometer_calibration : (36,) or None
         Gradiometer mode with ``params.gradiometer_calibration_sigma``: estimated calibration
-        errors (:data:`aidnav.sensors.gradiometer.CALIBRATION_NAMES`; zero where not estimated).
+        errors (:data:`aidnav.gravity.gradiometer_floats.CALIBRATION_NAMES`; zero where not estimated).
     sigma_gradiometer_calibration : (36,) or None
         Their sigma (the prior's for the errors that do not act on the tensor; None without covariances).
     P_anomaly_n_mps2 : (n - 1, 3, 3) or None
@@ -587,7 +587,7 @@ class LinkTensors:
     Noise (:meth:`link_covariance`): white float-output noise of density ``q`` is a sample
     of standard deviation ``q / sqrt(h)`` per output (``h`` the sample interval), rebuilt
     into the tensor by the instrument's least squares
-    (:func:`aidnav.sensors.gradiometer.tensor_from_float_outputs`); for a body-fixed unit
+    (:func:`aidnav.gravity.gradiometer_floats.tensor_from_float_outputs`); for a body-fixed unit
     the restored ``dev(Omega^2)`` adds the white gyro noise of the point-sampled rate
     (``N / sqrt(h_imu)`` per axis, to first order: ``dev(dW dW)`` is ``N^2 / h_imu``, 0.01 E
     at 1e-6 rad/sqrt(s) and 100 Hz; the correlation of that noise with the attitude the IMU
@@ -652,8 +652,8 @@ class LinkTensors:
 
     def calibration_mean_e(self, gradiometer: GradiometerSamples, errors: np.ndarray) -> np.ndarray:
         """Window means of the tensor's sensitivity to the calibration errors ``errors`` (indices
-        into :data:`aidnav.sensors.gradiometer.CALIBRATION_NAMES`), ECEF (m, p, 3, 3) [1/s^2 per
-        unit]: :func:`aidnav.sensors.gradiometer.calibration_sensitivity` of the recorded sensed
+        into :data:`aidnav.gravity.gradiometer_floats.CALIBRATION_NAMES`), ECEF (m, p, 3, 3) [1/s^2 per
+        unit]: :func:`aidnav.gravity.gradiometer_floats.calibration_sensitivity` of the recorded sensed
         tensors (``gradiometer``, the record of :meth:`build`), rotated like the tensors."""
         t = self.bound.grad_t_s
         j0 = int(np.searchsorted(gradiometer.t_s, t[0] - 1e-9))
@@ -671,7 +671,7 @@ class LinkTensors:
         p = c.data * whole[s] / self.span_s[k]
         R_em = self.R_ef[s] @ self.C_fm
         u_m = np.einsum("nji,nj->ni", R_em, dr_e[k])
-        Eu = np.einsum("jab,nb->nja", _REBUILD, u_m)  # (nnz, 6, 3): the link noise of a unit sample of each output
+        Eu = np.einsum("jab,nb->nja", REBUILD, u_m)  # (nnz, 6, 3): the link noise of a unit sample of each output
         Q = np.einsum("nja,j,njb->nab", Eu, self.sigma_out**2, Eu)
         Q = R_em @ Q @ np.swapaxes(R_em, 1, 2)
         if self.sigma_rate > 0.0:
@@ -686,8 +686,6 @@ class LinkTensors:
         return out
 
 
-_REBUILD = tensor_from_float_outputs(np.eye(6), 0.0)
-"""The instrument's rebuilt tensor of a unit sample of each float output (6, 3, 3)."""
 _SKEW_BASIS = frames.skew(np.eye(3))
 
 

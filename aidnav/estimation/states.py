@@ -52,9 +52,9 @@ biases (a constant plus a Gauss-Markov drift in ``aidnav.sensors``) take the pai
 ``*_bias`` (``constant``) and ``*_bias_instability`` (``gauss_markov``) the same way: a
 single Gauss-Markov block would let the constant part decay.
 
-The ``gradiometer_calibration`` errors (:data:`aidnav.sensors.gradiometer.COMMON_CALIBRATION_NAMES`)
+The ``gradiometer_calibration`` errors (:data:`aidnav.gravity.gradiometer_floats.COMMON_CALIBRATION_NAMES`)
 act on the whole sensed tensor, rotation terms of a body-fixed unit included
-(:func:`aidnav.sensors.gradiometer.common_calibration_sensitivity`).
+(:func:`aidnav.gravity.gradiometer_floats.common_calibration_sensitivity`).
 
 The gradiometer bias is the trace-free symmetric tensor (the instrument's output is
 rebuilt with the Laplace condition) with the independent components
@@ -106,7 +106,7 @@ from typing import Literal
 import numpy as np
 
 from aidnav.errors import field_error
-from aidnav.sensors.gradiometer import COMMON_CALIBRATION_NAMES
+from aidnav.gravity.gradiometer_floats import COMMON_CALIBRATION_NAMES
 
 _XYZ = ("x", "y", "z")
 MISALIGNMENT_PAIRS: tuple[tuple[int, int], ...] = ((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1))

@@ -101,7 +101,7 @@ class GnssVelocityAid(Aid):
 
     Parameters
     ----------
-    velocity : aidnav.ins.alignment.GnssVelocity
+    velocity : aidnav.records.GnssVelocity
         Epochs, NED velocities and sigmas.
     lever_arm_b_m : (3,) array_like
         Antenna relative to the navigation point [m], body axes.

@@ -76,11 +76,10 @@ from scipy.spatial.transform import Rotation
 from aidnav import frames
 from aidnav.errors import DataError, field_error
 from aidnav.gravity import NormalField, gravity
-from aidnav.records import FrozenArrays, ImuSamples, PositionFixes, Trajectory
+from aidnav.records import GnssVelocity, ImuSamples, PositionFixes, Trajectory
 
 __all__ = [
     "Alignment",
-    "GnssVelocity",
     "TimeOffset",
     "coarse_alignment",
     "course_speed_threshold",
@@ -102,27 +101,6 @@ DEFAULT_SIGMA_V_MPS = 0.1
 
 
 # ----------------------------------------------------------------------------- GNSS velocity
-
-
-@dataclass(frozen=True, eq=False)
-class GnssVelocity(FrozenArrays):
-    """Velocity of the GNSS antenna relative to the Earth, NED.
-
-    Attributes
-    ----------
-    t_s : (n,) epochs [s]
-    v_n_mps : (n, 3) velocity, north-east-down [m/s]
-    sigma_v_n_mps : (n, 3) one-sigma per axis [m/s]
-    """
-
-    t_s: np.ndarray
-    v_n_mps: np.ndarray
-    sigma_v_n_mps: np.ndarray
-
-    @property
-    def speed_mps(self) -> np.ndarray:
-        """Horizontal speed [m/s]."""
-        return np.hypot(self.v_n_mps[:, 0], self.v_n_mps[:, 1])
 
 
 def gnss_velocity(fixes: PositionFixes, v_n_mps=None, sigma_v_n_mps=None) -> GnssVelocity:

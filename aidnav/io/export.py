@@ -57,7 +57,7 @@ from scipy.spatial.transform import Rotation
 from aidnav._version import __version__
 from aidnav.errors import DataError
 from aidnav.io.results import write_atomic, write_json_atomic, write_text_atomic
-from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory, WheelSpeeds
+from aidnav.records import BaroSamples, GnssVelocity, GradiometerSamples, ImuSamples, PositionFixes, Trajectory, WheelSpeeds
 
 FORMAT_VERSION = 1
 
@@ -162,7 +162,7 @@ def write_sensor_csv(path, record, velocity=None) -> Path:
         Target file; its folder must exist.
     record
         The record; a :class:`aidnav.records.Motion` is written as its trajectory.
-    velocity : aidnav.ins.alignment.GnssVelocity, optional
+    velocity : aidnav.records.GnssVelocity, optional
         PositionFixes only: the receiver's velocities at the fixes, written as the
         :data:`FIX_VELOCITY_COLUMNS`.
 
@@ -583,7 +583,7 @@ def read_fix_velocity(path):
 
     Returns
     -------
-    aidnav.ins.alignment.GnssVelocity or None
+    aidnav.records.GnssVelocity or None
         At the fixes' epochs, NED [m/s] and sigmas [m/s].
 
     Raises
@@ -591,8 +591,6 @@ def read_fix_velocity(path):
     DataError
         Part of the velocity columns only, a non-finite value, a negative sigma.
     """
-    from aidnav.ins.alignment import GnssVelocity
-
     path = Path(path)
     fixes = read_sensor_file(path, "fixes")
     if path.suffix.lower() == ".csv":

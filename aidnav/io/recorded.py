@@ -41,13 +41,13 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from aidnav import frames, units
 from aidnav.errors import ConfigError, DataError, field_error
-from aidnav.ins.alignment import Alignment, GnssVelocity, coarse_alignment, given_attitude, gnss_velocity
+from aidnav.ins.alignment import Alignment, coarse_alignment, given_attitude, gnss_velocity
 from aidnav.io.export import read_fix_velocity, read_sensor_file
 from aidnav.io.readers import ImuLogSpec, read_fix_arrays, read_imu_arrays, read_imu_log, read_rtklib_pos, read_track_arrays
 from aidnav.io.receivers import read_nmea, read_ubx_nav_pvt
 from aidnav.io.scenario import format_validation_error
 from aidnav.io.schema_data import QUALITY_NAMES, ImuDataConfig
-from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory, WheelSpeeds
+from aidnav.records import BaroSamples, GnssVelocity, GradiometerSamples, ImuSamples, PositionFixes, Trajectory, WheelSpeeds
 
 __all__ = [
     "RecordedData",
@@ -496,8 +496,6 @@ def load_recorded(cfg, base_dir=".") -> RecordedData:
         A file the readers reject (file, line and column named), no static window, too few
         moving epochs for the heading.
     """
-    from aidnav.sensors.imu import imu_params
-
     data = getattr(cfg, "data", None)
     if data is None:
         raise ConfigError("data: expected a [data] section (a recorded scenario), got none")
@@ -522,7 +520,7 @@ def load_recorded(cfg, base_dir=".") -> RecordedData:
         )  # fmt: skip
 
     a = data.alignment
-    p = imu_params(cfg.sensors.imu)
+    p = cfg.sensors.imu.spec
     if data.initial.source == "attitude":
         alignment = given_attitude(
             imu, fixes, velocity, np.asarray(data.initial.rpy_deg) * units.DEG, np.asarray(data.initial.sigma_att_deg) * units.DEG,

@@ -113,7 +113,7 @@ class GradiometerConfig(_SensorSection):
     ``xi_X, xi_Y, xi_Z`` unit misalignment, eq. (7.2.21) -> ``xi_arcsec``.
     ``rho`` density of the medium in the Laplace condition, eq. (7.2.15) ->
     ``medium_density_kg_per_m3`` (0: free air, as the harmonic truth fields).
-    Per float output (six, ordered as :data:`aidnav.sensors.gradiometer.OUTPUT_NAMES`, or one
+    Per float output (six, ordered as :data:`aidnav.gravity.gradiometer_floats.OUTPUT_NAMES`, or one
     value for all): white noise density ``noise_E_per_sqrt_Hz``, constant bias ``bias_E``,
     first-order Gauss-Markov bias ``gm_sigma_E`` / ``gm_tau_s``, scale factor
     ``scale_factor_ppm`` (error of the float's ``Delta I``).

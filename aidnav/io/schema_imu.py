@@ -4,7 +4,8 @@ Every error value is a 1-sigma figure of the distribution the simulation draws f
 (``aidnav.sensors.imu``), in the datasheet unit named by the key. A value is a scalar (the
 same for the three axes) or a per-axis list ``[x, y, z]`` in body axes; the two
 non-orthogonality keys take a scalar or a list of six angles (order below). The
-conversion to SI happens in :func:`aidnav.sensors.imu.imu_params`, not here.
+conversion to SI happens once, in :meth:`aidnav.sensors.imu.ImuSpec.from_config`
+(``ImuConfig.spec``), not here.
 
 Keys and the symbols of the 1979 report (section 7.1)
 -----------------------------------------------------
@@ -43,6 +44,7 @@ from pydantic import ConfigDict, Field, field_validator
 
 from aidnav.errors import field_error
 from aidnav.io.base import StrictModel
+from aidnav.sensors.imu import ImuSpec
 
 Axes = Union[float, tuple[float, float, float]]
 """A scalar (all axes) or ``[x, y, z]``."""
@@ -103,6 +105,11 @@ class ImuConfig(StrictModel):
     gyro_scale_factor_ppm: Axes = 0.0
     gyro_nonorthogonality_arcsec: SixAngles = 0.0
     gyro_quantization_radps: Axes = 0.0
+
+    @property
+    def spec(self) -> ImuSpec:
+        """The section in SI (:meth:`aidnav.sensors.imu.ImuSpec.from_config`)."""
+        return ImuSpec.from_config(self)
 
     @field_validator(*_SIGMA_KEYS)
     @classmethod

@@ -22,14 +22,17 @@ below 11 km). Used only at the boundary, for users with pressure logs.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from aidnav import units
 from aidnav.errors import DataError
-from aidnav.io.schema_aiding import BaroConfig
 from aidnav.records import BaroSamples, FrozenArrays
 from aidnav.sensors.processes import gauss_markov, sample_interval_s, white_noise
+
+if TYPE_CHECKING:  # annotations only: the model reads the section's fields
+    from aidnav.io.schema_aiding import BaroConfig
 
 ISA_P0_PA = 101325.0
 """Sea-level standard pressure [Pa]."""

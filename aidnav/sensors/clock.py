@@ -31,12 +31,15 @@ thousandth of the mean interval (probability below 1e-9 per sample) is clipped t
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from aidnav.errors import ConfigError, DataError
-from aidnav.io.schema_aiding import ClockConfig
 from aidnav.records import FrozenArrays
+
+if TYPE_CHECKING:  # annotations only: the model reads the section's fields
+    from aidnav.io.schema_aiding import ClockConfig
 
 _MIN_SIGMAS = 6.0
 _FLOOR = 1e-3

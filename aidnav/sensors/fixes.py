@@ -17,12 +17,16 @@ nominal sigma: outliers are what a receiver does not announce.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from aidnav.errors import DataError
 from aidnav.frames import C_en, ecef_to_geodetic
-from aidnav.io.schema_aiding import FixesConfig
-from aidnav.records import PositionFixes, Trajectory
+from aidnav.records import GnssVelocity, PositionFixes, Trajectory
+
+if TYPE_CHECKING:  # annotations only: the model reads the section's fields
+    from aidnav.io.schema_aiding import FixesConfig
 
 
 def hermite_position(truth: Trajectory, t_s) -> np.ndarray:
@@ -75,10 +79,8 @@ def simulate_gnss_velocity(truth: Trajectory, t_s: np.ndarray, sigma_mps, rng: n
 
     Returns
     -------
-    aidnav.ins.alignment.GnssVelocity
+    aidnav.records.GnssVelocity
     """
-    from aidnav.ins.alignment import GnssVelocity
-
     v_e = hermite_velocity(truth, t_s)
     lat, lon, _ = ecef_to_geodetic(hermite_position(truth, t_s))
     sigma = np.broadcast_to(np.asarray(sigma_mps, dtype=float), (len(t_s), 3))

@@ -76,15 +76,18 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from aidnav import units
 from aidnav.errors import DataError
-from aidnav.io.schema_imu import ImuConfig
 from aidnav.records import FrozenArrays, ImuSamples
 from aidnav.sensors.processes import gauss_markov, quantize, random_walk, white_noise
+
+if TYPE_CHECKING:  # annotations only: the spec reads the section's fields
+    from aidnav.io.schema_imu import ImuConfig
 
 
 def _readonly(value, n: int) -> np.ndarray:
@@ -94,7 +97,7 @@ def _readonly(value, n: int) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False)
-class TriadParams:
+class TriadSpec:
     """1-sigma error figures of one sensor triad in SI; ``u`` is m/s² (accelerometer) or rad/s (gyro).
 
     Attributes
@@ -124,8 +127,8 @@ class TriadParams:
 
 
 @dataclass(frozen=True, eq=False)
-class ImuParams:
-    """SI error parameters of a strapdown IMU (the output of :func:`imu_params`).
+class ImuSpec:
+    """SI error figures of a strapdown IMU, built once from its ``[sensors.imu]`` section (:meth:`from_config`).
 
     Attributes
     ----------
@@ -136,8 +139,8 @@ class ImuParams:
     """
 
     rate_hz: float
-    accel: TriadParams
-    gyro: TriadParams
+    accel: TriadSpec
+    gyro: TriadSpec
     mounting_misalignment_rad: np.ndarray
 
     def __post_init__(self):
@@ -148,36 +151,36 @@ class ImuParams:
         """Sample interval [s]."""
         return 1.0 / self.rate_hz
 
-
-def imu_params(config: ImuConfig) -> ImuParams:
-    """Convert the datasheet-unit ``[sensors.imu]`` section to SI parameters."""
-    c = config
-    accel = TriadParams(
-        bias=np.asarray(c.accel_bias_ug) * units.MICRO_G,
-        bias_instability=np.asarray(c.accel_bias_instability_ug) * units.MICRO_G,
-        bias_instability_tau_s=c.accel_bias_instability_tau_s,
-        bias_random_walk=np.asarray(c.accel_bias_random_walk_ug_per_sqrt_h) * (units.MICRO_G / math.sqrt(units.HOUR)),
-        white_noise=np.asarray(c.accel_vrw_ug_per_sqrt_hz) * units.MICRO_G_PER_SQRT_HZ,
-        scale_factor=np.asarray(c.accel_scale_factor_ppm) * units.PPM,
-        nonorthogonality_rad=np.asarray(c.accel_nonorthogonality_arcsec) * units.ARCSEC,
-        quantization=c.accel_quantization_mps2,
-    )
-    gyro = TriadParams(
-        bias=np.asarray(c.gyro_bias_deg_per_h) * units.DEG_PER_H,
-        bias_instability=np.asarray(c.gyro_bias_instability_deg_per_h) * units.DEG_PER_H,
-        bias_instability_tau_s=c.gyro_bias_instability_tau_s,
-        bias_random_walk=np.asarray(c.gyro_rrw_deg_per_h_per_sqrt_h) * units.DEG_PER_H_PER_SQRT_H,
-        white_noise=np.asarray(c.gyro_arw_deg_per_sqrt_h) * units.DEG_PER_SQRT_H,
-        scale_factor=np.asarray(c.gyro_scale_factor_ppm) * units.PPM,
-        nonorthogonality_rad=np.asarray(c.gyro_nonorthogonality_arcsec) * units.ARCSEC,
-        quantization=c.gyro_quantization_radps,
-    )
-    return ImuParams(
-        rate_hz=c.rate_hz,
-        accel=accel,
-        gyro=gyro,
-        mounting_misalignment_rad=np.asarray(c.mounting_misalignment_arcsec) * units.ARCSEC,
-    )
+    @classmethod
+    def from_config(cls, config: ImuConfig) -> ImuSpec:
+        """The SI spec of a ``[sensors.imu]`` section (datasheet units); read it as ``config.spec``."""
+        c = config
+        accel = TriadSpec(
+            bias=np.asarray(c.accel_bias_ug) * units.MICRO_G,
+            bias_instability=np.asarray(c.accel_bias_instability_ug) * units.MICRO_G,
+            bias_instability_tau_s=c.accel_bias_instability_tau_s,
+            bias_random_walk=np.asarray(c.accel_bias_random_walk_ug_per_sqrt_h) * (units.MICRO_G / math.sqrt(units.HOUR)),
+            white_noise=np.asarray(c.accel_vrw_ug_per_sqrt_hz) * units.MICRO_G_PER_SQRT_HZ,
+            scale_factor=np.asarray(c.accel_scale_factor_ppm) * units.PPM,
+            nonorthogonality_rad=np.asarray(c.accel_nonorthogonality_arcsec) * units.ARCSEC,
+            quantization=c.accel_quantization_mps2,
+        )
+        gyro = TriadSpec(
+            bias=np.asarray(c.gyro_bias_deg_per_h) * units.DEG_PER_H,
+            bias_instability=np.asarray(c.gyro_bias_instability_deg_per_h) * units.DEG_PER_H,
+            bias_instability_tau_s=c.gyro_bias_instability_tau_s,
+            bias_random_walk=np.asarray(c.gyro_rrw_deg_per_h_per_sqrt_h) * units.DEG_PER_H_PER_SQRT_H,
+            white_noise=np.asarray(c.gyro_arw_deg_per_sqrt_h) * units.DEG_PER_SQRT_H,
+            scale_factor=np.asarray(c.gyro_scale_factor_ppm) * units.PPM,
+            nonorthogonality_rad=np.asarray(c.gyro_nonorthogonality_arcsec) * units.ARCSEC,
+            quantization=c.gyro_quantization_radps,
+        )
+        return cls(
+            rate_hz=c.rate_hz,
+            accel=accel,
+            gyro=gyro,
+            mounting_misalignment_rad=np.asarray(c.mounting_misalignment_arcsec) * units.ARCSEC,
+        )
 
 
 def nonorthogonality_matrix(angles_rad) -> np.ndarray:
@@ -254,7 +257,7 @@ class _TriadStream:
     its remainder) from chunk to chunk.
     """
 
-    def __init__(self, rng: np.random.Generator, p: TriadParams, C_cb: np.ndarray, dt_s: float, n: int):
+    def __init__(self, rng: np.random.Generator, p: TriadSpec, C_cb: np.ndarray, dt_s: float, n: int):
         self.p, self.dt_s = p, dt_s
         b0 = rng.standard_normal(3) * p.bias
         s = rng.standard_normal(3) * p.scale_factor
@@ -295,7 +298,7 @@ class ImuErrorStream:
 
     Parameters
     ----------
-    params : ImuParams
+    params : ImuSpec
     rng : numpy.random.Generator
         The IMU stage's generator (its draws: the mounting misalignment, then each triad's,
         :class:`_TriadStream`).
@@ -303,7 +306,7 @@ class ImuErrorStream:
         Samples of the whole record.
     """
 
-    def __init__(self, params: ImuParams, rng: np.random.Generator, n: int):
+    def __init__(self, params: ImuSpec, rng: np.random.Generator, n: int):
         self.m = rng.standard_normal(3) * params.mounting_misalignment_rad
         self.C_cb = Rotation.from_rotvec(self.m).as_matrix()
         self.accel = _TriadStream(rng, params.accel, self.C_cb, params.dt_s, n)
@@ -322,7 +325,7 @@ class ImuErrorStream:
         return ImuErrors(t_s=t_s, accel=accel, gyro=gyro, mounting_misalignment_rad=self.m, C_cb=self.C_cb)
 
 
-def check_imu_rate(t_s: np.ndarray, params: ImuParams) -> None:
+def check_imu_rate(t_s: np.ndarray, params: ImuSpec) -> None:
     """Raise :class:`DataError` unless the sample times are uniform at ``params.rate_hz``."""
     if len(t_s) >= 2:
         dt = np.diff(t_s)
@@ -334,7 +337,7 @@ def check_imu_rate(t_s: np.ndarray, params: ImuParams) -> None:
             )
 
 
-def corrupt_imu(ideal: ImuSamples, params: ImuParams, rng: np.random.Generator) -> tuple[ImuSamples, ImuErrors]:
+def corrupt_imu(ideal: ImuSamples, params: ImuSpec, rng: np.random.Generator) -> tuple[ImuSamples, ImuErrors]:
     """Apply the IMU error model to ideal samples.
 
     Parameters
@@ -342,8 +345,8 @@ def corrupt_imu(ideal: ImuSamples, params: ImuParams, rng: np.random.Generator) 
     ideal : ImuSamples
         Error-free specific force ``f_b`` [m/s²] and rate ``omega_ib_b`` [rad/s], body axes,
         sampled uniformly at ``params.rate_hz``.
-    params : ImuParams
-        SI error parameters (:func:`imu_params`).
+    params : ImuSpec
+        SI error figures (``ImuConfig.spec``).
     rng : numpy.random.Generator
         The only source of randomness; the same generator state gives the same output bit
         for bit.

@@ -13,10 +13,14 @@ no mounting angles).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from aidnav.io.schema_aiding import OdometerConfig
 from aidnav.records import Motion, WheelSpeeds
+
+if TYPE_CHECKING:  # annotations only: the model reads the section's fields
+    from aidnav.io.schema_aiding import OdometerConfig
 
 
 def simulate_odometer(truth: Motion, params: OdometerConfig, rng: np.random.Generator) -> WheelSpeeds:

@@ -79,7 +79,7 @@ def without_fixes(fixes: PositionFixes, windows) -> PositionFixes:
 
 
 def without_velocity(velocity, windows):
-    """GNSS velocities (:class:`aidnav.ins.alignment.GnssVelocity`, or None) minus those inside any window: an outage of the receiver."""
+    """GNSS velocities (:class:`aidnav.records.GnssVelocity`, or None) minus those inside any window: an outage of the receiver."""
     if velocity is None:
         return None
     keep = _outside(velocity.t_s, windows)

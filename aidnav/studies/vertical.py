@@ -70,7 +70,6 @@ from aidnav.progress import progress
 from aidnav.records import BaroSamples
 from aidnav.sensors.baro import corrupt_baro
 from aidnav.sensors.ideal import ideal_baro, ideal_imu
-from aidnav.sensors.imu import imu_params
 
 OMEGA_V2_PER_S2 = 2.0 * units.G0 / MEAN_RADIUS_M
 """Vertical-channel instability ``ω_v² = 2g/R`` [1/s²] (standard gravity, mean Earth radius)."""
@@ -444,7 +443,7 @@ def vertical_study(
         raise field_error("gravity_sources", "at least one usable source", list(gravity_sources))
     dg = {g: gravity_error_up(g, truth, data, centres) for g in sources}
 
-    ip = imu_params(cfg.sensors.imu)
+    ip = cfg.sensors.imu.spec
     acc = ip.accel
     # specific-force-proportional errors: scale factor, non-orthogonality, mounting misalignment
     sigma_gain = float(np.sqrt(np.mean(acc.scale_factor**2) + np.mean(acc.nonorthogonality_rad**2) + np.mean(ip.mounting_misalignment_rad**2)))
