@@ -407,21 +407,17 @@ class ErrorModel:
         flat = [_flat(arr, batch, k, core) for arr, core in arrays.values()]
         C_em_flat = flat[5] if self.needs_C_em else np.zeros((k, 3, 3))
         G_m_flat = flat[6].reshape(k, 9) if self.needs_G_m else np.zeros((k, 9))
-        F = np.empty((k,) + self._F0.shape)
-        G = np.empty((k,) + self._G0.shape)
-        qc = np.empty((k,) + self._qc.shape)
-        F[:] = self._F0
-        G[:] = self._G0
-        qc[:] = self._qc
-        S = self.params.gradiometer_noise_density
-        if not _fill_model(F, G, qc, *flat[:5], C_em_flat, G_m_flat, S, _CALIBRATION, self._offsets, *self._spatial):
+        F, G, Qc, finite = model_at(*flat[:5], C_em_flat, G_m_flat, *self.kernel_args)
+        if not finite:
             bad = next(name for name, (arr, _) in arrays.items() if not np.isfinite(arr).all())
             raise DataError(f"continuous.{bad}: expected finite values, got a non-finite entry")
-        m = qc.shape[-1]
-        Qc = np.zeros((k, m, m))
-        Qc.reshape(k, m * m)[:, :: m + 1] = qc
-        n = F.shape[-1]
+        n, m = G.shape[-2:]
         return F.reshape(batch + (n, n)), G.reshape(batch + (n, m)), Qc.reshape(batch + (m, m))
+
+    @property
+    def kernel_args(self) -> tuple:
+        """The constant arguments of :func:`model_at` after the nominal states (compiled callers)."""
+        return (self._F0, self._G0, self._qc, self.params.gradiometer_noise_density, _CALIBRATION, self._offsets, *self._spatial)
 
     @staticmethod
     def _batch_shape(arrays: dict) -> tuple[int, ...]:
@@ -434,6 +430,27 @@ class ErrorModel:
             return np.broadcast_shapes(*shapes)
         except ValueError:
             raise DataError(f"continuous: expected broadcastable leading axes, got {dict(zip(arrays, shapes))}") from None
+
+
+@numba.njit(cache=True)
+def model_at(v_e, C_eb, f_b, w_b, Gamma_e, C_em, G_m, F0, G0, qc0, S_grad, N_cal, off, sp_state, sp_noise, sp_sigma, sp_length):
+    """``F, G, Qc`` (k, ...) of :meth:`ErrorModel.continuous` at ``k`` nominal states (flat, C-contiguous, all
+    given), from the constant parts :attr:`ErrorModel.kernel_args`; and whether every input was finite."""
+    k = v_e.shape[0]
+    F = np.empty((k,) + F0.shape)
+    G = np.empty((k,) + G0.shape)
+    qc = np.empty((k,) + qc0.shape)
+    for s in range(k):
+        F[s] = F0
+        G[s] = G0
+        qc[s] = qc0
+    finite = _fill_model(F, G, qc, v_e, C_eb, f_b, w_b, Gamma_e, C_em, G_m, S_grad, N_cal, off, sp_state, sp_noise, sp_sigma, sp_length)
+    m = qc0.shape[0]
+    Qc = np.zeros((k, m, m))
+    for s in range(k):
+        for c in range(m):
+            Qc[s, c, c] = qc[s, c]
+    return F, G, Qc, finite
 
 
 @numba.njit(cache=True)
@@ -569,7 +586,13 @@ def _skew(u):
 
 @numba.njit(cache=True)
 def _taylor(F, G, Qc, dt_s, tol, max_order, scale):
-    """Taylor series of ``Phi`` and ``Qd`` for each of the ``k`` steps ``(k, n, n)``, to convergence.
+    """:func:`taylor_steps` with one step length ``dt_s`` [s] for the whole stack."""
+    return taylor_steps(F, G, Qc, np.full(F.shape[0], dt_s), tol, max_order, scale)
+
+
+@numba.njit(cache=True)
+def taylor_steps(F, G, Qc, dts, tol, max_order, scale):
+    """Taylor series of ``Phi`` and ``Qd`` for each of the ``k`` steps ``(k, n, n)`` of lengths ``dts`` (k,) [s], to convergence.
 
     Each series stops at the first order that changes no entry by more than ``tol``: of
     ``|Phi_ij| + scale_i / scale_j`` for ``Phi`` (``scale`` all zero: of ``|Phi_ij|``), of
@@ -618,7 +641,7 @@ def _taylor(F, G, Qc, dt_s, tol, max_order, scale):
             dyn_at[a] = -1
             for b in range(n):
                 if F[s, a, b] != 0.0:
-                    rows[nnz], cols[nnz], vals[nnz] = a, b, F[s, a, b] * dt_s
+                    rows[nnz], cols[nnz], vals[nnz] = a, b, F[s, a, b] * dts[s]
                     nnz += 1
                     if b != a and dyn_at[a] < 0:
                         dyn_at[a] = nd
@@ -627,14 +650,14 @@ def _taylor(F, G, Qc, dt_s, tol, max_order, scale):
         phi = Phi[s]
         for a in range(n):
             if dyn_at[a] < 0:
-                phi[a, a] = math.exp(F[s, a, a] * dt_s)
+                phi[a, a] = math.exp(F[s, a, a] * dts[s])
         # the noise's reach: rows of G Qc G^T, then the states F leads them to
         nq = 0
         for e in range(m):
             noisy[e] = False
             for c in range(m):
                 if Qc[s, e, c] != 0.0:
-                    q_rows[nq], q_cols[nq], q_vals[nq] = e, c, Qc[s, e, c] * dt_s
+                    q_rows[nq], q_cols[nq], q_vals[nq] = e, c, Qc[s, e, c] * dts[s]
                     nq += 1
                     noisy[e] = noisy[c] = True
         nz = 0
@@ -660,11 +683,11 @@ def _taylor(F, G, Qc, dt_s, tol, max_order, scale):
                     nz += 1
                     grown = True
         # Phi: the rows d
-        for i in range(nd):
+        for i in range(nd):  # term_phi, work_phi: transposed (n, nd), the products' inner loops contiguous
             for b in range(n):
-                term_phi[i, b] = 0.0
+                term_phi[b, i] = 0.0
                 phi[dyn[i], b] = 0.0
-            term_phi[i, dyn[i]] = 1.0
+            term_phi[dyn[i], i] = 1.0
             phi[dyn[i], dyn[i]] = 1.0
         # Qd on the reached states (compact indices): M_1 = G Qc G^T dt
         for i in range(nz):
@@ -687,19 +710,19 @@ def _taylor(F, G, Qc, dt_s, tol, max_order, scale):
         q_done = nz == 0
         for j in range(1, max_order + 1):
             if not phi_done:
-                for i in range(nd):
-                    for b in range(n):
-                        work_phi[i, b] = 0.0
+                for b in range(n):
+                    for i in range(nd):
+                        work_phi[b, i] = 0.0
                 for q in range(nnz):  # T A: column cols[q] gains column rows[q] of T times the entry
                     r, c, v = rows[q], cols[q], vals[q]
                     for i in range(nd):
-                        work_phi[i, c] += term_phi[i, r] * v
+                        work_phi[c, i] += term_phi[r, i] * v
                 phi_done = True
                 for i in range(nd):
                     a = dyn[i]
                     for b in range(n):
-                        t = work_phi[i, b] / j
-                        term_phi[i, b] = t
+                        t = work_phi[b, i] / j
+                        term_phi[b, i] = t
                         phi[a, b] += t
                         if phi_done and abs(t) > tol * (abs(phi[a, b]) + floor[a, b]):
                             phi_done = False
@@ -818,11 +841,23 @@ def discretize(F, G, Qc, dt_s: float, method: Literal["van-loan", "taylor"] = "v
         k = math.prod(batch)
         F, G, Qc = (_flat(a, batch, k) for a in (F, G, Qc))
         Phi, Qd, done = _taylor(F, G, Qc, float(dt_s), float(tol), TAYLOR_MAX_ORDER, sc)
-        if not done.all():
-            slow = np.flatnonzero(~done)
-            Phi[slow], Qd[slow] = _van_loan(F[slow], G[slow], Qc[slow], dt_s)
+        van_loan_where(F, G, Qc, np.full(k, float(dt_s)), done, Phi, Qd)
         return Phi.reshape(batch + (n, n)), Qd.reshape(batch + (n, n))
     raise field_error("discretize.method", "'van-loan' or 'taylor'", method)
+
+
+def van_loan_where(F, G, Qc, dts, done, Phi, Qd) -> None:
+    """Van Loan, in place, on the steps of a Taylor stack whose series did not converge (``done`` false).
+
+    ``F, G, Qc`` (k, ...) and ``dts`` (k,) [s] as given to :func:`taylor_steps`, ``Phi, Qd``
+    (k, n, n) its output.
+    """
+    if done.all():
+        return
+    slow = np.flatnonzero(~done)
+    for dt in np.unique(dts[slow]):
+        sel = slow[dts[slow] == dt]
+        Phi[sel], Qd[sel] = _van_loan(F[sel], G[sel], Qc[sel], float(dt))
 
 
 def _van_loan(F, G, Qc, dt_s):
