@@ -250,21 +250,32 @@ def update(x, P, z, H, R, gate: ChiSquareGate | None = ChiSquareGate()) -> Updat
             raise DataError(f"update.{name}: expected shape {shape}, got {a.shape}")
         if not np.isfinite(a).all():
             raise DataError(f"update.{name}: expected finite values, got {a!r}")
-    y, _, S, L, ok = _innovation(x, P, z, H, R)  # P H^T is filterpy's to form again
+    return gated_update(x, P, z, H, R, np.inf if gate is None else gate.threshold(m))
+
+
+def gated_update(x, P, z, H, R, threshold: float) -> UpdateResult:
+    """:func:`update` of arrays of checked shapes (float, ``z`` (m,)) with the gate's ``threshold`` on the NIS.
+
+    Raises
+    ------
+    DataError
+        An innovation covariance that is not positive definite, or a non-finite innovation.
+    """
+    y, S, nis, ok = _innovation(x, P, z, H, R)  # P H^T is filterpy's to form again
     if not ok:
         raise DataError(f"update.S: expected a positive-definite innovation covariance, got {S!r}")
-    u = _forward(L, y)
-    nis = float(u @ u)
-    threshold = np.inf if gate is None else gate.threshold(m)
+    if not np.isfinite(nis):
+        raise DataError(f"update.z: expected finite values, got {z!r}")
     if nis > threshold:
-        return UpdateResult(np.zeros(n), P, y, S, nis, False, threshold)
+        return UpdateResult(np.zeros(len(x)), P, y, S, nis, False, threshold)
     x_post, P_post = _filterpy_update(x, P, z, R, H)
     return UpdateResult(x_post - x, 0.5 * (P_post + P_post.T), y, S, nis, True, threshold)
 
 
 @numba.njit(cache=True)
 def _innovation(x, P, z, H, R):
-    """``y = z - H x``, ``U = P H^T``, ``S = H U + R`` (symmetrised) and its Cholesky factor (``ok``: positive definite)."""
+    """``y = z - H x``, ``S = H P H^T + R`` (symmetrised), the NIS ``y^T S^-1 y`` from the Cholesky factor of ``S``,
+    and whether ``S`` is positive definite."""
     n, m = P.shape[0], H.shape[0]
     y = z - H @ x
     U = np.zeros((n, m))
@@ -289,22 +300,16 @@ def _innovation(x, P, z, H, R):
                 acc -= L[a, c] * L[b, c]
             if a == b:
                 if not acc > 0.0:
-                    return y, U, S, L, False
+                    return y, S, np.nan, False
                 L[a, a] = np.sqrt(acc)
             else:
                 L[a, b] = acc / L[b, b]
-    return y, U, S, L, True
-
-
-@numba.njit(cache=True)
-def _forward(L, b):
-    """``L^-1 b`` for lower-triangular ``L`` (m, m) and ``b`` (m,) or (m, k)."""
-    out = b.copy()
-    for a in range(L.shape[0]):
+    u = y.copy()  # L^-1 y
+    for a in range(m):
         for c in range(a):
-            out[a] -= L[a, c] * out[c]
-        out[a] /= L[a, a]
-    return out
+            u[a] -= L[a, c] * u[c]
+        u[a] /= L[a, a]
+    return y, S, u @ u, True
 
 
 def gate_inflation(x, P, z, H, R, gate: ChiSquareGate, D) -> float | None:
