@@ -40,9 +40,10 @@ from aidnav.estimation.measurements import (
     GyroAttitude,
     Measurement,
     baro_height,
+    fix_covariance_e,
+    fix_measurement,
     gradient_map_match,
     gradient_windows,
-    position_fix,
 )
 from aidnav.estimation.states import BARO_BIAS_BLOCKS, GRADIOMETER_BLOCKS, GYRO_BIAS_BLOCKS, StateLayout
 from aidnav.ins import GradiometerGravity
@@ -122,7 +123,8 @@ class Aid(ABC):
 
 
 class PositionFixAid(Aid):
-    """Position fixes of an antenna at a lever arm (:func:`~aidnav.estimation.measurements.position_fix`).
+    """Position fixes of an antenna at a lever arm (:func:`~aidnav.estimation.measurements.position_fix`; each
+    fix's covariance formed once, :func:`~aidnav.estimation.measurements.fix_covariance_e`).
 
     Parameters
     ----------
@@ -138,11 +140,16 @@ class PositionFixAid(Aid):
     def __init__(self, fixes, lever_arm_b_m=(0.0, 0.0, 0.0), gate: ChiSquareGate | None = None):
         self.fixes, self.t_s, self.gate = fixes, fixes.t_s, gate
         self.lever_arm_b_m = np.asarray(lever_arm_b_m, dtype=float)
+        if self.lever_arm_b_m.shape != (3,) or not np.isfinite(self.lever_arm_b_m).all():
+            raise field_error("fixes.lever_arm_b_m", "a finite (3,) lever arm [m]", lever_arm_b_m, DataError)
+        if (fixes.sigma_n_m < 0).any():
+            raise field_error("fixes.sigma_n_m", "sigmas >= 0 [m]", fixes.sigma_n_m[np.any(fixes.sigma_n_m < 0, axis=1)][0], DataError)
+        self.R_e = fix_covariance_e(fixes.r_e, fixes.sigma_n_m)  # each fix's, once
 
     def measure(self, i: int, nominal: Nominal) -> Measurement:
         f, s = self.fixes, nominal.ins
-        dt = float(f.t_s[i] - s.t_s)
-        return position_fix(nominal.layout, f.t_s[i], s.r_e, s.v_e, dt, f.r_e[i], f.sigma_n_m[i], s.C_eb, self.lever_arm_b_m)
+        t = float(f.t_s[i])
+        return fix_measurement(nominal.layout, t, s.r_e + s.v_e * (t - s.t_s), f.r_e[i], self.R_e[i], s.C_eb, self.lever_arm_b_m)
 
 
 class BaroAid(Aid):

@@ -209,19 +209,34 @@ def position_fix(
     lever = np.zeros(3) if lever_arm_b_m is None else np.asarray(lever_arm_b_m, dtype=float)
     if lever.shape != (3,) or not np.isfinite(lever).all():
         raise field_error("fixes.lever_arm_b_m", "a finite (3,) lever arm [m]", lever_arm_b_m, DataError)
-    r_hat = _at_time(r_hat_e, v_hat_e, dt_s)
-    C = _C_en(r_fix)
-    R = C @ np.diag(np.maximum(sigma, MIN_SIGMA_M) ** 2) @ C.T
-    H = np.zeros((3, layout.size))
-    H[:, layout.slice("pos")] = np.eye(3)
+    C_eb = None
     if lever.any():
         C_eb = np.asarray(C_hat_eb, dtype=float) if C_hat_eb is not None else None
         if C_eb is None or C_eb.shape != (3, 3) or not np.isfinite(C_eb).all():
             raise field_error("fixes.C_hat_eb", "the nominal (3, 3) attitude with a non-zero lever arm", C_hat_eb, DataError)
-        lever_e = C_eb @ lever
+    R = fix_covariance_e(r_fix[None], sigma[None])[0]
+    return fix_measurement(layout, t_s, _at_time(r_hat_e, v_hat_e, dt_s), r_fix, R, C_eb, lever)
+
+
+def fix_covariance_e(r_fix_e: np.ndarray, sigma_n_m: np.ndarray) -> np.ndarray:
+    """ECEF covariance ``R`` (n, 3, 3) [m^2] of fixes at ``r_fix_e`` (n, 3) [m] with sigmas ``sigma_n_m`` (n, 3) [m]
+    per local north, east, down axis (floored at :data:`MIN_SIGMA_M`), symmetric; checked inputs."""
+    C = frames.C_en_at(r_fix_e)
+    R = (C * np.maximum(sigma_n_m, MIN_SIGMA_M)[:, None, :] ** 2) @ np.swapaxes(C, 1, 2)
+    return 0.5 * (R + np.swapaxes(R, 1, 2))
+
+
+def fix_measurement(layout: StateLayout, t_s: float, r_hat_e: np.ndarray, r_fix_e: np.ndarray, R_e: np.ndarray, C_hat_eb, lever_arm_b_m) -> Measurement:
+    """:func:`position_fix` of checked inputs: the nominal position ``r_hat_e`` at the fix time, the fix ``r_fix_e``
+    and its covariance ``R_e`` (:func:`fix_covariance_e`), and with a non-zero lever arm the nominal attitude."""
+    H = np.zeros((3, layout.size))
+    H[:, layout.slice("pos")] = np.eye(3)
+    r_hat = r_hat_e
+    if lever_arm_b_m.any():
+        lever_e = C_hat_eb @ lever_arm_b_m
         r_hat = r_hat + lever_e
         H[:, layout.slice("att")] = frames.skew(lever_e)
-    return Measurement("fixes", float(t_s), r_hat - r_fix, H, 0.5 * (R + R.T))
+    return Measurement("fixes", float(t_s), r_hat - r_fix_e, H, R_e)
 
 
 def up_direction(r_e) -> np.ndarray:
