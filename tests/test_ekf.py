@@ -242,3 +242,40 @@ def test_state_overrides_replace_the_datasheet_defaults():
     bad = load_scenario(SCENARIO, ['estimators.ekf-gradiometer.states=["pos", "vel", "att", {name = "acc_bias", tau_s = 5.0}]'])
     with pytest.raises(ConfigError, match="tau_s"):
         settings_from_config(bad.estimators["ekf-gradiometer"], bad.sensors)
+
+
+@pytest.mark.parametrize("estimator", ["ekf-gradiometer", "ekf-normal-gravity"])
+def test_the_compiled_chunk_equals_the_error_model_and_its_discretisation(estimator):
+    """One chunk of steps of unequal length: ``F, G, Qc`` at the middle samples equal
+    ``ErrorModel.continuous`` (normal gravitation tensor) and ``Phi, Qd`` equal ``discretize`` step by step,
+    each with its own length: the filter's steps are those of the functions it is documented by."""
+    from aidnav.estimation.ekf import _chunk_model
+    from aidnav.estimation.error_model import ErrorModel, discretize
+    from aidnav.gravity import NormalField
+
+    cfg = load_scenario("scenarios/cruise-gradiometer.toml", ["scenario.duration_s=10"])
+    settings = settings_from_config(cfg.estimators[estimator], cfg.sensors)
+    model = ErrorModel(settings.layout, settings.model)
+    rng = np.random.default_rng(7)
+    m = 25  # samples of the chunk after its start
+    r = np.array([4.0e6, 3.0e5, 4.9e6]) + np.cumsum(rng.normal(0.0, 2.0, (m + 1, 3)), axis=0)
+    v = 250.0 * rng.normal(size=(m + 1, 3)) / np.sqrt(3.0)
+    C = Rotation.random(m + 1, random_state=3).as_matrix()
+    f = np.array([0.0, 0.0, -9.81]) + rng.normal(0.0, 0.5, (m + 1, 3))
+    w = rng.normal(0.0, 0.01, (m + 1, 3))
+    ka = np.array([0, 10, 20, 23])
+    kb = np.array([10, 20, 23, 25])
+    mid = (ka + kb) // 2
+    dts = (kb - ka) * 0.01
+    C_em = Rotation.random(4, random_state=5).as_matrix()
+    scale = np.sqrt(np.diag(settings.initial_covariance))
+    F, G, Qc, Phi, Qd, done, finite = _chunk_model(r, v, C, f, w, mid, C_em, np.zeros((4, 9)), NormalField().packed(), dts, scale, *model.kernel_args)
+    assert finite and done.all()
+    F_ref, G_ref, Qc_ref = model.continuous(v[mid], C[mid], f[mid], w[mid], NormalField().gradient(r[mid]), C_em if model.needs_C_em else None)
+    np.testing.assert_array_equal(F, F_ref)
+    np.testing.assert_array_equal(G, G_ref)
+    np.testing.assert_array_equal(Qc, Qc_ref)
+    for s in range(4):
+        Phi_s, Qd_s = discretize(F[s], G[s], Qc[s], dts[s], method="taylor", scale=scale)
+        np.testing.assert_allclose(Phi[s], Phi_s, rtol=1e-14, atol=1e-14 * np.abs(Phi_s).max())
+        np.testing.assert_allclose(Qd[s], Qd_s, rtol=1e-14, atol=1e-14 * np.abs(Qd_s).max())

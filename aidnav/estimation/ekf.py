@@ -61,24 +61,37 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 from threadpoolctl import threadpool_limits
 
 from aidnav import frames, units
 from aidnav.errors import DataError, EstimationError, field_error
 from aidnav.estimation.aids import Aid, BaroAid, Event, GradientMapAid, Nominal, PositionFixAid, schedule
-from aidnav.estimation.error_model import ErrorModel, ErrorModelParams, discretize, sampled_rate_noise_density
-from aidnav.estimation.kalman import ChiSquareGate, gate_inflation, predict, update
+from aidnav.estimation.error_model import (
+    TAYLOR_MAX_ORDER,
+    ErrorModel,
+    ErrorModelParams,
+    taylor_steps,
+    model_at,
+    sampled_rate_noise_density,
+    van_loan_where,
+)
+from aidnav.estimation.kalman import ChiSquareGate, gate_inflation, gated_update, propagate_into
 from aidnav.estimation.measurements import GRADIENT_MAP_WINDOW_S, Measurement
 from aidnav.estimation.smoothing_record import SmoothingLog, SmoothingRecord
 from aidnav.estimation.states import BARO_BIAS_BLOCKS, MISALIGNMENT_PAIRS, BlockSpec, StateLayout
 from aidnav.gravity import NormalField
 from aidnav.gravity.gradiometer_floats import GRADIENT_REBUILD
+from aidnav.gravity.packed import gradient_at
 from aidnav.ins import GradiometerGravity, Strapdown, check_imu_steps
+from aidnav.ins._kernel import _rotvec_delta_into
 from aidnav.records import BaroSamples, GradiometerSamples, ImuSamples, PositionFixes, Trajectory, nearest_sample
 
 MAX_CHUNK_STEPS = 100
 """Most covariance steps propagated per INS call between measurement nodes."""
+DISCRETIZE_TOL = 1e-7
+"""Convergence tolerance of the Taylor discretisation (:func:`aidnav.estimation.error_model.discretize`'s ``tol``)."""
 TIMING_PARTS = ("mechanization", "phi_qd", "covariance", "updates")
 """The parts of a run :attr:`EkfResult.timing_s` times: the INS (compensation included), ``F, G,
 Qc`` and their discretisation, the covariance propagation and the nodes' records, the
@@ -111,6 +124,9 @@ _IMU_BLOCKS = {  # block -> (triad, role)
     "acc_misalignment": ("acc", "misalignment"),
     "gyro_misalignment": ("gyro", "misalignment"),
 }
+
+_DIAG_FLAT, _MIS_FLAT = np.array([0, 4, 8]), np.array([3 * i + j for i, j in MISALIGNMENT_PAIRS])
+"""The entries of ``K`` (row-major) the scale factors and the misalignment components fill."""
 
 DEFAULT_AID_BLOCKS = {"nhc_mounting": 1.0 * units.DEG, "odometer_scale": 0.02}
 """Default initial sigmas of the land-vehicle aid blocks (random constants): 1 deg of mounting
@@ -528,12 +544,30 @@ class _Compensation:
             name: (layout[name].tau_s if layout[name].process == "gauss_markov" and layout[name].tau_s is not None else None)
             for name in self.value
         }
+        self.slices = {name: layout.slice(name) for name in self.value}
         self._inverse = {"acc": None, "gyro": None}  # (I + K_hat)^-1 of each triad (None: the identity)
-        self.history = [(dict(self.value), dict(self.t_ref))]  # one entry per correction
+        self._K_blocks = {  # the triads' scale and misalignment blocks and their entries of K_hat (row-major)
+            triad: [(name, idx) for name, idx in ((f"{triad}_scale", _DIAG_FLAT), (f"{triad}_misalignment", _MIS_FLAT)) if name in self.value]
+            for triad in ("acc", "gyro")
+        }
+        self._biases = {triad: [name for name in (f"{triad}_bias", f"{triad}_bias_instability") if name in self.value] for triad in ("acc", "gyro")}
+        self.history = [(dict(self.value), dict(self.t_ref))]  # one entry per correction since the first kept
+        self.first = 0  # the version of history[0]
+
+    @property
+    def version(self) -> int:
+        """The number of corrections so far (the version of the current compensation)."""
+        return self.first + len(self.history) - 1
+
+    def forget(self) -> None:
+        """Keep of the history only the current compensation (the nodes of earlier versions have been handed on)."""
+        self.first = self.version
+        self.history = self.history[-1:]
 
     def estimates(self, version: np.ndarray, t_s: np.ndarray) -> np.ndarray:
-        """The compensation of every block at times ``t_s`` (N,), each under its history ``version``, as (N, n)."""
+        """The compensation of every block at times ``t_s`` (N,), each under its ``version`` (not forgotten), as (N, n)."""
         out = np.zeros((len(t_s), self.layout.size))
+        version = np.asarray(version) - self.first
         for name, tau in self.tau.items():
             v = np.array([value[name] for value, _ in self.history])[version]
             if tau is None:
@@ -553,49 +587,94 @@ class _Compensation:
 
     def apply(self, triad: str, raw: np.ndarray, t_s: np.ndarray) -> np.ndarray:
         """``(I + K_hat)^-1 (y_tilde - b_hat)`` for samples ``raw`` (m, 3) at ``t_s`` (m,)."""
-        y = np.array(raw, dtype=float)
-        for name in (f"{triad}_bias", f"{triad}_bias_instability"):
-            if name in self.value:
-                y -= self.value[name] if self.tau[name] is None else self.current(name, t_s)
+        y = np.asarray(raw, dtype=float)
+        for name in self._biases[triad]:
+            y = y - (self.value[name] if self.tau[name] is None else self.current(name, t_s))
         inverse = self._inverse[triad]
-        return y if inverse is None else y @ inverse.T
+        if inverse is not None:
+            return y @ inverse.T
+        return y.copy() if y is raw else y
 
     def absorb(self, x: np.ndarray, t_s: float) -> None:
         """Add the corrections of the compensation blocks in ``x`` and zero them in ``x``."""
         for name, v in self.value.items():
-            s = self.layout.slice(name)
+            s = self.slices[name]
             tau = self.tau[name]
             self.value[name] = (v if tau is None else v * np.exp(-(t_s - self.t_ref[name]) / tau)) + x[s]
             self.t_ref[name] = t_s
             x[s] = 0.0
-        for triad in ("acc", "gyro"):
-            K = np.zeros((3, 3))
-            if f"{triad}_scale" in self.value:
-                K[np.diag_indices(3)] = self.value[f"{triad}_scale"]
-            if f"{triad}_misalignment" in self.value:
-                for c, (i, j) in enumerate(MISALIGNMENT_PAIRS):
-                    K[i, j] = self.value[f"{triad}_misalignment"][c]
-            self._inverse[triad] = np.linalg.inv(np.eye(3) + K) if K.any() else None
+        for triad, blocks in self._K_blocks.items():
+            K = np.zeros(9)
+            for name, idx in blocks:
+                K[idx] = self.value[name]
+            self._inverse[triad] = _inverse_of_identity_plus(K.reshape(3, 3)) if K.any() else None
         self.history.append((dict(self.value), dict(self.t_ref)))
 
 
 # --------------------------------------------------------------------------- the filter
 
 
+@numba.njit(cache=True)
+def _inverse_of_identity_plus(K):
+    """``(I + K)^-1`` of a (3, 3) ``K`` (the adjugate over the determinant)."""
+    A = K + np.eye(3)
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):  # cofactor of (j, i)
+            a, b = (j + 1) % 3, (j + 2) % 3
+            c, d = (i + 1) % 3, (i + 2) % 3
+            out[i, j] = A[a, c] * A[b, d] - A[a, d] * A[b, c]
+    det = A[0, 0] * out[0, 0] + A[0, 1] * out[1, 0] + A[0, 2] * out[2, 0]
+    return out / det
+
+
+@numba.njit(cache=True)
+def _rotated(psi, C):
+    """``Exp(psi) C`` (the attitude reset), formed as ``C + (Exp(psi) - I) C``."""
+    D = np.empty((3, 3))
+    _rotvec_delta_into(psi, D)
+    out = C.copy()
+    for i in range(3):
+        for j in range(3):
+            out[i, j] += D[i, 0] * C[0, j] + D[i, 1] * C[1, j] + D[i, 2] * C[2, j]
+    return out
+
+
 def discretize_steps(F: np.ndarray, G: np.ndarray, Qc: np.ndarray, dts: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``Phi, Qd`` of a stack of covariance steps (k, n, n) of lengths ``dts`` (k,) [s].
 
     :func:`~aidnav.estimation.error_model.discretize` (Taylor series to convergence, for
-    typical state sizes ``scale`` (n,)) on each group of steps of one length.
+    typical state sizes ``scale`` (n,); Van Loan where it does not converge), each step with its own length.
     """
-    if np.ptp(dts) <= 1e-9:  # one length
-        return discretize(F, G, Qc, float(dts[0]), method="taylor", scale=scale)
-    Phi = np.empty_like(F)
-    Qd = np.empty_like(F)
-    for dt in np.unique(np.round(dts, 12)):
-        sel = np.flatnonzero(np.abs(dts - dt) <= 1e-9)
-        Phi[sel], Qd[sel] = discretize(F[sel], G[sel], Qc[sel], float(dts[sel[0]]), method="taylor", scale=scale)
+    F, G, Qc, dts = (np.ascontiguousarray(a, dtype=float) for a in (F, G, Qc, dts))
+    Phi, Qd, done = taylor_steps(F, G, Qc, dts, DISCRETIZE_TOL, TAYLOR_MAX_ORDER, np.asarray(scale, dtype=float))
+    van_loan_where(F, G, Qc, dts, done, Phi, Qd)
     return Phi, Qd
+
+
+@numba.njit(cache=True)
+def _chunk_model(r_e, v_e, C_eb, f_b, w_b, mid, C_em, G_m, normal, dts, scale, *model):
+    """``F, G, Qc`` and ``Phi, Qd`` of a chunk's covariance steps in one call.
+
+    The model at the steps' middle samples ``mid`` of the nominal states ``r_e, v_e, C_eb`` and
+    compensated ``f_b, w_b`` (the chunk's samples from its start), ``Gamma`` the gradient of the
+    packed field ``normal``, ``C_em`` (k, 3, 3) and ``G_m`` (k, 9) as
+    :func:`~aidnav.estimation.error_model.model_at` takes them (``model`` its constant arguments);
+    the steps ``dts`` (k,) [s] discretised as :func:`discretize_steps` does before its Van Loan
+    fallback. Returns ``F, G, Qc, Phi, Qd``, which steps' series converged, and whether every
+    input was finite (if not, the rest is undefined).
+    """
+    k = mid.shape[0]
+    Gamma, v, C, f, w = np.empty((k, 3, 3)), np.empty((k, 3)), np.empty((k, 3, 3)), np.empty((k, 3)), np.empty((k, 3))
+    for s in range(k):
+        q = mid[s]
+        Gamma[s] = gradient_at(r_e[q], normal)
+        v[s], C[s], f[s], w[s] = v_e[q], C_eb[q], f_b[q], w_b[q]
+    F, G, Qc, finite = model_at(v, C, f, w, Gamma, C_em, G_m, *model)
+    if not finite:
+        return F, G, Qc, F, F, np.zeros(k, dtype=np.bool_), False
+    Phi, Qd, done = taylor_steps(F, G, Qc, dts, DISCRETIZE_TOL, TAYLOR_MAX_ORDER, scale)
+    return F, G, Qc, Phi, Qd, done, True
 
 
 def standard_aids(settings: EkfSettings, imu: ImuSamples, *, fixes=None, baro=None, gradiometer=None, gradient_map=None) -> list[Aid]:
@@ -674,18 +753,21 @@ class _Filter:
         # a body-fixed gradiometer's Omega^2 is restored from the compensated rates (the model carries the
         # residual gyro errors): in place, in the kernel arguments Strapdown has bound
         self.restored = self.strap.bound if is_grad and gradiometer.mounting == "body" else None
-        self.normal = NormalField()
+        self.normal_field = NormalField()
+        self.normal = self.normal_field.packed()
         self.t = t = imu.t_s
         step = max(1, int(round(settings.covariance_step_s / check_imu_steps(imu))))
         self.events = schedule(t, self.aids)
         self.width = max([3] + [self.aids[e.aid].dim for e in self.events])  # columns of the padded innovation arrays
-        event_k = np.array(sorted({e.k for e in self.events}), dtype=np.int64)
+        self.event_k = event_k = np.array(sorted({e.k for e in self.events}), dtype=np.int64)
         self.nodes = np.union1d(np.append(np.arange(0, len(imu), step), len(imu) - 1), event_k)
         self.by_k: dict[int, list[Event]] = {}
         for e in self.events:
             self.by_k.setdefault(e.k, []).append(e)
         self.comp = _Compensation(layout)
-        self.state = self.strap.initial_state(initial)
+        self.state = self.strap.initial_state(initial)  # updated in place for the whole run
+        self.at_state = Nominal(layout, self.state, self.compensation, self.comp.apply)
+        self.nav = tuple(layout.slice(b) for b in ("pos", "vel", "att"))
         self.x = np.zeros(layout.size)
         self.P = np.array(settings.initial_covariance)
         self.scale = np.sqrt(np.diag(settings.initial_covariance))  # typical state sizes, for the series' convergence
@@ -695,6 +777,7 @@ class _Filter:
         if self.pos_gravity is not None:
             self.rec["P_gravity"] = []
         self.P_steps = np.empty((MAX_CHUNK_STEPS, layout.size, layout.size))  # the covariances of a chunk's steps
+        self.C_em0, self.G_m0 = np.zeros((MAX_CHUNK_STEPS, 3, 3)), np.zeros((MAX_CHUNK_STEPS, 9))  # unused by the model
         self.timing = dict.fromkeys(TIMING_PARTS, 0.0)
         self.inn = {"t": [], "aid": [], "dim": [], "y": [], "s": [], "nis": [], "thr": [], "acc": [], "reo": []}
         self.rejections = {a.name: 0 for a in self.aids}  # consecutive rejections per aid
@@ -721,7 +804,7 @@ class _Filter:
         rec["x"].append(x)
         rec["P_nav"].append(P[:, :9, :9].copy())
         rec["var"].append(np.diagonal(P, axis1=1, axis2=2).copy())
-        rec["version"].append(np.full(len(k), len(self.comp.history) - 1))
+        rec["version"] += [self.comp.version] * len(k)
         rec["gamma"].append(gamma)
         if self.pos_gravity is not None:
             rec["P_gravity"].append(P[:, self.pos_gravity][:, :, self.pos_gravity])
@@ -748,12 +831,12 @@ class _Filter:
     def feed_back(self, k: int) -> None:
         """Closed-loop reset; the open-loop blocks (normal-gravity ``gravity``, the gradiometer biases) stay in ``x``."""
         layout, x, state = self.layout, self.x, self.state
-        sp, sv, sa = layout.slice("pos"), layout.slice("vel"), layout.slice("att")
+        sp, sv, sa = self.nav
         x_before = x.copy()
         dr = x[sp].copy()
         state.r_e = state.r_e - dr
         state.v_e = state.v_e - x[sv]
-        state.C_eb = frames.rotvec_to_dcm(x[sa])[0] @ state.C_eb
+        state.C_eb = _rotated(x[sa], state.C_eb)
         if self.is_grad:
             if "gravity" in layout:  # the whole gravitation error
                 state.gamma_e = state.gamma_e - x[layout.slice("gravity")]
@@ -770,15 +853,18 @@ class _Filter:
 
     # ---------------------------------------------------------------- measurements
 
+    def compensation(self, name: str, t_s: float) -> np.ndarray:
+        """The nominal compensation of block ``name`` at ``t_s`` (zeros for a block without one), :class:`Nominal`'s."""
+        comp = self.comp
+        if name not in comp.value:
+            return np.zeros(self.layout[name].size)
+        tau = comp.tau[name]
+        return comp.value[name].copy() if tau is None else comp.value[name] * np.exp(-(t_s - comp.t_ref[name]) / tau)
+
     def nominal(self, k: int) -> Nominal:
-        comp, layout = self.comp, self.layout
-
-        def compensation(name: str, t_s: float) -> np.ndarray:
-            return comp.current(name, t_s)[0] if name in comp.value else np.zeros(layout[name].size)
-
         if self.state.k != k:
             raise DataError(f"ekf: expected the INS at sample {k} to measure there, got sample {self.state.k}")
-        return Nominal(layout, self.state, compensation, self.comp.apply)
+        return self.at_state
 
     def measure(self, e: Event) -> Measurement:
         return self.aids[e.aid].measure(e.i, self.nominal(e.k))
@@ -791,7 +877,7 @@ class _Filter:
         """Inflate ``P`` for the measurements due for re-opening (judged at the node's prior); returns those."""
         out = set()
         after = self.settings.gate_reopen_after
-        nav = tuple(self.layout.slice(b) for b in ("pos", "vel", "att"))
+        nav = self.nav
         for e in events:
             if after and self.aids[e.aid].reopens and self.rejections[self.aids[e.aid].name] >= after:
                 m = self.measure(e)
@@ -819,8 +905,9 @@ class _Filter:
         for e in events:
             m = self.measure(e)
             P_prior = self.P
-            res = update(self.x, P_prior, m.z, m.H, m.R, None if e in forced else self.gate(e))
             dim = len(m.z)
+            threshold = self.gate(e).threshold(dim)
+            res = gated_update(self.x, P_prior, m.z, m.H, m.R, np.inf if e in forced else threshold)
             self.rejections[m.kind] = 0 if res.accepted else self.rejections[m.kind] + 1
             inn["t"].append(m.t_s)
             inn["aid"].append(e.code)
@@ -830,7 +917,7 @@ class _Filter:
             inn["y"].append(padded[0])
             inn["s"].append(padded[1])
             inn["nis"].append(res.nis)
-            inn["thr"].append(self.gate(e).threshold(dim))
+            inn["thr"].append(threshold)
             inn["acc"].append(res.accepted)
             inn["reo"].append(e in forced)
             if res.accepted:
@@ -843,12 +930,17 @@ class _Filter:
 
     # ---------------------------------------------------------------- propagation
 
-    def chunk_end(self, i: int) -> int:
-        """The node a propagation from node ``i`` ends at: the next with a measurement, or :data:`MAX_CHUNK_STEPS` on."""
-        nodes, j = self.nodes, i + 1
-        while j < len(nodes) - 1 and j - i < MAX_CHUNK_STEPS and int(nodes[j]) not in self.by_k:
-            j += 1
-        return j
+    def chunks(self):
+        """The propagations ``(i, j)`` of the run in order: from node ``i`` to the next node with a measurement, or
+        :data:`MAX_CHUNK_STEPS` nodes on, or the last node."""
+        nodes = self.nodes
+        stops = np.append(np.flatnonzero(np.isin(nodes[1:-1], self.event_k)) + 1, len(nodes) - 1)
+        i = 0
+        for stop in stops.tolist():
+            while i < stop:
+                j = min(i + MAX_CHUNK_STEPS, stop)
+                yield i, j
+                i = j
 
     def propagate(self, i: int, j: int) -> None:
         """INS and covariance from node ``i`` to node ``j``, recording the nodes between."""
@@ -864,23 +956,29 @@ class _Filter:
         r_all, v_all, f_e, gamma = np.empty((m + 1, 3)), np.empty((m + 1, 3)), np.empty((m, 3)), np.empty((m, 3))
         C_all = np.empty((m + 1, 3, 3))
         r_all[0], v_all[0], C_all[0] = state.r_e, state.v_e, state.C_eb
-        f_all, w_all = np.vstack([state.f_b, f_c]), np.vstack([state.omega_ib_b, w_c])
+        f_all, w_all = np.empty((m + 1, 3)), np.empty((m + 1, 3))
+        f_all[0], f_all[1:], w_all[0], w_all[1:] = state.f_b, f_c, state.omega_ib_b, w_c
         self.strap.advance(state, k1, f_c, w_c, (r_all[1:], v_all[1:], C_all[1:], f_e, gamma))
         t1 = time.perf_counter()
         ka, kb = nodes[i:j], nodes[i + 1 : j + 1]
+        L = len(ka)
         mid = (ka + kb) // 2 - k0
-        Gamma = self.normal.gradient(r_all[mid])
-        C_em = self.gradiometer.C_em_at(t[mid + k0], C_all[mid]) if self.model.needs_C_em else None
-        G_m = self.gradiometer.G_m[nearest_sample(self.gradiometer.t_s, t[mid + k0])] if self.model.needs_G_m else None
-        F, G, Qc = self.model.continuous(v_all[mid], C_all[mid], f_all[mid], w_all[mid], Gamma, C_em, G_m)
+        C_em, G_m = self.C_em0[:L], self.G_m0[:L]
+        if self.model.needs_C_em:
+            C_em = np.ascontiguousarray(self.gradiometer.C_em_at(t[mid + k0], C_all[mid]))
+        if self.model.needs_G_m:
+            G_m = np.ascontiguousarray(self.gradiometer.G_m[nearest_sample(self.gradiometer.t_s, t[mid + k0])].reshape(L, 9))
         dts = t[kb] - t[ka]
-        Phi, Qd = discretize_steps(F, G, Qc, dts, self.scale)
+        F, G, Qc, Phi, Qd, done, finite = _chunk_model(r_all, v_all, C_all, f_all, w_all, mid, C_em, G_m, self.normal, dts, self.scale, *self.model.kernel_args)
+        if not finite:  # the named error of the input that is not finite
+            Gamma = self.normal_field.gradient(r_all[mid])
+            self.model.continuous(v_all[mid], C_all[mid], f_all[mid], w_all[mid], Gamma, C_em, G_m.reshape(L, 3, 3))
+        van_loan_where(F, G, Qc, dts, done, Phi, Qd)
         t2 = time.perf_counter()
         if self.observer is not None:
             self.observer.prepare(Phi, F, G, Qc, dts, self.scale)
-        L = len(ka)
         P_steps = self.P_steps[:L]
-        predict(self.P, Phi, Qd, out=P_steps)
+        propagate_into(self.P, Phi, Qd, P_steps, False)
         X = np.zeros((L, layout.size))
         if self.x.any():  # open-loop blocks
             for s in range(L):
@@ -909,6 +1007,7 @@ class _Filter:
         """Hand the nodes and measurements recorded since the last part to the sink, as one part."""
         if self.rec["k"]:
             self.sink(self.part())
+            self.comp.forget()
             self.rec = {name: [] for name in self.rec}
             self.inn = {name: [] for name in self.inn}
             self.in_part = 0
@@ -916,7 +1015,7 @@ class _Filter:
     def part(self) -> EkfResult:
         """The nodes and measurements recorded since the last part (with the run's timing so far)."""
         layout, inn, t, w = self.layout, self.inn, self.t, self.width
-        rec = {key: np.concatenate(value) for key, value in self.rec.items()}
+        rec = {key: np.concatenate(value) if key != "version" else np.array(value, dtype=np.int64) for key, value in self.rec.items()}
         sp, sv, sa = layout.slice("pos"), layout.slice("vel"), layout.slice("att")
         k_nodes = rec["k"].astype(np.int64)
         x_nodes = rec["x"]
@@ -1016,12 +1115,9 @@ def run_ekf(
     with threadpool_limits(1):
         f.process(0, 0)
         f.record_state(0)
-        i = 0
-        while i < len(f.nodes) - 1:
-            j = f.chunk_end(i)
+        for i, j in f.chunks():
             f.propagate(i, j)
             f.process(int(f.nodes[j]), j)
             f.record_state(int(f.nodes[j]))
-            i = j
     f.hand_on()
     return None if sink is not None else EkfResult.joined(parts)
