@@ -37,10 +37,11 @@ from aidnav.sensors.ideal import ideal_baro, ideal_gradients, ideal_imu
 from aidnav.sensors.imu import ImuErrorStream, check_imu_rate
 from aidnav.sensors.odometer import simulate_odometer
 from aidnav.truth import Accelerate, Climb, Grade, Level, RoadTurn, Start, Static, TabulatedMotion, Turn, build_profile, read_motion_file
+from aidnav.truth.ride import Ride, RiddenProfile
 from aidnav.truth.sampled import SampledMotion
 from aidnav.units import ARCSEC, DEG, EOTVOS, MGAL
 
-STREAMS = ("clock", "imu", "gradiometer", "baro", "fixes", "init", "map", "field", "known_gravity", "gnss_velocity", "odometer")
+STREAMS = ("clock", "imu", "gradiometer", "baro", "fixes", "init", "map", "field", "known_gravity", "gnss_velocity", "odometer", "ride")
 """Random streams, one per stage, spawned in this order from the scenario seed.
 
 New stages are appended, so adding one never changes the numbers of the others. ``init``
@@ -48,7 +49,7 @@ draws the standard-normal vector that scales every EKF's initial navigation erro
 same draw for every estimator of a run, so that they start from comparable errors); ``map``
 the errors of a gradient map built from the true field (the same map for every estimator);
 ``field`` the anomaly weights of ``[gravity.draw]``; ``gnss_velocity`` the noise of the
-simulated receiver velocities.
+simulated receiver velocities; ``ride`` the knots of ``trajectory.ride``.
 """
 
 
@@ -217,6 +218,8 @@ def build_truth(cfg) -> Truth:
             f"trajectory: the segments end at {profile.duration_s:.6g} s, the run at {duration_s:.6g} s: for the last "
             f"{duration_s - profile.duration_s:.6g} s the vehicle goes on straight and level at its final speed",
         )
+    if cfg.trajectory.ride is not None:
+        profile = RiddenProfile(profile, Ride(**cfg.trajectory.ride.model_dump()), rngs(cfg.scenario.seed)["ride"])
     gravity = drawn_gravity(cfg.gravity, cfg.scenario.seed)
     anomaly = build_anomalies(gravity)
     field = FieldSum(*([NormalField()] if gravity.normal else []), anomaly)  # WGS84 normal field (unless switched off) + anomalies

@@ -155,6 +155,7 @@ def test_glrt_finds_a_stop_between_two_drives():
     np.testing.assert_allclose(stops[0], [10.5, 29.5], atol=0.51)
     e = epochs_in(stops, t, 1.0)
     assert len(e) >= 18 and (e >= stops[0, 0]).all() and (e <= stops[0, 1]).all()
+    np.testing.assert_array_equal(e, np.round(e))  # on the multiples of the interval (the knots of a simulated creep)
     np.testing.assert_allclose(StandstillDetector(sf, sw).stops(t, 1.013 * f, w), stops, atol=0.51)  # a 1.3 % scale error
     _, T = det.statistic(t, f, w)
     assert np.mean(T[(np.arange(len(T)) * 0.5 > 11) & (np.arange(len(T)) * 0.5 < 29)]) == pytest.approx(6.0, rel=0.05)
@@ -214,25 +215,31 @@ def test_twenty_seed_nees_with_gnss_velocity_is_inside_the_chi_square_band():
     assert lo <= np.mean(values) <= hi
 
 
+RIDE = "trajectory.ride={}"
+"""The ride of a real car at the aids' defaults (:mod:`aidnav.truth.ride`): sideslip and
+suspension of 0.1 m/s on the move, creep of 0.01 m/s at rest, white at the NHC's and the
+ZUPT's epochs, as their default R assumes."""
+
+
 def vehicle_nees(seeds, duration_s: float, speed_mps: float, aids: str, *extra) -> tuple[list[float], dict]:
     """Mean NEES of the 9 navigation states of ekf-normal-gravity over every node on a straight level
-    track of cruise-fixes at ``speed_mps`` (0: standing still), one value per seed, and the last summary
-    with ``nees_pos_att``, ``nees_vel``, ``nees_pos_att_forward`` and ``nees_vel_lateral``: the
-    NEES of position and attitude (6 dof), of velocity (3), of position, attitude and the forward
-    velocity (7) and of the lateral and vertical velocity (2, body axes), one per seed. The generator's track has no sideslip and no vertical
-    velocity in the body axes, so the NHC holds exactly; standing still, the ZUPT and ZARU do."""
+    track of cruise-fixes at ``speed_mps`` (0: standing still) with the ride of a car, one value per
+    seed, and the last summary with ``nees_pos_att``, ``nees_vel`` and ``nees_vel_lateral``: the
+    NEES of position and attitude (6 dof), of velocity (3) and of the lateral and vertical velocity
+    (2, body axes), one per seed. The aids take their default R: the ride's sideslip and suspension are the NHC's
+    noise, its creep at rest the ZUPT's."""
     from aidnav.io.scenario import load_scenario
     from aidnav.pipeline import build_truth, rngs, run_ekf_estimator, score, simulate_sensors
 
-    out, truth, figures, blocks = [], None, {}, {"nees_pos_att": [], "nees_vel": [], "nees_pos_att_forward": [], "nees_vel_lateral": []}
+    out, figures, blocks = [], {}, {"nees_pos_att": [], "nees_vel": [], "nees_vel_lateral": []}
     for seed in seeds:
         cfg = load_scenario(
             "scenarios/cruise-fixes.toml",
             [f"scenario.duration_s={duration_s}", f"scenario.seed={seed}", "sensors.imu.preset=tactical-grade",
              f"trajectory.start={{lat_deg=48.08, lon_deg=11.64, h_m=3000.0, heading_deg=90.0, speed_mps={speed_mps}}}",
-             f"trajectory.segments=[{{kind=\"level\", duration_s={duration_s}}}]", f"estimators.ekf-normal-gravity.aids={aids}", *extra],
+             f"trajectory.segments=[{{kind=\"level\", duration_s={duration_s}}}]", RIDE, f"estimators.ekf-normal-gravity.aids={aids}", *extra],
         )  # fmt: skip
-        truth = build_truth(cfg) if truth is None else truth
+        truth = build_truth(cfg)  # the ride is drawn from the seed
         data = simulate_sensors(cfg, truth)
         arrays, figures, run = run_ekf_estimator(cfg.estimators["ekf-normal-gravity"], cfg, truth, data, rngs(seed)["init"].standard_normal(9))
         out.append(float(figures["nees_mean"]))  # every node (the 1 Hz arrays fall on update instants)
@@ -241,11 +248,15 @@ def vehicle_nees(seeds, duration_s: float, speed_mps: float, aids: str, *extra) 
         T = np.tile(np.eye(9), (len(e), 1, 1))  # the velocity in body axes: forward, lateral, vertical
         T[:, 3:6, 3:6] = np.swapaxes(data.truth_at_imu.C_eb[run.result.k[sc.sel]], 1, 2)
         e, P = np.einsum("nij,nj->ni", T, e), T @ P @ np.swapaxes(T, 1, 2)
-        for key, idx in (("nees_pos_att", np.r_[0:3, 6:9]), ("nees_vel", np.arange(3, 6)), ("nees_pos_att_forward", np.r_[0:4, 6:9]),
-                         ("nees_vel_lateral", np.arange(4, 6))):  # fmt: skip
+        for key, idx in (("nees_pos_att", np.r_[0:3, 6:9]), ("nees_vel", np.arange(3, 6)), ("nees_vel_lateral", np.arange(4, 6))):
             blocks[key].append(float(np.mean(np.einsum("ni,nij,nj->n", e[:, idx], np.linalg.inv(P[:, idx][:, :, idx]), e[:, idx]))))
         figures = {**figures, "x_hat_end": arrays["x_hat"][-1].tolist(), "sigma_x_end": arrays["sigma_x"][-1].tolist(), "config": cfg}
     return out, figures | blocks
+
+
+def report(values, figures) -> str:
+    return (f"nine states {np.mean(values):.3g}, position and attitude {np.mean(figures['nees_pos_att']):.3g}, "
+            f"velocity {np.mean(figures['nees_vel']):.3g}, lateral and vertical velocity {np.mean(figures['nees_vel_lateral']):.3g}")  # fmt: skip
 
 
 def test_zupt_and_zaru_standing_still_are_consistent_and_find_the_whole_stop():
@@ -254,7 +265,7 @@ def test_zupt_and_zaru_standing_still_are_consistent_and_find_the_whole_stop():
     values, figures = vehicle_nees((401, 402, 403), 120.0, 0.0, '["zupt", "zaru"]', "sensors.fixes.enabled=false", "sensors.baro.enabled=false")
     assert figures["measurements"]["zupt"] > 200 and figures["rejected"]["zupt"] == 0
     (t0, t1), = figures["stops_s"]
-    assert t0 <= 1.0 and t1 >= 119.0 - 1.0  # the whole record, less the margins
+    assert t0 <= 1.0 and t1 >= 119.0 - 1.0  # the whole record, less the margins: the creep does not hide the stop
     lo, hi = chi2_band(9, 3, 0.99)
     assert lo <= np.mean(values) <= hi
 
@@ -268,63 +279,30 @@ def test_nhc_on_a_straight_track_is_consistent():
     assert lo <= np.mean(values) <= hi
 
 
-@pytest.mark.slow
-def test_twenty_seed_nees_with_nhc():
+def assert_twenty_seed_nees(values, figures, velocity_block: str, velocity_dof: int) -> None:
+    """The nine navigation states and the velocity the aid constrains, each in its 95 % band over 20 seeds."""
     from aidnav.analysis.consistency import chi2_band
 
+    print("NEES over 20 seeds:", report(values, figures))
     lo, hi = chi2_band(9, 20, 0.95)
-    values, figures = vehicle_nees(range(601, 621), 300.0, 15.0, '["fixes", "nhc"]', "sensors.fixes.interval_s=30", "sensors.baro.enabled=false")
-    print(f"NEES over 20 seeds: nine states {np.mean(values):.3g}, position and attitude {np.mean(figures['nees_pos_att']):.3g}, "
-          f"velocity {np.mean(figures['nees_vel']):.3g}")  # fmt: skip
     assert lo <= np.mean(values) <= hi
+    lo, hi = chi2_band(velocity_dof, 20, 0.95)
+    assert lo <= np.mean(figures[velocity_block]) <= hi
 
 
-def exact_zupt_nees(vrw_mps_per_sqrt_s: float, sigma_mps: float, interval_s: float, step_s: float) -> float:
-    """Expected NEES of one velocity axis of a filter whose ZUPTs of sigma ``sigma_mps`` every
-    ``interval_s`` measure a velocity that is exactly zero, scored every ``step_s`` after the
-    updates: a random walk of the accelerometer's white noise, the filter's variance ``P`` and
-    the true error's ``S`` (``S = (1 - K)^2 S``, no measurement noise), steady state."""
-    q, r = vrw_mps_per_sqrt_s**2, sigma_mps**2
-    P = S = r
-    ratios = []
-    for cycle in range(4000):
-        for j in range(int(round(interval_s / step_s))):
-            P, S = P + q * step_s, S + q * step_s
-            if j == int(round(interval_s / step_s)) - 1:
-                K = P / (P + r)
-                P, S = (1.0 - K) * P, (1.0 - K) ** 2 * S
-            if cycle >= 2000:
-                ratios.append(S / P)
-    return float(np.mean(ratios))
+@pytest.mark.slow
+def test_twenty_seed_nees_with_nhc():
+    values, figures = vehicle_nees(range(601, 621), 300.0, 15.0, '["fixes", "nhc"]', "sensors.fixes.interval_s=30", "sensors.baro.enabled=false")
+    assert_twenty_seed_nees(values, figures, "nees_vel_lateral", 2)
 
 
 @pytest.mark.slow
 def test_twenty_seed_nees_with_zupt_zaru_standing_still():
-    """Standing still the truth's velocity is exactly zero, so a ZUPT is an exact measurement;
-    the filter takes it with the R of a real vehicle's creep (0.01 m/s) and is conservative in
-    velocity only: over 20 seeds the position and attitude NEES (6 dof) is in its band while
-    the velocity NEES is 0.93 of 3 (mean of the nine 6.90, below the band (7.24, 10.95)). With
-    a ZUPT sigma of 1e-4 m/s, below the accelerometer noise's growth between two ZUPTs
-    (7e-4 m/s in 0.5 s), the velocity NEES is what the exact measurement predicts (0.76 per
-    axis: 0 just after each update, 1 between them) and the nine states' NEES is in the band.
-    Every node counts: the 1 Hz arrays sample the instants just after an update, where the
-    exact measurement leaves no velocity error (their mean of the nine is 5.98)."""
-    from aidnav.analysis.consistency import chi2_band
-
-    sigma = 1e-4
-    nine, figures = vehicle_nees(range(621, 641), 300.0, 0.0, '["zupt", "zaru"]', f"estimators.ekf-normal-gravity.zupt.sigma_mps={sigma}",
-                                 "sensors.fixes.enabled=false", "sensors.baro.enabled=false")  # fmt: skip
-    six, vel, cfg = figures["nees_pos_att"], figures["nees_vel"], figures["config"]
-    est = cfg.estimators["ekf-normal-gravity"]
-    g = 9.80665
-    predicted = 3 * exact_zupt_nees(cfg.sensors.imu.accel_vrw_ug_per_sqrt_hz * 1e-6 * g, sigma, est.standstill.interval_s, est.covariance_step_s)
-    print(f"NEES over 20 seeds: nine states {np.mean(nine):.3g}, position and attitude {np.mean(six):.3g}, "
-          f"velocity {np.mean(vel):.3g} (exact-measurement prediction {predicted:.3g})")  # fmt: skip
-    lo6, hi6 = chi2_band(6, 20, 0.95)
-    assert lo6 <= np.mean(six) <= hi6
-    assert np.mean(vel) == pytest.approx(predicted, rel=0.1)
-    lo, hi = chi2_band(9, 20, 0.95)
-    assert lo <= np.mean(nine) <= hi
+    """Standing still with the creep of a parked car: the ZUPT at its default sigma (0.01 m/s) is
+    consistent in velocity (3 dof) and over the nine states. Every node counts: the 1 Hz arrays
+    sample the instants just after an update."""
+    values, figures = vehicle_nees(range(621, 641), 300.0, 0.0, '["zupt", "zaru"]', "sensors.fixes.enabled=false", "sensors.baro.enabled=false")
+    assert_twenty_seed_nees(values, figures, "nees_vel", 3)
 
 
 def test_glrt_finds_the_stops_of_the_ground_vehicle_drive():
@@ -418,17 +396,7 @@ def test_odometer_from_a_scenario_estimates_its_scale_factor_consistently():
 @pytest.mark.slow
 def test_twenty_seed_nees_with_the_odometer():
     """20 seeds of the straight track with a fix every 30 s, the NHC and a 1 % odometer scale
-    factor. The truth has no sideslip and no vertical velocity, so the NHC is an exact
-    measurement taken with the R of a real car's sideslip (0.1 m/s): the lateral and vertical
-    velocity are conservative (their NEES below its 2 dof; the nine states' 7.17, below the band
-    (7.24, 10.95), the velocity's 1.78 of 3), the rest is in its band: position, attitude and the
-    forward velocity the odometer measures (7 dof)."""
-    from aidnav.analysis.consistency import chi2_band
-
+    factor: the nine navigation states and the lateral and vertical velocity (the NHC's, with the
+    ride's sideslip and suspension) in their bands at the aids' default R."""
     values, figures = vehicle_nees(range(821, 841), 300.0, 15.0, '["fixes", "nhc", "odometer"]', *ODOMETER_SENSOR)
-    print(f"NEES over 20 seeds: nine states {np.mean(values):.3g}, position and attitude {np.mean(figures['nees_pos_att']):.3g}, "
-          f"velocity {np.mean(figures['nees_vel']):.3g}, position, attitude and forward velocity "
-          f"{np.mean(figures['nees_pos_att_forward']):.3g}, lateral and vertical velocity {np.mean(figures['nees_vel_lateral']):.3g}")  # fmt: skip
-    lo, hi = chi2_band(7, 20, 0.95)
-    assert lo <= np.mean(figures["nees_pos_att_forward"]) <= hi
-    assert np.mean(figures["nees_vel_lateral"]) < chi2_band(2, 20, 0.95)[1]
+    assert_twenty_seed_nees(values, figures, "nees_vel_lateral", 2)

@@ -125,10 +125,11 @@ class StandstillDetector:
 
 
 def epochs_in(stops: np.ndarray, t_s, interval_s: float) -> np.ndarray:
-    """Epochs every ``interval_s`` [s] inside the intervals ``stops`` (k, 2) [s]."""
+    """Epochs on the multiples of ``interval_s`` [s] inside the intervals ``stops`` (k, 2) [s]
+    (a fixed grid, that of the knots of a simulated creep, :mod:`aidnav.truth.ride`)."""
     if not (np.isfinite(interval_s) and interval_s > 0):
         raise field_error("standstill.interval_s", "> 0 [s]", interval_s)
-    out = [np.arange(a, b + 1e-9, interval_s) for a, b in stops]
+    out = [interval_s * np.arange(np.ceil(a / interval_s - 1e-9), np.floor(b / interval_s + 1e-9) + 1) for a, b in stops]
     t = np.asarray(t_s, dtype=float)
     e = np.concatenate(out) if out else np.zeros(0)
     return e[(e >= t[0]) & (e <= t[-1])]

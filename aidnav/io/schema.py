@@ -24,6 +24,7 @@ from aidnav.errors import ConfigError, field_error
 from aidnav.io.base import StrictModel
 from aidnav.io.schema_aids import GnssVelocityAidConfig, NhcConfig, OdometerAidConfig, StandstillConfig, ZaruConfig, ZuptConfig
 from aidnav.io.schema_data import DataConfig
+from aidnav.truth.ride import NHC_INTERVAL_S, NHC_SIGMA_MPS, ZUPT_INTERVAL_S, ZUPT_SIGMA_MPS
 from aidnav.truth.segments import REST_TOL_MPS
 from aidnav.io.sensor_schema import SensorsConfig
 
@@ -268,6 +269,35 @@ class Waypoint(_Section):
     h_m: float = Field(ge=-500.0, le=50_000.0)
 
 
+class RideConfig(_Section):
+    """``trajectory.ride``: the sideslip and suspension of a car on the move and its creep at
+    rest (:mod:`aidnav.truth.ride`), drawn from the scenario's seed. Its defaults are the
+    statistics the ``nhc`` and ``zupt`` aids assume by default.
+
+    Attributes
+    ----------
+    lateral_sigma_mps, vertical_sigma_mps : float
+        Sigma of the body's lateral and vertical velocity on the move [m/s], white on knots
+        ``interval_s`` apart.
+    interval_s : float
+        Knot spacing on the move [s].
+    full_speed_mps : float
+        Speed [m/s] from which the lateral and vertical sigmas are whole (below it they shrink
+        in proportion, none at rest).
+    creep_sigma_mps : float
+        Sigma of the velocity at rest, per body axis [m/s], white on knots ``creep_interval_s`` apart.
+    creep_interval_s : float
+        Knot spacing at rest [s].
+    """
+
+    lateral_sigma_mps: float = Field(NHC_SIGMA_MPS, ge=0.0)
+    vertical_sigma_mps: float = Field(NHC_SIGMA_MPS, ge=0.0)
+    interval_s: float = Field(NHC_INTERVAL_S, gt=0.0)
+    full_speed_mps: float = Field(1.0, gt=0.0)
+    creep_sigma_mps: float = Field(ZUPT_SIGMA_MPS, ge=0.0)
+    creep_interval_s: float = Field(ZUPT_INTERVAL_S, gt=0.0)
+
+
 class TrajectoryConfig(_Section):
     """``[trajectory]``: the true motion, in one of three forms.
 
@@ -304,6 +334,10 @@ class TrajectoryConfig(_Section):
         Timed positions (:class:`Waypoint`), instead of ``start`` and ``segments``.
     file : str
         Motion file, instead of ``start`` and ``segments``.
+    ride : table, optional
+        The ride of a car on the segments (:class:`RideConfig`): sideslip and suspension on
+        the move, creep at rest. Without it the body velocity of every segment is ``(V, 0, 0)``
+        and a stop is exactly still.
     """
 
     start: StartState | None = None
@@ -311,6 +345,7 @@ class TrajectoryConfig(_Section):
     path: Literal["rhumb", "geodesic"] = "rhumb"
     waypoints: list[Waypoint] | None = Field(None, min_length=6)
     file: str | None = Field(None, min_length=1)
+    ride: RideConfig | None = None
 
     @model_validator(mode="after")
     def _one_form(self) -> TrajectoryConfig:
@@ -324,6 +359,8 @@ class TrajectoryConfig(_Section):
             for i in range(1, len(t)):
                 if not t[i] > t[i - 1]:
                     raise field_error(f"waypoints[{i}].t_s", f"> waypoints[{i - 1}].t_s = {t[i - 1]!r}", t[i])
+        if self.ride is not None and self.segments is None:
+            raise field_error("trajectory.ride", "a trajectory of start and segments", "waypoints" if self.file is None else "a motion file")
         return self
 
     @model_validator(mode="after")

@@ -14,6 +14,10 @@ default. Units are in the key names.
 ``odometer``
     The wheel speeds of ``[sensors.odometer]`` or a recorded odometer file, in the vehicle
     axes of ``nhc.mounting_rpy_deg``.
+
+The defaults of ``nhc.sigma_mps``, ``nhc.interval_s``, ``zupt.sigma_mps`` and
+``standstill.interval_s`` are the statistics of a simulated car's ride
+(:mod:`aidnav.truth.ride`, ``trajectory.ride``): one source for both.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from __future__ import annotations
 from pydantic import Field
 
 from aidnav.io.base import StrictModel
+from aidnav.truth.ride import NHC_INTERVAL_S, NHC_SIGMA_MPS, ZUPT_INTERVAL_S, ZUPT_SIGMA_MPS
 
 Vector3 = tuple[float, float, float]
 
@@ -70,7 +75,7 @@ class StandstillConfig(StrictModel):
     threshold: float | None = Field(None, gt=0.0)
     min_duration_s: float = Field(2.0, ge=0.0)
     margin_s: float = Field(0.5, ge=0.0)
-    interval_s: float = Field(0.5, gt=0.0)
+    interval_s: float = Field(ZUPT_INTERVAL_S, gt=0.0)
     speed_gate_probability: float = Field(0.9999, gt=0.0, lt=1.0)
 
 
@@ -83,7 +88,7 @@ class ZuptConfig(StrictModel):
         Sigma of the residual velocity at a stop (vibration, creep) per ECEF axis [m/s], > 0.
     """
 
-    sigma_mps: float = Field(0.01, gt=0.0)
+    sigma_mps: float = Field(ZUPT_SIGMA_MPS, gt=0.0)
 
 
 class ZaruConfig(StrictModel):
@@ -114,8 +119,8 @@ class NhcConfig(StrictModel):
         block, if in ``states``, estimates the pitch and yaw errors.
     """
 
-    sigma_mps: float | tuple[float, float] = 0.1
-    interval_s: float = Field(0.1, gt=0.0)
+    sigma_mps: float | tuple[float, float] = NHC_SIGMA_MPS
+    interval_s: float = Field(NHC_INTERVAL_S, gt=0.0)
     lever_arm_b_m: Vector3 = (0.0, 0.0, 0.0)
     mounting_rpy_deg: Vector3 = (0.0, 0.0, 0.0)
 

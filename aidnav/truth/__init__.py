@@ -5,7 +5,8 @@ segments (aircraft: ``Level``, ``Turn``, ``Climb``, ``Accelerate``;
 ground vehicle: ``Level``, ``Accelerate``, ``RoadTurn``, ``Grade``,
 ``Static``), then ask ``Profile.motion`` for an ``aidnav.records.Motion``
 at any times. A ``TabulatedMotion`` (waypoints, or a motion file read by
-``read_motion_file``) offers the same ``motion``. ``sampled.SampledMotion`` is the truth at
+``read_motion_file``) offers the same ``motion``. ``ride.RiddenProfile`` adds the sideslip,
+suspension and creep of a real car (``ride.Ride``) to a profile. ``sampled.SampledMotion`` is the truth at
 a sensor's instants, evaluated only where a stage needs it (a long run never holds it whole).
 """
 

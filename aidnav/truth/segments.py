@@ -11,7 +11,8 @@ The aircraft segments are :class:`Level`, :class:`Turn`, :class:`Climb` and
 radius), :class:`Grade` (a hill) and :class:`Static` (standing still). On every segment the
 body x axis lies along the velocity and the bank is that of a coordinated turn (zero
 on the ground segments): a ground vehicle has no sideslip and no vertical velocity in
-its body frame, ``v_b = (V, 0, 0)``.
+its body frame, ``v_b = (V, 0, 0)``, unless :mod:`aidnav.truth.ride` gives it the ride of a
+real car.
 """
 
 from __future__ import annotations
