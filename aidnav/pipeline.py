@@ -857,6 +857,28 @@ def _gravity_recovery(gp, truth: Truth | None) -> tuple[dict, dict]:
     return arrays, figures
 
 
+def calibrated_imu(imu: ImuSamples, result) -> ImuSamples:
+    """The IMU samples with an EKF's last estimate of the IMU's calibration applied,
+    ``(I + K_hat)^-1 (y - b_hat)`` per triad: ``K_hat`` of its scale-factor and misalignment
+    blocks (random constants: the last estimate is the smoothed one), ``b_hat`` of its
+    ``acc_bias`` and ``gyro_bias`` blocks (estimated jointly with the scale factors: a
+    vertical accelerometer's bias and scale factor are one error under gravity)."""
+    from aidnav.estimation.states import BLOCK_COMPONENTS, triad_matrix
+
+    est = dict(zip(result.labels, result.estimate[-1]))
+
+    def block(name: str):
+        values = [est.get(f"{name}.{c}") for c in BLOCK_COMPONENTS[name]]
+        return None if values[0] is None else np.array(values)
+
+    def triad(name: str, y: np.ndarray) -> np.ndarray:
+        K = triad_matrix(block(f"{name}_scale"), block(f"{name}_misalignment"))
+        b = block(f"{name}_bias")
+        return (y - (0.0 if b is None else b)) @ np.linalg.inv(np.eye(3) + K).T
+
+    return ImuSamples(imu.t_s, triad("acc", imu.f_b), triad("gyro", imu.omega_ib_b))
+
+
 def run_smoother_estimator(est_cfg, cfg, truth: Truth, data: SensorData, filtered: FilterRun) -> tuple[dict, dict]:
     """The factor-graph smoother of one ``[estimators.<name>]`` table, initialised from an EKF.
 
@@ -879,9 +901,10 @@ def run_smoother_estimator(est_cfg, cfg, truth: Truth, data: SensorData, filtere
     init = filtered.result.trajectory
     fixes = None if fixes is None else fixes_at_imu(within(fixes, data.imu.t_s), data.fix_lever_arm_b_m, init)
     extra, stops = vehicle_aids(est_cfg, data)
+    imu = calibrated_imu(data.imu, filtered.result) if est_cfg.imu_calibration == "init" else data.imu
     t0 = time.perf_counter()
     res = smooth(
-        data.imu, init, fixes, within(baro, data.imu.t_s),
+        imu, init, fixes, within(baro, data.imu.t_s),
         data.gradiometer if est_cfg.gravity == "gradiometer" else None, params, known, extra,
     )  # fmt: skip
     wall = time.perf_counter() - t0

@@ -131,6 +131,7 @@ WAYPOINTS = """\
 [scenario]
 name = "w"
 duration_s = 50.0
+seed = 1
 
 [trajectory]
 ride = {}

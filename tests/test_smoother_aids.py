@@ -288,3 +288,26 @@ def test_twenty_seed_nees_of_the_aided_smoother_on_the_ground_vehicle_drive():
     lo, hi = chi2_band(3, 20, 0.95)
     print(f"mean position NEES over 20 seeds {np.mean(values):.3g}, band ({lo:.3g}, {hi:.3g}); per seed {np.round(values, 2).tolist()}")
     assert lo <= np.mean(values) <= hi
+
+
+def test_calibrated_imu_inverts_the_ekf_s_calibration_of_the_samples():
+    """``calibrated_imu`` takes the last estimate of an EKF's bias, scale-factor and misalignment
+    blocks and returns ``(I + K)^-1 (y_tilde - b)``: the samples before those errors."""
+    from types import SimpleNamespace
+
+    from aidnav.estimation import StateLayout
+    from aidnav.estimation.states import triad_matrix
+    from aidnav.pipeline import calibrated_imu
+
+    layout = StateLayout([{"name": n, "sigma0": 1.0} for n in ("pos", "vel", "att", "acc_bias", "gyro_bias", "acc_scale", "gyro_scale",
+                                                                 "acc_misalignment", "nhc_mounting")])  # fmt: skip
+    x = RNG.normal(0.0, 0.02, layout.size)
+    t = np.arange(50) * 0.01
+    f, w = RNG.normal(0.0, 5.0, (50, 3)), RNG.normal(0.0, 0.5, (50, 3))
+    K_a = triad_matrix(x[layout.slice("acc_scale")], x[layout.slice("acc_misalignment")])
+    K_g = triad_matrix(x[layout.slice("gyro_scale")])
+    raw = ImuSamples(t, f @ (np.eye(3) + K_a).T + x[layout.slice("acc_bias")], w @ (np.eye(3) + K_g).T + x[layout.slice("gyro_bias")])
+    result = SimpleNamespace(labels=layout.labels, estimate=np.vstack([np.zeros(layout.size), x]))  # the EKF's record: the last row counts
+    out = calibrated_imu(raw, result)
+    np.testing.assert_allclose(out.f_b, f, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(out.omega_ib_b, w, rtol=0, atol=1e-13)

@@ -150,6 +150,18 @@ BARO_BIAS_BLOCKS = ("baro_bias", "baro_bias_instability")
 GYRO_BIAS_BLOCKS = ("gyro_bias", "gyro_bias_instability")
 """The blocks whose sum is the residual gyro bias ``x_bg``."""
 
+def triad_matrix(scale=None, misalignment=None) -> np.ndarray:
+    """``K = diag(s) + M`` (3, 3) of a triad from its scale factors ``s`` (3,) and its misalignment
+    components (6,) in the order of :data:`MISALIGNMENT_PAIRS`; a part given as None is zero."""
+    K = np.zeros((3, 3))
+    if scale is not None:
+        K[np.diag_indices(3)] = scale
+    if misalignment is not None:
+        for c, (i, j) in enumerate(MISALIGNMENT_PAIRS):
+            K[i, j] = misalignment[c]
+    return K
+
+
 Process = Literal["constant", "random_walk", "gauss_markov"]
 _PROCESSES = ("constant", "random_walk", "gauss_markov")
 

@@ -786,6 +786,12 @@ class SmootherEstimator(_VehicleAidTables, _EstimatorBase):
         Gradiometer mode: sigma of the gravitation known at the start and the end [mGal].
     max_iterations : int
         Gauss-Newton iterations before the run fails.
+    imu_calibration : {"none", "init"}
+        ``init``: the IMU samples are corrected by the last estimate of the ``init`` EKF's
+        scale-factor, misalignment and constant-bias blocks
+        (:func:`aidnav.pipeline.calibrated_imu`) before they are preintegrated; the smoother
+        has no variables for scale factors and misalignments, and its bias variables take what
+        is left. ``none``: the samples as recorded.
     """
 
     kind: Literal["smoother"]
@@ -796,6 +802,7 @@ class SmootherEstimator(_VehicleAidTables, _EstimatorBase):
     gravity_correlation_length_m: float = Field(20.0e3, gt=0.0, allow_inf_nan=False)
     known_gravity_sigma_mgal: float = Field(0.1, gt=0.0, allow_inf_nan=False)
     max_iterations: int = Field(20, ge=1, le=200)
+    imu_calibration: Literal["none", "init"] = "none"
 
 
 ESTIMATOR_KINDS = (InsEstimator, EkfEstimator, RtsEstimator, SmootherEstimator)
