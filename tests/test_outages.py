@@ -83,6 +83,29 @@ def test_real_drive_smoothers_cut_the_gap_error_and_the_ekf_sigma_covers(tmp_pat
     assert result["15"]["ekf"]["median_m"] < result["30"]["ekf"]["median_m"] < result["60"]["ekf"]["median_m"]
 
 
+AIDED_REAL_DRIVE = (
+    'estimators.ekf.aids=["fixes","gnss_velocity","nhc","zupt","zaru"]', "estimators.ekf.gnss_velocity.latency_s=0.14",
+    'estimators.ekf.states=["pos","vel","att","acc_bias","gyro_bias","acc_scale","gyro_scale","nhc_mounting"]',
+    'estimators.smoother.aids=["fixes","gnss_velocity","nhc","zupt","zaru"]', "estimators.smoother.gnss_velocity.latency_s=0.14",
+    'estimators.smoother.imu_calibration="init"',
+)  # fmt: skip
+"""The real drive with the land-vehicle aids (docs/aids.md, "On the recorded car drive")."""
+
+
+@pytest.mark.slow
+def test_the_aided_real_drive_meets_its_gap_goals(tmp_path):
+    """With the receiver velocities, the NHC and ZUPT/ZARU: the EKF's median gap error is within
+    2 m in the 15 s gaps and 30 m in the 60 s gaps, both smoothers' within 5 m in the 60 s gaps,
+    and every estimator's 3-sigma envelope covers at least 95 % of its epochs inside the gaps.
+    (The factor graph's largest 60 s gap, 5.95 m where its sigma is 4.5 m, is not held to 5 m.)"""
+    result = outages_study(load_scenario("scenarios/real-drive.toml", list(AIDED_REAL_DRIVE)), tmp_path)
+    print({length: {n: (round(v["median_m"], 2), round(v["max_m"], 2)) for n, v in entry.items()} for length, entry in result.items()})
+    assert result["15"]["ekf"]["median_m"] <= 2.0 and result["60"]["ekf"]["median_m"] <= 30.0
+    assert result["60"]["rts"]["median_m"] <= 5.0 and result["60"]["smoother"]["median_m"] <= 5.0
+    for entry in result.values():
+        assert all(v["covered"] >= 0.95 for v in entry.values())
+
+
 def test_recorded_data_honours_the_configured_outages():
     """``sensors.fixes.outages_s`` removes the fixes of recorded data too, in seconds from the first IMU sample."""
     from aidnav.io.recorded import load_recorded

@@ -153,5 +153,5 @@ def test_a_ride_needs_segments(tmp_path):
         load_scenario(tmp_path / "w.toml")
     with pytest.raises(ConfigError, match="^trajectory.ride: expected a trajectory of start and segments, got 'object'$"):
         RiddenProfile(object(), Ride(), np.random.default_rng(0))
-    with pytest.raises(ConfigError, match="^trajectory.ride.creep_interval_s: expected > 0, got -1.0$"):
+    with pytest.raises(ConfigError, match="^Ride.creep_interval_s: expected > 0 s, got -1.0$"):
         Ride(creep_interval_s=-1.0)

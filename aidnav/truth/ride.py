@@ -45,7 +45,7 @@ import numpy as np
 from aidnav.errors import field_error
 from aidnav.records import Motion
 from aidnav.truth.profiles import Profile, smoothstep
-from aidnav.truth.segments import REST_TOL_MPS
+from aidnav.truth.segments import REST_TOL_MPS, _check
 
 NHC_SIGMA_MPS = 0.1
 """Lateral and vertical velocity of a car on the move [m/s] (sideslip, suspension): the ride's
@@ -57,20 +57,6 @@ ZUPT_SIGMA_MPS = 0.01
 zero-velocity update's default sigma."""
 ZUPT_INTERVAL_S = 0.5
 """Knot spacing of the ride at rest [s]: the default spacing of the ZUPT and ZARU epochs."""
-
-
-def _positive(name: str, value) -> float:
-    x = float(value)
-    if not (math.isfinite(x) and x > 0.0):
-        raise field_error(f"trajectory.ride.{name}", "> 0", value)
-    return x
-
-
-def _non_negative(name: str, value) -> float:
-    x = float(value)
-    if not (math.isfinite(x) and x >= 0.0):
-        raise field_error(f"trajectory.ride.{name}", ">= 0", value)
-    return x
 
 
 @dataclass(frozen=True)
@@ -101,9 +87,9 @@ class Ride:
 
     def __post_init__(self):
         for name in ("lateral_sigma_mps", "vertical_sigma_mps", "creep_sigma_mps"):
-            object.__setattr__(self, name, _non_negative(name, getattr(self, name)))
-        for name in ("interval_s", "full_speed_mps", "creep_interval_s"):
-            object.__setattr__(self, name, _positive(name, getattr(self, name)))
+            _check(self, name, lambda x: x >= 0.0, ">= 0 m/s")
+        for name, unit in (("interval_s", "s"), ("full_speed_mps", "m/s"), ("creep_interval_s", "s")):
+            _check(self, name, lambda x: x > 0.0, f"> 0 {unit}")
 
 
 class _KnotWhite:
