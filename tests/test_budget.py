@@ -89,6 +89,28 @@ def test_budget_total_is_the_filters_covariance_at_every_node(aids, overrides):
     assert b.var_ned_m2[-1, b.sources.index(f"measurement:{aids[0]}")].sum() > 0.0
 
 
+def test_budget_total_is_the_filters_covariance_with_the_land_vehicle_aids():
+    """The first 80 s of scenarios/ground-vehicle.toml (parked for 60 s, then off to 50 km/h)
+    with the receiver velocities, ZUPT and ZARU at the stop, the NHC and the odometer: every aid
+    acts and has its source, and the sources add up to the EKF's ``P`` at every node to 1e-9."""
+    from aidnav.pipeline import vehicle_aids
+
+    cfg = load_scenario("scenarios/ground-vehicle.toml", ["scenario.duration_s=80", "sensors.fixes.velocity_sigma_mps=0.05",
+                                                          'estimators.ekf.aids=["fixes", "gnss_velocity", "zupt", "zaru", "nhc", "odometer"]'])  # fmt: skip
+    truth = build_truth(cfg)
+    data = simulate_sensors(cfg, truth)
+    est_cfg = cfg.estimators["ekf"]
+    aids, _ = vehicle_aids(est_cfg, data)
+    b, res = error_budget(
+        data.imu, initial_state(data.truth_at_imu), gravity_source(est_cfg, truth, data), settings_from_config(est_cfg, cfg.sensors, baro=False),
+        fixes=data.fixes, aids=aids,
+    )  # fmt: skip
+    for aid in aids:
+        assert b.var_ned_m2[-1, b.sources.index(f"measurement:{aid.name}")].sum() > 0.0, aid.name
+    assert b.sum_minus_total_rel <= 1e-9
+    np.testing.assert_allclose(b.var_ned_m2.sum(axis=1), b.total_ned_m2, rtol=1e-9)
+
+
 def test_accelerometer_bias_alone_grows_as_t4():
     """Free inertial, level east at 250 m/s: a constant accelerometer bias ``b`` gives
     ``dr = b t^2 / 2``, so the position variance is ``C_nb diag(sigma_b^2) C_bn t^4 / 4``.
