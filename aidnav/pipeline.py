@@ -372,17 +372,19 @@ def initial_state(motion: Motion) -> Trajectory:
     return Trajectory(motion.t_s[:1], motion.r_e[:1], motion.v_e[:1], motion.C_eb[:1])
 
 
-def gravity_source(est_cfg, truth: Truth, data: SensorData, r0_e: np.ndarray | None = None):
+def gravity_source(est_cfg, truth: Truth, data: SensorData):
     """The INS gravity model an estimator asked for.
 
     ``truth`` is the true field; ``normal`` the WGS84 normal field; ``gradiometer``
-    integrates the measured gradients from the gravitation known at the start point
-    ``r0_e`` (the INS's initial position; the true one by default).
+    integrates the measured gradients from the gravitation known at the true start point (a
+    property of the place, whatever the INS's initial position error: the error model's
+    ``gravity`` block then starts independent of the position error; known at the INS's
+    initial position instead it would start at ``Gamma dr_0``, 0.15 mGal horizontally and
+    0.3 mGal vertically for 1 m).
     """
     if truth is None:  # recorded data: the schema allows only normal gravity
         return make_gravity_source(est_cfg.gravity)
-    r0 = data.truth_at_imu.take(slice(0, 1)).r_e if r0_e is None else np.reshape(r0_e, (1, 3))
-    gamma0_e = truth.field.gravitation(r0)[0] if est_cfg.gravity == "gradiometer" else None
+    gamma0_e = truth.field.gravitation(data.truth_at_imu.take(slice(0, 1)).r_e)[0] if est_cfg.gravity == "gradiometer" else None
     return make_gravity_source(est_cfg.gravity, field=truth.field, samples=data.gradiometer, gamma0_e=gamma0_e, rule=est_cfg.gradient_rule)
 
 
@@ -721,7 +723,7 @@ def run_ekf_estimator(
 
     t0 = time.perf_counter()
     run_ekf(
-        data.imu, initial, gravity_source(est_cfg, truth, data, initial.r_e[0]), settings,
+        data.imu, initial, gravity_source(est_cfg, truth, data), settings,
         fixes=fixes, baro=baro, gradiometer=data.gradiometer,
         gradient_map=gradient_map, store_smoothing=store_smoothing, observer=observer, aids=extra, sink=sink,
     )  # fmt: skip

@@ -177,6 +177,24 @@ def test_few_seed_nees_is_inside_the_chi_square_band():
     assert lo <= np.mean(values) <= hi
 
 
+def test_gradiometer_gravity_starts_at_the_true_start_point():
+    """The pipeline's EKF starts metres off the true start: its integrated gravitation starts at
+    the gravitation of the true start point, so the gravity state's initial error is independent
+    of the position error, as the error model's prior says (known at the INS's initial position
+    instead, it would start at ``Gamma dr_0``: about 1 mGal for 3 m, against the block's 0.1 mGal)."""
+    cfg, truth, data, est = setup("scenario.duration_s=20")
+    arrays, _, run = run_ekf_estimator(est, cfg, truth, data, np.r_[3.0, -3.0, 3.0, np.zeros(6)])
+    res = run.result
+    assert "gravity" in run.settings.layout
+    r0 = data.truth_at_imu.r_e[:1]
+    Gamma_dr0 = truth.field.gradient(r0)[0] @ (run.initial.r_e[0] - r0[0])
+    x_g = res.estimate[0, run.settings.layout.slice("gravity")]
+    error = res.gamma_e[0] - x_g - truth.field.gravitation(r0)[0]  # the gravitation estimate at the true start, less the truth
+    sigma = np.sqrt(np.diag(res.P_gravity[0])[3:])
+    assert np.linalg.norm(Gamma_dr0) > 5.0 * np.linalg.norm(sigma)
+    assert np.all(np.abs(error) < 3.0 * sigma)
+
+
 @pytest.mark.slow
 def test_fifty_seed_monte_carlo_is_consistent():
     """The issue's criterion on cruise-fixes (1 h, 50 seeds, ekf-gradiometer): mean NEES inside the

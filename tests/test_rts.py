@@ -205,7 +205,7 @@ def ekf_run(seed: int, *, store_smoothing: bool = True):
     ref = data.truth_at_imu
     initial = perturbed_initial(ref, settings.initial_covariance[:9, :9], est.initial_error_scale * rngs(seed)["init"].standard_normal(9))
     res = run_ekf(
-        data.imu, initial, gravity_source(est, truth, data, initial.r_e[0]), settings,
+        data.imu, initial, gravity_source(est, truth, data), settings,
         fixes=data.fixes, baro=data.baro, gradiometer=data.gradiometer, store_smoothing=store_smoothing,
     )  # fmt: skip
     return res, data

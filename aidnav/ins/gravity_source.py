@@ -134,7 +134,10 @@ class GradiometerGravity:
         Must span the IMU record to within one sample interval at either end (a sampling
         clock can drop the last sample); that last interval is extrapolated linearly.
     gamma0_e : (3,) array_like
-        Known gravitation [m/s^2], ECEF, at the initial INS position and time.
+        Known gravitation [m/s^2], ECEF, at the start point and the first IMU time: its
+        difference from the gravitation at the true start point is the initial error of the
+        error model's ``gravity`` state (known at the true start, independent of the initial
+        position error; evaluated at the INS's initial position, ``Gamma dr_0``).
     rule : {"trapezoid", "first-order"}
         ``"first-order"`` is the report's ``Gamma_{i-1} dR`` (biased), for report studies.
     """
