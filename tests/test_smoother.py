@@ -33,7 +33,7 @@ from aidnav.pipeline import build_truth, initial_state, simulate_sensors
 from aidnav.records import ImuSamples, PositionFixes, Trajectory
 from aidnav.gravity.gradiometer_floats import tensor_from_float_outputs
 from aidnav.sensors.gradiometer import calibration_errors, corrupt_gradients
-from aidnav.units import ARCSEC, EOTVOS, MGAL, PPM
+from aidnav.units import ARCSEC, DEG, EOTVOS, MGAL, PPM
 
 SCENARIO = "scenarios/free-inertial.toml"
 # the smoother's stochastic model: biases (turn-on, Gauss-Markov, random walk) and white noise;
@@ -522,6 +522,24 @@ def test_link_calibration_sensitivity_is_the_simulated_error():
     predicted = np.einsum("npij,p->nij", windows.calibration_mean_e(record, active), c[active])
     assert np.abs(error).max() > 10.0 * EOTVOS
     assert np.abs(predicted - error).max() < 1e-3 * np.abs(error).max()
+
+
+def test_link_gyro_bias_jacobian_is_the_numerical_derivative():
+    """A body-fixed unit through a turn: the window-mean tensors' change with the gyro bias the
+    rotation terms are restored with, times each link's lever, equals the links' Jacobian by
+    central differences (exact for the quadratic ``dev(W W)``) within 1e-6; a navigation-grade
+    turn-on bias along the body's x axis moves the gravitation integrated through the turn by
+    0.76 mGal (the design notes' bound: ``v dtheta |b|``, 0.7 mGal per 90 deg)."""
+    cfg, truth, data, *_ = _mission(240.0, 5, (*BODY_CALIBRATION, "sensors.gradiometer.preset=perfect"))
+    t = data.imu.t_s[::100]
+    windows = LinkTensors.build(data.imu, data.gradiometer, data.truth_at_imu, t[:-1], t[1:], 0.0)
+    dr = data.truth_at_imu.v_e[::100][1:] * np.diff(t)[:, None]
+    b = np.r_[1.0, 0.0, 0.0] * 0.0035 * DEG / 3600.0  # rad/s
+    link = lambda bias: np.einsum("nij,nj->ni", windows.mean_e(t, np.broadcast_to(bias, (len(t), 3))), dr)  # noqa: E731
+    numerical = 0.5 * (link(b) - link(-b))
+    analytic = np.einsum("nij,j->ni", windows.gyro_bias_jacobian(dr), b)
+    assert np.abs(analytic - numerical).max() < 1e-6 * np.abs(numerical).max()
+    assert 0.5 * MGAL < np.linalg.norm(analytic.sum(axis=0)) < 1.0 * MGAL
 
 
 def _body_airborne_run(duration_s: float, seed: int, mounting: str = "body") -> np.ndarray:

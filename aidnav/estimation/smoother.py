@@ -45,8 +45,10 @@ gravitation at the interval midpoint.
     through the mean tensor over the half interval between the node and the midpoint, the
     noise of that mean added to the known value's. A body-fixed unit's rotation terms are
     restored from the gyro rates less the current gyro-bias estimate at every linearization
-    (as the EKF restores them from its compensated rates), without a Jacobian with respect
-    to that bias.
+    (as the EKF restores them from its compensated rates), and each link and tie gains the key
+    ``B`` of the node inside its window with the Jacobian of its mean with respect to that
+    bias (:meth:`LinkTensors.gyro_bias_jacobian`; a navigation-grade turn-on bias moves the
+    gravitation integrated through a 90 deg turn by about 0.7 mGal).
 * Gradiometer bias (``SmootherParams.gradiometer_bias_sigma``): the measured tensor is
     ``Gamma + B_e``, ``B_e = C_em B_m C_me`` with the trace-free ``B_m`` (components ``xx, xy, xz, yy, yz``, instrument axes; ``C_em = C_eb C_bm`` with the current attitude for a
     body-fixed unit, ``C_ei(t) C_im`` for a stabilised one, the rotations of
@@ -675,15 +677,30 @@ class LinkTensors:
         Q = np.einsum("nja,j,njb->nab", Eu, self.sigma_out**2, Eu)
         Q = R_em @ Q @ np.swapaxes(R_em, 1, 2)
         if self.sigma_rate > 0.0:
-            R = self.R_ef[s]
-            u_b = np.einsum("nji,nj->ni", R, dr_e[k])
-            W = frames.skew(self.bound.grad_omega[s])
-            K = np.einsum("nab,ibc->inac", W, _SKEW_BASIS)
-            M = np.einsum("inab,nb->nai", _trace_free(K + np.swapaxes(K, -1, -2)), u_b)  # d(dev(W W) u) / d omega
-            Q = Q + self.sigma_rate**2 * R @ M @ np.swapaxes(M, 1, 2) @ np.swapaxes(R, 1, 2)
+            M = self._rate_sensitivity(k, s, dr_e)
+            Q = Q + self.sigma_rate**2 * M @ np.swapaxes(M, 1, 2)
         out = np.zeros((len(self.span_s), 3, 3))
         np.add.at(out, k, p[:, None, None] * Q)
         return out
+
+    def gyro_bias_jacobian(self, dr_e: np.ndarray) -> np.ndarray:
+        """Body-fixed unit: ``d(mean_e(t, b)[k] @ dr_e[k]) / d b`` (m, 3, 3) [1/s^2 m per rad/s],
+        ECEF rows, for a gyro bias ``b`` (body axes) constant over each window: the rotation terms
+        are restored from ``omega - b``, so minus the window mean of ``d(dev(W W) dr) / d omega``."""
+        c = self.weights.tocoo()
+        M = self._rate_sensitivity(c.row, c.col, dr_e)
+        out = np.zeros((len(self.span_s), 3, 3))
+        np.add.at(out, c.row, -c.data[:, None, None] * M)
+        return out
+
+    def _rate_sensitivity(self, k: np.ndarray, s: np.ndarray, dr_e: np.ndarray) -> np.ndarray:
+        """``d(R dev(W W) R^T dr_e[k]) / d omega`` at the samples ``s`` (nnz, 3, 3), ``W = [omega x]``
+        (the sampled rates; ``R`` their body-to-ECEF rotations)."""
+        R = self.R_ef[s]
+        u_b = np.einsum("nji,nj->ni", R, dr_e[k])
+        W = frames.skew(self.bound.grad_omega[s])
+        K = np.einsum("nab,ibc->inac", W, _SKEW_BASIS)
+        return R @ np.einsum("inab,nb->nai", _trace_free(K + np.swapaxes(K, -1, -2)), u_b)
 
 
 _SKEW_BASIS = frames.skew(np.eye(3))
@@ -866,13 +883,12 @@ class _Problem:
         self.p = params
         self.t = np.array(imu.t_s[nodes])
         self.n = n = len(nodes)
-        self.kX, self.kV, self.kH = (np.array([sym(k) for k in range(n)], dtype=np.int64) for sym in (_X, _V, _H))
+        self.kX, self.kV, self.kH, self.kB = (np.array([sym(k) for k in range(n)], dtype=np.int64) for sym in (_X, _V, _H, _B))
         self.aids = None
         if aids:  # the land-vehicle aids as factors at the nodes
             from aidnav.estimation.smoother_aids import NodeAids
 
-            kB = np.array([_B(k) for k in range(n)], dtype=np.int64)
-            self.aids = NodeAids(aids, imu, self.t, {"X": self.kX, "V": self.kV, "B": kB}, params.odometer_scale_sigma,
+            self.aids = NodeAids(aids, imu, self.t, {"X": self.kX, "V": self.kV, "B": self.kB}, params.odometer_scale_sigma,
                                  mounting_sigma=params.nhc_mounting_sigma)
         self.kG = np.array([_G(k) for k in range(n - 1)], dtype=np.int64)
         self.t_mid = 0.5 * (self.t[1:] + self.t[:-1])
@@ -1144,17 +1160,20 @@ class _Problem:
         B_e = self._bias_e(s) if self.grad_bias else None
         split = 1.0 if B_e is None else math.sqrt(2.0)  # split factors: each half of the covariance (see the module docstring)
         Gamma_link, Gamma_known = self._tensors(s)
+        dr_mid, dr = r_mid[1:] - r_mid[:-1], self.known_lever(s)
+        # a body-fixed unit's window means move with the gyro bias they are restored with
+        J_b = self.windows.gyro_bias_jacobian(np.concatenate([dr_mid, dr])) if self.mounting == "body" else None
         if n > 2:
             # links G_{k+1} - G_k = (Gamma_k - B_e,k+1) (r_mid,k+1 - r_mid,k), Gamma_k the window mean, through v_{k+1} for the Jacobian
             j = np.arange(n - 2)
             dt_mid = self.t_mid[1:] - self.t_mid[:-1]
-            dr_mid = r_mid[1:] - r_mid[:-1]
             W = split * self.W_link
             K = self._calibration(s, self.S_link, dr_mid, W) if self.calibrated else ([], [], 0.0)
+            Bg = self._gyro_bias(J_b, slice(None, self.n_links), j + 1, W)
             if B_e is None:
                 res = s.gamma[1:] - s.gamma[:-1] - np.einsum("nij,nj->ni", Gamma_link, dr_mid) + K[2]
-                out.append(_Linear([self.kG[j], self.kG[j + 1], self.kV[j + 1], *K[0]],
-                                   [-W, W, -W @ Gamma_link * dt_mid[:, None, None], *K[1]], -_apply(W, res)))  # fmt: skip
+                out.append(_Linear([self.kG[j], self.kG[j + 1], self.kV[j + 1], *K[0], *Bg[0]],
+                                   [-W, W, -W @ Gamma_link * dt_mid[:, None, None], *K[1], *Bg[1]], -_apply(W, res)))  # fmt: skip
             else:
                 Gamma = Gamma_link - B_e[1:-1]
                 C_em = self._C_em(s)[1:-1]
@@ -1162,28 +1181,28 @@ class _Problem:
                 res_a = s.gamma[1:] - s.gamma[:-1] - s.dgamma
                 res_b = s.dgamma - np.einsum("nij,nj->ni", Gamma, dr_mid) + K[2]
                 out.append(_Linear([self.kG[j], self.kG[j + 1], self.kU[j]], [-W, W, -W], -_apply(W, res_a)))
-                out.append(_Linear([self.kU[j], self.kV[j + 1], self.kD[j + 1], *K[0]],
-                                   [W, -W @ Gamma * dt_mid[:, None, None], W @ A_D, *K[1]], -_apply(W, res_b)))  # fmt: skip
+                out.append(_Linear([self.kU[j], self.kV[j + 1], self.kD[j + 1], *K[0], *Bg[0]],
+                                   [W, -W @ Gamma * dt_mid[:, None, None], W @ A_D, *K[1], *Bg[1]], -_apply(W, res_b)))  # fmt: skip
         # known gravitation at nodes: tied to the adjacent interval, G_k = gamma_known + (Gamma - B_e) (r_mid,k - r_j),
         # Gamma the mean over the half interval between the node and the midpoint
         kg = self.known
         j, kk, sign = self.known_node, self.known_interval, self.known_sign
         W = split * self.W_known
-        dr = self.known_lever(s)
         Gamma_dr = np.einsum("nij,nj->ni", Gamma_known, dr)
         A_k = sign[:, None, None] * W @ Gamma_known @ _pose_jac_position(s.C[kk])
         A_k1 = -sign[:, None, None] * W @ Gamma_known @ _pose_jac_position(s.C[kk + 1])
         K = self._calibration(s, self.S_known, dr, W) if self.calibrated else ([], [], 0.0)
+        Bg = self._gyro_bias(J_b, slice(self.n_links, None), j, W)
         if B_e is None:
             res = s.gamma[kk] - kg.gamma_e - Gamma_dr + K[2]
-            out.append(_Linear([self.kG[kk], self.kX[kk], self.kX[kk + 1], *K[0]], [W, A_k, A_k1, *K[1]], -_apply(W, res)))
+            out.append(_Linear([self.kG[kk], self.kX[kk], self.kX[kk + 1], *K[0], *Bg[0]], [W, A_k, A_k1, *K[1], *Bg[1]], -_apply(W, res)))
             return out
         # with a bias: split like the links, through W_i = Gamma dr (the position Jacobian of B_e dr dropped, see the module docstring)
         C_em = self._C_em(s)[j]
         A_D = C_em @ trace_free_jacobian(np.einsum("nji,nj->ni", C_em, dr))
         res_a = s.dgamma_known - Gamma_dr
         res_b = s.gamma[kk] - kg.gamma_e - s.dgamma_known + np.einsum("nij,nj->ni", B_e[j], dr) + K[2]
-        out.append(_Linear([self.kW, self.kX[kk], self.kX[kk + 1]], [W, A_k, A_k1], -_apply(W, res_a)))
+        out.append(_Linear([self.kW, self.kX[kk], self.kX[kk + 1], *Bg[0]], [W, A_k, A_k1, *Bg[1]], -_apply(W, res_a)))
         out.append(_Linear([self.kG[kk], self.kW, self.kD[j], *K[0]], [W, -W, W @ A_D, *K[1]], -_apply(W, res_b)))
         return out
 
@@ -1193,6 +1212,17 @@ class _Problem:
         ``J = [S_e,p dr]_p`` (m, 3, p). Returns its key, whitened Jacobian ``W J`` and ``J c``."""
         J = np.einsum("npij,nj->nip", S_e, dr)
         return [np.full(len(dr), _K(0), dtype=np.int64)], [W @ J], np.einsum("nip,p->ni", J, s.calib)
+
+    def _gyro_bias(self, J_b: np.ndarray | None, windows: slice, nodes: np.ndarray, W: np.ndarray) -> tuple[list, list]:
+        """The gyro-bias term of links or ties (``windows`` of ``J_b``, the windows' Jacobian
+        :meth:`LinkTensors.gyro_bias_jacobian` at their levers; None for a stabilised unit): the
+        key ``B`` of the node inside each window and the whitened Jacobian of the residual
+        ``... - Gamma(b) dr`` on the bias's gyro part (the bias taken constant over the window)."""
+        if J_b is None:
+            return [], []
+        J = np.zeros((len(nodes), 3, 6))
+        J[:, :, 3:] = -J_b[windows]
+        return [self.kB[nodes]], [W @ J]
 
     def _correlated_anomaly(self, s: _State, r_mid: np.ndarray) -> list[_Linear]:
         """Field mode with a correlation length: ``G_k = f(r_mid,k) + A_k`` (a stiff tie, its position
