@@ -72,8 +72,9 @@ def _mission(duration_s: float, seed: int, extra: tuple[str, ...] = ()):
     fixes = PositionFixes(ref.t_s[[0, -1]], r_fix, np.full((2, 3), SIGMA_FIX_M))
     v0 = ref.v_e[0] + C_en[0] @ rng.normal(0.0, SIGMA_V_MPS, 3)
     C0 = frames.rotvec_to_dcm(C_en[0] @ rng.normal(0.0, SIGMA_PSI_RAD, 3))[0] @ ref.C_eb[0]
-    start = StatePrior(float(ref.t_s[0]), r_fix[0], np.full(3, SIGMA_FIX_M), v0, np.full(3, SIGMA_V_MPS), C0, np.full(3, SIGMA_PSI_RAD))
-    ins = mechanize(data.imu, Trajectory(ref.t_s[:1], r_fix[:1], v0[None], C0[None]), make_gravity_source("normal"))
+    r0 = ref.r_e[0] + C_en[0] @ rng.normal(0.0, SIGMA_FIX_M, 3)  # the start state's own error, not the first fix's again
+    start = StatePrior(float(ref.t_s[0]), r0, np.full(3, SIGMA_FIX_M), v0, np.full(3, SIGMA_V_MPS), C0, np.full(3, SIGMA_PSI_RAD))
+    ins = mechanize(data.imu, Trajectory(ref.t_s[:1], r0[None], v0[None], C0[None]), make_gravity_source("normal"))
     noise = ImuNoise.from_imu_params(cfg.sensors.imu.spec)
     return cfg, truth, data, fixes, start, ins, noise
 
