@@ -544,12 +544,21 @@ class _Compensation:
             name: (layout[name].tau_s if layout[name].process == "gauss_markov" and layout[name].tau_s is not None else None)
             for name in self.value
         }
-        self.slices = {name: layout.slice(name) for name in self.value}
+        # the blocks' values side by side in one vector: their places in it and in the state, their time constants
+        sizes = np.cumsum([0] + [layout[name].size for name in self.value])
+        self._at = {name: slice(int(a), int(b)) for name, a, b in zip(self.value, sizes[:-1], sizes[1:])}
+        self._states = np.concatenate([np.arange(layout.slice(name).start, layout.slice(name).stop) for name in self.value] or [np.zeros(0, int)])
+        self._tau = np.concatenate([np.broadcast_to(np.inf if tau is None else tau, (layout[name].size,)) for name, tau in self.tau.items()] or [np.zeros(0)])
+        self._flat, self._t_ref = np.zeros(len(self._states)), 0.0
         self._inverse = {"acc": None, "gyro": None}  # (I + K_hat)^-1 of each triad (None: the identity)
-        self._K_blocks = {  # the triads' scale and misalignment blocks and their entries of K_hat (row-major)
-            triad: [(name, idx) for name, idx in ((f"{triad}_scale", _DIAG_FLAT), (f"{triad}_misalignment", _MIS_FLAT)) if name in self.value]
-            for triad in ("acc", "gyro")
-        }
+        self._K_entries = {}  # per triad: the entries of K_hat (row-major) and the places in the vector that fill them
+        for triad in ("acc", "gyro"):
+            blocks = [(name, idx) for name, idx in ((f"{triad}_scale", _DIAG_FLAT), (f"{triad}_misalignment", _MIS_FLAT)) if name in self.value]
+            if blocks:
+                self._K_entries[triad] = (
+                    np.concatenate([idx for _, idx in blocks]),
+                    np.concatenate([np.arange(self._at[name].start, self._at[name].stop) for name, _ in blocks]),
+                )
         self._biases = {triad: [name for name in (f"{triad}_bias", f"{triad}_bias_instability") if name in self.value] for triad in ("acc", "gyro")}
         self.history = [(dict(self.value), dict(self.t_ref))]  # one entry per correction since the first kept
         self.first = 0  # the version of history[0]
@@ -597,18 +606,16 @@ class _Compensation:
 
     def absorb(self, x: np.ndarray, t_s: float) -> None:
         """Add the corrections of the compensation blocks in ``x`` and zero them in ``x``."""
-        for name, v in self.value.items():
-            s = self.slices[name]
-            tau = self.tau[name]
-            self.value[name] = (v if tau is None else v * np.exp(-(t_s - self.t_ref[name]) / tau)) + x[s]
-            self.t_ref[name] = t_s
-            x[s] = 0.0
-        for triad, blocks in self._K_blocks.items():
+        flat = self._flat * np.exp(-(t_s - self._t_ref) / self._tau) + x[self._states]  # a held block decays by exp(0) = 1
+        x[self._states] = 0.0
+        self._flat, self._t_ref = flat, t_s
+        self.value = {name: flat[at] for name, at in self._at.items()}
+        self.t_ref = dict.fromkeys(self.value, t_s)
+        for triad, (entries, at) in self._K_entries.items():
             K = np.zeros(9)
-            for name, idx in blocks:
-                K[idx] = self.value[name]
+            K[entries] = flat[at]
             self._inverse[triad] = _inverse_of_identity_plus(K.reshape(3, 3)) if K.any() else None
-        self.history.append((dict(self.value), dict(self.t_ref)))
+        self.history.append((self.value, self.t_ref))
 
 
 # --------------------------------------------------------------------------- the filter
@@ -747,7 +754,7 @@ class _Filter:
         if is_grad and gradiometer.mounting != settings.model.gradiometer_mounting:
             expected = f"{gradiometer.mounting!r} (the gradiometer record's)"
             raise field_error("settings.model.gradiometer_mounting", expected, settings.model.gradiometer_mounting, DataError)
-        check_imu_steps(imu)
+        dt_imu = check_imu_steps(imu)
         self.is_grad, self.imu, self.gradiometer, self.aids, self.observer = is_grad, imu, gradiometer, list(aids), observer
         self.strap = Strapdown(imu, gravity)
         # a body-fixed gradiometer's Omega^2 is restored from the compensated rates (the model carries the
@@ -756,7 +763,7 @@ class _Filter:
         self.normal_field = NormalField()
         self.normal = self.normal_field.packed()
         self.t = t = imu.t_s
-        step = max(1, int(round(settings.covariance_step_s / check_imu_steps(imu))))
+        step = max(1, int(round(settings.covariance_step_s / dt_imu)))
         self.events = schedule(t, self.aids)
         self.width = max([3] + [self.aids[e.aid].dim for e in self.events])  # columns of the padded innovation arrays
         self.event_k = event_k = np.array(sorted({e.k for e in self.events}), dtype=np.int64)
@@ -832,7 +839,7 @@ class _Filter:
         """Closed-loop reset; the open-loop blocks (normal-gravity ``gravity``, the gradiometer biases) stay in ``x``."""
         layout, x, state = self.layout, self.x, self.state
         sp, sv, sa = self.nav
-        x_before = x.copy()
+        x_before = x.copy() if self.log is not None else None
         dr = x[sp].copy()
         state.r_e = state.r_e - dr
         state.v_e = state.v_e - x[sv]
@@ -913,7 +920,7 @@ class _Filter:
             inn["aid"].append(e.code)
             inn["dim"].append(dim)
             padded = np.zeros((2, self.width))
-            padded[0, :dim], padded[1, :dim] = res.innovation, np.sqrt(np.diag(res.S))
+            padded[0, :dim], padded[1, :dim] = res.innovation, np.sqrt(res.S.diagonal())
             inn["y"].append(padded[0])
             inn["s"].append(padded[1])
             inn["nis"].append(res.nis)
