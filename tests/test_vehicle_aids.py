@@ -221,17 +221,18 @@ suspension of 0.1 m/s on the move, creep of 0.01 m/s at rest, white at the NHC's
 ZUPT's epochs, as their default R assumes."""
 
 
-def vehicle_nees(seeds, duration_s: float, speed_mps: float, aids: str, *extra) -> tuple[list[float], dict]:
+def vehicle_nees(seeds, duration_s: float, speed_mps: float, aids: str, *extra, rts: bool = False) -> tuple[list[float], dict]:
     """Mean NEES of the 9 navigation states of ekf-normal-gravity over every node on a straight level
     track of cruise-fixes at ``speed_mps`` (0: standing still) with the ride of a car, one value per
     seed, and the last summary with ``nees_pos_att``, ``nees_vel`` and ``nees_vel_lateral``: the
     NEES of position and attitude (6 dof), of velocity (3) and of the lateral and vertical velocity
     (2, body axes), one per seed. The aids take their default R: the ride's sideslip and suspension are the NHC's
-    noise, its creep at rest the ZUPT's."""
+    noise, its creep at rest the ZUPT's. With ``rts`` also ``nees_rts``: the nine states' NEES of
+    the RTS pass over the filter, one per seed."""
     from aidnav.io.scenario import load_scenario
-    from aidnav.pipeline import build_truth, rngs, run_ekf_estimator, score, simulate_sensors
+    from aidnav.pipeline import build_truth, rngs, run_ekf_estimator, run_rts_estimator, score, simulate_sensors
 
-    out, figures, blocks = [], {}, {"nees_pos_att": [], "nees_vel": [], "nees_vel_lateral": []}
+    out, figures, blocks = [], {}, {"nees_pos_att": [], "nees_vel": [], "nees_vel_lateral": [], "nees_rts": []}
     for seed in seeds:
         cfg = load_scenario(
             "scenarios/cruise-fixes.toml",
@@ -241,8 +242,11 @@ def vehicle_nees(seeds, duration_s: float, speed_mps: float, aids: str, *extra) 
         )  # fmt: skip
         truth = build_truth(cfg)  # the ride is drawn from the seed
         data = simulate_sensors(cfg, truth)
-        arrays, figures, run = run_ekf_estimator(cfg.estimators["ekf-normal-gravity"], cfg, truth, data, rngs(seed)["init"].standard_normal(9))
+        z_init = rngs(seed)["init"].standard_normal(9)
+        arrays, figures, run = run_ekf_estimator(cfg.estimators["ekf-normal-gravity"], cfg, truth, data, z_init, store_smoothing=rts)
         out.append(float(figures["nees_mean"]))  # every node (the 1 Hz arrays fall on update instants)
+        if rts:
+            blocks["nees_rts"].append(float(run_rts_estimator(cfg, truth, data, run)[1]["nees_mean"]))
         sc = score(data, run.result.trajectory, run.result.k)
         e, P = sc.e_nav, run.result.P_nav[sc.sel]
         T = np.tile(np.eye(9), (len(e), 1, 1))  # the velocity in body axes: forward, lateral, vertical
@@ -256,7 +260,8 @@ def vehicle_nees(seeds, duration_s: float, speed_mps: float, aids: str, *extra) 
 
 def report(values, figures) -> str:
     return (f"nine states {np.mean(values):.3g}, position and attitude {np.mean(figures['nees_pos_att']):.3g}, "
-            f"velocity {np.mean(figures['nees_vel']):.3g}, lateral and vertical velocity {np.mean(figures['nees_vel_lateral']):.3g}")  # fmt: skip
+            f"velocity {np.mean(figures['nees_vel']):.3g}, lateral and vertical velocity {np.mean(figures['nees_vel_lateral']):.3g}"
+            + (f"; RTS nine states {np.mean(figures['nees_rts']):.3g}" if figures["nees_rts"] else ""))  # fmt: skip
 
 
 def test_zupt_and_zaru_standing_still_are_consistent_and_find_the_whole_stop():
@@ -280,12 +285,15 @@ def test_nhc_on_a_straight_track_is_consistent():
 
 
 def assert_twenty_seed_nees(values, figures, velocity_block: str, velocity_dof: int) -> None:
-    """The nine navigation states and the velocity the aid constrains, each in its 95 % band over 20 seeds."""
+    """The nine navigation states and the velocity the aid constrains, each in its 95 % band over
+    20 seeds, and the RTS pass's nine states where it ran."""
     from aidnav.analysis.consistency import chi2_band
 
     print("NEES over 20 seeds:", report(values, figures))
     lo, hi = chi2_band(9, 20, 0.95)
     assert lo <= np.mean(values) <= hi
+    if figures["nees_rts"]:
+        assert lo <= np.mean(figures["nees_rts"]) <= hi
     lo, hi = chi2_band(velocity_dof, 20, 0.95)
     assert lo <= np.mean(figures[velocity_block]) <= hi
 
@@ -299,9 +307,10 @@ def test_twenty_seed_nees_with_nhc():
 @pytest.mark.slow
 def test_twenty_seed_nees_with_zupt_zaru_standing_still():
     """Standing still with the creep of a parked car: the ZUPT at its default sigma (0.01 m/s) is
-    consistent in velocity (3 dof) and over the nine states. Every node counts: the 1 Hz arrays
-    sample the instants just after an update."""
-    values, figures = vehicle_nees(range(621, 641), 300.0, 0.0, '["zupt", "zaru"]', "sensors.fixes.enabled=false", "sensors.baro.enabled=false")
+    consistent in velocity (3 dof) and over the nine states, and so is the RTS pass over the
+    filter. Every node counts: the 1 Hz arrays sample the instants just after an update."""
+    values, figures = vehicle_nees(range(621, 641), 300.0, 0.0, '["zupt", "zaru"]', "sensors.fixes.enabled=false", "sensors.baro.enabled=false",
+                                   rts=True)  # fmt: skip
     assert_twenty_seed_nees(values, figures, "nees_vel", 3)
 
 
@@ -397,6 +406,7 @@ def test_odometer_from_a_scenario_estimates_its_scale_factor_consistently():
 def test_twenty_seed_nees_with_the_odometer():
     """20 seeds of the straight track with a fix every 30 s, the NHC and a 1 % odometer scale
     factor: the nine navigation states and the lateral and vertical velocity (the NHC's, with the
-    ride's sideslip and suspension) in their bands at the aids' default R."""
-    values, figures = vehicle_nees(range(821, 841), 300.0, 15.0, '["fixes", "nhc", "odometer"]', *ODOMETER_SENSOR)
+    ride's sideslip and suspension) in their bands at the aids' default R, and the nine states of
+    the RTS pass over the filter."""
+    values, figures = vehicle_nees(range(821, 841), 300.0, 15.0, '["fixes", "nhc", "odometer"]', *ODOMETER_SENSOR, rts=True)
     assert_twenty_seed_nees(values, figures, "nees_vel_lateral", 2)
