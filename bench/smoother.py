@@ -13,7 +13,7 @@ there the Gauss-Newton loop needs many more iterations, or fails beyond a few ho
 
 Prints one JSON line: the breakdown ``preintegration_s``, ``build_s``, ``optimize_s`` (the
 Gauss-Newton loop), ``covariance_s`` (all node covariances; split into
-``covariance_elimination_s``, ``covariance_marginals_s``, ``covariance_products_s``), ``wall_s``
+``covariance_marginals_s``, ``covariance_products_s``), ``wall_s``
 (the :func:`aidnav.estimation.smoother.smooth` call), ``peak_mb`` (peak resident memory during
 that call, Linux ``clear_refs``; ``process_peak_mb`` includes the data simulation) and the
 problem size. Targets (1 s nodes): ``peak_mb`` <= 1024 for 1 h, and a ``wall_s`` linear in the

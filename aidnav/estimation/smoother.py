@@ -101,8 +101,12 @@ An own Gauss-Newton loop (no Python factor inside gtsam's optimizers): gtsam lin
 IMU factors, the linear factors above are appended as ``JacobianFactor`` s and the system is
 solved by multifrontal QR (``EliminateQR``: navigation-grade noise spans about 1e17 in the
 Hessian, where Cholesky fails); a step that raises the cost is halved (up to 8 times).
-Covariances: ISAM2 (QR) at the solution, one marginal query per variable and, for the gravity
-products, one joint query per interval (:class:`IsamMarginals`).
+Converged when the step is below ``tolerance_m`` or, in the system's own metric, below
+``tolerance_sigma``: on long records the first steps leave centimetres that one more
+iteration would only confirm. Covariances: read from the Bayes tree of the last Gauss-Newton
+step (linearized one converged step from the solution) in one pass from the root, each clique's joint
+marginal in square-root information form (:class:`TreeMarginals`): linear in the record's
+length, where gtsam's marginal queries grow faster (each walks the tree to the root).
 """
 
 from __future__ import annotations
@@ -110,11 +114,13 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from itertools import accumulate
 from typing import Any, Sequence
 
 import gtsam
 import numpy as np
 import scipy.sparse as sp
+from scipy.linalg.lapack import dgeqrf, dtrtri
 from scipy.spatial.transform import Rotation, Slerp
 
 from aidnav import frames
@@ -315,7 +321,13 @@ class SmootherParams:
     tolerance_m : float
         Convergence: the largest position step [m] (and velocity step [m/s]) of the last
         iteration; Gauss-Newton converges quadratically here, so the solution is then much
-        better than that (on the 1 h benchmark a 7 mm step was followed by one of 0.01 mm).
+        better than that (on the 1 h benchmark a 3 m step was followed by one of 0.6 mm).
+    tolerance_sigma : float
+        Convergence also when the last full step's Mahalanobis length ``sqrt(dx^T H dx)`` (``H``
+        the Gauss-Newton information) is below this: no state, nor any combination of states,
+        then moved by more than this fraction of its own sigma (``|a^T dx| <= sqrt(dx^T H dx)
+        sqrt(a^T H^-1 a)``); on the 10 h benchmark a 2.8 cm step of 0.06 sigma, followed by one
+        of 0.4 mm.
     contradiction_chi2 : float
         Two position priors/fixes at one node whose difference exceeds this chi-square (3 dof) raise.
     odometer_scale_sigma : float
@@ -324,7 +336,7 @@ class SmootherParams:
         Prior sigmas of the mounting's pitch and yaw errors [rad] (with an NHC aid): a mounting
         variable, as the EKF's ``nhc_mounting`` block; None: the configured mounting.
     covariances : bool
-        Compute the per-node covariances (:class:`IsamMarginals`).
+        Compute the per-node covariances (:class:`TreeMarginals`).
     """
 
     imu: ImuNoise
@@ -346,6 +358,7 @@ class SmootherParams:
     integration_noise_m2_per_s: float = 1e-10
     max_iterations: int = 20
     tolerance_m: float = 1e-2
+    tolerance_sigma: float = 0.1
     contradiction_chi2: float = 30.0
     odometer_scale_sigma: float = 0.02
     nhc_mounting_sigma: Any = None
@@ -358,7 +371,7 @@ class SmootherParams:
         if self.gravity_correlation_length_m is not None and not (math.isfinite(self.gravity_correlation_length_m) and self.gravity_correlation_length_m > 0):
             raise ConfigError(f"SmootherParams.gravity_correlation_length_m: expected a finite length > 0 [m] or None, got {self.gravity_correlation_length_m!r}")
         positive = ("node_interval_s", "gravity_sigma_mps2", "gravity_link_sigma_mps2", "baro_noise_m", "baro_bias_sigma_m",
-                    "baro_bias_tau_s", "integration_noise_m2_per_s", "tolerance_m", "contradiction_chi2", "gradiometer_bias_tau_s",
+                    "baro_bias_tau_s", "integration_noise_m2_per_s", "tolerance_m", "tolerance_sigma", "contradiction_chi2", "gradiometer_bias_tau_s",
                     "gradiometer_bias_interval_s", "odometer_scale_sigma")  # fmt: skip
         for name in positive:
             value = getattr(self, name)
@@ -415,8 +428,8 @@ class SmootherResult:
         Residual rows minus unknowns (``chi2 / dof`` near 1 for a consistent model).
     timings_s : dict
         ``preintegration_s``, ``build_s``, ``optimize_s``, ``covariance_s`` [s]; the last split into
-        ``covariance_elimination_s`` (linearization and QR at the solution), ``covariance_marginals_s``
-        (:class:`IsamMarginals`) and ``covariance_products_s`` (NED covariances, the anomaly's).
+        ``covariance_marginals_s`` (:class:`TreeMarginals` on the last Gauss-Newton step's tree) and
+        ``covariance_products_s`` (NED covariances, the anomaly's).
     gradiometer_bias_m : (n, 5) or None
         Gradiometer mode with ``params.gradiometer_bias_sigma``: estimated bias ``B_m`` of the
         measured tensor [1/s^2] at the nodes (``Gamma_measured = Gamma + B``), trace-free
@@ -1379,11 +1392,11 @@ def smooth(
     problem, graph, state, preintegration_s = _setup(imu, initial, fixes, baro, gradiometer, params, known_gravity, aids)
     values = problem.values(state)
     t_opt = time.perf_counter()
-    values, state, linear, iterations = _gauss_newton(problem, graph, values, state)
+    values, state, linear, iterations, tree = _gauss_newton(problem, graph, values, state)
     chi2 = 2.0 * graph.error(values) + sum(x.chi2 for x in linear)
     rows = 15 * (problem.n - 1) + sum(x.b.size for x in linear) + (problem.aids.rows() if problem.aids is not None else 0)
     t_cov = time.perf_counter()
-    cov, cov_timings = _covariances(problem, graph, linear, values, state) if params.covariances else ((None,) * 9 + ({},), {})
+    cov, cov_timings = _covariances(problem, tree, values, state) if params.covariances else ((None,) * 9 + ({},), {})
     t_end = time.perf_counter()
     timings = {
         "preintegration_s": preintegration_s,
@@ -1465,11 +1478,13 @@ def _linearized(graph: gtsam.NonlinearFactorGraph, linear: list[_Linear], values
 
 
 def _solve(graph, values, linear: list[_Linear], ordering):
-    """One Gauss-Newton step: gtsam's linearized IMU factors plus the linear factors, by multifrontal QR."""
+    """One Gauss-Newton step: gtsam's linearized IMU factors plus the linear factors, by
+    multifrontal QR. Returns the step, the ordering (COLAMD when None) and the Bayes tree."""
     gfg = _linearized(graph, linear, values)
     if ordering is None:
         ordering = gtsam.Ordering.ColamdGaussianFactorGraph(gfg)
-    return gfg.optimize(ordering, gtsam.EliminateQR), ordering
+    tree = gfg.eliminateMultifrontal(ordering, gtsam.EliminateQR)
+    return tree.optimize(), ordering, tree
 
 
 def _cost(problem, graph, values, state) -> tuple[float, list]:
@@ -1481,30 +1496,36 @@ def _cost(problem, graph, values, state) -> tuple[float, list]:
 def _gauss_newton(problem: _Problem, graph, values, state):
     """Gauss-Newton with step halving; raise :class:`EstimationError` when it does not converge.
 
-    Converged when the largest position [m] and velocity [m/s] step is below ``tolerance_m``.
-    Returns the solution (values, state, linear factors) and the iterations.
+    Converged when the largest position [m] and velocity [m/s] step is below ``tolerance_m``, or
+    a full step's Mahalanobis length below ``tolerance_sigma``.
+    Returns the solution (values, state, linear factors), the iterations and the Bayes tree of
+    the last step.
     """
     p = problem.p
     cost, linear = _cost(problem, graph, values, state)
     ordering = None
     keys = np.stack([problem.kX, problem.kV], axis=1).ravel().tolist()  # X_0, V_0, X_1, ...: 9 rows per node
     for it in range(1, p.max_iterations + 1):
-        delta, ordering = _solve(graph, values, linear, ordering)
+        delta, ordering, tree = _solve(graph, values, linear, ordering)
         step = float(np.abs(delta.vector(keys).reshape(-1, 9)[:, 3:]).max())  # position and velocity
+        zero = gtsam.VectorValues(delta)
+        zero.setZero()
+        length = math.sqrt(2.0 * tree.error(zero))  # sqrt(dx^T H dx): the tree's R dx = d at zero leaves |d|^2 / 2
         scale = 1.0
         for _ in range(8):
             trial = values.retract(delta if scale == 1.0 else _scaled(delta, scale))
             trial_state = problem.state(trial)
             trial_cost, trial_linear = _cost(problem, graph, trial, trial_state)
-            if trial_cost <= cost * (1.0 + 1e-9) or step * scale < p.tolerance_m:
+            if trial_cost <= cost * (1.0 + 1e-9) or step * scale < p.tolerance_m or length * scale < p.tolerance_sigma:
                 break
             scale *= 0.5
         else:
             raise EstimationError(f"smoother: expected the cost to decrease, got {trial_cost:.6g} >= {cost:.6g} after 8 step halvings at iteration {it}")
         values, state, cost, linear = trial, trial_state, trial_cost, trial_linear
-        if step * scale < p.tolerance_m:
-            return values, state, linear, it
-    raise EstimationError(f"smoother: expected convergence (step < {p.tolerance_m:g} m) within {p.max_iterations} iterations, got a last step of {step * scale:.4g} m")
+        if step * scale < p.tolerance_m or (scale == 1.0 and length < p.tolerance_sigma):
+            return values, state, linear, it, tree
+    raise EstimationError(f"smoother: expected convergence (step < {p.tolerance_m:g} m or < {p.tolerance_sigma:g} sigma) within {p.max_iterations} iterations, "
+                          f"got a last step of {step * scale:.4g} m ({length * scale:.3g} sigma)")  # fmt: skip
 
 
 def _scaled(delta: gtsam.VectorValues, scale: float) -> gtsam.VectorValues:
@@ -1513,53 +1534,93 @@ def _scaled(delta: gtsam.VectorValues, scale: float) -> gtsam.VectorValues:
     return out
 
 
-class IsamMarginals:
-    """Marginal covariances of the converged graph from ISAM2 with QR factorization.
+class TreeMarginals:
+    """Marginal covariances of every variable, and of chosen pairs, from one Bayes tree.
 
-    The graph and the linear factors are given to ISAM2 at the solution; each query walks its
-    Bayes tree (``marginalCovariance``, ``jointMarginalCovariance``). A one-pass recursion over
-    the cliques from the root was tried and dropped: on the ground-vehicle drive its position
-    sigmas left a dense inverse of the same linearized system by 4 % after 300 nodes and grew
-    without bound after 357.
+    A clique of a multifrontal QR elimination holds the conditional ``R x_F + S x_S = d`` of
+    its frontal variables ``F`` given its separator ``S`` (unit noise). The joint marginal of
+    ``(F, S)`` has the square-root information ``T = [[R, S], [0, L]]``, ``L`` that of the
+    separator's marginal. The separator is a part of the parent clique's variables (running
+    intersection), so ``L`` follows from the parent's ``T`` by QR with the parent's other
+    variables first (their elimination); a root has no separator. The covariances of a clique
+    are ``T^-1 T^-T``. One pass from the roots, each clique once: linear in the record's
+    length. Only square-root factors pass from clique to clique, by orthogonal
+    transformations: a covariance handed down instead (``P_FS = -R^-1 S P_SS``) carries its
+    rounding, of the order of its largest entry (the position's), into the small attitude and
+    bias blocks below it, and on the ground-vehicle drive it left a dense inverse after a few
+    hundred nodes. Two variables of one factor meet in the clique of the one eliminated first,
+    so their cross-covariance is read there.
 
     Parameters
     ----------
-    graph : gtsam.NonlinearFactorGraph
-    linear : list of _Linear
-        The linear factors, added as ``LinearContainerFactor`` s.
-    values : gtsam.Values
-        The solution.
+    tree : gtsam.GaussianBayesTree
+        From ``EliminateQR``.
+    dims : dict
+        Dimension of every variable (key -> int).
+    pairs : iterable of (key, key)
+        Pairs whose cross-covariance is kept; each two variables of a common factor.
     """
 
-    def __init__(self, graph, linear, values):
-        prm = gtsam.ISAM2Params()
-        prm.setFactorization("QR")
-        self._isam = gtsam.ISAM2(prm)
-        gfg = gtsam.GaussianFactorGraph()
-        for x in linear:
-            x.add_to(gfg)
-        full = gtsam.NonlinearFactorGraph(graph)
-        for i in range(gfg.size()):
-            full.add(gtsam.LinearContainerFactor(gfg.at(i), values))
-        self._isam.update(full, values)
+    def __init__(self, tree: gtsam.GaussianBayesTree, dims: dict, pairs=()):
+        partners: dict[int, set] = {}
+        for a, b in pairs:
+            partners.setdefault(int(a), set()).add(int(b))
+            partners.setdefault(int(b), set()).add(int(a))
+        self._marginal: dict[int, np.ndarray] = {}
+        self._cross: dict[tuple, np.ndarray] = {}
+        upper: dict[int, np.ndarray] = {}  # 0/1 masks of the upper triangle by size
+        stack = [(root, None, None) for root in tree.roots()]  # (clique, parent's T, offsets of the parent's variables in it)
+        while stack:
+            clique, T_parent, at_parent = stack.pop()
+            c = clique.conditional()
+            keys = c.keys()
+            R = c.R()
+            nf = R.shape[1]
+            start = [0, *accumulate(dims[k] for k in keys)]
+            n_frontal = start.index(nf)
+            m = start[-1]
+            T = np.zeros((m, m))
+            T[:nf, :nf] = R
+            if m > nf:
+                T[:nf, nf:] = c.S()
+                sep = [j for k in keys[n_frontal:] for j in range(at_parent[k], at_parent[k] + dims[k])]
+                first = min(sep)  # the parent's variables before it are not in the separator: its T is cut there
+                in_sep = set(sep)
+                cols = [j for j in range(first, T_parent.shape[1]) if j not in in_sep] + sep
+                ns = m - nf
+                if ns not in upper:
+                    upper[ns] = np.triu(np.ones((ns, ns)))
+                T[nf:, nf:] = dgeqrf(T_parent[first:, cols])[0][-ns:, -ns:] * upper[ns]
+            T_inv, info = dtrtri(T)
+            if info != 0:
+                raise EstimationError(f"smoother covariances: expected a regular clique, got a zero pivot at column {info} of the clique of key {gtsam.DefaultKeyFormatter(keys[0])}")
+            at = dict(zip(keys, start))
+            wanted = [b for k in keys[:n_frontal] for b in partners.get(k, ()) if b in at]
+            P_F = T_inv[:nf] @ (T_inv if wanted else T_inv[:nf]).T  # frontal rows against the frontal (or all) variables
+            for k, j0, j1 in zip(keys[:n_frontal], start, start[1:]):
+                self._marginal[k] = P_F[j0:j1, j0:j1].copy()
+                for b in partners.get(k, ()) if wanted else ():
+                    if b in at:
+                        self._cross[(k, b)] = P_F[j0:j1, at[b] : at[b] + dims[b]].copy()
+            stack.extend((clique[i], T, at) for i in range(clique.nrChildren()))
 
     def marginalCovariance(self, key: int) -> np.ndarray:  # noqa: N802 (gtsam's name: the aids query either)
         """Marginal covariance of one variable (in its tangent space)."""
-        return self._isam.marginalCovariance(int(key))
+        return self._marginal[int(key)]
 
     def cross(self, a: int, b: int) -> np.ndarray:
-        """Cross-covariance ``E[dx_a dx_b^T]`` of two variables."""
-        return self._isam.jointMarginalCovariance([int(a), int(b)]).at(int(a), int(b))
+        """Cross-covariance ``E[dx_a dx_b^T]`` of a pair given at construction."""
+        a, b = int(a), int(b)
+        return self._cross[(a, b)] if (a, b) in self._cross else self._cross[(b, a)].T
 
 
-def _covariances(problem: _Problem, graph, linear, values, state):
-    """Per-node covariances on the converged graph (:class:`IsamMarginals`); in gradiometer
-    mode also the joint of each interval's first pose and its gravitation (gravity products).
-    Returns the covariances and the timings ``covariance_elimination_s`` (ISAM2 at the
-    solution), ``covariance_marginals_s``, ``covariance_products_s``."""
-    t0 = time.perf_counter()
-    marg = IsamMarginals(graph, linear, values)
+def _covariances(problem: _Problem, tree, values, state):
+    """Per-node covariances from the Bayes tree of the last Gauss-Newton step (:class:`TreeMarginals`);
+    in gradiometer mode also the joint of each interval's first pose and its gravitation
+    (gravity products). Returns the covariances and the timings ``covariance_marginals_s``,
+    ``covariance_products_s``."""
     t1 = time.perf_counter()
+    marg = TreeMarginals(tree, values.dims(), zip(problem.kX[:-1], problem.kG) if problem.gradiometer else ())
     n = problem.n
     P_x = np.array([marg.marginalCovariance(k) for k in problem.kX])
     P_v = np.array([marg.marginalCovariance(k) for k in problem.kV])
@@ -1595,7 +1656,7 @@ def _covariances(problem: _Problem, graph, linear, values, state):
         sig_calib = np.array(problem.p.gradiometer_calibration_sigma)
         sig_calib[problem.calib_errors] = diag(marg.marginalCovariance(_K(0))[None])[0]
     aid_sigmas = problem.aids.marginals(marg) if problem.aids is not None else {}
-    timings = {"covariance_elimination_s": t1 - t0, "covariance_marginals_s": t2 - t1, "covariance_products_s": time.perf_counter() - t2}
+    timings = {"covariance_marginals_s": t2 - t1, "covariance_products_s": time.perf_counter() - t2}
     return (P_r, diag(P_r), diag(P_v), diag(P_psi), None if P_g is None else diag(P_g), P_g, P_a, sig_bias, sig_calib, aid_sigmas), timings
 
 

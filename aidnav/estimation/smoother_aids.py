@@ -284,7 +284,7 @@ class NodeAids:
         return [meas, prior]
 
     def marginals(self, isam) -> dict:
-        """Sigmas of the aids' own variables from the converged ISAM2 (``odometer_scale``, ``nhc_mounting`` [rad])."""
+        """Sigmas of the aids' own variables from the converged graph (``odometer_scale``, ``nhc_mounting`` [rad])."""
         out = {"odometer_scale": float(np.sqrt(isam.marginalCovariance(_O(0))[0, 0]))} if self.has_scale else {}
         if self.has_mounting:
             out["nhc_mounting"] = np.sqrt(np.diag(isam.marginalCovariance(_M(0)))).tolist()
