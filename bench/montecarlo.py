@@ -11,15 +11,18 @@ with ``W`` single-threaded ``dask worker`` processes on 127.0.0.1 (the path a mu
 cluster takes). Prints one JSON object::
 
     {"scenario", "runs", "duration_s", "cpu_count", "load_before", "load_after",
-     "workers": {"1": {"startup_s", "runs_s", "total_s", "cpu_s", "cpu_share", "runs_failed", "worker_peak_mb"}, "2": {...},
-                 "external-2": {...}},
+     "workers": {"1": {"startup_s", "runs_s", "total_s", "cpu_s", "cpu_share", "runs_failed", "worker_peak_mb",
+                       "worker_peak_growth_mb", "worker_memory"}, "2": {...}, "external-2": {...}},
      "speedup_runs": runs_s(1) / runs_s(2), "speedup_total": total_s(1) / total_s(2),
      "same_statistics": bool}
 
 ``runs_s`` is the wall time from submitting the runs to the last result, ``startup_s`` that
 of starting the cluster, ``cpu_s`` the CPU time the runs took in their workers and
 ``cpu_share = cpu_s / (workers * runs_s)`` the fraction of its cores the study got (1 on an
-idle machine); ``load_*`` are the 1, 5 and 15 min load averages (``os.getloadavg``), since
+idle machine); ``worker_memory`` gives per worker process its runs and its peak and resident
+memory after its first and its last run [MB] (in the order of the run index), and
+``worker_peak_growth_mb`` the largest growth of a worker's peak from its first run to its last
+(about zero when a run's memory is bounded and a worker keeps nothing from run to run); ``load_*`` are the 1, 5 and 15 min load averages (``os.getloadavg``), since
 other work on the machine takes cores away from the workers. ``same_statistics``
 checks that the worker count did not change a single aggregated number.
 """
@@ -74,6 +77,20 @@ def external_cluster(workers: int, folder: Path):
                 p.wait()
 
 
+def worker_memory(table: list[dict]) -> dict:
+    """Per worker: runs, peak and resident memory after its first and last run [MB]; the largest growth of a peak."""
+    rows: dict[str, list] = {}
+    for row in sorted(table, key=lambda r: r["run"]):
+        rows.setdefault(row["worker"], []).append(row)
+    memory = {
+        w: {"runs": len(r), "peak_first_mb": r[0]["worker_peak_mb"], "peak_last_mb": r[-1]["worker_peak_mb"],
+            "rss_first_mb": r[0]["worker_rss_mb"], "rss_last_mb": r[-1]["worker_rss_mb"]}
+        for w, r in rows.items()
+    }  # fmt: skip
+    growth = max(m["peak_last_mb"] - m["peak_first_mb"] for m in memory.values())
+    return {"worker_peak_growth_mb": growth, "worker_memory": memory}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--scenario", default=str(Path(__file__).resolve().parents[1] / "scenarios" / "cruise-fixes.toml"))
@@ -101,6 +118,7 @@ def main() -> None:
                 "cpu_share": cpu / (w * report["cluster"]["runs_s"]),
                 "runs_failed": report["runs_failed"],
                 "worker_peak_mb": max(row["worker_peak_mb"] for row in report["table"]),
+                **worker_memory(report["table"]),
             }
             stats[name] = (report["statistics"], report["consistency"])
 

@@ -31,7 +31,7 @@ DASK = Path(sys.executable).with_name("dask")
 
 def _navigation_part(report: dict) -> dict:
     """What must not depend on the worker count: everything but timings, folders and cluster."""
-    table = [{k: v for k, v in row.items() if k not in ("dir", "wall_s", "cpu_s", "worker_peak_mb")} for row in report["table"]]
+    table = [{k: v for k, v in row.items() if k not in ("dir", "wall_s", "cpu_s", "worker", "worker_peak_mb", "worker_rss_mb")} for row in report["table"]]
     for row in table:
         row["figures"] = {est: {m: v for m, v in figs.items() if m != "wall_s"} for est, figs in row["figures"].items()}
     return {k: report[k] for k in ("base_seed", "runs_ok", "runs_failed", "statistics", "consistency")} | {"table": table}

@@ -38,9 +38,11 @@ of the run average, fraction of epochs inside it) and the NIS of all measurement
 runs pooled (``sum NIS / sum dim``; for a consistent filter the innovations are white, so
 ``sum NIS ~ chi2(sum dim)`` and its band is exact), when the runs record them;
 ``timing.run``: wall and CPU time of whole runs in their worker [s];
-``table``: one row per run (``run, seed, status, error, dir, wall_s, cpu_s, worker_peak_mb`` and
-its figures; ``worker_peak_mb`` is the peak resident memory of the worker process so far, which
-stays flat over a long study when a run's memory is bounded);
+``table``: one row per run (``run, seed, status, error, dir, wall_s, cpu_s, worker,
+worker_peak_mb, worker_rss_mb`` and its figures; ``worker`` names the worker process
+(``host:pid``), ``worker_peak_mb`` is its peak resident memory so far and ``worker_rss_mb`` its
+resident memory after the run: both stay flat over a long study when a run's memory is
+bounded and nothing is kept from run to run);
 ``failures``: the failed runs with their error (their bundle holds ``FAILED.json``);
 ``cluster``: scheduler (``"local"`` or its address), worker count, ``startup_s`` (cluster
 start and connection) and ``runs_s`` (submission to the last result) wall times [s].
@@ -51,12 +53,14 @@ from __future__ import annotations
 import os
 import resource
 import secrets
+import socket
 import sys
 import time
 from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+import psutil
 
 from aidnav.analysis.consistency import chi2_band, monte_carlo_consistency
 from aidnav.errors import ConfigError, DataError, field_error
@@ -171,7 +175,9 @@ def run_one(cfg, run_dir: str, run: int, seed: int) -> dict:
         result.update(status="failed", error=f"{type(exc).__name__}: {exc}")
     result["run_wall_s"] = time.perf_counter() - wall0
     result["run_cpu_s"] = time.process_time() - cpu0
+    result["worker"] = f"{socket.gethostname()}:{os.getpid()}"
     result["worker_peak_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    result["worker_rss_mb"] = psutil.Process().memory_info().rss / 2**20
     return result
 
 
@@ -234,7 +240,8 @@ def aggregate(results: Sequence[dict]) -> dict:
         timing["run"] = {m: _stats(np.array([r[f"run_{m}"] for r in timed])) for m in ("wall_s", "cpu_s")}
     table = [
         {"run": r["run"], "seed": r["seed"], "status": r["status"], "error": r["error"], "dir": r["dir"],
-         "wall_s": r.get("run_wall_s"), "cpu_s": r.get("run_cpu_s"), "worker_peak_mb": r.get("worker_peak_mb"), "figures": r["figures"]}
+         "wall_s": r.get("run_wall_s"), "cpu_s": r.get("run_cpu_s"), "worker": r.get("worker"), "worker_peak_mb": r.get("worker_peak_mb"),
+         "worker_rss_mb": r.get("worker_rss_mb"), "figures": r["figures"]}
         for r in results
     ]  # fmt: skip
     failures = [{"run": r["run"], "seed": r["seed"], "error": r["error"], "dir": r["dir"]} for r in results if r["status"] != "ok"]
@@ -252,7 +259,9 @@ def aggregate(results: Sequence[dict]) -> dict:
 def _gather(futures: dict, desc: str) -> list[dict]:
     """Results of the run futures as they complete, with a progress bar ``desc`` on stderr.
 
-    ``futures`` maps each future to its ``(run, seed, dir)``. A task that raises instead of
+    ``futures`` maps each future to its ``(run, seed, dir)``; each is taken out of it and
+    released once its result is here (held, each finished task and its result would stay on
+    its worker until the study ends). A task that raises instead of
     returning (its worker died, the result could not be sent back) becomes a failed run.
     """
     from dask.distributed import as_completed
@@ -262,11 +271,12 @@ def _gather(futures: dict, desc: str) -> list[dict]:
     failed = 0
     with tqdm(total=len(futures), desc=desc, unit="run", file=sys.stderr, dynamic_ncols=True, disable=not sys.stderr.isatty()) as bar:
         for fut in as_completed(list(futures)):
+            run, seed, run_dir = futures.pop(fut)
             try:
                 res = fut.result()
             except Exception as exc:
-                run, seed, run_dir = futures[fut]
                 res = {"run": run, "seed": seed, "dir": run_dir, "status": "failed", "error": f"{type(exc).__name__}: {exc}", "figures": {}, "consistency": {}}
+            fut.release()
             results.append(res)
             failed += res["status"] != "ok"
             bar.set_postfix(failed=failed, refresh=False)
