@@ -11,8 +11,9 @@ arrays saved at ``output.decimate_hz``. Flown straight on, the aircraft heads so
 reaches the South Pole after about 18 h: a day needs ``--set trajectory.path=geodesic`` (a
 rhumb-line path is refused within 0.1 deg of a pole). A thread in the process samples its resident memory
 (``/proc/self/statm``) every 0.5 s. Prints one JSON object, per duration: ``wall_s``,
-``peak_mb`` (``ru_maxrss``), ``rss_mb_at`` (the resident memory at 10 %, 20 %, ... 100 % of
-the run's wall time: flat for a streaming run), ``report`` (whether ``report.html`` was
+``peak_mb`` (``ru_maxrss``), ``rss_mb_at`` (the peak of the resident memory by 10 %, 20 %, ... 100 % of
+the run's wall time), ``rss_mb_now`` (the resident memory sampled last before each of those
+instants: flat while a streaming filter runs), ``report`` (whether ``report.html`` was
 written), ``arrays_mb`` (the size of the bundle's arrays) and ``status``; and
 ``load_before``/``load_after`` (``os.getloadavg``). The bundles are written to ``--out DIR``
 (``DIR/<hours>h``, kept) or to a temporary folder removed afterwards.
@@ -46,8 +47,10 @@ threading.Thread(target=sample, daemon=True).start()
 t0 = time.perf_counter()
 code = main(sys.argv[1:])
 wall = time.perf_counter() - t0
-at = [max([m for t, m in samples if t - t0 <= f * wall] or [0.0]) for f in [i / 10 for i in range(1, 11)]]
-print("LONG", json.dumps({"code": code, "wall_s": wall, "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, "rss_mb_at": at}))
+fractions = [i / 10 for i in range(1, 11)]
+at = [max([m for t, m in samples if t - t0 <= f * wall] or [0.0]) for f in fractions]
+now = [([m for t, m in samples if t - t0 <= f * wall] or [0.0])[-1] for f in fractions]
+print("LONG", json.dumps({"code": code, "wall_s": wall, "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, "rss_mb_at": at, "rss_mb_now": now}))
 """
 
 
