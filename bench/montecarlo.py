@@ -43,6 +43,10 @@ from aidnav.studies.montecarlo import montecarlo_study
 from aidnav.io.scenario import load_scenario
 
 
+WORKER_ENV = {**os.environ, "DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED": "False"}
+"""The workers' environment: dask's statistical profiler off (as on aidnav's local cluster)."""
+
+
 @contextlib.contextmanager
 def external_cluster(workers: int, folder: Path):
     """A ``dask scheduler`` and ``workers`` ``dask worker`` processes on 127.0.0.1; yields the address."""
@@ -62,7 +66,7 @@ def external_cluster(workers: int, folder: Path):
         address = json.loads(sched_file.read_text())["address"]
         for _ in range(workers):
             procs.append(subprocess.Popen([str(dask), "worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--nworkers", "1", "--no-dashboard"],
-                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))  # fmt: skip
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=WORKER_ENV))  # fmt: skip
         with Client(address) as client:
             client.wait_for_workers(workers, timeout=120)
         yield address

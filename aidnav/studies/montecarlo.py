@@ -315,6 +315,7 @@ def run_on_cluster(
     ConfigError
         The scheduler does not answer, or has no worker, within :data:`CONNECT_TIMEOUT_S`.
     """
+    import dask
     from dask.distributed import Client, LocalCluster
 
     study = secrets.token_hex(4)  # task keys unique to this study on a shared scheduler
@@ -322,8 +323,10 @@ def run_on_cluster(
     if scheduler is None:
         n_workers = workers or os.cpu_count() or 1
         # the scheduler always serves HTTP; without an address it takes 8787 and warns when that
-        # is taken: a free port on the loopback interface instead
-        cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0")
+        # is taken: a free port on the loopback interface instead. The workers' statistical
+        # profiler is off: its history of sampled call stacks grows with the study's wall time
+        with dask.config.set({"distributed.worker.profile.enabled": False}):
+            cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0")
         client = Client(cluster)
         where = {"scheduler": "local", "workers": n_workers}
     else:
