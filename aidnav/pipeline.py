@@ -18,9 +18,11 @@ import numpy as np
 
 from aidnav import frames
 from aidnav.analysis.consistency import nees
-from aidnav.analysis.metrics import ErrorMoments, NavErrors, error_summary, nav_errors, track_errors
+from aidnav.analysis.metrics import error_summary
+from aidnav.analysis.scoring import FilterScore, decimate, score_filter, scored_nodes, sigma_ned, sigma_summary, trajectory_arrays
 from aidnav.errors import ConfigError, field_error
 from aidnav.gravity import FieldSum, NormalField, PointMasses, Prisms, disturbance
+from aidnav.gravity.anomalies import correlated_weights
 from aidnav.ins import make_gravity_source, mechanize
 from aidnav.io.export import write_sensor_csvs, write_sensor_hdf5
 from aidnav.io.recorded import initial_covariance, load_recorded
@@ -173,8 +175,7 @@ def build_profile_from_config(traj_cfg):
 def drawn_gravity(gravity_cfg, seed: int):
     """The ``[gravity]`` section with this seed's anomaly strengths (``[gravity.draw]``).
 
-    The weights ``w = V sqrt(Lambda) z`` (``C = V Lambda V^T``, ``C_ij = exp(-d_ij / L)``,
-    ``d_ij`` the distance between the anomalies' centres, ``z`` standard normal from the
+    The weights of :func:`aidnav.gravity.anomalies.correlated_weights` (drawn from the
     ``field`` stream) multiply each anomaly's mass or density; every mass of a
     ``point_mass_grid`` is an anomaly of its own (the drawn section lists them as point masses).
     Without a ``draw`` table the section is returned as it is.
@@ -185,9 +186,7 @@ def drawn_gravity(gravity_cfg, seed: int):
     anomalies = point_masses_of_grids(gravity_cfg.anomalies)
     depth_m = np.array([a.depth_m if a.kind == "point_mass" else 0.5 * (a.depth_top_m + a.depth_bottom_m) for a in anomalies])
     r_e = frames.geodetic_to_ecef(np.array([a.lat_deg for a in anomalies]) * DEG, np.array([a.lon_deg for a in anomalies]) * DEG, -depth_m)
-    d_m = np.linalg.norm(r_e[:, None, :] - r_e[None, :, :], axis=-1)
-    lam, V = np.linalg.eigh(np.exp(-d_m / draw.correlation_length_m))
-    w = V @ (np.sqrt(np.clip(lam, 0.0, None)) * rngs(seed)["field"].standard_normal(len(anomalies)))
+    w = correlated_weights(r_e, draw.correlation_length_m, rngs(seed)["field"])
     key = {"point_mass": "mass_kg", "prism": "density_kg_m3"}
     drawn = [a.model_copy(update={key[a.kind]: float(wi * getattr(a, key[a.kind]))}) for a, wi in zip(anomalies, w)]
     return gravity_cfg.model_copy(update={"anomalies": drawn})
@@ -355,7 +354,7 @@ def simulate_sensors(cfg, truth: Truth) -> SensorData:
         )
     if s.baro.enabled:
         t_b, motion_b = _sampled(truth, s.clock, s.baro.rate_hz, duration, rng["clock"])
-        baro, errors["baro"] = corrupt_baro(BaroSamples(t_b, ideal_baro(motion_b).h_m), s.baro, rng["baro"])
+        baro, errors["baro"] = corrupt_baro(BaroSamples(t_b, ideal_baro(motion_b).h_m), s.baro.spec, rng["baro"])
     velocity = None
     if s.fixes.enabled:
         span_s = (float(imu.t_s[0]), float(imu.t_s[-1]))
@@ -388,18 +387,6 @@ def gravity_source(est_cfg, truth: Truth, data: SensorData):
     return make_gravity_source(est_cfg.gravity, field=truth.field, samples=data.gradiometer, gamma0_e=gamma0_e, rule=est_cfg.gradient_rule)
 
 
-def decimation_step(rate_hz: float, t_s: np.ndarray) -> int:
-    """The sample step that keeps about ``rate_hz`` samples per second of the times ``t_s`` (their median interval)."""
-    return max(1, int(round(1.0 / (rate_hz * np.median(np.diff(t_s)))))) if len(t_s) > 1 else 1
-
-
-def decimate(n: int, rate_hz: float, t_s: np.ndarray) -> np.ndarray:
-    """Indices of about ``rate_hz`` samples per second, always including the last one."""
-    step = decimation_step(rate_hz, t_s) if n > 1 else 1
-    idx = np.arange(0, n, step)
-    return idx if idx[-1] == n - 1 else np.append(idx, n - 1)
-
-
 def perturbed_initial(ref: Motion, P_nav: np.ndarray, z: np.ndarray) -> Trajectory:
     """The truth at the first IMU instant with a navigation error drawn from ``P_nav``.
 
@@ -413,78 +400,6 @@ def perturbed_initial(ref: Motion, P_nav: np.ndarray, z: np.ndarray) -> Trajecto
     return Trajectory(ref.t_s[:1], ref.r_e[:1] + d[0:3], ref.v_e[:1] + d[3:6], C[None])
 
 
-MAX_REPORTED_REJECTIONS = 100
-"""Rejected measurements listed one by one in ``summary.json`` (all are in the arrays)."""
-
-
-@dataclass(frozen=True)
-class Scored:
-    """Errors of an estimate at its nodes against what the run is scored against.
-
-    Attributes
-    ----------
-    sel : (m,) int
-        The nodes the reference covers (all of them against the truth).
-    err : NavErrors
-        Errors at those nodes; against a reference track ``psi_n_rad`` is None (it has no attitude).
-    e_nav : (m, d) ndarray
-        ECEF error vector for the NEES: ``(dr, dv, psi)`` against the truth (d = 9), ``dr``
-        against a reference track (d = 3: a GNSS track's velocities are smoothed and lag).
-    """
-
-    sel: np.ndarray
-    err: NavErrors
-    e_nav: np.ndarray
-
-
-def score(data: SensorData, est: Trajectory, k: np.ndarray, wander_start=None) -> Scored | None:
-    """Errors of the estimate ``est`` at the IMU samples ``k`` (None without truth or reference),
-    the wander frame going on from ``wander_start`` (a previous part's ``wander_end``).
-
-    Against a reference track the estimated point is carried to the reference point,
-    ``r_hat + C_hat_eb l_b`` (the track's lever arm ``l_b``).
-    """
-    if not data.recorded:
-        ref_n = data.truth_at_imu.take(k)
-        err = nav_errors(est, ref_n, wander_start)
-        psi_e = -frames.dcm_to_rotvec(est.C_eb @ np.swapaxes(ref_n.C_eb, 1, 2))
-        return Scored(np.arange(len(k)), err, np.hstack([est.r_e - ref_n.r_e, est.v_e - ref_n.v_e, psi_e]))
-    ref = data.reference
-    if ref is None:
-        return None
-    j = np.clip(np.searchsorted(ref.k, k), 0, len(ref.k) - 1)
-    sel = np.flatnonzero(ref.k[j] == k)
-    j = j[sel]
-    r_point_e = est.r_e[sel] + est.C_eb[sel] @ ref.lever_arm_b_m
-    err = track_errors(ref.t_s[j], r_point_e, est.v_e[sel], ref.r_e[j], ref.v_e[j], wander_start)
-    return Scored(sel, err, r_point_e - ref.r_e[j])
-
-
-def _trajectory_arrays(est: Trajectory, err, idx: np.ndarray) -> dict[str, np.ndarray]:
-    """The saved arrays every estimator shares: the estimate and (with ``err``) its errors at the indices ``idx``."""
-    out = dict(t_s=est.t_s[idx], r_e=est.r_e[idx], v_e=est.v_e[idx], C_eb=est.C_eb[idx])
-    if err is not None:
-        out.update(dr_n_m=err.dr_n_m[idx], dv_n_mps=err.dv_n_mps[idx], dh_m=err.dh_m[idx])
-        out.update(dr_w_m=err.dr_w_m[idx], dv_w_mps=err.dv_w_mps[idx], wander_rad=err.wander_rad[idx])  # pole-safe frame
-        if err.psi_n_rad is not None:
-            out.update(psi_n_rad=err.psi_n_rad[idx], psi_w_rad=err.psi_w_rad[idx])
-    return out
-
-
-def _sigma_summary(sigma_r_n_m: np.ndarray) -> dict[str, float]:
-    """Summary figures of the position sigmas [m]: the largest horizontal and vertical ones."""
-    return {
-        "sigma_hpos_max_m": float(np.hypot(sigma_r_n_m[:, 0], sigma_r_n_m[:, 1]).max()),
-        "sigma_h_max_m": float(sigma_r_n_m[:, 2].max()),
-    }
-
-
-def _scored_nodes(data: SensorData, est: Trajectory, k: np.ndarray, wander_start=None) -> tuple[Scored | None, np.ndarray]:
-    """:func:`score` and the nodes kept in the arrays: those the reference covers (all without one)."""
-    sc = score(data, est, k, wander_start)
-    return sc, (sc.sel if sc is not None else np.arange(len(est)))
-
-
 def run_ins_estimator(est_cfg, cfg, truth: Truth, data: SensorData) -> tuple[dict, dict]:
     """Free inertial navigation from the known initial state (the truth's, or the alignment's);
     returns (arrays, summary figures)."""
@@ -492,11 +407,11 @@ def run_ins_estimator(est_cfg, cfg, truth: Truth, data: SensorData) -> tuple[dic
     t0 = time.perf_counter()
     est = mechanize(data.imu, initial, gravity_source(est_cfg, truth, data))
     wall = time.perf_counter() - t0
-    sc, keep = _scored_nodes(data, est, np.arange(len(est)))
+    sc, keep = scored_nodes(data, est, np.arange(len(est)))
     est = est.take(keep)
     idx = decimate(len(est), cfg.output.decimate_hz, est.t_s)
     err = sc.err if sc is not None else None
-    return _trajectory_arrays(est, err, idx), {**(error_summary(err) if err is not None else {}), "wall_s": wall}
+    return trajectory_arrays(est, err, idx), {**(error_summary(err) if err is not None else {}), "wall_s": wall}
 
 
 def build_gradient_map(est_cfg, truth: Truth | None, data: SensorData, seed: int):
@@ -581,105 +496,6 @@ class FilterRun:
     result: object
     initial: Trajectory
     settings: object
-
-
-def _sigma_ned(C_en: np.ndarray, P_e: np.ndarray) -> np.ndarray:
-    """Square roots of the NED diagonal of ECEF covariances ``P_e`` (N, 3, 3) at ``C_en`` (N, 3, 3)."""
-    P_n = np.swapaxes(C_en, 1, 2) @ P_e @ C_en
-    return np.sqrt(np.maximum(np.einsum("nii->ni", P_n), 0.0))
-
-
-class FilterScore:
-    """Arrays and summary figures of a filter or RTS result (:class:`aidnav.estimation.ekf.EkfResult`),
-    built part by part as the filter hands its nodes on (the whole result is one part).
-
-    Sigmas and the NIS of every measurement; errors and the NEES (:func:`score`: of the nine
-    navigation states against the truth, of the position against a reference track)
-    when the run has either. The arrays keep the nodes at ``output.decimate_hz``
-    (:func:`decimate` over the whole run, its step set by the first part's node times); the
-    summary figures are over every node. Without ``innovation_arrays`` the innovations stay
-    out of the arrays (an RTS result: they are its filter's, saved with the filter).
-    """
-
-    def __init__(self, cfg, data: SensorData, innovation_arrays: bool = True):
-        self.cfg, self.data, self.innovation_arrays = cfg, data, innovation_arrays
-        self.step = None
-        self.seen = 0  # scored nodes so far
-        self.rows: list[dict] = []  # the kept rows of each part
-        self.last: dict | None = None  # the last scored node (always kept)
-        self.errors: ErrorMoments | None = None
-        self.nees_sum, self.sigma_max = 0.0, {"hpos": -np.inf, "h": -np.inf}
-        self.innovations, self.labels, self.aids, self.nees_dof = [], (), (), 0
-        self.wander = None  # where the wander frame goes on from (the last part's end)
-
-    def add(self, res) -> FilterScore:
-        """Score one part (consecutive nodes and their measurements)."""
-        self.innovations.append(res.innovations)
-        self.labels, self.aids = res.labels, res.aids
-        sc, keep = _scored_nodes(self.data, res.trajectory, res.k, self.wander)
-        if not len(keep):
-            return self
-        if sc is not None:
-            self.wander = sc.err.wander_end
-        est, P_nav = res.trajectory.take(keep), res.P_nav[keep]
-        C_en = frames.C_en_at(est.r_e)
-        sig_r, sig_v, sig_psi = (_sigma_ned(C_en, P_nav[:, b, b]) for b in (slice(0, 3), slice(3, 6), slice(6, 9)))
-        if self.step is None:
-            self.step = decimation_step(self.cfg.output.decimate_hz, est.t_s)
-        rows = dict(
-            **_trajectory_arrays(est, sc.err if sc is not None else None, slice(None)),
-            sigma_r_n_m=sig_r, sigma_h_m=sig_r[:, 2], sigma_v_n_mps=sig_v, sigma_psi_n_rad=sig_psi,
-            x_hat=res.estimate[keep], sigma_x=res.sigma[keep],
-        )  # fmt: skip
-        sigma_max = _sigma_summary(sig_r)
-        self.sigma_max = {k: max(v, sigma_max[f"sigma_{k}_max_m"]) for k, v in self.sigma_max.items()}
-        if sc is not None:
-            d = sc.e_nav.shape[1]
-            rows["nees"] = nees(sc.e_nav, P_nav[:, :d, :d])
-            self.nees_dof, self.nees_sum = d, self.nees_sum + float(np.sum(rows["nees"]))
-            moments = ErrorMoments.of(sc.err)
-            self.errors = moments if self.errors is None else self.errors + moments
-        sel = np.flatnonzero((self.seen + np.arange(len(est))) % self.step == 0)
-        self.rows.append({name: a[sel] for name, a in rows.items()})
-        self.last = None if (self.seen + len(est) - 1) % self.step == 0 else {name: a[-1:] for name, a in rows.items()}
-        self.seen += len(est)
-        return self
-
-    def finish(self, wall_s: float) -> tuple[dict, dict]:
-        """The arrays and summary figures of the whole run."""
-        from aidnav.estimation.aids import AID_CODES
-        from aidnav.estimation.ekf import EkfResult
-
-        parts = self.rows + ([self.last] if self.last is not None else [])
-        arrays = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
-        inn = EkfResult.joined_innovations(self.innovations)
-        if self.innovation_arrays:
-            arrays.update(
-                innov_t_s=inn.t_s, innov_aid=inn.aid, innov_dim=inn.dim, innovation=inn.innovation,
-                innov_sigma=inn.sigma, nis=inn.nis, nis_threshold=inn.threshold, accepted=inn.accepted,
-            )  # fmt: skip
-        figures = {"wall_s": wall_s, "sigma_hpos_max_m": self.sigma_max["hpos"], "sigma_h_max_m": self.sigma_max["h"]}
-        if self.errors is not None:
-            figures.update(self.errors.summary(), nees_mean=self.nees_sum / self.seen, nees_dof=self.nees_dof)
-        names = {code: kind for kind, code in AID_CODES.items()}
-        rejected = np.flatnonzero(~inn.accepted)
-        figures |= {
-            "nis_mean": float(inn.nis.mean()) if len(inn.nis) else 0.0,
-            "measurements": {kind: int(np.sum(inn.aid == AID_CODES[kind])) for kind in self.aids},
-            "rejected": {kind: int(np.sum(~inn.accepted & (inn.aid == AID_CODES[kind]))) for kind in self.aids},
-            "reopened": {kind: int(np.sum(inn.reopened & (inn.aid == AID_CODES[kind]))) for kind in self.aids},
-            "rejected_list": [
-                {"t_s": float(inn.t_s[j]), "aid": names[int(inn.aid[j])], "nis": float(inn.nis[j]), "threshold": float(inn.threshold[j])}
-                for j in rejected[:MAX_REPORTED_REJECTIONS]
-            ],
-            "states": list(self.labels),
-        }
-        return arrays, figures
-
-
-def score_filter(res, cfg, data: SensorData, wall_s: float, innovation_arrays: bool = True) -> tuple[dict, dict]:
-    """Arrays and summary figures of a whole filter or RTS result (:class:`FilterScore` of one part)."""
-    return FilterScore(cfg, data, innovation_arrays).add(res).finish(wall_s)
 
 
 def run_ekf_estimator(
@@ -782,7 +598,7 @@ def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth):
     init = filtered.initial
     C_en = frames.C_en_at(init.r_e)
     P0 = filtered.settings.initial_covariance
-    sig_r, sig_v, sig_psi = (_sigma_ned(C_en, P0[None, b, b])[0] for b in (slice(0, 3), slice(3, 6), slice(6, 9)))
+    sig_r, sig_v, sig_psi = (sigma_ned(C_en, P0[None, b, b])[0] for b in (slice(0, 3), slice(3, 6), slice(6, 9)))
     floor = 1e-9  # a prior sigma of zero (a state known exactly) as a very stiff prior
     prior = StatePrior(
         float(init.t_s[0]), init.r_e[0], np.maximum(sig_r, floor), init.v_e[0], np.maximum(sig_v, floor),
@@ -810,9 +626,9 @@ def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth):
         gravity_sigma_mps2=est_cfg.gravity_sigma_mgal * MGAL,
         gravity_correlation_length_m=est_cfg.gravity_correlation_length_m if est_cfg.gravity == "normal" else None,
         gradient_noise_density=np.asarray(s.gradiometer.noise_E_per_sqrt_Hz) * EOTVOS if est_cfg.gravity == "gradiometer" else 0.0,
-        baro_noise_m=max(s.baro.noise_m, 1e-3),
-        baro_bias_sigma_m=max(s.baro.bias_sigma_m, abs(s.baro.bias_m), 1e-3),
-        baro_bias_tau_s=s.baro.bias_tau_s,
+        baro_noise_m=max(s.baro.spec.noise_m, 1e-3),
+        baro_bias_sigma_m=max(s.baro.spec.bias_prior_sigma_m, 1e-3),
+        baro_bias_tau_s=s.baro.spec.bias_tau_s,
         odometer_scale_sigma=DEFAULT_AID_BLOCKS["odometer_scale"],
         nhc_mounting_sigma=_block_sigma0(filtered.settings, "nhc_mounting"),
         max_iterations=est_cfg.max_iterations,
@@ -910,12 +726,12 @@ def run_smoother_estimator(est_cfg, cfg, truth: Truth, data: SensorData, filtere
         data.gradiometer if est_cfg.gravity == "gradiometer" else None, params, known, extra,
     )  # fmt: skip
     wall = time.perf_counter() - t0
-    sc, keep = _scored_nodes(data, res.trajectory, np.searchsorted(data.imu.t_s, res.trajectory.t_s - 1e-9))
+    sc, keep = scored_nodes(data, res.trajectory, np.searchsorted(data.imu.t_s, res.trajectory.t_s - 1e-9))
     est = res.trajectory.take(keep)
     idx = decimate(len(est), cfg.output.decimate_hz, est.t_s)
     sig_r = res.sigma_r_n_m[keep]
     arrays = dict(
-        **_trajectory_arrays(est, sc.err if sc is not None else None, idx),
+        **trajectory_arrays(est, sc.err if sc is not None else None, idx),
         sigma_r_n_m=sig_r[idx], sigma_h_m=sig_r[idx, 2], sigma_v_n_mps=res.sigma_v_n_mps[keep][idx],
         sigma_psi_n_rad=res.sigma_psi_n_rad[keep][idx],
         acc_bias_b_mps2=res.acc_bias_b[keep][idx], gyro_bias_b_radps=res.gyro_bias_b[keep][idx],
@@ -925,7 +741,7 @@ def run_smoother_estimator(est_cfg, cfg, truth: Truth, data: SensorData, filtere
                       sigma_gradiometer_bias_m_E=res.sigma_gradiometer_bias_m[keep][idx] / EOTVOS)  # fmt: skip
     figures = {
         "wall_s": wall,
-        **_sigma_summary(sig_r),
+        **sigma_summary(sig_r),
         "chi2_per_dof": float(res.chi2 / max(res.dof, 1)),
         "iterations": int(res.iterations),
         "timings_s": dict(res.timings_s),

@@ -24,7 +24,7 @@ def flat_baro(n, rate_hz=1.0, h_m=1000.0):
 def test_baro_bias_and_noise_statistics():
     sigma_b, tau, sigma_w, n = 2.0, 60.0, 0.1, 200_000
     cfg = BaroConfig(enabled=True, bias_sigma_m=sigma_b, bias_tau_s=tau, noise_m=sigma_w)
-    meas, err = corrupt_baro(flat_baro(n), cfg, np.random.default_rng(21))
+    meas, err = corrupt_baro(flat_baro(n), cfg.spec, np.random.default_rng(21))
     np.testing.assert_allclose(meas.h_m - 1000.0, err.bias_m + err.white_m, rtol=0, atol=1e-12)
     # AR(1), phi = exp(-1/60): sample variance to about 2.4 % (1 sigma)
     assert abs(np.mean(err.bias_m**2) / sigma_b**2 - 1.0) < 0.10
@@ -40,28 +40,28 @@ def test_baro_preset_initial_bias_is_stationary():
     table = resolve_presets({"baro": {"preset": "baro", "enabled": True}}, [PRESET_DIR])["baro"]
     cfg = BaroConfig.from_table(table, "baro")
     assert (cfg.bias_sigma_m, cfg.bias_tau_s, cfg.noise_m) == (2.0, 3600.0, 0.1)
-    first = [corrupt_baro(flat_baro(2), cfg, np.random.default_rng(s))[1].bias_m[0] for s in range(2000)]
+    first = [corrupt_baro(flat_baro(2), cfg.spec, np.random.default_rng(s))[1].bias_m[0] for s in range(2000)]
     assert abs(np.std(first) / 2.0 - 1.0) < 0.07  # 1.6 % (1 sigma)
 
 
 def test_baro_scale_factor_and_constant_bias():
     cfg = BaroConfig(enabled=True, scale_factor_ppm=100.0, bias_m=-1.5)
-    meas, err = corrupt_baro(flat_baro(5, h_m=3000.0), cfg, np.random.default_rng(0))
+    meas, err = corrupt_baro(flat_baro(5, h_m=3000.0), cfg.spec, np.random.default_rng(0))
     np.testing.assert_allclose(meas.h_m, 3000.0 * (1 + 1e-4) - 1.5, rtol=0, atol=1e-9)
     np.testing.assert_allclose(err.scale_m, 0.3, atol=1e-12)
 
 
 def test_baro_same_seed_same_numbers():
     cfg = BaroConfig(enabled=True, bias_sigma_m=2.0, noise_m=0.1)
-    a = corrupt_baro(flat_baro(100), cfg, np.random.default_rng(3))[0].h_m
-    b = corrupt_baro(flat_baro(100), cfg, np.random.default_rng(3))[0].h_m
+    a = corrupt_baro(flat_baro(100), cfg.spec, np.random.default_rng(3))[0].h_m
+    b = corrupt_baro(flat_baro(100), cfg.spec, np.random.default_rng(3))[0].h_m
     np.testing.assert_array_equal(a, b)
-    assert not np.array_equal(a, corrupt_baro(flat_baro(100), cfg, np.random.default_rng(4))[0].h_m)
+    assert not np.array_equal(a, corrupt_baro(flat_baro(100), cfg.spec, np.random.default_rng(4))[0].h_m)
 
 
 def test_baro_rate_must_match_samples():
     with pytest.raises(DataError, match="sample interval"):
-        corrupt_baro(flat_baro(10, rate_hz=10.0), BaroConfig(rate_hz=1.0), np.random.default_rng(0))
+        corrupt_baro(flat_baro(10, rate_hz=10.0), BaroConfig(rate_hz=1.0).spec, np.random.default_rng(0))
 
 
 # ICAO standard atmosphere (Doc 7488), geopotential height [m] -> pressure [Pa], temperature [K]

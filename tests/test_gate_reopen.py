@@ -26,7 +26,8 @@ from aidnav.estimation.ekf import run_ekf, settings_from_config
 from aidnav.estimation.kalman import ChiSquareGate, gate_inflation, update
 from aidnav.estimation.rts import rts_smooth
 from aidnav.io.scenario import load_scenario
-from aidnav.pipeline import build_truth, gravity_source, initial_state, score_filter, simulate_sensors
+from aidnav.analysis.scoring import score_filter
+from aidnav.pipeline import build_truth, gravity_source, initial_state, simulate_sensors
 from aidnav.records import PositionFixes, Trajectory
 
 SCENARIO = "scenarios/cruise-fixes.toml"

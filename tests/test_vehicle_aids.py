@@ -230,7 +230,8 @@ def vehicle_nees(seeds, duration_s: float, speed_mps: float, aids: str, *extra, 
     noise, its creep at rest the ZUPT's. With ``rts`` also ``nees_rts``: the nine states' NEES of
     the RTS pass over the filter, one per seed."""
     from aidnav.io.scenario import load_scenario
-    from aidnav.pipeline import build_truth, rngs, run_ekf_estimator, run_rts_estimator, score, simulate_sensors
+    from aidnav.analysis.scoring import score
+    from aidnav.pipeline import build_truth, rngs, run_ekf_estimator, run_rts_estimator, simulate_sensors
 
     out, figures, blocks = [], {}, {"nees_pos_att": [], "nees_vel": [], "nees_vel_lateral": [], "nees_rts": []}
     for seed in seeds:

@@ -7,4 +7,7 @@ metrics
     ``summary.json`` figures.
 consistency
     NEES/NIS and their chi-square bands, single runs and Monte Carlo.
+scoring
+    An estimate scored against the truth or a reference track: errors, NEES, sigmas, and the
+    decimated arrays and summary figures of a bundle.
 """

@@ -318,11 +318,10 @@ def default_block(name: str, gravity: str, sensors, *, calibrated: bool = False)
     if name in ("acc_misalignment", "gyro_misalignment"):
         return _block(name, triad.nonorthogonality_rad)  # the shared mounting part: mounting_cross_covariance
     if name == "baro_bias":
-        return _block(name, abs(float(sensors.baro.bias_m)))
+        return _block(name, abs(sensors.baro.spec.bias_m))
     if name == "baro_bias_instability":
-        b = sensors.baro
-        sigma = float(b.bias_sigma_m)
-        return _block(name, sigma, process="gauss_markov", sigma=sigma, tau_s=b.bias_tau_s)
+        b = sensors.baro.spec
+        return _block(name, b.bias_sigma_m, process="gauss_markov", sigma=b.bias_sigma_m, tau_s=b.bias_tau_s)
     if name == "gravity":
         if gravity == "normal":
             s = DEFAULT_NORMAL_GRAVITY_SIGMA
@@ -418,7 +417,7 @@ def settings_from_config(est_cfg, sensors, *, baro: bool = True) -> EkfSettings:
         covariance_step_s=est_cfg.covariance_step_s,
         gate=ChiSquareGate(probability=est_cfg.gate_probability),
         gate_reopen_after=est_cfg.gate_reopen_after,
-        baro_sigma_m=float(sensors.baro.noise_m),
+        baro_sigma_m=sensors.baro.spec.noise_m,
         **map_settings,
     )
 

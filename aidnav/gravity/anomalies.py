@@ -248,3 +248,30 @@ class Prisms(PackedSourceField):
 
     def __repr__(self) -> str:
         return f"Prisms(k={self.density_kg_m3.size})"
+
+
+def correlated_weights(r_e, correlation_length_m: float, rng: np.random.Generator) -> np.ndarray:
+    """Random strengths of anomalies whose correlation decays with distance (a random crust).
+
+    ``w = V sqrt(Lambda) z`` with ``C = V Lambda V^T``, ``C_ij = exp(-d_ij / L)``, ``d_ij`` the
+    distance between the anomalies' centres and ``z`` standard normal: ``w`` is a zero-mean
+    normal vector of covariance ``C`` (negative eigenvalues of rounding clipped to 0).
+
+    Parameters
+    ----------
+    r_e : (k, 3) array_like
+        The anomalies' centres, ECEF [m].
+    correlation_length_m : float
+        ``L`` [m].
+    rng : numpy.random.Generator
+        Draws ``z`` (k,).
+
+    Returns
+    -------
+    (k,) ndarray
+        The weights [-] that multiply each anomaly's mass or density.
+    """
+    r_e = np.asarray(r_e, dtype=float)
+    d_m = np.linalg.norm(r_e[:, None, :] - r_e[None, :, :], axis=-1)
+    lam, V = np.linalg.eigh(np.exp(-d_m / correlation_length_m))
+    return V @ (np.sqrt(np.clip(lam, 0.0, None)) * rng.standard_normal(len(r_e)))

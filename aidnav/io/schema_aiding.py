@@ -23,6 +23,7 @@ from pydantic import Field, ValidationError, field_validator, model_validator
 
 from aidnav.errors import ConfigError
 from aidnav.io.base import StrictModel
+from aidnav.sensors.baro import BaroSpec
 
 MAX_ANGLE_ARCSEC = 3600.0
 """Largest accepted small angle (1 degree): the error models are small-angle models."""
@@ -177,6 +178,11 @@ class BaroConfig(_SensorSection):
     bias_tau_s: float = Field(3600.0, gt=0.0, allow_inf_nan=False)
     noise_m: float = Field(0.0, ge=0.0, allow_inf_nan=False)
     scale_factor_ppm: float = Field(0.0, allow_inf_nan=False)
+
+    @property
+    def spec(self) -> BaroSpec:
+        """The section in SI (:meth:`aidnav.sensors.baro.BaroSpec.from_config`)."""
+        return BaroSpec.from_config(self)
 
 
 class FixesConfig(_SensorSection):

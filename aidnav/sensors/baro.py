@@ -21,6 +21,7 @@ below 11 km). Used only at the boundary, for users with pressure logs.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -50,6 +51,40 @@ _EXPONENT = units.G0 * ISA_M_KG_PER_MOL / (ISA_R_J_PER_MOL_K * ISA_LAPSE_K_PER_M
 """``g0 M / (R L)`` = 5.255877 [-]."""
 
 
+@dataclass(frozen=True)
+class BaroSpec:
+    """The barometer's error model in SI, built once from its ``[sensors.baro]`` section (``BaroConfig.spec``).
+
+    Attributes
+    ----------
+    rate_hz : sample rate [Hz]
+    bias_m : constant bias ``b_0`` [m] (a filter takes its magnitude as the sigma of a constant)
+    bias_sigma_m : sigma of the Gauss-Markov bias ``b`` [m]
+    bias_tau_s : its correlation time [s]
+    noise_m : white noise ``w`` per sample [m]
+    scale_factor : scale-factor error ``s`` [-]
+    """
+
+    rate_hz: float
+    bias_m: float
+    bias_sigma_m: float
+    bias_tau_s: float
+    noise_m: float
+    scale_factor: float
+
+    @classmethod
+    def from_config(cls, config: BaroConfig) -> BaroSpec:
+        """The SI spec of a ``[sensors.baro]`` section; read it as ``config.spec``."""
+        c = config
+        return cls(float(c.rate_hz), float(c.bias_m), float(c.bias_sigma_m), float(c.bias_tau_s), float(c.noise_m), c.scale_factor_ppm * units.PPM)
+
+    @property
+    def bias_prior_sigma_m(self) -> float:
+        """Sigma of the whole bias ``b_0 + b`` as one Gauss-Markov state [m]: ``hypot(b_0, sigma)``
+        (an estimator that does not split the constant from the Gauss-Markov part)."""
+        return math.hypot(self.bias_sigma_m, self.bias_m)
+
+
 @dataclass(frozen=True, eq=False)
 class BaroErrors(FrozenArrays):
     """Realised barometer errors of one run.
@@ -68,15 +103,15 @@ class BaroErrors(FrozenArrays):
     scale_m: np.ndarray
 
 
-def corrupt_baro(ideal: BaroSamples, params: BaroConfig, rng: np.random.Generator) -> tuple[BaroSamples, BaroErrors]:
+def corrupt_baro(ideal: BaroSamples, params: BaroSpec, rng: np.random.Generator) -> tuple[BaroSamples, BaroErrors]:
     """Measured barometric heights from the true ones (module notes give the model).
 
     Parameters
     ----------
     ideal : BaroSamples
         True heights at the sample instants [m].
-    params : BaroConfig
-        Error model; the processes use the interval ``1 / rate_hz``, which must match the
+    params : BaroSpec
+        Error model (``BaroConfig.spec``); the processes use the interval ``1 / rate_hz``, which must match the
         median interval of ``ideal`` within 1 %.
     rng : numpy.random.Generator
         The stage's generator; draws are white noise (n,) then Gauss-Markov (n,).
@@ -90,7 +125,7 @@ def corrupt_baro(ideal: BaroSamples, params: BaroConfig, rng: np.random.Generato
     dt_s = sample_interval_s(ideal.t_s, params.rate_hz, "BaroSamples")
     white = white_noise(rng, n, params.noise_m * np.sqrt(dt_s), dt_s, shape=())
     bias = params.bias_m + gauss_markov(rng, n, params.bias_sigma_m, params.bias_tau_s, dt_s, shape=())
-    scale = params.scale_factor_ppm * units.PPM * ideal.h_m
+    scale = params.scale_factor * ideal.h_m
     samples = BaroSamples(t_s=ideal.t_s, h_m=ideal.h_m + scale + bias + white)
     return samples, BaroErrors(ideal.t_s, bias, white, scale)
 

@@ -68,7 +68,7 @@ from aidnav.io.scenario import vary
 from aidnav.pipeline import build_truth, rngs, simulate_sensors
 from aidnav.progress import progress
 from aidnav.records import BaroSamples
-from aidnav.sensors.baro import corrupt_baro
+from aidnav.sensors.baro import BaroSpec, corrupt_baro
 from aidnav.sensors.ideal import ideal_baro, ideal_imu
 
 OMEGA_V2_PER_S2 = 2.0 * units.G0 / MEAN_RADIUS_M
@@ -354,12 +354,12 @@ def manoeuvre_bias_variance(f_up_mps2: np.ndarray, sigma_gain: float) -> np.ndar
     return sigma_gain**2 * np.abs(np.diff(f)) * (f.max() - f.min())
 
 
-def baro_error(cfg, truth, level: str | None) -> tuple[np.ndarray, np.ndarray, object]:
-    """Baro errors (time [s], total error [m], BaroConfig) of the scenario with a baro preset
+def baro_error(cfg, truth, level: str | None) -> tuple[np.ndarray, np.ndarray, BaroSpec]:
+    """Baro errors (time [s], total error [m], BaroSpec) of the scenario with a baro preset
     (None: the scenario's own baro section), drawn from the scenario's baro stream."""
     if level is not None:
         cfg = vary(cfg, f"sensors.baro.preset={level}", "sensors.baro.enabled=true")
-    b = cfg.sensors.baro
+    b = cfg.sensors.baro.spec
     n = int(math.floor(cfg.scenario.duration_s * b.rate_hz)) + 1
     t = np.arange(n) / b.rate_hz
     ideal = ideal_baro(truth.profile.motion(t))
@@ -457,10 +457,10 @@ def vertical_study(
     levels: list[str | None] = [None] + [lv for lv in dict.fromkeys(baro_levels) if lv != own]
     cases, series = [], {}
     for level in progress(levels, "vertical", unit="baro level"):
-        t_b, e_b, bcfg = baro_error(cfg, truth, level)
+        t_b, e_b, baro = baro_error(cfg, truth, level)
         # the loops see the reading at the end of each step, the filter its update value
         e_step = np.interp(t_grid[1:], t_b, e_b)
-        noise_step = bcfg.noise_m
+        noise_step = baro.noise_m
         for g in sources:
             da = da_accel + dg[g]
             res = {
@@ -474,8 +474,8 @@ def vertical_study(
                 sigma_accel_bias_mps2=max(sigma_ba, 1e-9),
                 q_accel_bias_m2ps5=q_ba,
                 q_v_m2ps3=q_acc + _gravity_tuning(dg[g], dt_s),
-                sigma_baro_bias_m=max(math.hypot(bcfg.bias_sigma_m, bcfg.bias_m), 1e-6),
-                tau_baro_bias_s=bcfg.bias_tau_s,
+                sigma_baro_bias_m=max(baro.bias_prior_sigma_m, 1e-6),
+                tau_baro_bias_s=baro.bias_tau_s,
                 sigma_baro_noise_m=max(noise_step, 1e-6),
             )
             err_k, sig_k = kalman_vertical(tuning, dt_s, res["unaided"], e_step, dq_ba)
