@@ -144,9 +144,8 @@ from aidnav.errors import DataError, field_error
 from aidnav.estimation.states import GRADIENT_COMPONENTS, GRADIOMETER_BLOCKS, MISALIGNMENT_PAIRS, StateLayout, per_component
 from aidnav.frames import skew
 from aidnav.gravity.gradiometer_floats import common_calibration_sensitivity
+from aidnav.ins.gravity_source import GRAVITY_KINDS, GravityKind
 
-GravitySource = Literal["truth", "normal", "gradiometer"]
-_SOURCES = ("truth", "normal", "gradiometer")
 Mounting = Literal["stabilised", "body"]
 _MOUNTINGS = ("stabilised", "body")
 
@@ -187,7 +186,7 @@ class ErrorModelParams:
         [rad/sqrt(s)], body axes (:func:`sampled_rate_noise_density`).
     """
 
-    gravity: GravitySource = "normal"
+    gravity: GravityKind = "normal"
     acc_noise_density: np.ndarray = 0.0
     gyro_noise_density: np.ndarray = 0.0
     gradiometer_noise_density: np.ndarray = 0.0
@@ -195,8 +194,8 @@ class ErrorModelParams:
     gyro_sampling_noise_density: np.ndarray = 0.0
 
     def __post_init__(self):
-        if self.gravity not in _SOURCES:
-            raise field_error("ErrorModelParams.gravity", f"one of {list(_SOURCES)}", self.gravity)
+        if self.gravity not in GRAVITY_KINDS:
+            raise field_error("ErrorModelParams.gravity", f"one of {list(GRAVITY_KINDS)}", self.gravity)
         if self.gradiometer_mounting not in _MOUNTINGS:
             raise field_error("ErrorModelParams.gradiometer_mounting", f"one of {list(_MOUNTINGS)}", self.gradiometer_mounting)
         for name in ("acc_noise_density", "gyro_noise_density", "gyro_sampling_noise_density"):

@@ -10,6 +10,7 @@ INS position) and ``GradiometerGravity`` (gradients integrated along the INS pat
 from aidnav.ins.gravity_source import (
     FieldGravity,
     GradiometerGravity,
+    GravityKind,
     GravitySource,
     make_gravity_source,
 )
@@ -24,6 +25,7 @@ from aidnav.ins.mechanization import (
 __all__ = [
     "FieldGravity",
     "GradiometerGravity",
+    "GravityKind",
     "GravitySource",
     "Propagation",
     "Strapdown",

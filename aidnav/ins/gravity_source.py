@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple, get_args
 
 import numpy as np
 
@@ -188,11 +188,19 @@ class GradiometerGravity:
         return np.array(self.gamma0_e), Gamma
 
 
+GravityKind = Literal["truth", "normal", "gradiometer"]
+"""Where an estimator takes gravity from: the true field (an oracle, for reference runs), the
+WGS84 normal field, or the integration of measured gradients along the estimated path (the
+``gravity`` key of an estimator, :func:`make_gravity_source`)."""
+GRAVITY_KINDS: tuple[str, ...] = get_args(GravityKind)
+"""The values of :data:`GravityKind`."""
+
 GravitySource = FieldGravity | GradiometerGravity
+"""What the mechanization takes gravity from (:func:`make_gravity_source` builds one of a :data:`GravityKind`)."""
 
 
 def make_gravity_source(
-    kind: str,
+    kind: GravityKind,
     *,
     field: Any = None,
     samples: GradiometerSamples | None = None,

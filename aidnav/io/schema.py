@@ -21,6 +21,7 @@ from pydantic import ConfigDict, Field, PrivateAttr, field_validator, model_vali
 
 from aidnav.earth import radii_of_curvature
 from aidnav.errors import ConfigError, field_error
+from aidnav.ins.gravity_source import GravityKind
 from aidnav.io.base import StrictModel
 from aidnav.io.schema_aids import GnssVelocityAidConfig, NhcConfig, OdometerAidConfig, StandstillConfig, ZaruConfig, ZuptConfig
 from aidnav.io.schema_data import DataConfig
@@ -558,15 +559,10 @@ class GravityConfig(_Section):
 # --------------------------------------------------------------------------- [estimators]
 
 
-GravitySource = Literal["truth", "normal", "gradiometer"]
-"""Where an estimator takes gravity from: the true field (an oracle, for reference runs), the
-WGS84 normal field, or the integration of measured gradients along the estimated path."""
-
-
 class _EstimatorBase(_Section):
     """Keys common to every estimator."""
 
-    gravity: GravitySource
+    gravity: GravityKind
 
 
 class InsEstimator(_EstimatorBase):
