@@ -24,8 +24,9 @@ from aidnav.errors import ConfigError, field_error
 from aidnav.gravity import FieldSum, NormalField, PointMasses, Prisms, disturbance
 from aidnav.gravity.anomalies import correlated_weights
 from aidnav.ins import make_gravity_source, mechanize
+from aidnav.ins.alignment import Alignment, coarse_alignment, given_attitude
 from aidnav.io.export import write_sensor_csvs, write_sensor_hdf5
-from aidnav.io.recorded import initial_covariance, load_recorded
+from aidnav.io.recorded import RecordedData, RecordedFiles, initial_covariance, read_recorded, recorded_data
 from aidnav.io.results import ResultsBundle
 from aidnav.io.schema import PointMassAnomaly
 from aidnav.io.scenario import scenario_to_dict
@@ -758,9 +759,58 @@ def run_smoother_estimator(est_cfg, cfg, truth: Truth, data: SensorData, filtere
     return arrays, figures
 
 
+def align_recorded(cfg, files: RecordedFiles) -> Alignment | None:
+    """The alignment of recorded data (``[data.initial]``, ``[data.alignment]``): the given
+    attitude, or the static window, levelling and GNSS-course heading of
+    :func:`aidnav.ins.alignment.coarse_alignment` with the IMU's turn-on bias sigmas; None
+    with ``source = "reference"``."""
+    data = cfg.data
+    if data.initial.source == "reference":
+        return None
+    if data.initial.source == "attitude":
+        return given_attitude(
+            files.imu, files.fixes, files.velocity, np.asarray(data.initial.rpy_deg) * DEG, np.asarray(data.initial.sigma_att_deg) * DEG,
+            lever_arm_b_m=data.fixes.lever_arm_b_m,
+        )  # fmt: skip
+    a, p = data.alignment, cfg.sensors.imu.spec
+    return coarse_alignment(
+        files.imu,
+        files.fixes,
+        files.velocity,
+        lever_arm_b_m=data.fixes.lever_arm_b_m,
+        accel_bias_sigma_mps2=float(np.max(np.asarray(p.accel.bias)[:2])),
+        gyro_bias_sigma_radps=float(np.max(np.asarray(p.gyro.bias))),
+        max_static_speed_mps=a.max_static_speed_mps,
+        min_static_s=a.min_static_s,
+        min_course_speed_mps=a.min_course_speed_mps,
+        course_fixes=a.course_fixes,
+        sideslip_sigma_rad=a.sideslip_deg * DEG,
+    )
+
+
+def load_recorded(cfg, base_dir=".") -> RecordedData:
+    """Read, align and cut the records of a scenario with a ``[data]`` section.
+
+    :func:`aidnav.io.recorded.read_recorded`, :func:`align_recorded`, then
+    :func:`aidnav.io.recorded.recorded_data`; ``base_dir`` is the folder relative file names
+    are taken from (not needed for a loaded scenario: its paths are absolute).
+
+    Raises
+    ------
+    ConfigError
+        No ``[data]`` section, a missing file (naming the key and the path), or a sensor
+        rate that does not match the recording.
+    DataError
+        A file the readers reject (file, line and column named), no static window, too few
+        moving epochs for the heading.
+    """
+    files = read_recorded(cfg, base_dir)
+    return recorded_data(cfg, files, align_recorded(cfg, files), base_dir)
+
+
 def build_inputs(cfg) -> tuple[Truth | None, SensorData]:
     """Stages 1 and 2: the simulated world and its sensor data, or (no truth) the data of the
-    files a ``[data]`` section names (:func:`aidnav.io.recorded.load_recorded`)."""
+    files a ``[data]`` section names (:func:`load_recorded`)."""
     if cfg.data is not None:
         rec = load_recorded(cfg)
         return None, SensorData(

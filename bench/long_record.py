@@ -16,7 +16,7 @@ reads the log and runs the scenario's EKF. Prints one JSON object:
 ``read_traced_peak_mb``
     Peak of the memory traced by :mod:`tracemalloc` during that read.
 ``load_s``
-    :func:`aidnav.io.recorded.load_recorded` (read, clock checks, initial state).
+    :func:`aidnav.pipeline.load_recorded` (read, clock checks, initial state).
 ``run_s``
     :func:`aidnav.pipeline.run_scenario` end to end (read, EKF, results bundle; no report).
 ``peak_rss_mb``
@@ -41,7 +41,7 @@ from aidnav import earth, frames
 from aidnav.gravity import NormalField, gravity
 from aidnav.io.export import write_sensor_csv
 from aidnav.io.readers import ImuLogSpec, read_imu_log
-from aidnav.io.recorded import load_recorded
+from aidnav.pipeline import load_recorded
 from aidnav.io.scenario import load_scenario
 from aidnav.pipeline import run_scenario
 from aidnav.records import PositionFixes

@@ -189,7 +189,8 @@ def drive_ekf_attitude():
 
     from aidnav.estimation.ekf import run_ekf, settings_from_config
     from aidnav.ins import make_gravity_source
-    from aidnav.io.recorded import initial_covariance, load_recorded
+    from aidnav.io.recorded import initial_covariance
+    from aidnav.pipeline import load_recorded
     from aidnav.io.scenario import load_scenario
 
     cfg = load_scenario(DRIVE_SCENARIO, ["scenario.duration_s=80"])
@@ -212,7 +213,7 @@ def test_a_record_that_never_stops_aligns_in_motion(drive_ekf_attitude, start_s,
     """Cut before the car's next stop, the drive has no static window: the alignment in motion
     (GNSS velocity increments against the integrated specific force, forward axis along the
     velocity) agrees with the EKF's attitude there within its sigmas."""
-    from aidnav.io.recorded import load_recorded
+    from aidnav.pipeline import load_recorded
     from aidnav.io.scenario import load_scenario
 
     over = [f"data.imu.start_s={start_s}", "data.imu.end_s=140"] + ([f"data.alignment.min_course_speed_mps={speed}"] if speed else [])
@@ -235,7 +236,7 @@ def test_the_course_speed_threshold_follows_the_velocity_sigma():
 
 
 def test_a_given_attitude_starts_at_the_first_sample_inside_the_fixes():
-    from aidnav.io.recorded import load_recorded
+    from aidnav.pipeline import load_recorded
     from aidnav.io.scenario import load_scenario
 
     d = load_recorded(load_scenario(DRIVE_SCENARIO, ['data.initial.source="attitude"', "data.initial.rpy_deg=[1.0, -2.0, 30.0]"]))

@@ -108,7 +108,7 @@ def test_the_aided_real_drive_meets_its_gap_goals(tmp_path):
 
 def test_recorded_data_honours_the_configured_outages():
     """``sensors.fixes.outages_s`` removes the fixes of recorded data too, in seconds from the first IMU sample."""
-    from aidnav.io.recorded import load_recorded
+    from aidnav.pipeline import load_recorded
 
     full = load_recorded(load_scenario("scenarios/real-drive.toml"))
     cut = load_recorded(load_scenario("scenarios/real-drive.toml", ["sensors.fixes.outages_s=[[100.0, 130.0], [300.0, 315.0]]"]))

@@ -12,7 +12,8 @@ import pytest
 
 from aidnav import frames
 from aidnav.errors import ConfigError, DataError
-from aidnav.io.recorded import initial_covariance, interpolate_track, load_recorded, resolve_data_file, uniform_clock
+from aidnav.io.recorded import initial_covariance, interpolate_track, resolve_data_file, uniform_clock
+from aidnav.pipeline import load_recorded
 from aidnav.io.scenario import load_scenario, scenario_from_dict
 from aidnav.io.schema_data import resolve_data_paths
 from aidnav.records import PositionFixes

@@ -1,10 +1,11 @@
-"""Recorded scenarios: read the ``[data]`` files, fix the IMU time base, align.
+"""Recorded scenarios: read the ``[data]`` files, fix the IMU time base, cut at the alignment.
 
-:func:`load_recorded` turns the ``[data]`` section of a scenario
-(:mod:`aidnav.io.schema_data`) into a :class:`RecordedData`: the records the estimators
-take (IMU, fixes, baro, gradiometer), the reference track to score against, the fix lever
-arm and the initial navigation state with its covariance from
-:func:`aidnav.ins.alignment.coarse_alignment`.
+:func:`read_recorded` reads the files of the ``[data]`` section of a scenario
+(:mod:`aidnav.io.schema_data`); the pipeline aligns them (:func:`aidnav.pipeline.load_recorded`:
+:func:`aidnav.ins.alignment.coarse_alignment` or :func:`~aidnav.ins.alignment.given_attitude`)
+and :func:`recorded_data` turns them into a :class:`RecordedData`: the records the
+estimators take (IMU, fixes, baro, gradiometer), the reference track to score against, the
+fix lever arm and the initial navigation state with its covariance.
 
 Steps
 -----
@@ -41,7 +42,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from aidnav import frames, units
 from aidnav.errors import ConfigError, DataError, field_error
-from aidnav.ins.alignment import Alignment, coarse_alignment, given_attitude, gnss_velocity
+from aidnav.ins.alignment import Alignment, gnss_velocity
 from aidnav.io.export import read_fix_velocity, read_sensor_file
 from aidnav.io.readers import ImuLogSpec, read_fix_arrays, read_imu_arrays, read_imu_log, read_rtklib_pos, read_track_arrays
 from aidnav.io.receivers import read_nmea, read_ubx_nav_pvt
@@ -51,10 +52,12 @@ from aidnav.records import BaroSamples, GnssVelocity, GradiometerSamples, ImuSam
 
 __all__ = [
     "RecordedData",
+    "RecordedFiles",
     "ReferenceTrack",
     "initial_covariance",
     "interpolate_track",
-    "load_recorded",
+    "read_recorded",
+    "recorded_data",
     "resolve_data_file",
     "uniform_clock",
 ]
@@ -471,8 +474,34 @@ def _cut(imu: ImuSamples, k0: int, duration_s: float) -> ImuSamples:
 # ----------------------------------------------------------------------------- loader
 
 
-def load_recorded(cfg, base_dir=".") -> RecordedData:
-    """Read, time-align and initialise the records of a scenario with a ``[data]`` section.
+@dataclass(frozen=True, eq=False)
+class RecordedFiles:
+    """What the IMU and fix files of a ``[data]`` section hold, read and time-tagged (:func:`read_recorded`).
+
+    Attributes
+    ----------
+    imu : ImuSamples
+        The whole IMU record (``time_offset_s`` added, the clock made uniform if configured,
+        the ``start_s`` / ``end_s`` window kept).
+    fixes : PositionFixes or None
+        Every antenna position, sigmas scaled.
+    velocity : GnssVelocity or None
+        Antenna velocities of the fix source (the receiver's or differenced).
+    fix_lever_arm_b_m : (3,) ndarray
+        Antenna relative to the IMU, body axes [m].
+    notes : tuple of str
+        What the readers skipped.
+    """
+
+    imu: ImuSamples
+    fixes: PositionFixes | None
+    velocity: GnssVelocity | None
+    fix_lever_arm_b_m: np.ndarray
+    notes: tuple[str, ...]
+
+
+def read_recorded(cfg, base_dir=".") -> RecordedFiles:
+    """Read the IMU and fix files of a scenario with a ``[data]`` section (steps 1-3 of the module notes).
 
     Parameters
     ----------
@@ -483,18 +512,13 @@ def load_recorded(cfg, base_dir=".") -> RecordedData:
         needed when the loader has made them absolute with
         :func:`aidnav.io.schema_data.resolve_data_paths`).
 
-    Returns
-    -------
-    RecordedData
-
     Raises
     ------
     ConfigError
         No ``[data]`` section, a missing file (naming the key and the path), or a sensor
         rate that does not match the recording.
     DataError
-        A file the readers reject (file, line and column named), no static window, too few
-        moving epochs for the heading.
+        A file the readers reject (file, line and column named).
     """
     data = getattr(cfg, "data", None)
     if data is None:
@@ -507,57 +531,57 @@ def load_recorded(cfg, base_dir=".") -> RecordedData:
     if data.fixes is not None:
         fixes, velocity = _read_track("fixes", data.fixes, base_dir, data.fixes.velocity == "receiver")
     lever = np.asarray(data.fixes.lever_arm_b_m if data.fixes is not None else (0.0, 0.0, 0.0), dtype=float)
+    return RecordedFiles(imu, fixes, velocity, lever, notes)
+
+
+def recorded_data(cfg, files: RecordedFiles, alignment: Alignment | None, base_dir=".") -> RecordedData:
+    """The records the estimators take, from the alignment instant on (steps 4-5 of the module notes).
+
+    Parameters
+    ----------
+    cfg : aidnav.io.schema.ScenarioConfig
+    files : RecordedFiles
+        What :func:`read_recorded` read.
+    alignment : Alignment or None
+        The alignment of ``files`` (:func:`aidnav.ins.alignment.coarse_alignment` or
+        :func:`~aidnav.ins.alignment.given_attitude`); None with ``[data.initial] source =
+        "reference"``: the initial state is the reference's at the first IMU sample.
+    base_dir : str or Path
+        As for :func:`read_recorded`.
+
+    Raises
+    ------
+    ConfigError, DataError
+        A missing or rejected baro, gradiometer, odometer or reference file; a reference that
+        does not cover the first IMU sample.
+    """
+    data = cfg.data
+    imu, fixes = files.imu, files.fixes
     outages = cfg.sensors.fixes.outages_s
-    if data.initial.source == "reference":
+    optional = dict(
+        baro=_read_optional("baro", data.baro, base_dir), gradiometer=_read_optional("gradiometer", data.gradiometer, base_dir),
+        fix_lever_arm_b_m=files.fix_lever_arm_b_m, time_offset_s=float(data.imu.time_offset_s), velocity=files.velocity, notes=files.notes,
+        receiver_velocity=_receiver_velocity(data.fixes, base_dir), odometer=_read_optional("odometer", data.odometer, base_dir),
+    )  # fmt: skip
+    if alignment is None:
         imu = _cut(imu, 0, cfg.scenario.duration_s)
         track = _reference_track(data.reference, base_dir)
         return RecordedData(
-            imu=imu, fixes=_without_outages(fixes, outages, float(imu.t_s[0])), baro=_read_optional("baro", data.baro, base_dir), gradiometer=_read_optional("gradiometer", data.gradiometer, base_dir),
-            reference=_reference(data.reference, track, imu), fix_lever_arm_b_m=lever,
-            initial=_reference_state(track, imu), P_nav=None, alignment=None,
-            gyro_bias_removed_b_radps=np.zeros(3), time_offset_s=float(data.imu.time_offset_s), t0_s=float(imu.t_s[0]), velocity=velocity, notes=notes,
-            receiver_velocity=_receiver_velocity(data.fixes, base_dir), odometer=_read_optional("odometer", data.odometer, base_dir),
+            imu=imu, fixes=_without_outages(fixes, outages, float(imu.t_s[0])), reference=_reference(data.reference, track, imu),
+            initial=_reference_state(track, imu), P_nav=None, alignment=None, gyro_bias_removed_b_radps=np.zeros(3),
+            t0_s=float(imu.t_s[0]), **optional,
         )  # fmt: skip
-
-    a = data.alignment
-    p = cfg.sensors.imu.spec
-    if data.initial.source == "attitude":
-        alignment = given_attitude(
-            imu, fixes, velocity, np.asarray(data.initial.rpy_deg) * units.DEG, np.asarray(data.initial.sigma_att_deg) * units.DEG,
-            lever_arm_b_m=data.fixes.lever_arm_b_m,
-        )  # fmt: skip
-    else:
-        alignment = coarse_alignment(
-            imu,
-            fixes,
-            velocity,
-            lever_arm_b_m=data.fixes.lever_arm_b_m,
-            accel_bias_sigma_mps2=float(np.max(np.asarray(p.accel.bias)[:2])),
-            gyro_bias_sigma_radps=float(np.max(np.asarray(p.gyro.bias))),
-            max_static_speed_mps=a.max_static_speed_mps,
-            min_static_s=a.min_static_s,
-            min_course_speed_mps=a.min_course_speed_mps,
-            course_fixes=a.course_fixes,
-            sideslip_sigma_rad=a.sideslip_deg * units.DEG,
-        )
-    bias = alignment.gyro_static_mean_b_radps if a.remove_static_gyro_bias else np.zeros(3)
+    bias = alignment.gyro_static_mean_b_radps if data.alignment.remove_static_gyro_bias else np.zeros(3)
     imu = _cut(imu, int(np.searchsorted(imu.t_s, alignment.t_start_s)), cfg.scenario.duration_s)
     imu = ImuSamples(imu.t_s, imu.f_b, imu.omega_ib_b - bias)
     return RecordedData(
         imu=imu,
         fixes=_without_outages(fixes, outages, float(imu.t_s[0])),
-        baro=_read_optional("baro", data.baro, base_dir),
-        gradiometer=_read_optional("gradiometer", data.gradiometer, base_dir),
         reference=_reference(data.reference, _reference_track(data.reference, base_dir), imu) if data.reference else None,
-        fix_lever_arm_b_m=lever,
         initial=alignment.initial,
         P_nav=alignment.P_nav,
         alignment=alignment,
         gyro_bias_removed_b_radps=bias,
-        time_offset_s=float(data.imu.time_offset_s),
         t0_s=float(imu.t_s[0]),
-        velocity=velocity,
-        notes=notes,
-        receiver_velocity=_receiver_velocity(data.fixes, base_dir),
-        odometer=_read_optional("odometer", data.odometer, base_dir),
+        **optional,
     )

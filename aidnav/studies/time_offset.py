@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from aidnav.errors import ConfigError
 from aidnav.ins.alignment import estimate_time_offset
-from aidnav.io.recorded import load_recorded
+from aidnav.pipeline import load_recorded
 
 __all__ = ["time_offset_study"]
 
