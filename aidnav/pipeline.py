@@ -351,7 +351,7 @@ def simulate_sensors(cfg, truth: Truth) -> SensorData:
         if s.gradiometer.mounting == "body":  # the Laplace condition of a body-fixed unit uses the gyros
             omega_im_m = np.column_stack([np.interp(t_g, imu.t_s, imu.omega_ib_b[:, j]) for j in range(3)]) @ ideal_g.C_bm
         gradiometer, errors["gradiometer"] = corrupt_gradients(
-            GradiometerSamples(t_g, ideal_g.G_m, ideal_g.mounting, ideal_g.C_bm, ideal_g.C_im), s.gradiometer, rng["gradiometer"], omega_im_m
+            GradiometerSamples(t_g, ideal_g.G_m, ideal_g.mounting, ideal_g.C_bm, ideal_g.C_im), s.gradiometer.spec, rng["gradiometer"], omega_im_m
         )
     if s.baro.enabled:
         t_b, motion_b = _sampled(truth, s.clock, s.baro.rate_hz, duration, rng["clock"])
@@ -593,7 +593,6 @@ def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth):
     from aidnav.estimation.ekf import DEFAULT_AID_BLOCKS, default_block
     from aidnav.estimation.smoother import ImuNoise, SmootherParams, StatePrior
     from aidnav.gravity.gradiometer_floats import CALIBRATION_OBSERVABLE
-    from aidnav.sensors.gradiometer import calibration_errors
 
     s = cfg.sensors
     init = filtered.initial
@@ -609,7 +608,7 @@ def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth):
     bias = {}
     if est_cfg.gravity == "gradiometer":
         # a body-fixed unit's scale factors and angles act on the rotation terms: a variable of their own
-        calibration = np.abs(calibration_errors(s.gradiometer))
+        calibration = np.abs(s.gradiometer.spec.calibration)
         if s.gradiometer.mounting == "body" and (calibration * CALIBRATION_OBSERVABLE).any():
             bias = dict(gradiometer_calibration_sigma=calibration)
             zero = dict(scale_factor_ppm=0.0, theta_arcsec=0.0, psi_arcsec=0.0, xi_arcsec=0.0)
@@ -626,7 +625,7 @@ def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth):
         gravity_field=field,
         gravity_sigma_mps2=est_cfg.gravity_sigma_mgal * MGAL,
         gravity_correlation_length_m=est_cfg.gravity_correlation_length_m if est_cfg.gravity == "normal" else None,
-        gradient_noise_density=np.asarray(s.gradiometer.noise_E_per_sqrt_Hz) * EOTVOS if est_cfg.gravity == "gradiometer" else 0.0,
+        gradient_noise_density=s.gradiometer.spec.noise_density if est_cfg.gravity == "gradiometer" else 0.0,
         baro_noise_m=max(s.baro.spec.noise_m, 1e-3),
         baro_bias_sigma_m=max(s.baro.spec.bias_prior_sigma_m, 1e-3),
         baro_bias_tau_s=s.baro.spec.bias_tau_s,

@@ -16,7 +16,7 @@ from aidnav.io.schema_aiding import GradiometerConfig
 from aidnav.io.sensor_schema import PRESET_DIR, resolve_presets
 from aidnav.records import GradiometerSamples
 from aidnav.gravity.gradiometer_floats import CALIBRATION_NAMES, calibration_sensitivity, closure, float_outputs, tensor_from_float_outputs
-from aidnav.sensors.gradiometer import calibration_errors, corrupt_gradients, laplace_trace
+from aidnav.sensors.gradiometer import corrupt_gradients, laplace_trace
 
 VEC6 = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 """The report's ordering of the six gradients: xx, xy, xz, yy, yz, zz."""
@@ -89,7 +89,7 @@ def test_perfect_body_unit_returns_the_symmetric_part_of_the_sensed_tensor():
     W = skew(omega)
     G = Gamma - (skew(omega_dot) + W @ W)
     ideal = GradiometerSamples(t_s=np.arange(n) / 10.0, G_m=G, mounting="body")
-    meas, err = corrupt_gradients(ideal, config(mounting="body"), np.random.default_rng(0))
+    meas, err = corrupt_gradients(ideal, config(mounting="body").spec, np.random.default_rng(0))
     assert np.max(np.abs(meas.G_m - (Gamma - W @ W))) < 1e-15 * np.max(np.abs(G))
     np.testing.assert_allclose(err.trace_per_s2, 2.0 * np.sum(omega**2, axis=1), rtol=1e-12)
 
@@ -104,12 +104,12 @@ def airborne() -> GradiometerConfig:
 
 def test_rebuilt_tensor_obeys_the_laplace_condition_stabilised():
     ideal = stabilised(earth_like_tensors(200))
-    meas, _ = corrupt_gradients(ideal, airborne(), np.random.default_rng(5))
+    meas, _ = corrupt_gradients(ideal, airborne().spec, np.random.default_rng(5))
     assert np.max(np.abs(np.trace(meas.G_m, axis1=1, axis2=2))) < 1e-20  # 1e-11 E: rounding
     np.testing.assert_array_equal(meas.G_m, np.swapaxes(meas.G_m, 1, 2))
     rho = 1.225  # air at sea level: -4 pi G rho is about -1.03 E
     cfg = config(**{**airborne().model_dump(), "medium_density_kg_per_m3": rho})
-    meas, err = corrupt_gradients(ideal, cfg, np.random.default_rng(5))
+    meas, err = corrupt_gradients(ideal, cfg.spec, np.random.default_rng(5))
     np.testing.assert_allclose(np.trace(meas.G_m, axis1=1, axis2=2), -4 * np.pi * G_NEWTON * rho, rtol=1e-12)
     assert abs(err.trace_per_s2[0] / units.EOTVOS + 1.027) < 0.001
 
@@ -122,7 +122,7 @@ def test_body_unit_trace_from_the_supplied_rate():
     ideal = GradiometerSamples(t_s=np.arange(n) / 10.0, G_m=G, mounting="body")
     cfg = config(mounting="body")
     measured_rate = omega * (1.0 + 1e-6)  # a 1 ppm gyro scale error
-    meas, err = corrupt_gradients(ideal, cfg, np.random.default_rng(0), omega_im_m=measured_rate)
+    meas, err = corrupt_gradients(ideal, cfg.spec, np.random.default_rng(0), omega_im_m=measured_rate)
     dT = 2 * 0.1**2 * ((1 + 1e-6) ** 2 - 1)  # 4e-8 s^-2 of trace error, a third on each diagonal
     np.testing.assert_allclose(np.trace(meas.G_m - G, axis1=1, axis2=2), dT, rtol=1e-6)
     np.testing.assert_allclose(np.diagonal(meas.G_m - G, axis1=1, axis2=2), dT / 3, rtol=1e-6)
@@ -142,11 +142,11 @@ def test_calibration_sensitivity_is_the_simulated_error_to_first_order():
     ideal = GradiometerSamples(t_s=np.arange(n) / 10.0, G_m=G, mounting="body")
     calibration = {k: v for k, v in airborne().model_dump().items() if k in ("scale_factor_ppm", "theta_arcsec", "psi_arcsec", "xi_arcsec")}
     cfg = config(mounting="body", **calibration)
-    meas, _ = corrupt_gradients(ideal, cfg, np.random.default_rng(0))
+    meas, _ = corrupt_gradients(ideal, cfg.spec, np.random.default_rng(0))
     error = meas.G_m - G  # the trace comes from the ideal tensor: the error is trace-free
     S = calibration_sensitivity(G)
     assert S.shape == (n, len(CALIBRATION_NAMES), 3, 3)
-    predicted = np.einsum("npij,p->nij", S, calibration_errors(cfg))
+    predicted = np.einsum("npij,p->nij", S, cfg.spec.calibration)
     assert np.abs(error).max() > 10.0 * units.EOTVOS
     assert np.abs(predicted - error).max() < 1e-3 * np.abs(error).max()
     for p in (0, 6, 25, 34):  # one scale factor, theta, psi and xi: a one-parameter simulation
@@ -157,8 +157,8 @@ def test_calibration_sensitivity_is_the_simulated_error_to_first_order():
             theta_arcsec=tuple(map(tuple, c[6:24].reshape(3, 6) / units.ARCSEC)),
             psi_arcsec=tuple(map(tuple, c[24:33].reshape(3, 3) / units.ARCSEC)), xi_arcsec=tuple(c[33:] / units.ARCSEC),
         )  # fmt: skip
-        np.testing.assert_allclose(calibration_errors(one), c, rtol=1e-12, atol=1e-20)
-        d = corrupt_gradients(ideal, one, np.random.default_rng(0))[0].G_m - G
+        np.testing.assert_allclose(one.spec.calibration, c, rtol=1e-12, atol=1e-20)
+        d = corrupt_gradients(ideal, one.spec, np.random.default_rng(0))[0].G_m - G
         np.testing.assert_allclose(d, 1e-5 * S[:, p], rtol=0, atol=1e-4 * np.abs(1e-5 * S[:, p]).max())
 
 
@@ -267,7 +267,7 @@ def test_per_float_angles_act_on_their_float_only():
 def test_bias_on_one_output_maps_through_the_least_squares_rebuild():
     ideal = stabilised(earth_like_tensors(4))
     b = 3.0  # E on XY.z = G_yy - G_xx
-    meas, err = corrupt_gradients(ideal, config(bias_E=[0, b, 0, 0, 0, 0]), np.random.default_rng(0))
+    meas, err = corrupt_gradients(ideal, config(bias_E=[0, b, 0, 0, 0, 0]).spec, np.random.default_rng(0))
     dG = (meas.G_m - ideal.G_m) / units.EOTVOS
     np.testing.assert_allclose(np.diagonal(dG, axis1=1, axis2=2), np.tile([-b / 3, b / 3, 0.0], (4, 1)), atol=1e-6)
     np.testing.assert_allclose(err.closure_per_s2 / units.EOTVOS, b, rtol=1e-9)
@@ -281,7 +281,7 @@ def test_white_noise_psd_level():
     rate = 10.0
     n = 2**16
     ideal = stabilised(np.repeat(earth_like_tensors(1), n, axis=0), rate)
-    meas, err = corrupt_gradients(ideal, config(noise_E_per_sqrt_Hz=q, rate_hz=rate), np.random.default_rng(11))
+    meas, err = corrupt_gradients(ideal, config(noise_E_per_sqrt_Hz=q, rate_hz=rate).spec, np.random.default_rng(11))
     e = (meas.G_m - ideal.G_m) / units.EOTVOS
 
     def psd(x):
@@ -299,7 +299,7 @@ def test_gauss_markov_variance_and_correlation_time():
     sigma, tau, rate, n = 2.0, 50.0, 10.0, 200_000
     ideal = stabilised(np.repeat(earth_like_tensors(1), n, axis=0), rate)
     cfg = config(gm_sigma_E=sigma, gm_tau_s=tau, bias_E=0.7, rate_hz=rate)
-    _, err = corrupt_gradients(ideal, cfg, np.random.default_rng(12))
+    _, err = corrupt_gradients(ideal, cfg.spec, np.random.default_rng(12))
     x = err.bias_per_s2 / units.EOTVOS - 0.7
     # AR(1) with phi = exp(-dt/tau): std of the sample variance about 3 % over six channels
     assert abs(np.mean(x**2) / sigma**2 - 1.0) < 0.12
@@ -310,9 +310,9 @@ def test_gauss_markov_variance_and_correlation_time():
 
 def test_same_seed_same_numbers():
     ideal = stabilised(earth_like_tensors(300))
-    a, ea = corrupt_gradients(ideal, airborne(), np.random.default_rng(7))
-    b, eb = corrupt_gradients(ideal, airborne(), np.random.default_rng(7))
-    c, _ = corrupt_gradients(ideal, airborne(), np.random.default_rng(8))
+    a, ea = corrupt_gradients(ideal, airborne().spec, np.random.default_rng(7))
+    b, eb = corrupt_gradients(ideal, airborne().spec, np.random.default_rng(7))
+    c, _ = corrupt_gradients(ideal, airborne().spec, np.random.default_rng(8))
     np.testing.assert_array_equal(a.G_m, b.G_m)
     np.testing.assert_array_equal(ea.y_per_s2, eb.y_per_s2)
     assert not np.array_equal(a.G_m, c.G_m)
@@ -359,9 +359,9 @@ def test_unknown_preset_rejected():
 def test_inconsistent_samples_rejected():
     ideal = stabilised(earth_like_tensors(10), rate_hz=10.0)
     with pytest.raises(DataError, match="mounting"):
-        corrupt_gradients(ideal, config(mounting="body"), np.random.default_rng(0))
+        corrupt_gradients(ideal, config(mounting="body").spec, np.random.default_rng(0))
     with pytest.raises(DataError, match="sample interval"):
-        corrupt_gradients(ideal, config(rate_hz=1.0), np.random.default_rng(0))
+        corrupt_gradients(ideal, config(rate_hz=1.0).spec, np.random.default_rng(0))
     with pytest.raises(AidnavError):
         float_outputs(np.zeros((4, 3)))
 

@@ -32,7 +32,7 @@ from aidnav.io.scenario import load_scenario
 from aidnav.pipeline import build_truth, initial_state, simulate_sensors
 from aidnav.records import ImuSamples, PositionFixes, Trajectory
 from aidnav.gravity.gradiometer_floats import tensor_from_float_outputs
-from aidnav.sensors.gradiometer import calibration_errors, corrupt_gradients
+from aidnav.sensors.gradiometer import corrupt_gradients
 from aidnav.units import ARCSEC, DEG, EOTVOS, MGAL, PPM
 
 SCENARIO = "scenarios/free-inertial.toml"
@@ -406,7 +406,7 @@ def test_gradient_link_noise_is_what_the_link_carries(mounting, node_interval_s)
     rng = np.random.default_rng(17)
     err = []
     for _ in range(300):
-        noisy, _ = corrupt_gradients(ideal, noisy_cfg, rng)
+        noisy, _ = corrupt_gradients(ideal, noisy_cfg.spec, rng)
         imu_k = imu if mounting == "stabilised" else ImuSamples(imu.t_s, imu.f_b, imu.omega_ib_b + rng.normal(0.0, N / np.sqrt(0.01), imu.omega_ib_b.shape))
         err.append(np.einsum("nij,nj->ni", LinkTensors.build(imu_k, noisy, ref, a, b, q, gyro).mean_e() - clean, dr))
     err = np.array(err)  # (runs, links, 3)
@@ -531,7 +531,7 @@ def test_link_calibration_sensitivity_is_the_simulated_error():
         runs[name] = (windows, data.gradiometer, cfg)
     windows, record, cfg = runs["calibrated"]
     error = windows.mean_e() - runs["ideal"][0].mean_e()
-    c = calibration_errors(cfg.sensors.gradiometer)
+    c = cfg.sensors.gradiometer.spec.calibration
     active = np.flatnonzero(c != 0)
     predicted = np.einsum("npij,p->nij", windows.calibration_mean_e(record, active), c[active])
     assert np.abs(error).max() > 10.0 * EOTVOS
@@ -563,7 +563,7 @@ def _body_airborne_run(duration_s: float, seed: int, mounting: str = "body") -> 
     calibration variable is given) and its bias prior is the pipeline's of the biases alone; a
     stabilised unit keeps the preset's errors folded into the bias prior
     (:func:`aidnav.estimation.ekf.default_block`)."""
-    sigma_c = np.abs(calibration_errors(load_scenario(SCENARIO, ["sensors.gradiometer.preset=airborne"]).sensors.gradiometer))
+    sigma_c = np.abs(load_scenario(SCENARIO, ["sensors.gradiometer.preset=airborne"]).sensors.gradiometer.spec.calibration)
     c = np.random.default_rng(seed + 15485863).normal(0.0, sigma_c) / np.r_[np.full(6, PPM), np.full(30, ARCSEC)]
     rows = lambda a, k: "[" + ", ".join("[" + ", ".join(map(repr, r)) + "]" for r in a.reshape(-1, k).tolist()) + "]"  # noqa: E731
     drawn = (f"sensors.gradiometer.scale_factor_ppm={c[:6].tolist()!r}", f"sensors.gradiometer.theta_arcsec={rows(c[6:24], 6)}",
@@ -618,7 +618,7 @@ def test_calibration_variable_explains_the_links_in_a_turn():
     ref = data.truth_at_imu
     known = KnownGravity(ref.t_s[[0, -1]], truth.field.gravitation(ref.r_e[[0, -1]]), np.full(2, 0.1 * MGAL))
     fit = {}
-    for name, sigma in (("without", None), ("with", np.abs(calibration_errors(g)))):
+    for name, sigma in (("without", None), ("with", np.abs(g.spec.calibration))):
         prm = SmootherParams(noise, [start], baro_noise_m=0.1, baro_bias_sigma_m=2.0, gradient_noise_density=EOTVOS, gradiometer_calibration_sigma=sigma)
         fit[name] = smooth(data.imu, ins, fixes, data.baro, data.gradiometer, prm, known)
     chi2 = {k: r.chi2 / r.dof for k, r in fit.items()}

@@ -328,24 +328,22 @@ def default_block(name: str, gravity: str, sensors, *, calibrated: bool = False)
             return _block(name, s, process="gauss_markov", sigma=s, correlation_length_m=DEFAULT_NORMAL_GRAVITY_LENGTH_M)
         return _block(name, DEFAULT_GRADIOMETER_GAMMA0_SIGMA)
     if name == "gradiometer_bias":
-        g = sensors.gradiometer
-        const = np.square(np.asarray(g.bias_E) * units.EOTVOS)
+        g = sensors.gradiometer.spec
+        const = np.square(g.bias)
         if not calibrated:
-            angles = np.concatenate([np.ravel(g.theta_arcsec), np.ravel(g.psi_arcsec), np.ravel(g.xi_arcsec)]) * units.ARCSEC
-            const = const + np.square(np.asarray(g.scale_factor_ppm) * units.PPM * TYPICAL_GRADIENT_PER_S2) + np.sum(angles**2) * TYPICAL_GRADIENT_PER_S2**2
+            angles = np.concatenate([g.theta_rad.ravel(), g.psi_rad.ravel(), g.xi_rad])
+            const = const + np.square(g.scale_factor * TYPICAL_GRADIENT_PER_S2) + np.sum(angles**2) * TYPICAL_GRADIENT_PER_S2**2
         return _block(name, _rebuilt_sigma(np.sqrt(const)))
     if name == "gradiometer_calibration":
-        g = sensors.gradiometer
-        for key in ("theta_arcsec", "psi_arcsec"):
-            rows = np.asarray(getattr(g, key))
+        g = sensors.gradiometer.spec
+        for key, rows in (("theta_arcsec", g.theta_rad), ("psi_arcsec", g.psi_rad)):
             if not (rows == rows[0]).all():
-                raise field_error(f"sensors.gradiometer.{key}", "the same angles for every float (the gradiometer_calibration block)", getattr(g, key))
-        scale = np.broadcast_to(np.asarray(g.scale_factor_ppm) * units.PPM, (6,))
-        rho = np.hypot(np.asarray(g.xi_arcsec), np.asarray(g.psi_arcsec)[0]) * units.ARCSEC
-        return _block(name, np.abs(np.concatenate([scale, np.asarray(g.theta_arcsec)[0] * units.ARCSEC, rho])))
+                raise field_error(f"sensors.gradiometer.{key}", "the same angles for every float (the gradiometer_calibration block)", getattr(sensors.gradiometer, key))
+        rho = np.hypot(g.xi_rad, g.psi_rad[0])
+        return _block(name, np.abs(np.concatenate([g.scale_factor, g.theta_rad[0], rho])))
     if name == "gradiometer_bias_instability":
-        g = sensors.gradiometer
-        sigma = _rebuilt_sigma(np.asarray(g.gm_sigma_E) * units.EOTVOS)
+        g = sensors.gradiometer.spec
+        sigma = _rebuilt_sigma(g.gm_sigma)
         return _block(name, sigma, process="gauss_markov", sigma=sigma, tau_s=g.gm_tau_s)
     if name in DEFAULT_AID_BLOCKS:
         return _block(name, DEFAULT_AID_BLOCKS[name])
@@ -391,7 +389,7 @@ def settings_from_config(est_cfg, sensors, *, baro: bool = True) -> EkfSettings:
     P0 = layout.initial_covariance() + mounting_cross_covariance(layout, p.mounting_misalignment_rad)
     grad_noise = sampling = 0.0
     if est_cfg.gravity == "gradiometer":
-        grad_noise = GRADIENT_REBUILD * (np.asarray(sensors.gradiometer.noise_E_per_sqrt_Hz) * units.EOTVOS)
+        grad_noise = GRADIENT_REBUILD * sensors.gradiometer.spec.noise_density
         if sensors.gradiometer.mounting == "body":
             sampling = sampled_rate_noise_density(p.gyro.white_noise, sensors.imu.rate_hz, sensors.gradiometer.rate_hz)
     map_cfg = est_cfg.gradient_map if "gradient_map" in est_cfg.aids else None
@@ -400,7 +398,7 @@ def settings_from_config(est_cfg, sensors, *, baro: bool = True) -> EkfSettings:
         map_settings = dict(
             map_window_s=map_cfg.window_s,
             map_sigma=map_cfg.error_E * units.EOTVOS,
-            map_noise_density=GRADIENT_REBUILD * (np.asarray(sensors.gradiometer.noise_E_per_sqrt_Hz) * units.EOTVOS),
+            map_noise_density=GRADIENT_REBUILD * sensors.gradiometer.spec.noise_density,
         )
     model = ErrorModelParams(
         gravity=est_cfg.gravity,

@@ -24,6 +24,7 @@ from pydantic import Field, ValidationError, field_validator, model_validator
 from aidnav.errors import ConfigError
 from aidnav.io.base import StrictModel
 from aidnav.sensors.baro import BaroSpec
+from aidnav.sensors.gradiometer import GradiometerSpec
 
 MAX_ANGLE_ARCSEC = 3600.0
 """Largest accepted small angle (1 degree): the error models are small-angle models."""
@@ -160,6 +161,11 @@ class GradiometerConfig(_SensorSection):
     @classmethod
     def _xi(cls, v):
         return _per_channel("gradiometer.xi_arcsec", v, 3, signed=True, max_abs=MAX_ANGLE_ARCSEC)
+
+    @property
+    def spec(self) -> GradiometerSpec:
+        """The section in SI (:meth:`aidnav.sensors.gradiometer.GradiometerSpec.from_config`)."""
+        return GradiometerSpec.from_config(self)
 
 
 class BaroConfig(_SensorSection):

@@ -58,6 +58,69 @@ if TYPE_CHECKING:  # annotations only: the model reads the section's fields
     from aidnav.io.schema_aiding import GradiometerConfig
 
 
+def _si(value, factor: float, shape: tuple[int, ...]) -> np.ndarray:
+    a = np.array(np.broadcast_to(np.asarray(value, dtype=float) * factor, shape))
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True, eq=False)
+class GradiometerSpec:
+    """The gradiometer's error model in SI, built once from its ``[sensors.gradiometer]`` section
+    (``GradiometerConfig.spec``); per float output in the order of
+    :data:`aidnav.gravity.gradiometer_floats.OUTPUT_NAMES`.
+
+    Attributes
+    ----------
+    rate_hz : output rate [Hz]
+    mounting : ``"stabilised"`` or ``"body"``
+    noise_density : (6,) white-noise density ``q`` [1/s^2 sqrt(s)]
+    bias : (6,) constant bias ``b`` [1/s^2]
+    gm_sigma : (6,) Gauss-Markov bias sigma [1/s^2]
+    gm_tau_s : its correlation time [s]
+    scale_factor : (6,) scale-factor error ``s`` [-]
+    theta_rad : (3, 6) electronic non-orthogonality of each float (rows XY, YZ, ZX) [rad]
+    psi_rad : (3, 3) float misalignment of each float [rad]
+    xi_rad : (3,) unit misalignment [rad]
+    medium_density_kg_per_m3 : density of the medium in the Laplace condition [kg/m^3]
+    """
+
+    rate_hz: float
+    mounting: str
+    noise_density: np.ndarray
+    bias: np.ndarray
+    gm_sigma: np.ndarray
+    gm_tau_s: float
+    scale_factor: np.ndarray
+    theta_rad: np.ndarray
+    psi_rad: np.ndarray
+    xi_rad: np.ndarray
+    medium_density_kg_per_m3: float
+
+    @classmethod
+    def from_config(cls, config: GradiometerConfig) -> GradiometerSpec:
+        """The SI spec of a ``[sensors.gradiometer]`` section; read it as ``config.spec``."""
+        c = config
+        return cls(
+            rate_hz=float(c.rate_hz),
+            mounting=c.mounting,
+            noise_density=_si(c.noise_E_per_sqrt_Hz, units.EOTVOS, (6,)),
+            bias=_si(c.bias_E, units.EOTVOS, (6,)),
+            gm_sigma=_si(c.gm_sigma_E, units.EOTVOS, (6,)),
+            gm_tau_s=float(c.gm_tau_s),
+            scale_factor=_si(c.scale_factor_ppm, units.PPM, (6,)),
+            theta_rad=_si(c.theta_arcsec, units.ARCSEC, (3, 6)),
+            psi_rad=_si(c.psi_arcsec, units.ARCSEC, (3, 3)),
+            xi_rad=_si(c.xi_arcsec, units.ARCSEC, (3,)),
+            medium_density_kg_per_m3=float(c.medium_density_kg_per_m3),
+        )
+
+    @property
+    def calibration(self) -> np.ndarray:
+        """The calibration errors (36,) in the order of :data:`aidnav.gravity.gradiometer_floats.CALIBRATION_NAMES` [-, rad]."""
+        return np.concatenate([self.scale_factor, self.theta_rad.ravel(), self.psi_rad.ravel(), self.xi_rad])
+
+
 @dataclass(frozen=True, eq=False)
 class GradiometerErrors(FrozenArrays):
     """Realised gradiometer errors of one run (for error budgets and filter evaluation).
@@ -113,19 +176,8 @@ def laplace_trace(ideal: GradiometerSamples, medium_density_kg_per_m3: float = 0
     return rho_term + 2.0 * np.einsum("ni,ni->n", w, w)
 
 
-def calibration_errors(params: GradiometerConfig) -> np.ndarray:
-    """The configured calibration errors (36,) in the order of :data:`aidnav.gravity.gradiometer_floats.CALIBRATION_NAMES` [-, rad]."""
-    return np.concatenate([
-        np.broadcast_to(np.asarray(params.scale_factor_ppm, dtype=float) * units.PPM, (6,)),
-        np.broadcast_to(np.asarray(params.theta_arcsec, dtype=float) * units.ARCSEC, (3, 6)).ravel(),
-        np.broadcast_to(np.asarray(params.psi_arcsec, dtype=float) * units.ARCSEC, (3, 3)).ravel(),
-        np.broadcast_to(np.asarray(params.xi_arcsec, dtype=float) * units.ARCSEC, (3,)),
-    ])  # fmt: skip
-
-
-
 def corrupt_gradients(
-    ideal: GradiometerSamples, params: GradiometerConfig, rng: np.random.Generator, omega_im_m=None
+    ideal: GradiometerSamples, params: GradiometerSpec, rng: np.random.Generator, omega_im_m=None
 ) -> tuple[GradiometerSamples, GradiometerErrors]:
     """Measured gradiometer samples from the ideal ones (module notes give the model).
 
@@ -133,8 +185,8 @@ def corrupt_gradients(
     ----------
     ideal : GradiometerSamples
         Error-free sensed tensor at the sample instants, mounting and rotations set.
-    params : GradiometerConfig
-        Error model; ``params.mounting`` must equal ``ideal.mounting`` and ``params.rate_hz``
+    params : GradiometerSpec
+        Error model (``GradiometerConfig.spec``); ``params.mounting`` must equal ``ideal.mounting`` and ``params.rate_hz``
         the sample rate of ``ideal`` (within 1 %); the random processes use ``1 / rate_hz``.
     rng : numpy.random.Generator
         The stage's generator; draws are white noise (n, 6) then Gauss-Markov (n, 6).
@@ -152,16 +204,11 @@ def corrupt_gradients(
     n = len(ideal)
     dt_s = sample_interval_s(ideal.t_s, params.rate_hz, "GradiometerSamples")
     y_ideal = float_outputs(ideal.G_m)
-    y_e = float_outputs(
-        ideal.G_m,
-        theta_rad=np.asarray(params.theta_arcsec) * units.ARCSEC,
-        psi_rad=np.asarray(params.psi_arcsec) * units.ARCSEC,
-        xi_rad=np.asarray(params.xi_arcsec) * units.ARCSEC,
-    )
-    white = white_noise(rng, n, np.asarray(params.noise_E_per_sqrt_Hz) * units.EOTVOS, dt_s, shape=(6,))
-    gm = gauss_markov(rng, n, np.asarray(params.gm_sigma_E) * units.EOTVOS, params.gm_tau_s, dt_s, shape=(6,))
-    bias = np.asarray(params.bias_E) * units.EOTVOS + gm
-    y = (1.0 + np.asarray(params.scale_factor_ppm) * units.PPM) * y_e + bias + white
+    y_e = float_outputs(ideal.G_m, theta_rad=params.theta_rad, psi_rad=params.psi_rad, xi_rad=params.xi_rad)
+    white = white_noise(rng, n, params.noise_density, dt_s, shape=(6,))
+    gm = gauss_markov(rng, n, params.gm_sigma, params.gm_tau_s, dt_s, shape=(6,))
+    bias = params.bias + gm
+    y = (1.0 + params.scale_factor) * y_e + bias + white
     trace = laplace_trace(ideal, params.medium_density_kg_per_m3, omega_im_m)
     samples = GradiometerSamples(
         t_s=ideal.t_s,
