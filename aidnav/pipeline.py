@@ -143,7 +143,7 @@ def build_anomalies(gravity_cfg) -> FieldSum:
                 np.array([p.lat_deg for p in prisms]) * DEG,
                 np.array([p.lon_deg for p in prisms]) * DEG,
                 bounds,
-                np.array([p.density_kg_m3 for p in prisms]),
+                np.array([p.density_kg_per_m3 for p in prisms]),
             )
         )
     return FieldSum(*parts)
@@ -188,7 +188,7 @@ def drawn_gravity(gravity_cfg, seed: int):
     depth_m = np.array([a.depth_m if a.kind == "point_mass" else 0.5 * (a.depth_top_m + a.depth_bottom_m) for a in anomalies])
     r_e = frames.geodetic_to_ecef(np.array([a.lat_deg for a in anomalies]) * DEG, np.array([a.lon_deg for a in anomalies]) * DEG, -depth_m)
     w = correlated_weights(r_e, draw.correlation_length_m, rngs(seed)["field"])
-    key = {"point_mass": "mass_kg", "prism": "density_kg_m3"}
+    key = {"point_mass": "mass_kg", "prism": "density_kg_per_m3"}
     drawn = [a.model_copy(update={key[a.kind]: float(wi * getattr(a, key[a.kind]))}) for a, wi in zip(anomalies, w)]
     return gravity_cfg.model_copy(update={"anomalies": drawn})
 

@@ -22,7 +22,7 @@ def three_masses(draw: bool):
         '{kind = "point_mass", lat_deg = 48.2, lon_deg = 11.0, depth_m = 5000.0, mass_kg = -2.0e15},'
         '{kind = "point_mass", lat_deg = 49.0, lon_deg = 11.0, depth_m = 5000.0, mass_kg = 3.0e15},'
         '{kind = "prism", lat_deg = 48.0, lon_deg = 11.0, size_east_m = 2000.0, size_north_m = 2000.0,'
-        " depth_top_m = 4000.0, depth_bottom_m = 6000.0, density_kg_m3 = 300.0}]",
+        " depth_top_m = 4000.0, depth_bottom_m = 6000.0, density_kg_per_m3 = 300.0}]",
         "scenario.duration_s=60",
     ]
     if draw:
@@ -32,7 +32,7 @@ def three_masses(draw: bool):
 
 def weights(cfg, seed):
     drawn = drawn_gravity(cfg.gravity, seed).anomalies
-    return np.array([d.mass_kg / a.mass_kg if a.kind == "point_mass" else d.density_kg_m3 / a.density_kg_m3 for a, d in zip(cfg.gravity.anomalies, drawn)])
+    return np.array([d.mass_kg / a.mass_kg if a.kind == "point_mass" else d.density_kg_per_m3 / a.density_kg_per_m3 for a, d in zip(cfg.gravity.anomalies, drawn)])
 
 
 def test_without_draw_the_configured_field_is_the_truth_of_every_seed():

@@ -281,7 +281,7 @@ def test_white_noise_psd_level():
     rate = 10.0
     n = 2**16
     ideal = stabilised(np.repeat(earth_like_tensors(1), n, axis=0), rate)
-    meas, err = corrupt_gradients(ideal, config(noise_E_per_sqrt_Hz=q, rate_hz=rate).spec, np.random.default_rng(11))
+    meas, err = corrupt_gradients(ideal, config(noise_E_per_sqrt_hz=q, rate_hz=rate).spec, np.random.default_rng(11))
     e = (meas.G_m - ideal.G_m) / units.EOTVOS
 
     def psd(x):
@@ -325,13 +325,13 @@ def test_same_seed_same_numbers():
 def test_presets_validate(name, noise):
     table = resolve_presets({"gradiometer": {"preset": name}}, [PRESET_DIR])["gradiometer"]
     cfg = GradiometerConfig.from_table(table, "gradiometer")
-    assert cfg.noise_E_per_sqrt_Hz == (noise,) * 6
+    assert cfg.noise_E_per_sqrt_hz == (noise,) * 6
 
 
 @pytest.mark.parametrize(
     "key, value, shown",
     [
-        ("noise_E_per_sqrt_Hz", -1.0, "-1.0"),
+        ("noise_E_per_sqrt_hz", -1.0, "-1.0"),
         ("gm_sigma_E", [1.0, 1.0, 1.0, 1.0, 1.0, -2.0], "-2.0"),
         ("gm_tau_s", 0.0, "0.0"),
         ("rate_hz", 0.0, "0.0"),
@@ -340,7 +340,7 @@ def test_presets_validate(name, noise):
         ("xi_arcsec", 4000.0, "4000.0"),
         ("bias_E", [1.0, 2.0], "[1.0, 2.0]"),
         ("mounting", "gimballed", "gimballed"),
-        ("noise_E_per_sqrt_hz", 1.0, "1.0"),
+        ("noise_E_per_sqrt_Hz", 1.0, "1.0"),  # the key's former name: told its new one
     ],
 )
 def test_bad_values_rejected_with_key_and_value(key, value, shown):
@@ -348,6 +348,7 @@ def test_bad_values_rejected_with_key_and_value(key, value, shown):
         GradiometerConfig.from_table({key: value}, "gradiometer")
     msg = str(exc.value)
     assert f"sensors.gradiometer.{key}: expected" in msg
+    assert ("renamed to 'noise_E_per_sqrt_hz'" in msg) == (key == "noise_E_per_sqrt_Hz")
     assert msg.endswith(shown) or f"{shown}]" in msg or f"{shown}'" in msg or f"{shown}," in msg
 
 

@@ -180,7 +180,7 @@ def test_anomaly_errors(tmp_path):
     assert "gravity.anomalies[0].depth_m: expected >= 0" in load_error(write(tmp_path, MINIMAL + point))
     prism = (
         '[gravity]\nanomalies = [{ kind = "prism", lat_deg = 45.0, lon_deg = 10.0, size_east_m = 1e3, size_north_m = 1e3,'
-        " depth_top_m = 2000.0, depth_bottom_m = 1000.0, density_kg_m3 = 300.0 }]\n"
+        " depth_top_m = 2000.0, depth_bottom_m = 1000.0, density_kg_per_m3 = 300.0 }]\n"
     )
     msg = load_error(write(tmp_path, MINIMAL + prism))
     assert msg == "gravity.anomalies[0].depth_bottom_m: expected > depth_top_m = 2000.0, got 1000.0"
@@ -346,3 +346,16 @@ def test_vary_of_a_validated_dict_and_its_errors(tmp_path):
         vary(cfg, "scenario.duration_s=-1")
     with pytest.raises(ConfigError, match="unknown key 'sed'"):
         vary(cfg, "scenario.sed=1")
+
+
+@pytest.mark.parametrize(
+    "item, new",
+    [
+        ("sensors.gradiometer.noise_E_per_sqrt_Hz=1.0", "noise_E_per_sqrt_hz"),
+        ('gravity.anomalies=[{kind="prism", lat_deg=45.0, lon_deg=7.0, size_east_m=1e3, size_north_m=1e3, depth_top_m=100.0, '
+         'depth_bottom_m=200.0, density_kg_m3=300.0}]', "density_kg_per_m3"),
+    ],
+)
+def test_a_key_under_its_former_name_is_told_the_new_one(item, new):
+    with pytest.raises(ConfigError, match=f"renamed to '{new}'"):
+        load_scenario(DEFAULT, [item])

@@ -107,7 +107,7 @@ def _gradiometer_run(mission, **kw):
     cfg, truth, data, fixes, start, ins, noise = mission
     ref = data.truth_at_imu
     known = KnownGravity(ref.t_s[[0, -1]], truth.field.gravitation(ref.r_e[[0, -1]]), np.full(2, 0.1 * MGAL))
-    noise_density = float(np.max(cfg.sensors.gradiometer.noise_E_per_sqrt_Hz)) * EOTVOS
+    noise_density = float(np.max(cfg.sensors.gradiometer.noise_E_per_sqrt_hz)) * EOTVOS
     prm = SmootherParams(noise, [start], baro_noise_m=0.1, baro_bias_sigma_m=2.0, gradient_noise_density=max(noise_density, 1e-12), **kw)
     return smooth(data.imu, ins, fixes, data.baro, data.gradiometer, prm, known)
 
@@ -233,7 +233,7 @@ def test_non_convergence_is_reported(mission):
 # a gradiometer whose only errors are white noise and constant output biases: the airborne
 # preset's residual biases times 4 (an instrument before calibration, 1-2 E)
 BIAS_E = (2.0, -1.2, 1.6, -0.8, 1.2, -1.6)
-BIASED_GRADIOMETER = ("sensors.gradiometer.preset=perfect", "sensors.gradiometer.noise_E_per_sqrt_Hz=1.0", f"sensors.gradiometer.bias_E={list(BIAS_E)}")
+BIASED_GRADIOMETER = ("sensors.gradiometer.preset=perfect", "sensors.gradiometer.noise_E_per_sqrt_hz=1.0", f"sensors.gradiometer.bias_E={list(BIAS_E)}")
 RMS = lambda x: float(np.sqrt(np.mean(np.square(x))))  # noqa: E731
 
 
@@ -389,7 +389,7 @@ def test_gradient_link_noise_is_what_the_link_carries(mounting, node_interval_s)
     times the modelled variance on this track."""
     over = ["scenario.duration_s=240", "sensors.gradiometer.preset=perfect", f"sensors.gradiometer.mounting={mounting}"]
     cfg = load_scenario(SCENARIO, over)
-    noisy_cfg = load_scenario(SCENARIO, [*over, "sensors.gradiometer.noise_E_per_sqrt_Hz=1.0"]).sensors.gradiometer
+    noisy_cfg = load_scenario(SCENARIO, [*over, "sensors.gradiometer.noise_E_per_sqrt_hz=1.0"]).sensors.gradiometer
     truth = build_truth(cfg)
     data = simulate_sensors(cfg, truth)
     ref, imu, ideal = data.truth_at_imu, data.imu, data.gradiometer
@@ -422,7 +422,7 @@ def test_gradient_link_noise_is_what_the_link_carries(mounting, node_interval_s)
 # a gradiometer whose only error is white noise (3 E/sqrt(Hz), three times the airborne class): the
 # gravitation's error is then the links' random walk (0.5 mGal in the middle of 5 min, against 0.1 mGal
 # for an ideal gradiometer)
-WHITE_GRADIOMETER = ("sensors.gradiometer.preset=perfect", "sensors.gradiometer.noise_E_per_sqrt_Hz=3.0")
+WHITE_GRADIOMETER = ("sensors.gradiometer.preset=perfect", "sensors.gradiometer.noise_E_per_sqrt_hz=3.0")
 
 
 def _white_gradiometer_run(duration_s: float, seed: int):
@@ -524,7 +524,7 @@ def test_link_calibration_sensitivity_is_the_simulated_error():
     in the turn) less the smoother's calibration term at the true errors equal those of an error-free
     unit on the same flight, within second order (1e-3 of the error)."""
     runs = {}
-    for name, extra in (("calibrated", ("sensors.gradiometer.noise_E_per_sqrt_Hz=0",)), ("ideal", ("sensors.gradiometer.preset=perfect",))):
+    for name, extra in (("calibrated", ("sensors.gradiometer.noise_E_per_sqrt_hz=0",)), ("ideal", ("sensors.gradiometer.preset=perfect",))):
         cfg, truth, data, *_ = _mission(240.0, 5, (*BODY_CALIBRATION, *extra))
         t = data.imu.t_s[::100]
         windows = LinkTensors.build(data.imu, data.gradiometer, data.truth_at_imu, t[:-1], t[1:], 0.0)
@@ -578,7 +578,7 @@ def _body_airborne_run(duration_s: float, seed: int, mounting: str = "body") -> 
     sensors = cfg.sensors.model_copy(update=dict(gradiometer=biases_only))
     const, gm = (default_block(name, "gradiometer", sensors) for name in ("gradiometer_bias", "gradiometer_bias_instability"))
     prm = SmootherParams(
-        noise, [start], baro_noise_m=0.1, baro_bias_sigma_m=2.0, gradient_noise_density=float(np.max(g.noise_E_per_sqrt_Hz)) * EOTVOS,
+        noise, [start], baro_noise_m=0.1, baro_bias_sigma_m=2.0, gradient_noise_density=float(np.max(g.noise_E_per_sqrt_hz)) * EOTVOS,
         gradiometer_bias_sigma=np.hypot(const.sigma0, gm.sigma), gradiometer_bias_gm_sigma=gm.sigma, gradiometer_bias_tau_s=float(np.max(gm.tau_s)),
         gradiometer_calibration_sigma=sigma_c if body else None,
     )  # fmt: skip

@@ -57,7 +57,7 @@ def test_tree_marginals_equal_the_dense_inverse_on_a_gradiometer_graph():
     variable's marginal, and the joint of each interval's first pose with its gravitation,
     equal the dense inverse to 1e-9 of the blocks' sigmas."""
     cfg = load_scenario("scenarios/free-inertial.toml", ["scenario.duration_s=120", "sensors.imu.preset=navigation-grade",
-                                                       "sensors.baro.enabled=true", "sensors.gradiometer.noise_E_per_sqrt_Hz=3.0"])  # fmt: skip
+                                                       "sensors.baro.enabled=true", "sensors.gradiometer.noise_E_per_sqrt_hz=3.0"])  # fmt: skip
     truth = build_truth(cfg)
     data = simulate_sensors(cfg, truth)
     ref = data.truth_at_imu

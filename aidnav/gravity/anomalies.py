@@ -207,15 +207,15 @@ class Prisms(PackedSourceField):
     bounds_enu_m : (k, 6) array_like
         ``west, east, south, north, bottom, top`` in that ENU frame [m]; ``bottom < 0``
         is below the ellipsoid's tangent plane.
-    density_kg_m3 : (k,) array_like
+    density_kg_per_m3 : (k,) array_like
         Density (contrast) [kg/m^3]; may be negative.
     """
 
-    def __init__(self, lat_rad, lon_rad, bounds_enu_m, density_kg_m3):
+    def __init__(self, lat_rad, lon_rad, bounds_enu_m, density_kg_per_m3):
         lat = _latitudes("Prisms.lat_rad", lat_rad)
         k = lat.size
         lon = _source_array("Prisms.lon_rad", lon_rad, k)
-        density = _source_array("Prisms.density_kg_m3", density_kg_m3, k)
+        density = _source_array("Prisms.density_kg_per_m3", density_kg_per_m3, k)
         bounds = np.asarray(bounds_enu_m, dtype=np.float64)
         if k == 0 and bounds.size == 0:
             bounds = np.zeros((0, 6))
@@ -231,7 +231,7 @@ class Prisms(PackedSourceField):
                     f"Prisms.bounds_enu_m[{index}]", f"{low} < {high}", bounds[index, 2 * axis : 2 * axis + 2].tolist()
                 )
         self.bounds_enu_m = bounds
-        self.density_kg_m3 = density
+        self.density_kg_per_m3 = density
         if k:
             origin_e = geodetic_to_ecef(lat, lon, np.zeros(k))
             c_en = C_en(lat, lon)
@@ -247,7 +247,7 @@ class Prisms(PackedSourceField):
         return self._packed
 
     def __repr__(self) -> str:
-        return f"Prisms(k={self.density_kg_m3.size})"
+        return f"Prisms(k={self.density_kg_per_m3.size})"
 
 
 def correlated_weights(r_e, correlation_length_m: float, rng: np.random.Generator) -> np.ndarray:

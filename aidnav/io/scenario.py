@@ -30,6 +30,7 @@ from pydantic import BaseModel, Field, ValidationError
 from pydantic.fields import FieldInfo
 
 from aidnav.errors import AidnavError, ConfigError
+from aidnav.io.base import renamed_key
 from aidnav.io.schema import ScenarioConfig, SimulationConfig, resolve_trajectory_file
 from aidnav.io.schema_data import resolve_data_paths
 from aidnav.io.sensor_schema import PRESET_DIR, resolve_presets
@@ -197,7 +198,7 @@ def _apply_override(raw: dict, item: str) -> None:
         exists = key in node if isinstance(node, dict) else 0 <= key < len(node)
         if not exists and child_tp is None:
             where = f"[{path}]" if path else "the scenario"
-            hint = f" (set its {discriminator} first)" if tp is None and discriminator else ""
+            hint = f" (set its {discriminator} first)" if tp is None and discriminator else renamed_key(key)
             raise ConfigError(f"{here}: expected a key of {where}{_keys_of(tp)}{hint}, got unknown key {key!r} (--set)")
         if depth == len(keys) - 1:
             if isinstance(node, list) and not exists:
@@ -322,7 +323,7 @@ def _one_error(err: dict) -> str:
     if err["type"] == "extra_forbidden":
         parent, tp = _dotted_loc(loc[:-1])
         where = f"[{parent}]" if parent else "the scenario"
-        return f"{_join(parent, loc[-1])}: expected a key of {where}{_keys_of(tp)}, got unknown key {loc[-1]!r}"
+        return f"{_join(parent, loc[-1])}: expected a key of {where}{_keys_of(tp)}{renamed_key(loc[-1])}, got unknown key {loc[-1]!r}"
     path, _ = _dotted_loc(loc)
     if err["type"].startswith("union_tag"):
         path = _join(path, "kind")

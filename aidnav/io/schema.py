@@ -422,7 +422,7 @@ class PrismAnomaly(_Section):
         Horizontal edge lengths, > 0 [m].
     depth_top_m, depth_bottom_m : float
         Depths of the top (>= 0) and bottom (> top) faces below the ellipsoid [m].
-    density_kg_m3 : float
+    density_kg_per_m3 : float
         Density contrast [kg/m^3]; negative for a deficit.
     """
 
@@ -433,7 +433,7 @@ class PrismAnomaly(_Section):
     size_north_m: float = Field(gt=0.0)
     depth_top_m: float = Field(ge=0.0)
     depth_bottom_m: float
-    density_kg_m3: float
+    density_kg_per_m3: float
 
     @model_validator(mode="after")
     def _bottom_below_top(self) -> PrismAnomaly:
@@ -520,7 +520,7 @@ Anomaly = Annotated[Union[ANOMALY_KINDS], Field(discriminator="kind")]
 class FieldDraw(_Section):
     """``[gravity.draw]``: a new anomalous field for every seed (a Monte Carlo over fields).
 
-    Each anomaly's ``mass_kg`` (a prism's ``density_kg_m3``) is multiplied by a weight drawn
+    Each anomaly's ``mass_kg`` (a prism's ``density_kg_per_m3``) is multiplied by a weight drawn
     from the scenario seed: the weights are Gaussian with zero mean and unit variance, and the
     weights of two anomalies whose centres are ``d`` apart are correlated ``exp(-d / L)``. The
     configured anomalies thus give the geometry and the RMS strength of a family of fields;

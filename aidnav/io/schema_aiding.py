@@ -1,6 +1,6 @@
 """Sections of the aiding sensors: gradiometer, barometer, position fixes, clock.
 
-Keys carry their unit at the edge (``noise_E_per_sqrt_Hz``, ``psi_arcsec``); the sensor
+Keys carry their unit at the edge (``noise_E_per_sqrt_hz``, ``psi_arcsec``); the sensor
 modules convert them once with :mod:`aidnav.units`. Every bound is checked here, so a
 validated section is usable: a bad value raises :class:`aidnav.errors.ConfigError`
 naming the key, the expected and the actual value.
@@ -22,7 +22,7 @@ from typing import Literal
 from pydantic import Field, ValidationError, field_validator, model_validator
 
 from aidnav.errors import ConfigError
-from aidnav.io.base import StrictModel
+from aidnav.io.base import StrictModel, renamed_key
 from aidnav.sensors.baro import BaroSpec
 from aidnav.sensors.gradiometer import GradiometerSpec
 
@@ -96,7 +96,7 @@ def _expected(cls, err: dict) -> str:
     if err["type"] in bounds:
         return bounds[err["type"]].format(**ctx)
     if err["type"] == "extra_forbidden":
-        return f"one of the keys {sorted(cls.model_fields)}"
+        return f"one of the keys {sorted(cls.model_fields)}{renamed_key(err['loc'][-1])}"
     if err["type"] == "finite_number":
         return "a finite number"
     return err["msg"].lower()
@@ -116,7 +116,7 @@ class GradiometerConfig(_SensorSection):
     ``rho`` density of the medium in the Laplace condition, eq. (7.2.15) ->
     ``medium_density_kg_per_m3`` (0: free air, as the harmonic truth fields).
     Per float output (six, ordered as :data:`aidnav.gravity.gradiometer_floats.OUTPUT_NAMES`, or one
-    value for all): white noise density ``noise_E_per_sqrt_Hz``, constant bias ``bias_E``,
+    value for all): white noise density ``noise_E_per_sqrt_hz``, constant bias ``bias_E``,
     first-order Gauss-Markov bias ``gm_sigma_E`` / ``gm_tau_s``, scale factor
     ``scale_factor_ppm`` (error of the float's ``Delta I``).
     """
@@ -127,7 +127,7 @@ class GradiometerConfig(_SensorSection):
     mounting: Literal["body", "stabilised"] = Field(
         "stabilised", description="body-fixed, or on an inertially stabilised platform (section 4 of the report)"
     )
-    noise_E_per_sqrt_Hz: tuple[float, ...] = 0.0
+    noise_E_per_sqrt_hz: tuple[float, ...] = 0.0
     bias_E: tuple[float, ...] = 0.0
     gm_sigma_E: tuple[float, ...] = 0.0
     gm_tau_s: float = Field(3600.0, gt=0.0, allow_inf_nan=False)
@@ -137,7 +137,7 @@ class GradiometerConfig(_SensorSection):
     xi_arcsec: tuple[float, ...] = 0.0
     medium_density_kg_per_m3: float = Field(0.0, ge=0.0, le=2.0e4, allow_inf_nan=False)
 
-    @field_validator("noise_E_per_sqrt_Hz", "gm_sigma_E", mode="before")
+    @field_validator("noise_E_per_sqrt_hz", "gm_sigma_E", mode="before")
     @classmethod
     def _non_negative_outputs(cls, v, info):
         return _per_channel(f"gradiometer.{info.field_name}", v, N_OUTPUTS, signed=False)

@@ -104,7 +104,7 @@ class GradiometerSpec:
         return cls(
             rate_hz=float(c.rate_hz),
             mounting=c.mounting,
-            noise_density=_si(c.noise_E_per_sqrt_Hz, units.EOTVOS, (6,)),
+            noise_density=_si(c.noise_E_per_sqrt_hz, units.EOTVOS, (6,)),
             bias=_si(c.bias_E, units.EOTVOS, (6,)),
             gm_sigma=_si(c.gm_sigma_E, units.EOTVOS, (6,)),
             gm_tau_s=float(c.gm_tau_s),

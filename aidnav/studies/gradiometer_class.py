@@ -69,7 +69,7 @@ RESULT_FILE = "gradiometer_class.json"
 """Name of the study file inside the output folder."""
 
 ERROR_GROUPS = {
-    "noise": ("noise_E_per_sqrt_Hz",),
+    "noise": ("noise_E_per_sqrt_hz",),
     "bias": ("bias_E", "gm_sigma_E"),
     "calibration": ("scale_factor_ppm", "theta_arcsec", "psi_arcsec", "xi_arcsec"),
 }
