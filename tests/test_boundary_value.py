@@ -7,52 +7,44 @@ import json
 import numpy as np
 import pytest
 
+import aidnav
+
 from aidnav.studies.montecarlo import montecarlo_study
 from aidnav.errors import ConfigError
 from aidnav.io.scenario import load_scenario
-from aidnav.pipeline import run_scenario
 
 SCENARIO = "scenarios/boundary-value.toml"
 SHORT = ["scenario.duration_s=600", "sensors.fixes.interval_s=600"]  # 10 min, fixes at both ends
 
 
 @pytest.fixture(scope="module")
-def short_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("bv")
-    summary = run_scenario(load_scenario(SCENARIO, SHORT), out, report=False)
-    return out, summary
-
-
-def _arrays(out, name):
-    with np.load(out / "arrays" / f"{name}.npz") as z:
-        return {k: z[k] for k in z.files}
+def short_run():
+    return aidnav.run(SCENARIO, SHORT)
 
 
 def test_smoothers_beat_the_filter_and_their_sigma_peaks_mid_mission(short_run):
-    out, summary = short_run
-    runs = summary["runs"]
+    runs = short_run.summary["runs"]
     assert set(runs) == {"ekf", "rts", "smoother"}
     assert runs["rts"]["pos_rms_m"] < 0.5 * runs["ekf"]["pos_rms_m"]
     assert runs["smoother"]["pos_rms_m"] < 0.5 * runs["ekf"]["pos_rms_m"]
     for name in ("rts", "smoother"):
-        a = _arrays(out, name)
+        a = short_run.arrays[name]
         s_h = np.hypot(a["sigma_r_n_m"][:, 0], a["sigma_r_n_m"][:, 1])
         k = int(np.argmax(s_h))
         assert 0.25 < a["t_s"][k] / a["t_s"][-1] < 0.75, name
         assert s_h[k] > 2.0 * max(s_h[0], s_h[-1]), name  # the ends: the fixes (1 m per axis)
     # the filter's sigma only grows between the two fixes; the RTS sigma never exceeds it
-    ekf, rts = _arrays(out, "ekf"), _arrays(out, "rts")
+    ekf, rts = short_run.arrays["ekf"], short_run.arrays["rts"]
     assert np.all(rts["sigma_r_n_m"] <= ekf["sigma_r_n_m"] * (1 + 1e-9) + 1e-12)
 
 
 def test_smoother_recovers_gravity_along_the_track(short_run):
     """The report's geodetic outputs: disturbance and deflections along the track."""
-    out, summary = short_run
-    g = summary["runs"]["smoother"]["gravity"]
+    g = short_run.summary["runs"]["smoother"]["gravity"]
     assert g["disturbance_rms_mgal"] > 10.0  # there is an anomaly to recover
     assert g["disturbance_rms_error_mgal"] < 0.25 * g["disturbance_rms_mgal"]
     assert max(g["xi_rms_error_arcsec"], g["eta_rms_error_arcsec"]) < 0.25 * g["deflection_rms_arcsec"]
-    a = _arrays(out, "smoother")
+    a = short_run.arrays["smoother"]
     err = a["dg_est_mgal"] - a["dg_true_mgal"]
     assert np.isclose(np.sqrt(np.mean(err**2)), g["disturbance_rms_error_mgal"])
 

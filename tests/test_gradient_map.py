@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import aidnav
 from aidnav import frames
 from aidnav.errors import ConfigError, DataError
 from aidnav.estimation import BlockSpec, StateLayout
@@ -437,12 +438,10 @@ def test_body_windows_restore_the_rotation_terms_from_the_compensated_rates():
     assert np.abs(dz).max() > 10 * EOTVOS
 
 
-def test_pipeline_map_matching_from_the_scenario_keys(tmp_path):
+def test_pipeline_map_matching_from_the_scenario_keys():
     """The "gradient_map" aid set from the command line (`--set`) on cruise-gradiometer, 10 min:
     the map is built from the true field around the track, the matches are counted in the
     summary, and the gradiometer EKF's horizontal error is well below the unaided one's."""
-    from aidnav.pipeline import run_scenario
-
     base = ["scenario.duration_s=600"]
     with_map = base + [
         'estimators.ekf-gradiometer.aids=["baro", "fixes", "gradient_map"]',
@@ -452,19 +451,17 @@ def test_pipeline_map_matching_from_the_scenario_keys(tmp_path):
     for name, overrides in (("plain", base), ("map", with_map)):
         cfg = load_scenario("scenarios/cruise-gradiometer.toml", overrides)
         cfg = cfg.model_copy(update={"estimators": {"ekf-gradiometer": cfg.estimators["ekf-gradiometer"]}})
-        runs[name] = run_scenario(cfg, tmp_path / name, report=False)["runs"]["ekf-gradiometer"]
+        runs[name] = aidnav.run(cfg).summary["runs"]["ekf-gradiometer"]
     assert runs["map"]["measurements"]["gradient_map"] >= 590 and "gradient_map" not in runs["plain"]["measurements"]  # the summary counts the aids of the run
     assert runs["map"]["hpos_max_m"] < 0.5 * runs["plain"]["hpos_max_m"]
     assert runs["map"]["nees_mean"] < 3.0 * 9
 
 
-def test_map_matching_with_normal_gravity_needs_the_gradiometer_bias_states(tmp_path):
+def test_map_matching_with_normal_gravity_needs_the_gradiometer_bias_states():
     """Normal gravity aided by map matching against a biased (airborne) gradiometer, 20 min:
     without gradiometer-bias states the filter is overconfident (horizontal errors beyond
     3 sigma, NEES far above 9); with them (uncoupled from the INS, entering only the map
     measurement) its horizontal errors stay inside 3 sigma and its NEES is plausible."""
-    from aidnav.pipeline import run_scenario
-
     over = [
         "scenario.duration_s=1200",
         'estimators.ekf-normal-gravity.aids=["baro", "fixes", "gradient_map"]',
@@ -477,10 +474,10 @@ def test_map_matching_with_normal_gravity_needs_the_gradiometer_bias_states(tmp_
         if with_bias:
             est = est.model_copy(update={"states": [*est.states, "gradiometer_bias"]})
         cfg = cfg.model_copy(update={"estimators": {"ekf": est}})
-        summary = run_scenario(cfg, tmp_path / str(with_bias), report=False)["runs"]["ekf"]
-        with np.load(tmp_path / str(with_bias) / "arrays" / "ekf.npz") as z:
-            e_h = np.hypot(z["dr_n_m"][:, 0], z["dr_n_m"][:, 1])
-            s_h = np.hypot(z["sigma_r_n_m"][:, 0], z["sigma_r_n_m"][:, 1])
+        run = aidnav.run(cfg)
+        summary, z = run.summary["runs"]["ekf"], run.arrays["ekf"]
+        e_h = np.hypot(z["dr_n_m"][:, 0], z["dr_n_m"][:, 1])
+        s_h = np.hypot(z["sigma_r_n_m"][:, 0], z["sigma_r_n_m"][:, 1])
         out[with_bias] = (float(np.mean(e_h > 3.0 * s_h)), summary["nees_mean"], summary["hpos_rms_m"])
     assert out[False][0] > 0.03 and out[False][1] > 12.0
     assert out[True][0] < 0.01 and out[True][1] < 12.0

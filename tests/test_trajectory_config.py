@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import aidnav
 from aidnav import frames
 from aidnav.errors import ConfigError
 from aidnav.io.scenario import load_scenario
@@ -78,13 +79,11 @@ def test_bad_ground_segments_are_one_line_naming_the_field(tmp_path, old, new, m
     assert message in load_error(tmp_path, CAR.replace(old, new, 1))
 
 
-def test_the_ground_vehicle_scenario_runs_its_estimators(tmp_path):
-    from aidnav.pipeline import run_scenario
-
+def test_the_ground_vehicle_scenario_runs_its_estimators():
     cfg = load_scenario(GROUND, ["scenario.duration_s=90", "output.decimate_hz=1"])
     p = build_profile_from_config(cfg.trajectory)
     assert p.stops_s[0].tolist() == [0.0, 60.0] and len(p.stops_s) == 3
-    summary = run_scenario(cfg, tmp_path, report=False)
+    summary = aidnav.run(cfg).summary
     assert summary["runs"]["ekf"]["hpos_max_m"] < 10.0  # 1 Hz fixes throughout the first 90 s
 
 
