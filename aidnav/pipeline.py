@@ -679,7 +679,7 @@ def calibrated_imu(imu: ImuSamples, result) -> ImuSamples:
     """The IMU samples with an EKF's last estimate of the IMU's calibration applied,
     ``(I + K_hat)^-1 (y - b_hat)`` per triad: ``K_hat`` of its scale-factor and misalignment
     blocks (random constants: the last estimate is the smoothed one), ``b_hat`` of its
-    ``acc_bias`` and ``gyro_bias`` blocks (estimated jointly with the scale factors: a
+    ``accel_bias`` and ``gyro_bias`` blocks (estimated jointly with the scale factors: a
     vertical accelerometer's bias and scale factor are one error under gravity)."""
     from aidnav.estimation.states import BLOCK_COMPONENTS, triad_matrix
 
@@ -694,7 +694,7 @@ def calibrated_imu(imu: ImuSamples, result) -> ImuSamples:
         b = block(f"{name}_bias")
         return (y - (0.0 if b is None else b)) @ np.linalg.inv(np.eye(3) + K).T
 
-    return ImuSamples(imu.t_s, triad("acc", imu.f_b), triad("gyro", imu.omega_ib_b))
+    return ImuSamples(imu.t_s, triad("accel", imu.f_b), triad("gyro", imu.omega_ib_b))
 
 
 def run_smoother_estimator(est_cfg, cfg, truth: Truth, data: SensorData, filtered: FilterRun) -> tuple[dict, dict]:
@@ -734,7 +734,7 @@ def run_smoother_estimator(est_cfg, cfg, truth: Truth, data: SensorData, filtere
         **trajectory_arrays(est, sc.err if sc is not None else None, idx),
         sigma_r_n_m=sig_r[idx], sigma_h_m=sig_r[idx, 2], sigma_v_n_mps=res.sigma_v_n_mps[keep][idx],
         sigma_psi_n_rad=res.sigma_psi_n_rad[keep][idx],
-        acc_bias_b_mps2=res.acc_bias_b[keep][idx], gyro_bias_b_radps=res.gyro_bias_b[keep][idx],
+        accel_bias_b_mps2=res.accel_bias_b[keep][idx], gyro_bias_b_radps=res.gyro_bias_b[keep][idx],
     )  # fmt: skip
     if res.gradiometer_bias_m is not None:
         arrays.update(gradiometer_bias_m_E=res.gradiometer_bias_m[keep][idx] / EOTVOS,

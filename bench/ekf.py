@@ -40,7 +40,7 @@ import numpy as np
 from aidnav.io.scenario import load_scenario
 from aidnav.pipeline import build_truth, rngs, run_ekf_estimator, simulate_sensors
 
-PYINS33_STATES = '["pos", "vel", "att", "acc_bias", "gyro_bias", "acc_scale", "gyro_scale", "acc_misalignment", "gyro_misalignment"]'
+PYINS33_STATES = '["pos", "vel", "att", "accel_bias", "gyro_bias", "accel_scale", "gyro_scale", "accel_misalignment", "gyro_misalignment"]'
 
 CASES = {
     "pyins33": (

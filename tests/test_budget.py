@@ -121,8 +121,8 @@ def test_accelerometer_bias_alone_grows_as_t4():
     settings = settings_from_config(est, cfg.sensors, baro=False)
     ref = data.truth_at_imu
     b, _ = error_budget(data.imu, initial_state(ref), gravity_source(est, truth, data), settings)
-    j = b.sources.index("initial:acc_bias")
-    sb = settings.layout.slice("acc_bias")
+    j = b.sources.index("initial:accel_bias")
+    sb = settings.layout.slice("accel_bias")
     var_b = np.diag(settings.initial_covariance[sb, sb])
     k = np.searchsorted(ref.t_s, b.t_s)
     lat, lon, _ = frames.ecef_to_geodetic(ref.r_e[k])

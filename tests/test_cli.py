@@ -243,7 +243,7 @@ def test_studies_grafarend1979_writes_the_contract_json(tmp_path):
     assert aidnav_main(["studies", "grafarend1979", "--out", str(tmp_path), "--no-modern"]) == 0
     d = json.loads((tmp_path / "grafarend1979.json").read_text())
     assert set(d) >= {"sim1", "quantization", "sim2", "modern"}
-    for part in ("table3", "acc_only", "grad_only"):
+    for part in ("table3", "accel_only", "grad_only"):
         rows = d["sim1"][part]["report"]
         assert [r[0] for r in rows][:2] == [3, 4] and all(len(r) == 4 for r in rows)
     assert (tmp_path / "sim1_traverses.png").stat().st_size > 10_000

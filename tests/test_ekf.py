@@ -66,7 +66,7 @@ def test_perfect_data_from_the_true_state_stays_on_the_truth():
         "scenario.duration_s=300", "sensors.imu.preset=perfect", "sensors.gradiometer.preset=perfect",
         "sensors.baro.preset=perfect", "sensors.fixes.sigma_m=0.0", "sensors.fixes.interval_s=10",
         "estimators.ekf-gradiometer.gravity=truth",
-        'estimators.ekf-gradiometer.states=["pos", "vel", "att", "acc_bias", "gyro_bias", "baro_bias"]',
+        'estimators.ekf-gradiometer.states=["pos", "vel", "att", "accel_bias", "gyro_bias", "baro_bias"]',
     )  # fmt: skip
     res = run(cfg, truth, data, est)
     dr, _ = errors(res, data)
@@ -153,14 +153,14 @@ def test_fixes_and_baro_estimate_the_accelerometer_bias_of_a_tactical_imu():
     res = run(cfg, truth, data, est)
     labels = list(res.labels)
     true_bias = data.errors["imu"].accel.bias[res.k[-1]]
-    est_bias = res.estimate[-1, labels.index("acc_bias.x") : labels.index("acc_bias.x") + 3]
-    est_bias = est_bias + res.estimate[-1, labels.index("acc_bias_instability.x") : labels.index("acc_bias_instability.x") + 3]
+    est_bias = res.estimate[-1, labels.index("accel_bias.x") : labels.index("accel_bias.x") + 3]
+    est_bias = est_bias + res.estimate[-1, labels.index("accel_bias_instability.x") : labels.index("accel_bias_instability.x") + 3]
     sig = np.hypot(
-        res.sigma[-1, labels.index("acc_bias.x") : labels.index("acc_bias.x") + 3],
-        res.sigma[-1, labels.index("acc_bias_instability.x") : labels.index("acc_bias_instability.x") + 3],
+        res.sigma[-1, labels.index("accel_bias.x") : labels.index("accel_bias.x") + 3],
+        res.sigma[-1, labels.index("accel_bias_instability.x") : labels.index("accel_bias_instability.x") + 3],
     )  # an upper bound of the sigma of the sum (the two are negatively correlated)
     # body z is nearly vertical in level flight: strongly observed
-    assert sig[2] < 0.3 * res.sigma[0, labels.index("acc_bias.z")]
+    assert sig[2] < 0.3 * res.sigma[0, labels.index("accel_bias.z")]
     assert abs(est_bias[2] - true_bias[2]) < 4.0 * sig[2]
 
 
@@ -215,7 +215,7 @@ def test_initial_misalignment_covariance_matches_the_imu_error_model():
     est = cfg.estimators["ekf-normal-gravity"]
     settings = settings_from_config(est, cfg.sensors)
     layout = settings.layout
-    idx = np.r_[np.arange(layout.slice("acc_misalignment").start, layout.slice("acc_misalignment").stop),
+    idx = np.r_[np.arange(layout.slice("accel_misalignment").start, layout.slice("accel_misalignment").stop),
                 np.arange(layout.slice("gyro_misalignment").start, layout.slice("gyro_misalignment").stop)]  # fmt: skip
     P0 = settings.initial_covariance[np.ix_(idx, idx)]
     p = cfg.sensors.imu.spec
@@ -250,14 +250,14 @@ def test_sigmas_do_not_depend_on_the_covariance_step_or_on_off_grid_measurements
 
 
 def test_state_overrides_replace_the_datasheet_defaults():
-    states = '["pos", "vel", "att", {name = "acc_bias", sigma0 = 1e-3}, {name = "gravity", process = "random_walk", density = 1e-6}]'
+    states = '["pos", "vel", "att", {name = "accel_bias", sigma0 = 1e-3}, {name = "gravity", process = "random_walk", density = 1e-6}]'
     cfg = load_scenario(SCENARIO, [f"estimators.ekf-gradiometer.states={states}"])
     settings = settings_from_config(cfg.estimators["ekf-gradiometer"], cfg.sensors)
-    acc, grav = settings.layout["acc_bias"], settings.layout["gravity"]
+    acc, grav = settings.layout["accel_bias"], settings.layout["gravity"]
     np.testing.assert_array_equal(acc.sigma0, 1e-3)
     assert acc.process == "random_walk"  # the datasheet's bias random walk is kept
     assert grav.process == "random_walk" and grav.density[0] == 1e-6
-    bad = load_scenario(SCENARIO, ['estimators.ekf-gradiometer.states=["pos", "vel", "att", {name = "acc_bias", tau_s = 5.0}]'])
+    bad = load_scenario(SCENARIO, ['estimators.ekf-gradiometer.states=["pos", "vel", "att", {name = "accel_bias", tau_s = 5.0}]'])
     with pytest.raises(ConfigError, match="tau_s"):
         settings_from_config(bad.estimators["ekf-gradiometer"], bad.sensors)
 

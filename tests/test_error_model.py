@@ -71,13 +71,13 @@ def all_blocks(gravity_source):
         BlockSpec("pos", 5.0),
         BlockSpec("vel", 0.05),
         BlockSpec("att", 2e-4),
-        BlockSpec("acc_bias", 25 * units.MICRO_G, "random_walk", density=1e-7),
+        BlockSpec("accel_bias", 25 * units.MICRO_G, "random_walk", density=1e-7),
         BlockSpec("gyro_bias", 0.0035 * units.DEG_PER_H, "random_walk", density=1e-11),
-        BlockSpec("acc_bias_instability", 5 * units.MICRO_G, "gauss_markov", sigma=5 * units.MICRO_G, tau_s=3600.0),
+        BlockSpec("accel_bias_instability", 5 * units.MICRO_G, "gauss_markov", sigma=5 * units.MICRO_G, tau_s=3600.0),
         BlockSpec("gyro_bias_instability", 0.002 * units.DEG_PER_H, "gauss_markov", sigma=0.002 * units.DEG_PER_H, tau_s=1800.0),
-        BlockSpec("acc_scale", 100 * units.PPM),
+        BlockSpec("accel_scale", 100 * units.PPM),
         BlockSpec("gyro_scale", 10 * units.PPM, "random_walk", density=1e-9),
-        BlockSpec("acc_misalignment", 20 * units.ARCSEC),
+        BlockSpec("accel_misalignment", 20 * units.ARCSEC),
         BlockSpec("gyro_misalignment", 5 * units.ARCSEC),
     ]
     if gravity_source == "normal":
@@ -91,7 +91,7 @@ def all_blocks(gravity_source):
 PARAMS = {
     source: ErrorModelParams(
         gravity=source,
-        acc_noise_density=30 * units.MICRO_G_PER_SQRT_HZ,
+        accel_noise_density=30 * units.MICRO_G_PER_SQRT_HZ,
         gyro_noise_density=0.002 * units.DEG_PER_SQRT_H,
         gradiometer_noise_density=1 * units.EOTVOS,
     )
@@ -100,9 +100,9 @@ PARAMS = {
 
 # perturbation sizes per block for the central differences (realistic error magnitudes)
 STEP = {
-    "pos": 10.0, "vel": 0.1, "att": 1e-4, "acc_bias": 1e-3, "gyro_bias": 1e-6, "acc_bias_instability": 1e-4,
-    "gyro_bias_instability": 1e-7, "acc_scale": 1e-4,
-    "gyro_scale": 1e-4, "acc_misalignment": 1e-4, "gyro_misalignment": 1e-4, "gravity": 1e-4,
+    "pos": 10.0, "vel": 0.1, "att": 1e-4, "accel_bias": 1e-3, "gyro_bias": 1e-6, "accel_bias_instability": 1e-4,
+    "gyro_bias_instability": 1e-7, "accel_scale": 1e-4,
+    "gyro_scale": 1e-4, "accel_misalignment": 1e-4, "gyro_misalignment": 1e-4, "gravity": 1e-4,
     "gradiometer_bias": 1e-8, "baro_bias": 1.0,
 }
 NOISE_STEP = {"acc": 1e-3, "gyro": 1e-6, "gradiometer": 1.0}  # gradiometer inputs are unit noise
@@ -125,9 +125,9 @@ def nonlinear_error_rate(layout, source, x, w, params=None):
 
     r_hat, v_hat = R0 + blk["pos"], V0 + blk["vel"]
     C_hat = Rotation.from_rotvec(-blk["att"]).as_matrix() @ C0
-    K_a = np.diag(blk.get("acc_scale", zero3)) + misalignment(blk.get("acc_misalignment", np.zeros(6)))
+    K_a = np.diag(blk.get("accel_scale", zero3)) + misalignment(blk.get("accel_misalignment", np.zeros(6)))
     K_g = np.diag(blk.get("gyro_scale", zero3)) + misalignment(blk.get("gyro_misalignment", np.zeros(6)))
-    f_hat = (np.eye(3) + K_a) @ F_B + blk.get("acc_bias", zero3) + blk.get("acc_bias_instability", zero3) + w_acc
+    f_hat = (np.eye(3) + K_a) @ F_B + blk.get("accel_bias", zero3) + blk.get("accel_bias_instability", zero3) + w_acc
     w_hat = (np.eye(3) + K_g) @ W_B + blk.get("gyro_bias", zero3) + blk.get("gyro_bias_instability", zero3) + w_gyro
     x_g = blk.get("gravity", zero3)
     # normal gravity: the field at r_hat plus the anomaly state; gradiometer gravity: the
@@ -239,7 +239,7 @@ def test_rebuild_matrix_matches_the_figures_of_the_gradiometer_module():
 def test_G_equals_numerical_jacobian_wrt_white_noise(source):
     if source == "gradiometer-six-outputs":
         source, params = "gradiometer", ErrorModelParams(
-            gravity="gradiometer", acc_noise_density=1e-4, gyro_noise_density=1e-6,
+            gravity="gradiometer", accel_noise_density=1e-4, gyro_noise_density=1e-6,
             gradiometer_noise_density=2 * units.EOTVOS * REBUILD,
         )
     else:
@@ -339,8 +339,8 @@ def test_bad_model_input_is_refused():
         ErrorModel(gravity_layout, ErrorModelParams(gravity="truth"))
     with pytest.raises(ConfigError, match="ErrorModelParams.gravity.*'ellipsoid'"):
         ErrorModelParams(gravity="ellipsoid")
-    with pytest.raises(ConfigError, match="acc_noise_density.*-1"):
-        ErrorModelParams(acc_noise_density=-1.0)
+    with pytest.raises(ConfigError, match="accel_noise_density.*-1"):
+        ErrorModelParams(accel_noise_density=-1.0)
     model = ErrorModel(all_blocks("gradiometer"), PARAMS["gradiometer"])
     with pytest.raises(DataError, match="C_em"):
         model.continuous(V0, C0, F_B, W_B, Gamma(R0))
@@ -459,7 +459,7 @@ def test_every_method_holds_at_the_largest_allowed_step(mounting):
     0.6 % or more of the position ``Qd`` there). The body-fixed gradiometer has the longest chains."""
     layout = all_blocks("gradiometer")
     params = ErrorModelParams(
-        gravity="gradiometer", acc_noise_density=30 * units.MICRO_G_PER_SQRT_HZ, gyro_noise_density=0.002 * units.DEG_PER_SQRT_H,
+        gravity="gradiometer", accel_noise_density=30 * units.MICRO_G_PER_SQRT_HZ, gyro_noise_density=0.002 * units.DEG_PER_SQRT_H,
         gradiometer_noise_density=1 * units.EOTVOS, gradiometer_mounting=mounting, gyro_sampling_noise_density=3e-6 if mounting == "body" else 0.0,
     )  # fmt: skip
     F, G, Qc = ErrorModel(layout, params).continuous(V0, C0, F_B, W_B, Gamma(R0), C_em=C_EM)
@@ -517,11 +517,11 @@ def test_layout_slices_sizes_labels_and_initial_covariance():
     assert layout.size == 9 + 6 * 3 + 2 * 6 + 3 + 5 + 1
     assert layout.names[:3] == ("pos", "vel", "att")
     assert layout.slice("att") == slice(6, 9)
-    assert layout.slice("acc_misalignment") == slice(9 + 6 * 3, 9 + 6 * 3 + 6)  # after 6 triads
+    assert layout.slice("accel_misalignment") == slice(9 + 6 * 3, 9 + 6 * 3 + 6)  # after 6 triads
     assert layout.slice("gradiometer_bias") == slice(27 + 12 + 3, 27 + 12 + 8)
     assert layout.slice("baro_bias") == slice(47, 48)
-    assert layout.labels[layout.slice("acc_misalignment")] == ("acc_misalignment.xy", "acc_misalignment.xz",
-        "acc_misalignment.yx", "acc_misalignment.yz", "acc_misalignment.zx", "acc_misalignment.zy")
+    assert layout.labels[layout.slice("accel_misalignment")] == ("accel_misalignment.xy", "accel_misalignment.xz",
+        "accel_misalignment.yx", "accel_misalignment.yz", "accel_misalignment.zx", "accel_misalignment.zy")
     assert layout.labels[layout.slice("gradiometer_bias")][-1] == "gradiometer_bias.yz"
     assert len(set(layout.labels)) == layout.size
     P0 = layout.initial_covariance()
@@ -533,8 +533,8 @@ def test_layout_slices_sizes_labels_and_initial_covariance():
 
 def test_the_33_state_pyins_layout():
     """9 navigation + gyro and accelerometer bias + full 3x3 scale/misalignment matrix each."""
-    names = ["pos", "vel", "att", "gyro_bias", "acc_bias", "gyro_scale", "gyro_misalignment",
-             "acc_scale", "acc_misalignment"]
+    names = ["pos", "vel", "att", "gyro_bias", "accel_bias", "gyro_scale", "gyro_misalignment",
+             "accel_scale", "accel_misalignment"]
     layout = StateLayout([{"name": n, "sigma0": 1e-3} for n in names])
     assert layout.size == 33
     # the full 3x3 matrix of a triad is scale (diagonal) + misalignment (off-diagonal)
@@ -558,9 +558,9 @@ def test_the_33_state_pyins_layout():
         ([("pos", {"sigma0": -1.0}), ("vel", {}), ("att", {})], r"states\.pos\.sigma0.*-1\.0"),
         ([("pos", {"sigma0": [1.0, 2.0]}), ("vel", {}), ("att", {})], r"states\.pos\.sigma0.*3 numbers"),
         ([("pos", {}), ("vel", {"process": "random_walk", "density": 1.0}), ("att", {})], r"states\.vel\.process.*random_walk"),
-        ([("pos", {}), ("vel", {}), ("att", {}), ("acc_bias", {"process": "random_walk"})], r"states\.acc_bias\.density.*None"),
-        ([("pos", {}), ("vel", {}), ("att", {}), ("acc_bias", {"process": "brownian"})], r"acc_bias\.process.*'brownian'"),
-        ([("pos", {}), ("vel", {}), ("att", {}), ("acc_bias", {"tau_s": 10.0})], r"states\.acc_bias\.tau_s.*10\.0"),
+        ([("pos", {}), ("vel", {}), ("att", {}), ("accel_bias", {"process": "random_walk"})], r"states\.accel_bias\.density.*None"),
+        ([("pos", {}), ("vel", {}), ("att", {}), ("accel_bias", {"process": "brownian"})], r"accel_bias\.process.*'brownian'"),
+        ([("pos", {}), ("vel", {}), ("att", {}), ("accel_bias", {"tau_s": 10.0})], r"states\.accel_bias\.tau_s.*10\.0"),
         ([("pos", {}), ("vel", {}), ("att", {}), ("baro_bias", {"process": "gauss_markov", "sigma": 2.0})], r"baro_bias\.tau_s.*exactly one"),
         ([("pos", {}), ("vel", {}), ("att", {}), ("baro_bias", {"process": "gauss_markov", "sigma": 2.0, "tau_s": 0.0})], r"baro_bias\.tau_s.*> 0.*0\.0"),
         ([("pos", {}), ("vel", {}), ("att", {}), ("gradiometer_bias", {})], r"gradiometer_bias.*'gravity'"),
@@ -625,9 +625,9 @@ def full_rate(layout, source):
         r, v, C, x_g = y[0:3], y[3:6], y[6:15].reshape(3, 3), y[15:18]
         s = {b.name: y[start[b.name] : start[b.name] + b.size] for b in sensors}
         zero3 = np.zeros(3)
-        K_a = np.diag(s.get("acc_scale", zero3)) + misalignment(s.get("acc_misalignment", np.zeros(6)))
+        K_a = np.diag(s.get("accel_scale", zero3)) + misalignment(s.get("accel_misalignment", np.zeros(6)))
         K_g = np.diag(s.get("gyro_scale", zero3)) + misalignment(s.get("gyro_misalignment", np.zeros(6)))
-        f = (np.eye(3) + K_a) @ F_B + s.get("acc_bias", zero3) + s.get("acc_bias_instability", zero3)
+        f = (np.eye(3) + K_a) @ F_B + s.get("accel_bias", zero3) + s.get("accel_bias_instability", zero3)
         w = (np.eye(3) + K_g) @ W_B + s.get("gyro_bias", zero3) + s.get("gyro_bias_instability", zero3)
         out = np.zeros_like(y)
         out[0:3] = v

@@ -124,10 +124,10 @@ def _misalignment(values):
 
 SENSOR_CASES = {
     # block: (spec, perturbation value, function (f, w, t, value) -> (f_tilde, w_tilde))
-    "acc_bias": (BlockSpec("acc_bias", 1.0), np.r_[2e-4, -1e-4, 3e-4], lambda f, w, t, b: (f + b, w)),
+    "accel_bias": (BlockSpec("accel_bias", 1.0), np.r_[2e-4, -1e-4, 3e-4], lambda f, w, t, b: (f + b, w)),
     "gyro_bias": (BlockSpec("gyro_bias", 1.0), np.r_[1e-6, -2e-6, 1.5e-6], lambda f, w, t, b: (f, w + b)),
-    "acc_bias_instability": (
-        BlockSpec("acc_bias_instability", 1.0, process="gauss_markov", sigma=1.0, tau_s=40.0),
+    "accel_bias_instability": (
+        BlockSpec("accel_bias_instability", 1.0, process="gauss_markov", sigma=1.0, tau_s=40.0),
         np.r_[3e-4, 2e-4, -3e-4],
         lambda f, w, t, b: (f + b * np.exp(-t / 40.0)[:, None], w),
     ),
@@ -136,10 +136,10 @@ SENSOR_CASES = {
         np.r_[-2e-6, 1e-6, 2e-6],
         lambda f, w, t, b: (f, w + b * np.exp(-t / 40.0)[:, None]),
     ),
-    "acc_scale": (BlockSpec("acc_scale", 1.0), np.r_[3e-4, -2e-4, 1e-4], lambda f, w, t, s: (f * (1 + s), w)),
+    "accel_scale": (BlockSpec("accel_scale", 1.0), np.r_[3e-4, -2e-4, 1e-4], lambda f, w, t, s: (f * (1 + s), w)),
     "gyro_scale": (BlockSpec("gyro_scale", 1.0), np.r_[2e-4, 3e-4, -4e-4], lambda f, w, t, s: (f, w * (1 + s))),
-    "acc_misalignment": (
-        BlockSpec("acc_misalignment", 1.0),
+    "accel_misalignment": (
+        BlockSpec("accel_misalignment", 1.0),
         np.r_[1e-4, -2e-4, 1.5e-4, -1e-4, 2e-4, 1e-4],
         lambda f, w, t, m: (f + f @ _misalignment(m).T, w),
     ),
@@ -204,8 +204,8 @@ def test_gradiometer_bias_block_follows_phi(flight):
 HOUR_RATE_HZ = 20.0  # a perfect IMU: the mechanization's own sampling errors are common to both runs
 HOUR_STEP = 2  # 0.1 s
 HOUR_FLOORS = (1e-3, 1e-6, 1e-10)  # m, m/s, rad
-HOUR_BLOCKS = [BlockSpec(name, 1.0) for name in ("acc_bias", "gyro_bias", "acc_scale", "gyro_scale", "acc_misalignment", "gyro_misalignment")]
-HOUR_BLOCKS[2:2] = [SENSOR_CASES["acc_bias_instability"][0], SENSOR_CASES["gyro_bias_instability"][0]]
+HOUR_BLOCKS = [BlockSpec(name, 1.0) for name in ("accel_bias", "gyro_bias", "accel_scale", "gyro_scale", "accel_misalignment", "gyro_misalignment")]
+HOUR_BLOCKS[2:2] = [SENSOR_CASES["accel_bias_instability"][0], SENSOR_CASES["gyro_bias_instability"][0]]
 HOUR_LAYOUT = _layout(*HOUR_BLOCKS, BlockSpec("gravity", 1.0), BlockSpec("gradiometer_bias", 1.0))
 
 

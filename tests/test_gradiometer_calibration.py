@@ -101,8 +101,8 @@ def test_gradient_map_columns_are_the_derivative_of_the_measurement():
 
 
 STATES = (
-    '["pos", "vel", "att", "acc_bias", "gyro_bias", "acc_bias_instability", "gyro_bias_instability", "acc_scale", "gyro_scale",'
-    ' "acc_misalignment", "gyro_misalignment", "gravity", "gradiometer_bias", "gradiometer_bias_instability",'
+    '["pos", "vel", "att", "accel_bias", "gyro_bias", "accel_bias_instability", "gyro_bias_instability", "accel_scale", "gyro_scale",'
+    ' "accel_misalignment", "gyro_misalignment", "gravity", "gradiometer_bias", "gradiometer_bias_instability",'
     ' "gradiometer_calibration", "baro_bias", "baro_bias_instability"]'
 )
 BODY = [

@@ -420,11 +420,11 @@ def test_json_contract_and_figures(tmp_path):
     on_disk = json.loads((tmp_path / JSON_NAME).read_text())
     assert on_disk["sim1"]["table3"]["report"] == out["sim1"]["table3"]["report"]
     s1 = on_disk["sim1"]
-    for key in ("table3", "acc_only", "grad_only"):
+    for key in ("table3", "accel_only", "grad_only"):
         for mode in ("report", "correct"):
             assert _is_rows(s1[key][mode], 4)
     assert [r[0] for r in s1["table3"]["report"]] == list(range(3, 14))
-    assert [r[0] for r in s1["acc_only"]["report"]] == list(range(3, 11))
+    assert [r[0] for r in s1["accel_only"]["report"]] == list(range(3, 11))
     assert set(s1["sweeps"]) == set(sim1.SWEEPS) and all(_is_rows(v, 4) for v in s1["sweeps"].values())
     q = on_disk["quantization"]
     for mode in ("report", "correct"):

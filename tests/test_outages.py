@@ -85,7 +85,7 @@ def test_real_drive_smoothers_cut_the_gap_error_and_the_ekf_sigma_covers(tmp_pat
 
 AIDED_REAL_DRIVE = (
     'estimators.ekf.aids=["fixes","gnss_velocity","nhc","zupt","zaru"]', "estimators.ekf.gnss_velocity.latency_s=0.14",
-    'estimators.ekf.states=["pos","vel","att","acc_bias","gyro_bias","acc_scale","gyro_scale","nhc_mounting"]',
+    'estimators.ekf.states=["pos","vel","att","accel_bias","gyro_bias","accel_scale","gyro_scale","nhc_mounting"]',
     'estimators.smoother.aids=["fixes","gnss_velocity","nhc","zupt","zaru"]', "estimators.smoother.gnss_velocity.latency_s=0.14",
     'estimators.smoother.imu_calibration="init"',
 )  # fmt: skip

@@ -249,7 +249,7 @@ def test_ekf_on_the_drive_with_all_fixes_is_consistent(drive):
     g = float(np.linalg.norm(gravity(NormalField(), d.initial.r_e)[0]))
     static_error = -(np.linalg.norm(d.alignment.f_static_mean_b_mps2) - g)  # f_z < 0: reading too large in magnitude
     est = dict(zip(res.labels, res.estimate[-1]))
-    filter_error = est["acc_bias.z"] - est["acc_scale.z"] * g
+    filter_error = est["accel_bias.z"] - est["accel_scale.z"] * g
     print(f"z accelerometer error at 1 g: static window {static_error:.4f}, filter {filter_error:.4f} m/s^2")
     assert filter_error == pytest.approx(static_error, abs=0.02)  # 2 mg of a 14 mg error
     # Oracle 2: a car does not slide, so the filter's yaw follows the GNSS course (sideslip plus

@@ -145,7 +145,7 @@ def _expected_figures(out: Path) -> set[str]:
             if key in files:
                 names.add(f"{stem}-{n}.png")
                 have[quantity] = have.get(quantity, 0) + 1
-        if files & {"x_hat", "acc_bias_b_mps2"}:
+        if files & {"x_hat", "accel_bias_b_mps2"}:
             names.add(f"states-{n}.png")
         if inn:
             names.add(f"innovations-{n}.png")

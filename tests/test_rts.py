@@ -286,7 +286,7 @@ def test_smoothed_errors_are_consistent_and_much_smaller_than_the_filter_errors(
     assert lo <= np.mean(nees3) <= hi
 
 
-@pytest.mark.parametrize("block", ["acc_scale", "gyro_scale", "acc_misalignment", "gyro_misalignment"])
+@pytest.mark.parametrize("block", ["accel_scale", "gyro_scale", "accel_misalignment", "gyro_misalignment"])
 def test_the_smoothed_estimate_of_a_random_constant_is_the_final_filter_estimate(runs, block):
     """A constant sensor error (no process noise) is one unknown for the whole run: its smoothed
     estimate (compensation plus smoothed error) and sigma are the filter's last ones at every node,

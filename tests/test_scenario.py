@@ -354,8 +354,10 @@ def test_vary_of_a_validated_dict_and_its_errors(tmp_path):
         ("sensors.gradiometer.noise_E_per_sqrt_Hz=1.0", "noise_E_per_sqrt_hz"),
         ('gravity.anomalies=[{kind="prism", lat_deg=45.0, lon_deg=7.0, size_east_m=1e3, size_north_m=1e3, depth_top_m=100.0, '
          'depth_bottom_m=200.0, density_kg_m3=300.0}]', "density_kg_per_m3"),
+        ('estimators.e={kind="ekf", gravity="normal", states=["pos", "vel", "att", "acc_bias"]}', "accel_bias"),
     ],
 )
 def test_a_key_under_its_former_name_is_told_the_new_one(item, new):
+    """A renamed key or state block, in a file or with --set."""
     with pytest.raises(ConfigError, match=f"renamed to '{new}'"):
         load_scenario(DEFAULT, [item])

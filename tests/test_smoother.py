@@ -135,7 +135,7 @@ def test_noise_free_smoother_equals_truth(node_interval_s, tol_m):
     assert np.abs(err.dr_n_m).max() < tol_m
     assert np.abs(err.dv_n_mps).max() < 1e-3
     assert np.abs(err.psi_n_rad).max() < 0.5 * ARCSEC
-    assert np.abs(res.acc_bias_b).max() < 1e-6 and np.abs(res.gyro_bias_b).max() < 1e-10
+    assert np.abs(res.accel_bias_b).max() < 1e-6 and np.abs(res.gyro_bias_b).max() < 1e-10
     # the known gravitation along the track is the field's at the estimated midpoints
     assert np.abs(res.gamma_e - truth.field.gravitation(res.r_gravity_e)).max() < 1e-9
     assert 0.0 <= res.chi2 < 1e-2 and res.dof == 3

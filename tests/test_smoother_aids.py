@@ -299,14 +299,14 @@ def test_calibrated_imu_inverts_the_ekf_s_calibration_of_the_samples():
     from aidnav.estimation.states import triad_matrix
     from aidnav.pipeline import calibrated_imu
 
-    layout = StateLayout([{"name": n, "sigma0": 1.0} for n in ("pos", "vel", "att", "acc_bias", "gyro_bias", "acc_scale", "gyro_scale",
-                                                                 "acc_misalignment", "nhc_mounting")])  # fmt: skip
+    layout = StateLayout([{"name": n, "sigma0": 1.0} for n in ("pos", "vel", "att", "accel_bias", "gyro_bias", "accel_scale", "gyro_scale",
+                                                                 "accel_misalignment", "nhc_mounting")])  # fmt: skip
     x = RNG.normal(0.0, 0.02, layout.size)
     t = np.arange(50) * 0.01
     f, w = RNG.normal(0.0, 5.0, (50, 3)), RNG.normal(0.0, 0.5, (50, 3))
-    K_a = triad_matrix(x[layout.slice("acc_scale")], x[layout.slice("acc_misalignment")])
+    K_a = triad_matrix(x[layout.slice("accel_scale")], x[layout.slice("accel_misalignment")])
     K_g = triad_matrix(x[layout.slice("gyro_scale")])
-    raw = ImuSamples(t, f @ (np.eye(3) + K_a).T + x[layout.slice("acc_bias")], w @ (np.eye(3) + K_g).T + x[layout.slice("gyro_bias")])
+    raw = ImuSamples(t, f @ (np.eye(3) + K_a).T + x[layout.slice("accel_bias")], w @ (np.eye(3) + K_g).T + x[layout.slice("gyro_bias")])
     result = SimpleNamespace(labels=layout.labels, estimate=np.vstack([np.zeros(layout.size), x]))  # the EKF's record: the last row counts
     out = calibrated_imu(raw, result)
     np.testing.assert_allclose(out.f_b, f, rtol=0, atol=1e-12)

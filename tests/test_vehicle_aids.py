@@ -18,7 +18,7 @@ from aidnav.ins.mechanization import StrapdownState
 LAYOUT = StateLayout(
     [
         {"name": n, "sigma0": 1.0}
-        for n in ("pos", "vel", "att", "gyro_bias", "gyro_bias_instability", "acc_bias", "nhc_mounting", "odometer_scale")
+        for n in ("pos", "vel", "att", "gyro_bias", "gyro_bias_instability", "accel_bias", "nhc_mounting", "odometer_scale")
     ]
 )
 R_E = frames.geodetic_to_ecef(np.radians(40.0), np.radians(-105.0), 1600.0).reshape(3)
@@ -367,7 +367,7 @@ def test_glrt_finds_the_stops_of_the_ground_vehicle_drive():
 
 ODOMETER_STATES = (
     'estimators.ekf-normal-gravity.states=[{name="pos", sigma0=1.0}, {name="vel", sigma0=0.01}, {name="att", sigma0=5.0e-6}, '
-    '"acc_bias", "gyro_bias", "acc_bias_instability", "gyro_bias_instability", "acc_scale", "gyro_scale", "acc_misalignment", '
+    '"accel_bias", "gyro_bias", "accel_bias_instability", "gyro_bias_instability", "accel_scale", "gyro_scale", "accel_misalignment", '
     '"gyro_misalignment", {name="gravity", sigma0=3.5e-4, sigma=3.5e-4, correlation_length_m=6.0e4}, "odometer_scale"]'
 )
 ODOMETER_SENSOR = ("sensors.odometer.enabled=true", "sensors.odometer.scale_factor_ppm=10000", "sensors.odometer.noise_mps=0.05",

@@ -69,7 +69,7 @@ class Nominal:
         odometer scale factor) at time ``t_s``; zeros for a block without one.
     compensate : callable ``(triad, raw, t_s) -> ndarray``, optional
         The filter's IMU compensation ``(I + K_hat)^-1 (y_tilde - b_hat)`` of raw samples
-        (``triad`` ``"acc"`` or ``"gyro"``, samples (m, 3) at times (m,)); None: the raw samples.
+        (``triad`` ``"accel"`` or ``"gyro"``, samples (m, 3) at times (m,)); None: the raw samples.
     """
 
     layout: StateLayout

@@ -115,13 +115,13 @@ DEFAULT_MAP_SIGMA = 1.0 * units.EOTVOS
 """Default error of a gradient map per independent component [1/s^2]."""
 
 _IMU_BLOCKS = {  # block -> (triad, role)
-    "acc_bias": ("acc", "bias"),
-    "acc_bias_instability": ("acc", "bias"),
+    "accel_bias": ("accel", "bias"),
+    "accel_bias_instability": ("accel", "bias"),
     "gyro_bias": ("gyro", "bias"),
     "gyro_bias_instability": ("gyro", "bias"),
-    "acc_scale": ("acc", "scale"),
+    "accel_scale": ("accel", "scale"),
     "gyro_scale": ("gyro", "scale"),
-    "acc_misalignment": ("acc", "misalignment"),
+    "accel_misalignment": ("accel", "misalignment"),
     "gyro_misalignment": ("gyro", "misalignment"),
 }
 
@@ -263,7 +263,7 @@ def mounting_cross_covariance(layout: StateLayout, mounting_sigma_rad) -> np.nda
     m2 = np.broadcast_to(np.asarray(mounting_sigma_rad, dtype=float), (3,)) ** 2
     n = layout.size
     out = np.zeros((n, n))
-    blocks = [b for b in ("acc_misalignment", "gyro_misalignment") if b in layout]
+    blocks = [b for b in ("accel_misalignment", "gyro_misalignment") if b in layout]
     entries = []  # (state index, axis, sign)
     for b in blocks:
         start = layout.slice(b).start
@@ -309,13 +309,13 @@ def default_block(name: str, gravity: str, sensors, *, calibrated: bool = False)
         return _block(name, DEFAULT_NAV_SIGMA0[name])
     p = sensors.imu.spec
     triad = p.accel if name.startswith("acc") else p.gyro
-    if name in ("acc_bias", "gyro_bias"):
+    if name in ("accel_bias", "gyro_bias"):
         return _block(name, triad.bias, process="random_walk", density=triad.bias_random_walk)
-    if name in ("acc_bias_instability", "gyro_bias_instability"):
+    if name in ("accel_bias_instability", "gyro_bias_instability"):
         return _block(name, triad.bias_instability, process="gauss_markov", sigma=triad.bias_instability, tau_s=triad.bias_instability_tau_s)
-    if name in ("acc_scale", "gyro_scale"):
+    if name in ("accel_scale", "gyro_scale"):
         return _block(name, triad.scale_factor)
-    if name in ("acc_misalignment", "gyro_misalignment"):
+    if name in ("accel_misalignment", "gyro_misalignment"):
         return _block(name, triad.nonorthogonality_rad)  # the shared mounting part: mounting_cross_covariance
     if name == "baro_bias":
         return _block(name, abs(sensors.baro.spec.bias_m))
@@ -402,7 +402,7 @@ def settings_from_config(est_cfg, sensors, *, baro: bool = True) -> EkfSettings:
         )
     model = ErrorModelParams(
         gravity=est_cfg.gravity,
-        acc_noise_density=p.accel.white_noise,
+        accel_noise_density=p.accel.white_noise,
         gyro_noise_density=p.gyro.white_noise,
         gradiometer_noise_density=grad_noise,
         gradiometer_mounting=sensors.gradiometer.mounting,
@@ -547,16 +547,16 @@ class _Compensation:
         self._states = np.concatenate([np.arange(layout.slice(name).start, layout.slice(name).stop) for name in self.value] or [np.zeros(0, int)])
         self._tau = np.concatenate([np.broadcast_to(np.inf if tau is None else tau, (layout[name].size,)) for name, tau in self.tau.items()] or [np.zeros(0)])
         self._flat, self._t_ref = np.zeros(len(self._states)), 0.0
-        self._inverse = {"acc": None, "gyro": None}  # (I + K_hat)^-1 of each triad (None: the identity)
+        self._inverse = {"accel": None, "gyro": None}  # (I + K_hat)^-1 of each triad (None: the identity)
         self._K_entries = {}  # per triad: the entries of K_hat (row-major) and the places in the vector that fill them
-        for triad in ("acc", "gyro"):
+        for triad in ("accel", "gyro"):
             blocks = [(name, idx) for name, idx in ((f"{triad}_scale", _DIAG_FLAT), (f"{triad}_misalignment", _MIS_FLAT)) if name in self.value]
             if blocks:
                 self._K_entries[triad] = (
                     np.concatenate([idx for _, idx in blocks]),
                     np.concatenate([np.arange(self._at[name].start, self._at[name].stop) for name, _ in blocks]),
                 )
-        self._biases = {triad: [name for name in (f"{triad}_bias", f"{triad}_bias_instability") if name in self.value] for triad in ("acc", "gyro")}
+        self._biases = {triad: [name for name in (f"{triad}_bias", f"{triad}_bias_instability") if name in self.value] for triad in ("accel", "gyro")}
         self.history = [(dict(self.value), dict(self.t_ref))]  # one entry per correction since the first kept
         self.first = 0  # the version of history[0]
 
@@ -826,7 +826,7 @@ class _Filter:
     def recompensate(self, k: int) -> None:
         imu, t, comp, state = self.imu, self.t, self.comp, self.state
         k_1 = max(k - 1, 0)
-        for attr, triad, raw in (("f_b", "acc", imu.f_b), ("omega_ib_b", "gyro", imu.omega_ib_b)):
+        for attr, triad, raw in (("f_b", "accel", imu.f_b), ("omega_ib_b", "gyro", imu.omega_ib_b)):
             y = comp.apply(triad, raw[k_1 : k + 1], t[k_1 : k + 1])
             setattr(state, attr, y[-1])
             if k > 0:
@@ -952,7 +952,7 @@ class _Filter:
         imu, t, comp, state, nodes, layout = self.imu, self.t, self.comp, self.state, self.nodes, self.layout
         k0, k1 = int(nodes[i]), int(nodes[j])
         ts = t[k0 + 1 : k1 + 1]
-        f_c = comp.apply("acc", imu.f_b[k0 + 1 : k1 + 1], ts)
+        f_c = comp.apply("accel", imu.f_b[k0 + 1 : k1 + 1], ts)
         w_c = comp.apply("gyro", imu.omega_ib_b[k0 + 1 : k1 + 1], ts)
         if self.restored is not None:
             self.restored.restore_rotation(float(t[k0]), float(t[k1]), lambda w, tt: comp.apply("gyro", w, tt))

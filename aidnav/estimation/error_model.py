@@ -166,7 +166,7 @@ class ErrorModelParams:
     ----------
     gravity : {"truth", "normal", "gradiometer"}
         Gravity source of the INS; fixes the meaning of the ``gravity`` block.
-    acc_noise_density : float or (3,) array_like
+    accel_noise_density : float or (3,) array_like
         Accelerometer white noise (velocity random walk) [m/s/sqrt(s)], body axes.
     gyro_noise_density : float or (3,) array_like
         Gyro white noise (angle random walk) [rad/sqrt(s)], body axes.
@@ -187,7 +187,7 @@ class ErrorModelParams:
     """
 
     gravity: GravityKind = "normal"
-    acc_noise_density: np.ndarray = 0.0
+    accel_noise_density: np.ndarray = 0.0
     gyro_noise_density: np.ndarray = 0.0
     gradiometer_noise_density: np.ndarray = 0.0
     gradiometer_mounting: Mounting = "stabilised"
@@ -198,7 +198,7 @@ class ErrorModelParams:
             raise field_error("ErrorModelParams.gravity", f"one of {list(GRAVITY_KINDS)}", self.gravity)
         if self.gradiometer_mounting not in _MOUNTINGS:
             raise field_error("ErrorModelParams.gradiometer_mounting", f"one of {list(_MOUNTINGS)}", self.gradiometer_mounting)
-        for name in ("acc_noise_density", "gyro_noise_density", "gyro_sampling_noise_density"):
+        for name in ("accel_noise_density", "gyro_noise_density", "gyro_sampling_noise_density"):
             object.__setattr__(self, name, per_component(f"ErrorModelParams.{name}", getattr(self, name), 3))
         S = np.asarray(self.gradiometer_noise_density, dtype=float)
         if S.ndim == 2:
@@ -277,7 +277,7 @@ class ErrorModel:
         body = self._gradiometer and params.gradiometer_mounting == "body"
 
         labels = [f"acc.{c}" for c in "xyz"] + [f"gyro.{c}" for c in "xyz"]
-        qc = [params.acc_noise_density**2, params.gyro_noise_density**2]
+        qc = [params.accel_noise_density**2, params.gyro_noise_density**2]
         if self._gradiometer:
             k = params.gradiometer_noise_density.shape[1]
             labels += [f"gradiometer.w{j}" for j in range(k)]
@@ -307,13 +307,13 @@ class ErrorModel:
             np.concatenate([sp[i] for sp in spatial]) if spatial else np.zeros(0, dtype=np.int64 if i < 2 else float)
             for i in range(4)
         )
-        names = ("acc_bias", "gyro_bias", "acc_scale", "gyro_scale", "acc_misalignment", "gyro_misalignment")
+        names = ("accel_bias", "gyro_bias", "accel_scale", "gyro_scale", "accel_misalignment", "gyro_misalignment")
         self._offsets = np.array(
             [self._p.start, self._v.start, self._a.start]
             + [s(b).start if b in layout else -1 for b in names]
             + [s("gravity").start if self.needs_C_em else -1]
             + [s("gradiometer_bias").start if "gradiometer_bias" in layout else -1]
-            + [s(b).start if b in layout else -1 for b in ("acc_bias_instability", "gyro_bias_instability")]
+            + [s(b).start if b in layout else -1 for b in ("accel_bias_instability", "gyro_bias_instability")]
             + [s("gravity").start if body else -1, sampling]
             + [s("gravity").start if self._gradiometer else -1]
             + [s("gradiometer_bias_instability").start if "gradiometer_bias_instability" in layout else -1]
@@ -456,9 +456,9 @@ def model_at(v_e, C_eb, f_b, w_b, Gamma_e, C_em, G_m, F0, G0, qc0, S_grad, N_cal
 def _fill_model(F, G, qc, v_e, C_eb, f_b, w_b, Gamma_e, C_em, G_m, S_grad, N_cal, off, sp_state, sp_noise, sp_sigma, sp_length):
     """Fill the state-dependent entries of ``F``, ``G`` and ``qc`` (diagonal of ``Qc``) in place.
 
-    ``off`` holds the first index of pos, vel, att, acc_bias, gyro_bias, acc_scale,
-    gyro_scale, acc_misalignment, gyro_misalignment, gravity (when driven by the
-    gradiometer), gradiometer_bias, acc_bias_instability, gyro_bias_instability and
+    ``off`` holds the first index of pos, vel, att, accel_bias, gyro_bias, accel_scale,
+    gyro_scale, accel_misalignment, gyro_misalignment, gravity (when driven by the
+    gradiometer), gradiometer_bias, accel_bias_instability, gyro_bias_instability and
     gravity (body-fixed gradiometer), then the first ``gyro_sampling`` noise column, then
     gravity (gradiometer gravity: the whole gravitation error), gradiometer_bias_instability,
     gradiometer_calibration; -1 for an absent block. ``G_m`` (k, 9) are the sensed tensors

@@ -409,7 +409,7 @@ class SmootherResult:
     ----------
     trajectory : Trajectory
         Estimated states at the node times.
-    acc_bias_b : (n, 3) accelerometer bias [m/s^2], body axes (the IMU reads ``f + b``)
+    accel_bias_b : (n, 3) accelerometer bias [m/s^2], body axes (the IMU reads ``f + b``)
     gyro_bias_b : (n, 3) gyro bias [rad/s], body axes
     baro_bias_m : (n,) barometer bias [m] (``h_baro = h + b``), or None without baro
     t_gravity_s : (n - 1,) interval midpoint times [s]
@@ -456,7 +456,7 @@ class SmootherResult:
     """
 
     trajectory: Trajectory
-    acc_bias_b: np.ndarray
+    accel_bias_b: np.ndarray
     gyro_bias_b: np.ndarray
     baro_bias_m: np.ndarray | None
     t_gravity_s: np.ndarray

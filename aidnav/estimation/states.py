@@ -11,13 +11,13 @@ the total size, component labels and the initial covariance.
 | ``pos`` | 3 | ``dr_e = r_hat - r`` (x, y, z), ECEF [m] |
 | ``vel`` | 3 | ``dv_e = v_hat - v`` (x, y, z), ECEF [m/s] |
 | ``att`` | 3 | ``psi_e``, ``C_hat_eb = (I - [psi x]) C_eb``, ECEF [rad] |
-| ``acc_bias`` | 3 | residual accelerometer bias, body axes [m/s^2] |
+| ``accel_bias`` | 3 | residual accelerometer bias, body axes [m/s^2] |
 | ``gyro_bias`` | 3 | residual gyro bias, body axes [rad/s] |
-| ``acc_bias_instability`` | 3 | second accelerometer bias term, body axes [m/s^2] |
+| ``accel_bias_instability`` | 3 | second accelerometer bias term, body axes [m/s^2] |
 | ``gyro_bias_instability`` | 3 | second gyro bias term, body axes [rad/s] |
-| ``acc_scale`` | 3 | residual accelerometer scale factors [-] |
+| ``accel_scale`` | 3 | residual accelerometer scale factors [-] |
 | ``gyro_scale`` | 3 | residual gyro scale factors [-] |
-| ``acc_misalignment`` | 6 | off-diagonal accelerometer matrix terms [rad] |
+| ``accel_misalignment`` | 6 | off-diagonal accelerometer matrix terms [rad] |
 | ``gyro_misalignment`` | 6 | off-diagonal gyro matrix terms [rad] |
 | ``gravity`` | 3 | gravitation error, ECEF [m/s^2]: normal gravity the anomaly beside ``Gamma dr``, gradiometer gravity the whole ``gamma_hat - gamma(r)`` |
 | ``gradiometer_bias`` | 5 | trace-free gradient bias, instrument axes [1/s^2] |
@@ -40,7 +40,7 @@ the y axis. The full 3x3 matrix ``K`` of a triad is therefore the pair
 block, so no state can be declared twice. The 33-state pyins-like layout is:
 
 ```text
-pos vel att acc_bias gyro_bias acc_scale gyro_scale acc_misalignment gyro_misalignment
+pos vel att accel_bias gyro_bias accel_scale gyro_scale accel_misalignment gyro_misalignment
  3   3   3     3         3         3         3             6                 6
 ```
 
@@ -121,13 +121,13 @@ BLOCK_COMPONENTS: dict[str, tuple[str, ...]] = {
     "pos": _XYZ,
     "vel": _XYZ,
     "att": _XYZ,
-    "acc_bias": _XYZ,
+    "accel_bias": _XYZ,
     "gyro_bias": _XYZ,
-    "acc_bias_instability": _XYZ,
+    "accel_bias_instability": _XYZ,
     "gyro_bias_instability": _XYZ,
-    "acc_scale": _XYZ,
+    "accel_scale": _XYZ,
     "gyro_scale": _XYZ,
-    "acc_misalignment": tuple(_XYZ[i] + _XYZ[j] for i, j in MISALIGNMENT_PAIRS),
+    "accel_misalignment": tuple(_XYZ[i] + _XYZ[j] for i, j in MISALIGNMENT_PAIRS),
     "gyro_misalignment": tuple(_XYZ[i] + _XYZ[j] for i, j in MISALIGNMENT_PAIRS),
     "gravity": _XYZ,
     "gradiometer_bias": tuple(_XYZ[i] + _XYZ[j] for i, j in GRADIENT_COMPONENTS),
@@ -303,7 +303,7 @@ class StateLayout:
     size : int
         Total number of states.
     labels : tuple of str
-        ``"<block>.<component>"`` for every state, e.g. ``"acc_misalignment.yz"``.
+        ``"<block>.<component>"`` for every state, e.g. ``"accel_misalignment.yz"``.
 
     Raises
     ------
@@ -349,7 +349,7 @@ class StateLayout:
         return self.blocks[self.names.index(self._check(name))]
 
     def slice(self, name: str) -> slice:
-        """State indices of block ``name``: ``x[layout.slice("acc_bias")]``."""
+        """State indices of block ``name``: ``x[layout.slice("accel_bias")]``."""
         return self._slices[self._check(name)]
 
     def _check(self, name: str) -> str:

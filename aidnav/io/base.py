@@ -14,10 +14,14 @@ class StrictModel(BaseModel):
 RENAMED_KEYS = {
     "noise_E_per_sqrt_Hz": "noise_E_per_sqrt_hz",
     "density_kg_m3": "density_kg_per_m3",
+    "acc_bias": "accel_bias",  # state blocks
+    "acc_bias_instability": "accel_bias_instability",
+    "acc_scale": "accel_scale",
+    "acc_misalignment": "accel_misalignment",
 }
-"""Scenario keys under their former names: an unknown key of these names is told its new one."""
+"""Scenario keys and state-block names under their former names: an unknown one is told its new name."""
 
 
 def renamed_key(key) -> str:
-    """`` (renamed to 'new')`` for a key under its former name (:data:`RENAMED_KEYS`), else ``""``."""
+    """`` (renamed to 'new')`` for a key or block under its former name (:data:`RENAMED_KEYS`), else ``""``."""
     return f" (renamed to {RENAMED_KEYS[key]!r})" if key in RENAMED_KEYS else ""

@@ -22,7 +22,7 @@ from pydantic import ConfigDict, Field, PrivateAttr, field_validator, model_vali
 from aidnav.earth import radii_of_curvature
 from aidnav.errors import ConfigError, field_error
 from aidnav.ins.gravity_source import GravityKind
-from aidnav.io.base import StrictModel
+from aidnav.io.base import StrictModel, renamed_key
 from aidnav.io.schema_aids import GnssVelocityAidConfig, NhcConfig, OdometerAidConfig, StandstillConfig, ZaruConfig, ZuptConfig
 from aidnav.io.schema_data import DataConfig
 from aidnav.truth.ride import NHC_INTERVAL_S, NHC_SIGMA_MPS, ZUPT_INTERVAL_S, ZUPT_SIGMA_MPS
@@ -708,7 +708,7 @@ class EkfEstimator(_VehicleAidTables, _EstimatorBase):
     gradient_rule: Literal["trapezoid", "first-order"] = "trapezoid"
     aids: list[Literal["baro", "fixes", "gradient_map", "gnss_velocity", "zupt", "zaru", "nhc", "odometer"]] = ["baro", "fixes"]
     gradient_map: GradientMapConfig | None = None
-    states: list[Union[str, StateBlockConfig]] = ["pos", "vel", "att", "acc_bias", "gyro_bias"]
+    states: list[Union[str, StateBlockConfig]] = ["pos", "vel", "att", "accel_bias", "gyro_bias"]
     covariance_step_s: float = Field(0.1, gt=0.0, le=10.0)
     gate_probability: float = Field(0.999, gt=0.0, lt=1.0)
     gate_reopen_after: int = Field(10, ge=0)
@@ -726,7 +726,7 @@ class EkfEstimator(_VehicleAidTables, _EstimatorBase):
         names = [b if isinstance(b, str) else b.name for b in self.states]
         for name in names:
             if name not in BLOCK_COMPONENTS:
-                raise field_error("states", f"block names among {sorted(BLOCK_COMPONENTS)}", name)
+                raise field_error("states", f"block names among {sorted(BLOCK_COMPONENTS)}{renamed_key(name)}", name)
         if len(set(names)) != len(names):
             raise field_error("states", "each block once", names)
         if names[:3] != ["pos", "vel", "att"]:

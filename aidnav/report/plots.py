@@ -261,13 +261,13 @@ def overlay_figure(estimates: list[Series], quantity: str) -> Figure | None:
 
 STATE_UNITS = {
     # block: (display unit, SI value of one display unit)
-    "acc_bias": ("µg", units.MICRO_G),
-    "acc_bias_instability": ("µg", units.MICRO_G),
+    "accel_bias": ("µg", units.MICRO_G),
+    "accel_bias_instability": ("µg", units.MICRO_G),
     "gyro_bias": ("°/h", units.DEG_PER_H),
     "gyro_bias_instability": ("°/h", units.DEG_PER_H),
-    "acc_scale": ("ppm", 1e-6),
+    "accel_scale": ("ppm", 1e-6),
     "gyro_scale": ("ppm", 1e-6),
-    "acc_misalignment": ("µrad", 1e-6),
+    "accel_misalignment": ("µrad", 1e-6),
     "gyro_misalignment": ("µrad", 1e-6),
     "gravity": ("mGal", units.MGAL),
     "gradiometer_bias": ("E", units.EOTVOS),
@@ -291,7 +291,7 @@ def _state_panels(series: Series) -> list[tuple[str, str, list[str], np.ndarray,
             unit, factor = STATE_UNITS[block]
             comps = [series.states[i].split(".", 1)[1] for i in cols]
             panels.append((block, unit, comps, x[:, cols] / factor, None if sx is None else sx[:, cols] / factor))
-    for key, block in (("acc_bias_b_mps2", "acc_bias"), ("gyro_bias_b_radps", "gyro_bias")):  # the smoother's
+    for key, block in (("accel_bias_b_mps2", "accel_bias"), ("gyro_bias_b_radps", "gyro_bias")):  # the smoother's
         b = series.get(key, (3,))
         if b is not None:
             unit, factor = STATE_UNITS[block]

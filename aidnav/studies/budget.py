@@ -22,7 +22,7 @@ The sources are
 
 * ``initial:<block>``: ``P0`` restricted to one block of the layout. Blocks that ``P0``
   correlates (the shared mounting misalignment of
-  :func:`~aidnav.estimation.ekf.mounting_cross_covariance` couples ``acc_misalignment``
+  :func:`~aidnav.estimation.ekf.mounting_cross_covariance` couples ``accel_misalignment``
   and ``gyro_misalignment``) form one source ``initial:<a>+<b>`` that carries their
   blocks and cross terms, so every source covariance stays positive semi-definite;
 * ``noise:<group>``: the white-noise columns of ``G`` whose

@@ -49,7 +49,7 @@ def run_studies(*, modern: bool = True, modern_out_dir: Path | None = None) -> d
     parts = {
         "sim1": lambda: {
             "table3": {mode: sim1.table3(mode) for mode in ("report", "correct")},
-            "acc_only": {
+            "accel_only": {
                 "report": sim1.contribution_traverse("acc", "report"),
                 "correct": sim1.contribution_traverse("acc", "correct"),
             },
@@ -143,7 +143,7 @@ def write_figures(results: dict, out_dir: Path) -> list[Path]:
 
     # traverses: Table 3, accelerometer-only, gradiometer-only
     fig, axes = _subplots(1, 3, figsize=(15, 4.5))
-    for ax, key, title in zip(axes, ("table3", "acc_only", "grad_only"), ("Table 3", "accelerometers only", "gradiometers only")):
+    for ax, key, title in zip(axes, ("table3", "accel_only", "grad_only"), ("Table 3", "accelerometers only", "gradiometers only")):
         _semilogy_rows(ax, s1[key]["report"], "report", "-o")
         _semilogy_rows(ax, s1[key]["correct"], "correct", "--s")
         ax.set_xlabel("point")
