@@ -201,8 +201,8 @@ def _studies_grafarend1979(args: argparse.Namespace) -> int:
 def _studies_vertical(args: argparse.Namespace) -> int:
     from aidnav.studies.vertical import vertical_study
 
-    vertical_study(load_scenario(args.scenario, args.set), args.out, tau_s=args.tau)
-    print(f"study: {args.out / 'vertical.json'}")
+    path = vertical_study(load_scenario(args.scenario, args.set), tau_s=args.tau).write(args.out)
+    print(f"study: {path}")
     print(_report_line(args.out))
     return EXIT_OK
 
@@ -375,8 +375,10 @@ def _add_montecarlo(commands: argparse._SubParsersAction) -> None:
 def _budget(args: argparse.Namespace) -> int:
     from aidnav.studies.budget import budget_study, budget_table
 
-    print(budget_table(budget_study(load_scenario(args.scenario, args.set), args.out, estimator=args.estimator)))
-    print(f"budget: {args.out / 'budget.json'}")
+    result = budget_study(load_scenario(args.scenario, args.set), estimator=args.estimator)
+    path = result.write(args.out)
+    print(budget_table(result.document))
+    print(f"budget: {path}")
     print(_report_line(args.out))
     return EXIT_OK
 

@@ -33,8 +33,9 @@ def setup(*overrides: str, estimator: str):
 @pytest.fixture(scope="module")
 def command_out(tmp_path_factory):
     out = tmp_path_factory.mktemp("budget")
-    summary = budget_study(load_scenario(SCENARIO, ["scenario.duration_s=300", "sensors.fixes.interval_s=120"]), out, estimator="ekf-normal-gravity")
-    return out, summary
+    result = budget_study(load_scenario(SCENARIO, ["scenario.duration_s=300", "sensors.fixes.interval_s=120"]), estimator="ekf-normal-gravity")
+    result.write(out)
+    return out, result.document
 
 
 def test_contributions_add_up_to_the_total(command_out):
@@ -136,4 +137,4 @@ def test_accelerometer_bias_alone_grows_as_t4():
 
 def test_bad_estimator_name_is_a_config_error(tmp_path):
     with pytest.raises(ConfigError, match="estimator"):
-        budget_study(load_scenario(SCENARIO, ["scenario.duration_s=300"]), tmp_path, estimator="ekf-nonexistent")
+        budget_study(load_scenario(SCENARIO, ["scenario.duration_s=300"]), estimator="ekf-nonexistent")

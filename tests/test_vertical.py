@@ -123,7 +123,9 @@ def test_gravity_forcing_of_the_sources():
 
 
 def test_vertical_study_writes_json_and_plot(tmp_path):
-    doc = v.vertical_study(load_scenario(SCENARIO, ["scenario.duration_s=600"]), tmp_path, tau_s=100.0, baro_levels=("precise",))
+    result = v.vertical_study(load_scenario(SCENARIO, ["scenario.duration_s=600"]), tau_s=100.0, baro_levels=("precise",))
+    assert result.write(tmp_path) == tmp_path / "vertical.json"
+    doc = result.document
     on_disk = json.loads((tmp_path / "vertical.json").read_text())
     assert set(on_disk["methods"]) == set(v.METHODS)
     for m in v.METHODS:

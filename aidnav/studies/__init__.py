@@ -2,7 +2,9 @@
 ``aidnav montecarlo``, ``budget``, ``allan``, ``studies ...``).
 
 A study sits above the pipeline: it varies a configuration, runs the stages
-(:mod:`aidnav.pipeline`) and analyses what they give (:mod:`aidnav.analysis`).
+(:mod:`aidnav.pipeline`) and analyses what they give (:mod:`aidnav.analysis`). ``budget`` and
+``vertical`` return a :class:`~aidnav.studies.result.StudyResult` (document and figures) that
+the command writes.
 
 Modules
 -------
@@ -24,6 +26,8 @@ allan
     back end of ``aidnav allan``.
 time_offset
     The IMU-to-GNSS time offset of a recorded drive.
+result
+    ``StudyResult``: a study's document and figures, written when asked.
 grafarend1979
     The 1979 report's Simulation I, quantization analysis and Simulation II, each in the report's
     own procedure and corrected, plus the same questions asked of aidnav's pipeline; the back end

@@ -50,14 +50,13 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from pathlib import Path
 
 import numpy as np
 
 from aidnav import frames
 from aidnav.errors import DataError, field_error
 from aidnav.estimation.ekf import CovarianceObserver, discretize_steps
-from aidnav.io.results import write_atomic, write_json_atomic
+from aidnav.studies.result import StudyResult
 
 SUM_RTOL = 1e-6
 """Largest ``|sum_j P_j - P| / sqrt(P_ii P_jj)`` accepted by the additivity check.
@@ -265,7 +264,8 @@ def budget_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
-def _bar_chart(path: Path, summary: dict) -> None:
+def _bar_chart(summary: dict):
+    """The shares of the sources, at the end and averaged over time (a Figure)."""
     from matplotlib.figure import Figure
 
     rows = sorted(summary["sources"].items(), key=lambda kv: kv[1]["share_3d"])
@@ -280,30 +280,28 @@ def _bar_chart(path: Path, summary: dict) -> None:
     ax.set_title(f"{summary['estimator']} on {summary['scenario']}: sigma_3d = {summary['total']['sigma_3d_m']:.3g} m at the end")
     ax.legend(loc="lower right", fontsize=8)
     ax.grid(axis="x", alpha=0.3)
-    write_atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=120))
+    return fig
 
 
-def budget_study(cfg, out_dir, estimator: str | None = None) -> dict:
+def budget_study(cfg, estimator: str | None = None) -> StudyResult:
     """``aidnav budget``: the error budget of one EKF of a scenario.
 
     Parameters
     ----------
     cfg : aidnav.io.schema.ScenarioConfig
         A simulated scenario.
-    out_dir : str or Path
-        Receives ``budget.json`` and ``budget.png``.
     estimator : str, optional
         Name of an ``[estimators.<name>]`` table of kind ``"ekf"``; the first such table
         by default.
 
     Returns
     -------
-    dict
-        The content of ``budget.json``: ``scenario``, ``estimator``, ``duration_s``,
+    StudyResult
+        ``budget``: its document (``budget.json``) holds ``scenario``, ``estimator``, ``duration_s``,
         ``total`` and ``sources`` (``var_n_m2, var_e_m2, var_d_m2, var_3d_m2`` at the end,
         ``mean_var_*`` averaged over time, ``share_3d``, ``mean_share_3d``), ``check``
-        (``sum_minus_total_rel``), ``sources_order``, ``wall_s``; :func:`budget_table` is its
-        table as text.
+        (``sum_minus_total_rel``), ``sources_order``, ``wall_s``; its figure ``budget.png`` the
+        shares; :func:`budget_table` is the document as a text table.
 
     Raises
     ------
@@ -337,8 +335,4 @@ def budget_study(cfg, out_dir, estimator: str | None = None) -> dict:
         "check": {"sum_minus_total_rel": budget.sum_minus_total_rel},
         "wall_s": time.perf_counter() - t0,
     }
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(out / "budget.json", summary)
-    _bar_chart(out / "budget.png", summary)
-    return summary
+    return StudyResult("budget", summary, {"budget.png": lambda: _bar_chart(summary)})

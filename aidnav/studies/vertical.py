@@ -52,7 +52,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from pathlib import Path
 from typing import Sequence
 
 import numpy as np
@@ -63,13 +62,13 @@ from aidnav.earth import MEAN_RADIUS_M
 from aidnav.errors import field_error
 from aidnav.gravity import NormalField
 from aidnav.gravity.gradiometry import integrate_gradients
-from aidnav.io.results import write_atomic, write_json_atomic
 from aidnav.io.scenario import vary
 from aidnav.pipeline import build_truth, rngs, simulate_sensors
 from aidnav.progress import progress
 from aidnav.records import BaroSamples
 from aidnav.sensors.baro import BaroSpec, corrupt_baro
 from aidnav.sensors.ideal import ideal_baro, ideal_imu
+from aidnav.studies.result import StudyResult
 
 OMEGA_V2_PER_S2 = 2.0 * units.G0 / MEAN_RADIUS_M
 """Vertical-channel instability ``ω_v² = 2g/R`` [1/s²] (standard gravity, mean Earth radius)."""
@@ -388,22 +387,19 @@ def _gravity_tuning(dg: np.ndarray, dt_s: float) -> float:
 
 def vertical_study(
     cfg,
-    out_dir: str | Path,
     tau_s: float = 100.0,
     baro_levels: Sequence[str] = ("precise", "baro"),
     gravity_sources: Sequence[str] = GRAVITY_SOURCES,
     dt_s: float = 1.0,
     sigma_h0_m: float = 1.0,
 ) -> dict:
-    """Run the vertical-channel study and write ``out_dir/vertical.json`` and ``vertical.png``.
+    """The vertical-channel study: its document ``vertical.json`` and its figure ``vertical.png``.
 
     Parameters
     ----------
     cfg : aidnav.io.schema.ScenarioConfig
         The scenario; its IMU, gravity field, trajectory and seed are used, and its baro is
         varied over ``baro_levels`` (:func:`aidnav.io.scenario.vary`).
-    out_dir : str or Path
-        Output directory (created).
     tau_s : float
         Designed loop time constant [s].
     baro_levels : sequence of str
@@ -419,9 +415,10 @@ def vertical_study(
 
     Returns
     -------
-    dict
-        The JSON document: ``methods`` (the scenario's own baro and its first gravity source:
-        gradiometer if present, else normal), ``cases``, ``analytic``.
+    StudyResult
+        ``vertical``: its document holds ``methods`` (the scenario's own baro and its first
+        gravity source: gradiometer if present, else normal), ``cases``, ``analytic``; its
+        figure the height errors of that case.
     """
     if not (dt_s > 0 and math.isfinite(dt_s)):
         raise field_error("dt_s", "a finite step > 0 s", dt_s)
@@ -520,14 +517,12 @@ def vertical_study(
         "cases": cases,
         "analytic": analytic,
     }
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(out / "vertical.json", doc)
-    _plot(out / "vertical.png", t_grid, res, sig_k, f"{cfg.scenario.name}: baro {primary['baro']}, gravity {primary_g}, τ = {tau_s:g} s")
-    return doc
+    title = f"{cfg.scenario.name}: baro {primary['baro']}, gravity {primary_g}, τ = {tau_s:g} s"
+    return StudyResult("vertical", doc, {"vertical.png": lambda: _plot(t_grid, res, sig_k, title)}, dpi=110)
 
 
-def _plot(path: Path, t_s: np.ndarray, res: dict, sig_k: np.ndarray, title: str) -> None:
+def _plot(t_s: np.ndarray, res: dict, sig_k: np.ndarray, title: str):
+    """The height errors of the primary case: unaided, and the two loops and the filter (a Figure)."""
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(9, 7), layout="tight")
@@ -545,7 +540,7 @@ def _plot(path: Path, t_s: np.ndarray, res: dict, sig_k: np.ndarray, title: str)
     ax1.legend()
     ax1.grid(True, alpha=0.3)
     fig.suptitle(title)
-    write_atomic(path, lambda fh: fig.savefig(fh, format="png", dpi=110))
+    return fig
 
 
 __all__ = [
