@@ -21,8 +21,16 @@ from aidnav.analysis.consistency import nees
 from aidnav.analysis.metrics import error_summary
 from aidnav.analysis.scoring import FilterScore, decimate, score_filter, scored_nodes, sigma_ned, sigma_summary, trajectory_arrays
 from aidnav.errors import ConfigError, field_error
+from aidnav.estimation.ekf import DEFAULT_AID_BLOCKS, EkfResult, default_block, run_ekf, settings_from_config
+from aidnav.estimation.gravity_products import filter_gravity_products
+from aidnav.estimation.rts import rts_smooth
+from aidnav.estimation.smoother import ImuNoise, KnownGravity, SmootherParams, StatePrior, gravity_products, smooth
+from aidnav.estimation.standstill import StandstillDetector, confirmed, epochs_in
+from aidnav.estimation.vehicle_aids import GnssVelocityAid, NhcAid, OdometerAid, ZaruAid, ZuptAid
 from aidnav.gravity import FieldSum, NormalField, PointMasses, Prisms, disturbance
 from aidnav.gravity.anomalies import correlated_weights
+from aidnav.gravity.gradient_map import GradientMap
+from aidnav.gravity.gradiometer_floats import CALIBRATION_OBSERVABLE
 from aidnav.ins import make_gravity_source, mechanize
 from aidnav.ins.alignment import Alignment, coarse_alignment, given_attitude
 from aidnav.io.export import write_sensor_csvs, write_sensor_hdf5
@@ -247,7 +255,6 @@ def _kept_node_bytes(est_cfg, sensors, rts: bool) -> float:
     """Memory of one node of an EKF whose whole result is kept [B] (its record, about twice over
     while it is joined) and, for an RTS pass, of its smoothing record (about ``n^2 / 3`` floats
     a node at 1 Hz measurements, :mod:`aidnav.estimation.smoothing_record`)."""
-    from aidnav.estimation.ekf import settings_from_config
 
     n = settings_from_config(est_cfg, sensors).layout.size
     return 2 * 8 * (15 + 81 + 2 * n) + 1000 + (8 * n * n / 3 if rts else 0.0)
@@ -425,7 +432,6 @@ def build_gradient_map(est_cfg, truth: Truth | None, data: SensorData, seed: int
     """
     if "gradient_map" not in est_cfg.aids or data.gradiometer is None:
         return None
-    from aidnav.gravity.gradient_map import GradientMap
 
     m = est_cfg.gradient_map
     if m.file is not None:
@@ -450,9 +456,6 @@ def vehicle_aids(est_cfg, data: SensorData) -> tuple[list, np.ndarray | None]:
     ConfigError
         ``gnss_velocity`` without receiver velocities in the data, ``odometer`` without speeds.
     """
-    from aidnav.estimation.standstill import StandstillDetector, confirmed, epochs_in
-    from aidnav.estimation.vehicle_aids import GnssVelocityAid, NhcAid, OdometerAid, ZaruAid, ZuptAid
-
     names, imu = est_cfg.aids, data.imu
     t = imu.t_s
     aids, stops = [], None
@@ -517,8 +520,6 @@ def run_ekf_estimator(
     arrays, figures : dict
     run : FilterRun
     """
-    from aidnav.estimation.ekf import EkfResult, run_ekf, settings_from_config
-
     fixes, baro = used_aids(est_cfg, data)
     settings = settings_from_config(est_cfg, cfg.sensors, baro=baro is not None)
     if data.recorded:  # the recorded start (the alignment's covariance, if any); fixes at the antenna
@@ -560,9 +561,6 @@ def run_rts_estimator(cfg, truth: Truth | None, data: SensorData, filtered: Filt
     filter carries a ``gravity`` block, the gravity products along the track at its nodes
     (:func:`aidnav.estimation.gravity_products.filter_gravity_products`), as the smoother's.
     """
-    from aidnav.estimation.gravity_products import filter_gravity_products
-    from aidnav.estimation.rts import rts_smooth
-
     t0 = time.perf_counter()
     res = rts_smooth(filtered.result)
     arrays, figures = score_filter(res, cfg, data, time.perf_counter() - t0, innovation_arrays=False)
@@ -590,10 +588,6 @@ def smoother_params(est_cfg, cfg, filtered: FilterRun, truth: Truth):
     estimates the NHC mounting (``nhc_mounting``) gives the smoother a mounting variable of
     that block's initial sigmas.
     """
-    from aidnav.estimation.ekf import DEFAULT_AID_BLOCKS, default_block
-    from aidnav.estimation.smoother import ImuNoise, SmootherParams, StatePrior
-    from aidnav.gravity.gradiometer_floats import CALIBRATION_OBSERVABLE
-
     s = cfg.sensors
     init = filtered.initial
     C_en = frames.C_en_at(init.r_e)
@@ -705,8 +699,6 @@ def run_smoother_estimator(est_cfg, cfg, truth: Truth, data: SensorData, filtere
     the recovered gravity disturbance and deflections of the vertical along the track against
     the true field's.
     """
-    from aidnav.estimation.smoother import KnownGravity, gravity_products, smooth
-
     fixes, baro = used_aids(est_cfg, data)
     params = smoother_params(est_cfg, cfg, filtered, truth)
     known = None

@@ -168,9 +168,6 @@ class FilterScore:
 
     def finish(self, wall_s: float) -> tuple[dict, dict]:
         """The arrays and summary figures of the whole run."""
-        from aidnav.estimation.aids import AID_CODES
-        from aidnav.estimation.ekf import EkfResult
-
         parts = self.rows + ([self.last] if self.last is not None else [])
         arrays = {name: np.concatenate([p[name] for p in parts]) for name in parts[0]}
         inn = EkfResult.joined_innovations(self.innovations)

@@ -55,7 +55,8 @@ import numpy as np
 
 from aidnav import frames
 from aidnav.errors import DataError, field_error
-from aidnav.estimation.ekf import CovarianceObserver, discretize_steps
+from aidnav.estimation.ekf import CovarianceObserver, discretize_steps, run_ekf
+from aidnav.pipeline import build_truth, rngs, run_ekf_estimator, simulate_sensors
 from aidnav.studies.result import StudyResult
 
 SUM_RTOL = 1e-6
@@ -201,8 +202,6 @@ def error_budget(imu, initial, gravity, settings, **aiding) -> tuple[Budget, obj
     DataError
         As the filter, or the contributions not adding up to the filter's covariance.
     """
-    from aidnav.estimation.ekf import run_ekf
-
     split = SourceSplit()
     res = run_ekf(imu, initial, gravity, settings, observer=split, **aiding)
     return _budget(split, res), res
@@ -308,8 +307,6 @@ def budget_study(cfg, estimator: str | None = None) -> StudyResult:
     ConfigError
         ``estimator`` not an EKF of the scenario, or the scenario has none.
     """
-    from aidnav.pipeline import build_truth, rngs, run_ekf_estimator, simulate_sensors
-
     ekfs = [name for name, e in cfg.estimators.items() if e.kind == "ekf"]
     if estimator is None:
         if not ekfs:

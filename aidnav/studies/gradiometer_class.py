@@ -61,7 +61,10 @@ from typing import Any, Sequence
 import numpy as np
 
 from aidnav.errors import ConfigError, DataError, field_error
+from aidnav.estimation.states import GRADIOMETER_BIAS_BLOCKS
 from aidnav.io.results import write_atomic, write_json_atomic
+from aidnav.io.scenario import vary
+from aidnav.studies.montecarlo import run_on_cluster, run_seeds
 
 __all__ = ["ERROR_GROUPS", "RESULT_FILE", "derive_config", "gradiometer_class_study", "gradiometer_class_table", "scale_at_ratio"]
 
@@ -102,8 +105,6 @@ def derive_config(cfg, factors: dict[str, float]):
     ConfigError
         A scaled value out of its range (an angle beyond the small-angle limit), as one line.
     """
-    from aidnav.io.scenario import vary
-
     grad = cfg.sensors.gradiometer
     items = ["sensors.imu.preset=perfect", f"sensors.imu.rate_hz={cfg.sensors.imu.rate_hz!r}"]
     items += [f"sensors.gradiometer.{key}={(np.asarray(getattr(grad, key), dtype=float) * factors.get(key, 1.0)).tolist()!r}" for key in ERROR_FIELDS]
@@ -164,7 +165,6 @@ def _pair(cfg) -> dict[str, str]:
 
 def _fixed_blocks(cfg, names: Sequence[str]) -> list[str]:
     """``estimators.<name>.states.<block>`` of gradiometer blocks whose values the scenario fixes."""
-    from aidnav.estimation.states import GRADIOMETER_BIAS_BLOCKS
 
     out = []
     for name in names:
@@ -296,8 +296,6 @@ def gradiometer_class_study(
     DataError
         A run failed (the JSON is written first, with the runs and their errors).
     """
-    from aidnav.studies.montecarlo import run_on_cluster, run_seeds
-
     t0 = time.perf_counter()
     scales = _check_arguments(scales, target, seeds, workers)
     pair = _pair(cfg)

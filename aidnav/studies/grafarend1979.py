@@ -25,6 +25,7 @@ import numpy as np
 from aidnav.studies import grafarend1979_quant as quant
 from aidnav.studies import grafarend1979_sim1 as sim1
 from aidnav.studies import grafarend1979_sim2 as sim2
+from aidnav.studies.grafarend1979_modern import modern_study, plot_modern
 from aidnav.errors import ConfigError
 from aidnav.io.results import write_atomic, write_json_atomic
 from aidnav.progress import progress
@@ -78,7 +79,6 @@ def run_studies(*, modern: bool = True, modern_out_dir: Path | None = None) -> d
     if modern:
         if modern_out_dir is None:
             raise ConfigError("modern_out_dir: expected a folder when modern=True, got None")
-        from aidnav.studies.grafarend1979_modern import modern_study
 
         parts["modern"] = lambda: modern_study(Path(modern_out_dir))
     out = {}
@@ -195,8 +195,6 @@ def write_figures(results: dict, out_dir: Path) -> list[Path]:
     paths.append(_save(fig, out_dir / FIGURES[3]))
 
     if isinstance(results.get("modern"), dict) and "cases" in results["modern"]:
-        from aidnav.studies.grafarend1979_modern import plot_modern
-
         paths.append(plot_modern(results["modern"], out_dir))
     return paths
 

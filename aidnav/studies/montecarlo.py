@@ -65,6 +65,8 @@ import psutil
 from aidnav.analysis.consistency import chi2_band, monte_carlo_consistency
 from aidnav.errors import ConfigError, DataError, field_error
 from aidnav.io.results import write_json_atomic
+from aidnav.io.scenario import vary
+from aidnav.pipeline import run_scenario
 
 __all__ = ["RESULT_FILE", "TIMING_METRICS", "aggregate", "montecarlo_study", "run_on_cluster", "run_one", "run_seeds"]
 
@@ -163,8 +165,6 @@ def run_one(cfg, run_dir: str, run: int, seed: int) -> dict:
         of the filters). A failing run is returned, not raised, so that one bad draw does
         not cancel the study; its bundle holds ``FAILED.json`` with the traceback.
     """
-    from aidnav.pipeline import run_scenario
-
     result: dict[str, Any] = {"run": run, "seed": seed, "dir": run_dir, "status": "ok", "error": None, "figures": {}, "consistency": {}}
     wall0, cpu0 = time.perf_counter(), time.process_time()
     try:
@@ -394,8 +394,6 @@ def montecarlo_study(
     DataError
         Every run failed (``montecarlo.json`` is written first, with the errors).
     """
-    from aidnav.io.scenario import vary
-
     if not (isinstance(runs, int) and not isinstance(runs, bool) and runs >= 1):
         raise field_error("runs", "an integer >= 1", runs)
     if workers is not None and not (isinstance(workers, int) and not isinstance(workers, bool) and workers >= 1):

@@ -36,6 +36,7 @@ import numpy as np
 
 from aidnav.errors import ConfigError, DataError
 from aidnav.io.results import write_json_atomic
+from aidnav.pipeline import build_inputs, run_estimators
 from aidnav.progress import progress as progress_bar
 from aidnav.records import PositionFixes
 
@@ -137,8 +138,6 @@ def outages_study(
     ConfigError
         No fixes, no reference, or a chosen gap outside the record.
     """
-    from aidnav.pipeline import build_inputs, run_estimators  # the heavy stages load when the study runs
-
     truth, data = build_inputs(cfg)
     if data.fixes is None or len(data.fixes) < 2:
         raise ConfigError(f"outages: expected a scenario with at least 2 position fixes, got {0 if data.fixes is None else len(data.fixes)}")
