@@ -470,3 +470,11 @@ def test_modern_study_short_flights(tmp_path):
     assert res["cases"]["ekf-baro"]["runs"]["ekf-gradiometer"]["h_rms_m"] < res["cases"]["ekf-no-baro"]["runs"]["ekf-gradiometer"]["h_rms_m"]
     claims = {f["claim"][:30] for f in res["findings"]}
     assert any(c.startswith("Kalman filtering with height") for c in claims)
+
+
+def test_modern_study_flies_the_shipped_scenarios():
+    """The modern study's cases name scenario files that exist in the repository."""
+    from aidnav.studies.grafarend1979_modern import EKF_SCENARIO, MODERN_CASES, SCENARIO
+
+    assert SCENARIO.is_file() and EKF_SCENARIO.is_file()
+    assert all(c.scenario.is_file() for c in MODERN_CASES)

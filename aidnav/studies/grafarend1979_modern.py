@@ -21,7 +21,7 @@ from aidnav.pipeline import run_scenario
 
 __all__ = ["SCENARIO", "ModernCase", "MODERN_CASES", "modern_study", "findings", "plot_modern"]
 
-SCENARIO = Path(__file__).resolve().parents[3] / "scenarios" / "free-inertial.toml"
+SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "free-inertial.toml"
 """The 1 h free-inertial scenario of the repository."""
 EKF_SCENARIO = SCENARIO.with_name("cruise-gradiometer.toml")
 """The same flight with baro- and gradiometer-aided EKFs."""
